@@ -1,0 +1,48 @@
+# vidfluid: `make demo` and `make test` are all a new user needs (see README.md).
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed
+DEMO   ?= demo
+CLIPS  ?= clips
+CONFIG ?= configs/example.yaml
+BATCH_OUT ?= batch
+PYTEST_ARGS ?=
+
+.PHONY: install demo test batch clean help
+
+help:
+	@echo "make demo   install, make the built-in example clip, run the pipeline on it"
+	@echo "make test   install, run the test suite"
+	@echo "make batch CLIPS=dir [CONFIG=file]   vidfluid run over every clip in a folder"
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/vidfluid synth $(DEMO)/clip --kind waves --preset demo
+	$(BIN)/vidfluid run $(DEMO)/clip/config.yaml --workdir $(DEMO)/work
+	@echo "demo outputs:"; ls -1 $(DEMO)/clip $(DEMO)/work
+
+test: $(STAMP)
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# One target per clip, so `make -j N batch` runs N clips at once, each in its own work folder.
+CLIP_FILES := $(sort $(wildcard $(CLIPS)/*.mp4 $(CLIPS)/*.avi $(CLIPS)/*.mov $(CLIPS)/*.mkv))
+CLIP_DONE  := $(patsubst $(CLIPS)/%,$(BATCH_OUT)/%/.done,$(CLIP_FILES))
+
+batch: $(CLIP_DONE)
+	@echo "batch: $(words $(CLIP_DONE)) clip(s) in $(BATCH_OUT)/"
+
+$(BATCH_OUT)/%/.done: $(CLIPS)/% $(CONFIG) | $(STAMP)
+	@mkdir -p $(@D)
+	$(BIN)/vidfluid run $(CONFIG) --input $< --workdir $(@D)
+	@touch $@
+
+clean:
+	rm -rf $(DEMO) $(BATCH_OUT) .pytest_cache

@@ -1,0 +1,73 @@
+"""``vidfluid info FILE.h5``: stage, provenance, datasets and shapes of a stage file."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from ..store import summarize
+
+_PROVENANCE = ("vidfluid_stage", "schema_version", "vidfluid_version", "complete", "fps",
+               "meters_per_pixel", "rows", "cols")
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, (list, tuple)) or hasattr(value, "tolist"):
+        return "[" + ", ".join(_fmt(v) for v in (value.tolist() if hasattr(value, "tolist")
+                                                  else value)) + "]"
+    return str(value)
+
+
+@click.command()
+@click.argument("file", type=click.Path(path_type=Path))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
+def info(file: Path, as_json: bool) -> None:
+    """Print the stage, provenance, attributes, datasets and solids of FILE.h5."""
+    s = summarize(file)
+    attrs = s["attrs"]
+    if as_json:
+        click.echo(json.dumps({"attrs": attrs, "datasets": {k: {"shape": v[0], "dtype": v[1]}
+                                                            for k, v in s["datasets"].items()},
+                               "groups": s["groups"]}, default=lambda o: o.tolist()
+                              if hasattr(o, "tolist") else str(o), indent=1))
+        return
+    click.echo(f"{file}")
+    click.echo(f"  stage      {attrs.get('vidfluid_stage', '(not a vidfluid stage file)')}")
+    for k in _PROVENANCE[1:]:
+        if k in attrs:
+            click.echo(f"  {k:<18} {_fmt(attrs[k])}")
+    for k in ("params", "inputs"):
+        if k in attrs:
+            try:
+                obj = json.loads(attrs[k])
+            except (TypeError, ValueError):
+                obj = attrs[k]
+            if k == "inputs" and isinstance(obj, dict):
+                for role, d in obj.items():
+                    click.echo(f"  input {role:<12} {d.get('path')}  {d.get('digest', '')[:19]}")
+            else:
+                click.echo(f"  {k:<18} {json.dumps(obj, sort_keys=True)}")
+    other = {k: v for k, v in attrs.items() if k not in _PROVENANCE + ("params", "inputs")}
+    if other:
+        click.echo("  attributes")
+        for k, v in other.items():
+            click.echo(f"    {k:<20} {_fmt(v)}")
+    click.echo("  datasets")
+    solids = {}
+    for name, (shape, dtype) in s["datasets"].items():
+        if name.startswith("solids/"):
+            solids.setdefault(name.split("/")[1], []).append((name, shape, dtype))
+            continue
+        click.echo(f"    {name:<20} {'x'.join(map(str, shape)) or 'scalar':<22} {dtype}")
+    if solids:
+        click.echo("  solids")
+        for solid, rows in solids.items():
+            ga = s["groups"].get(f"solids/{solid}", {})
+            desc = ", ".join(f"{k}={_fmt(v)}" for k, v in ga.items())
+            click.echo(f"    {solid}  {desc}")
+            for name, shape, dtype in rows:
+                click.echo(f"      {name.split('/', 2)[2]:<18} {'x'.join(map(str, shape)):<22} "
+                           f"{dtype}")

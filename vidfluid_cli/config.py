@@ -1,0 +1,328 @@
+"""Typed, validated configuration: one YAML file, one section per stage, defaults in one place.
+
+``vidfluid run CONFIG.yaml`` reads the whole file; every stage command takes ``--config FILE`` and
+reads its own section. Command-line options override the file, the file overrides the defaults
+below. Every field states its unit and bounds; ``configs/example.yaml`` documents them for users
+(``tests/test_config.py`` checks that the example and these defaults agree).
+
+Validation rejects unknown keys, wrong types and out-of-range values with a
+:class:`~vidfluid_cli.errors.ConfigError` naming the key, e.g.
+``config.yaml: simulate.cfl = 2.0 is out of range (0, 1]``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import yaml
+
+from .errors import ConfigError
+
+
+def opt(default: Any, *, unit: str = "", help: str = "", lo: float | None = None,
+        hi: float | None = None, lo_open: bool = False, hi_open: bool = False,
+        choices: tuple[Any, ...] | None = None, length: int | None = None) -> Any:
+    """A config field with its unit, help text and bounds (checked by :func:`validate`)."""
+    meta = dict(unit=unit, help=help, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open,
+                choices=choices, length=length)
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda d=default: type(d)(d), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass
+class InputConfig:
+    path: str | None = opt(None, help="video file (mp4, avi, mov, mkv) or folder of frames; "
+                                      "relative paths are relative to the config file")
+    frames: str | None = opt(None, help="frame range A:B (0-based, B exclusive, either may be "
+                                        "empty), e.g. '0:100'")
+
+
+@dataclass
+class SceneConfig:
+    fps: float | None = opt(None, unit="1/s", lo=0, lo_open=True,
+                            help="frame rate; default: the container's")
+    meters_per_pixel: float = opt(0.01, unit="m/px", lo=0, lo_open=True, hi=100,
+                                  help="scene scale s: world metres per image pixel")
+    bed_depth_m: float = opt(0.1, unit="m", lo=0, lo_open=True, hi=1000,
+                             help="still-water depth d from the river bed to the mean surface")
+    light_tilt_deg: float | None = opt(None, unit="deg", lo=-360, hi=360,
+                                       help="light tilt, from +x (columns) toward +y (rows); "
+                                            "default: estimated from the frames")
+    light_slant_deg: float | None = opt(None, unit="deg", lo=0, hi=89,
+                                        help="light slant from the viewing axis; default: "
+                                             "estimated from the frames")
+    albedo: float | None = opt(None, lo=0, lo_open=True, hi=10,
+                               help="surface albedo in grey levels / 255; default: estimated")
+
+
+@dataclass
+class ReconstructConfig:
+    method: str = opt("fourier", choices=("fourier", "tsai-shah"),
+                      help="shape-from-shading method")
+    iterations: int = opt(5, lo=1, hi=10000, help="tsai-shah: Newton iterations per frame")
+    wn: float = opt(1e-4, lo=0, lo_open=True, hi=1, help="tsai-shah: Wn regulariser")
+    outlier_k: int = opt(30, lo=1, hi=200, help="statistical outlier removal: neighbours k")
+    outlier_std: float = opt(2.0, lo=0, lo_open=True, hi=100,
+                             help="outlier threshold: mean + this many standard deviations")
+    fill_window: int = opt(3, lo=3, hi=31, help="hole-filling window (odd), px")
+    smooth_window: int = opt(3, lo=1, hi=31, help="box smoothing window (odd; 1 = off), px")
+
+
+@dataclass
+class VelocityConfig:
+    method: str = opt("momentum", choices=("momentum", "continuity"),
+                      help="continuity: the paper's energy (eq. 7); momentum: adds the "
+                           "shallow-water momentum equation")
+    alpha: float = opt(1.0, lo=0, lo_open=True, hi=1e6, help="smoothness weight alpha")
+    tol: float = opt(1e-6, lo=0, lo_open=True, hi=1, help="relative residual of the solver")
+    maxiter: int = opt(1000, lo=1, hi=1000000, help="solver iteration cap per frame")
+
+
+@dataclass
+class VolumizeConfig:
+    radius_px: float | None = opt(None, unit="px", lo=0.1, hi=1000,
+                                  help="particle radius R (spacing 2R); default: chosen for a "
+                                       "sensible particle count")
+    max_particles: int = opt(300000, lo=100, hi=100000000,
+                             help="target particle count per frame when radius_px is not set")
+    smoothing: bool = opt(True, help="smooth particle velocities with the paper's kernel")
+
+
+@dataclass
+class SimulateConfig:
+    kernel: str = opt("muller2003", choices=("muller2003", "cubic", "wendland"),
+                      help="SPH kernel set")
+    boundary: str = opt("akinci2012", choices=("akinci2012", "penalty"),
+                        help="box boundary: boundary particles, or the paper's spring-damper")
+    smoothing_length: float = opt(2.0, lo=1.0, hi=4.0,
+                                  help="kernel support h in particle spacings (paper: 1)")
+    cfl: float = opt(0.4, lo=0, lo_open=True, hi=1, help="CFL number lambda")
+    dt_max: float = opt(1e-3, unit="s", lo=0, lo_open=True, hi=0.1,
+                        help="upper bound of the adaptive time step (paper: fixed 1 ms)")
+    sound_speed: float | None = opt(None, unit="m/s", lo=0, lo_open=True, hi=1e4,
+                                    help="speed of sound; default: 10 x the largest "
+                                         "expected speed")
+    viscosity: float = opt(0.01, unit="Pa s", lo=0, hi=1e3, help="dynamic viscosity mu")
+    correction: bool = opt(True, help="correct the fluid toward the video every frame")
+    frames: int | None = opt(None, lo=1, hi=10000000,
+                             help="video-frame intervals to simulate; default: all")
+    scene: dict = opt({}, help="solids, see docs/contract.md 'Scene'")
+
+
+@dataclass
+class MeshConfig:
+    cell_radii: float = opt(0.5, lo=0.05, hi=10,
+                            help="grid cell of the surface field, in particle radii")
+    render: bool = opt(True, help="render PNG frames and render.mp4")
+
+
+@dataclass
+class Config:
+    workdir: str = opt("work", help="folder of the stage files; relative to the config file")
+    input: InputConfig = field(default_factory=InputConfig)
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    reconstruct: ReconstructConfig = field(default_factory=ReconstructConfig)
+    velocity: VelocityConfig = field(default_factory=VelocityConfig)
+    volumize: VolumizeConfig = field(default_factory=VolumizeConfig)
+    simulate: SimulateConfig = field(default_factory=SimulateConfig)
+    mesh: MeshConfig = field(default_factory=MeshConfig)
+    #: folder of the config file, used to resolve relative paths (not a YAML key)
+    base_dir: Path = field(default=Path("."), metadata=dict(internal=True))
+
+
+def _is_section(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _check_value(value: Any, tp: Any, meta: Mapping[str, Any], key: str, src: str) -> Any:
+    where = f"{src}: {key}"
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        tp = next(a for a in args if a is not type(None))
+        origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if value is None:
+        raise ConfigError(f"{where} must not be empty")
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} = {value!r} must be true or false")
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(f"{where} = {value!r} must be an integer")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} = {value!r} must be a number")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{where} = {value!r} must be a finite number")
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} = {value!r} must be a string")
+    elif tp is dict or origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where} must be a mapping")
+    elif tp is list or origin is list:
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where} = {value!r} must be a list")
+        elem = args[0] if args else None
+        if elem is float:
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                raise ConfigError(f"{where} = {value!r} must be a list of numbers")
+            value = [float(v) for v in value]
+        if meta.get("length") is not None and len(value) != meta["length"]:
+            raise ConfigError(f"{where} must have {meta['length']} entries, has {len(value)}")
+    if meta.get("choices") is not None and value not in meta["choices"]:
+        raise ConfigError(f"{where} = {value!r} must be one of {', '.join(map(str, meta['choices']))}")
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if isinstance(value, (int, float)) and not isinstance(value, bool):
+        bad_lo = lo is not None and (value <= lo if meta.get("lo_open") else value < lo)
+        bad_hi = hi is not None and (value >= hi if meta.get("hi_open") else value > hi)
+        if bad_lo or bad_hi:
+            left = "(" if meta.get("lo_open") else "["
+            right = ")" if meta.get("hi_open") else "]"
+            unit = f" {meta['unit']}" if meta.get("unit") else ""
+            raise ConfigError(f"{where} = {value!r} is out of range {left}"
+                              f"{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}"
+                              f"{right}{unit}")
+    return value
+
+
+def _build(cls: type, data: Mapping[str, Any], prefix: str, src: str) -> Any:
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{src}: {prefix.rstrip('.') or 'top level'} must be a mapping")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{src}: unknown key '{prefix}{unknown[0]}' (known: "
+                          f"{', '.join(sorted(fields))})")
+    kwargs = {}
+    for name, f in fields.items():
+        if name not in data:
+            continue
+        tp = hints[name]
+        if _is_section(tp):
+            kwargs[name] = _build(tp, data[name] or {}, f"{prefix}{name}.", src)
+        else:
+            kwargs[name] = _check_value(data[name], tp, f.metadata, prefix + name, src)
+    return cls(**kwargs)
+
+
+def from_dict(data: Mapping[str, Any] | None, *, source: str = "config",
+              base_dir: Path | None = None) -> Config:
+    """Build and validate a :class:`Config` from a mapping (the parsed YAML)."""
+    cfg = _build(Config, data or {}, "", source)
+    cfg.base_dir = Path(base_dir) if base_dir is not None else Path(".")
+    _cross_checks(cfg, source)
+    return cfg
+
+
+def _cross_checks(cfg: Config, src: str) -> None:
+    if cfg.input.frames is not None:
+        parse_frame_range(cfg.input.frames, key=f"{src}: input.frames")
+    for key in ("fill_window", "smooth_window"):
+        if getattr(cfg.reconstruct, key) % 2 == 0:
+            raise ConfigError(f"{src}: reconstruct.{key} = {getattr(cfg.reconstruct, key)} "
+                              f"must be odd")
+
+
+def load_config(path: str | Path | None, overrides: Mapping[str, Any] | None = None) -> Config:
+    """Read a YAML config (or the defaults when ``path`` is None) and apply overrides.
+
+    Parameters
+    ----------
+    path : path-like or None
+        The YAML file.
+    overrides : mapping
+        Dotted keys to values, e.g. ``{"reconstruct.method": "tsai-shah"}``; None values are
+        ignored (an option the user did not give).
+    """
+    data: dict[str, Any] = {}
+    src = "defaults"
+    base = Path(".")
+    if path is not None:
+        p = Path(path)
+        src = str(p)
+        try:
+            text = p.read_text()
+        except OSError as e:
+            raise ConfigError(f"{p}: cannot read the config file ({e.strerror or e})") from None
+        try:
+            data = yaml.safe_load(text) or {}
+        except yaml.YAMLError as e:
+            mark = getattr(e, "problem_mark", None)
+            at = f" at line {mark.line + 1}" if mark is not None else ""
+            raise ConfigError(f"{p}: not valid YAML{at}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{p}: top level must be a mapping of sections")
+        base = p.resolve().parent
+    for dotted, value in (overrides or {}).items():
+        if value is None:
+            continue
+        node = data
+        *parents, leaf = dotted.split(".")
+        for part in parents:
+            if not isinstance(node.get(part), dict):
+                node[part] = {}
+            node = node[part]
+        node[leaf] = value
+    return from_dict(data, source=src, base_dir=base)
+
+
+def to_dict(section: Any) -> dict[str, Any]:
+    """A section (or the whole config) as plain data, e.g. for the ``params`` attribute."""
+    out = dataclasses.asdict(section)
+    out.pop("base_dir", None)
+    return out
+
+
+def resolve_path(cfg: Config, value: str | None) -> Path | None:
+    """A path from the config, relative to the config file's folder."""
+    if value is None:
+        return None
+    p = Path(value).expanduser()
+    return p if p.is_absolute() else cfg.base_dir / p
+
+
+def parse_frame_range(text: str | None, *, key: str = "--frames") -> tuple[int, int | None]:
+    """Parse ``A:B`` (0-based, B exclusive, either may be empty) into ``(start, stop)``."""
+    if text is None or text == "":
+        return 0, None
+    parts = str(text).split(":")
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        start = int(parts[0]) if parts[0].strip() else 0
+        stop = int(parts[1]) if parts[1].strip() else None
+    except ValueError:
+        raise ConfigError(f"{key} = {text!r} must look like A:B, e.g. 0:100") from None
+    if start < 0 or (stop is not None and stop <= start):
+        raise ConfigError(f"{key} = {text!r} needs 0 <= A < B")
+    return start, stop
+
+
+def describe_fields(cls: type = Config, prefix: str = "") -> list[tuple[str, Any, str, str]]:
+    """(dotted key, default, unit, help) of every field, for docs and the example config."""
+    rows = []
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if f.metadata.get("internal"):
+            continue
+        if _is_section(hints[f.name]):
+            rows += describe_fields(hints[f.name], prefix + f.name + ".")
+        else:
+            default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+            rows.append((prefix + f.name, default, f.metadata.get("unit", ""),
+                         f.metadata.get("help", "")))
+    return rows

@@ -1,0 +1,560 @@
+"""HDF5 stage files: schema, provenance, validated reading, atomic writing, skip-or-refuse.
+
+Every stage reads its input and writes its output through this module, so the rules of
+``docs/contract.md`` ("Files") live in one place:
+
+* root attributes on every file: ``vidfluid_stage``, ``schema_version``, ``vidfluid_version``,
+  ``params`` (JSON), ``inputs`` (JSON of paths and content digests), ``fps``,
+  ``meters_per_pixel``, ``rows``, ``cols`` and ``complete`` (written true as the very last step);
+* a finished file is written under a temporary name in the output's folder and renamed into place,
+  so a killed or failed run never leaves a partial file at the output path;
+* reading checks, in order, that the file exists, is HDF5, is not truncated, is a vidfluid file of
+  the expected stage, has a supported schema version, is complete, and holds the required datasets
+  with the expected dimensions, kinds and mutually consistent shapes. Anything else raises
+  :class:`~vidfluid_cli.errors.StageFileError` (exit status 2) naming the file and the field.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import h5py
+import numpy as np
+
+from . import __version__
+from .errors import OutputExistsError, StageFileError
+
+log = logging.getLogger(__name__)
+
+SCHEMA_VERSION = 1
+SUPPORTED_SCHEMA_VERSIONS = (1,)
+
+#: Root attributes that every stage file carries.
+ROOT_ATTRS = ("vidfluid_stage", "schema_version", "vidfluid_version", "params", "inputs", "fps",
+              "meters_per_pixel", "rows", "cols", "complete")
+#: Root attributes that a file written by other means may leave out (they only record provenance).
+OPTIONAL_ROOT_ATTRS = ("vidfluid_version", "params", "inputs")
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """Dimensions and numpy dtype kind (``f`` float, ``b`` bool, ``u`` unsigned, ``i`` signed)."""
+
+    ndim: int
+    kind: str
+
+
+#: Required datasets per stage (the contract's minimum; extra datasets are fine).
+STAGE_DATASETS: dict[str, dict[str, DatasetSpec]] = {
+    "reconstruct": {"intensity": DatasetSpec(3, "f"), "height_raw": DatasetSpec(3, "f"),
+                    "outlier_mask": DatasetSpec(3, "b"), "height": DatasetSpec(3, "f"),
+                    "remap": DatasetSpec(4, "u")},
+    "velocity": {"height": DatasetSpec(3, "f"), "u": DatasetSpec(3, "f"), "v": DatasetSpec(3, "f"),
+                 "accel_u": DatasetSpec(3, "f"), "accel_v": DatasetSpec(3, "f")},
+    "volumize": {"frame_offsets": DatasetSpec(1, "i"), "position": DatasetSpec(2, "f"),
+                 "velocity": DatasetSpec(2, "f"), "surface": DatasetSpec(1, "b"),
+                 "normal": DatasetSpec(2, "f")},
+    "simulate": {"frame_offsets": DatasetSpec(1, "i"), "position": DatasetSpec(2, "f"),
+                 "velocity": DatasetSpec(2, "f"), "origin": DatasetSpec(1, "u"),
+                 "time": DatasetSpec(1, "f")},
+}
+#: Datasets a hand-written file may leave out (``surface``/``normal`` only matter for correction).
+STAGE_OPTIONAL_DATASETS: dict[str, tuple[str, ...]] = {"volumize": ("surface", "normal")}
+#: Required stage-specific root attributes.
+STAGE_ATTRS: dict[str, tuple[str, ...]] = {
+    "reconstruct": ("method", "light_tilt_deg", "light_slant_deg", "light_estimated", "albedo"),
+    "velocity": ("alpha", "bed_depth_m"),
+    "volumize": ("particle_radius", "domain_min", "domain_max", "bed_depth_m"),
+    "simulate": ("frames_done", "substeps", "dt_min", "dt_max"),
+}
+STAGE_OPTIONAL_ATTRS: dict[str, tuple[str, ...]] = {"volumize": ("bed_depth_m",)}
+IMAGE_STAGES = ("reconstruct", "velocity")
+PARTICLE_STAGES = ("volumize", "simulate")
+
+
+# --------------------------------------------------------------------------- provenance
+def file_digest(path: str | os.PathLike, *, block: int = 1 << 22) -> str:
+    """Content digest of a file, or of a folder's files sorted by name (frame folders).
+
+    Returns ``"sha256:<hex>"``.
+    """
+    path = Path(path)
+    h = hashlib.sha256()
+    files = sorted(p for p in path.iterdir() if p.is_file()) if path.is_dir() else [path]
+    for p in files:
+        if path.is_dir():
+            h.update(p.name.encode() + b"\0")
+        with open(p, "rb") as fh:
+            while chunk := fh.read(block):
+                h.update(chunk)
+    return "sha256:" + h.hexdigest()
+
+
+def describe_inputs(inputs: Mapping[str, str | os.PathLike | None]) -> dict[str, dict[str, str]]:
+    """Provenance record of a stage's inputs: ``{role: {"path": ..., "digest": ...}}``."""
+    out = {}
+    for role, p in inputs.items():
+        if p is None:
+            continue
+        out[role] = {"path": str(Path(p).resolve()), "digest": file_digest(p)}
+    return out
+
+
+def canonical_json(obj: Any) -> str:
+    """JSON with sorted keys and numpy scalars/arrays turned into plain Python values."""
+    return json.dumps(obj, sort_keys=True, default=_json_default)
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, os.PathLike):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def _decode(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.ndarray) and value.dtype.kind in "SO":
+        return [_decode(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def write_root_attrs(f: h5py.File, stage: str, *, params: Mapping[str, Any],
+                     inputs: Mapping[str, Any], fps: float, meters_per_pixel: float,
+                     rows: int, cols: int, complete: bool = False) -> None:
+    """Write the contract's root attributes onto an open file (``complete`` false by default)."""
+    if stage not in STAGE_DATASETS:
+        raise ValueError(f"unknown stage {stage!r}")
+    f.attrs["vidfluid_stage"] = stage
+    f.attrs["schema_version"] = np.int64(SCHEMA_VERSION)
+    f.attrs["vidfluid_version"] = __version__
+    f.attrs["params"] = canonical_json(params)
+    f.attrs["inputs"] = canonical_json(inputs)
+    f.attrs["fps"] = float(fps)
+    f.attrs["meters_per_pixel"] = float(meters_per_pixel)
+    f.attrs["rows"] = np.int64(rows)
+    f.attrs["cols"] = np.int64(cols)
+    f.attrs["complete"] = bool(complete)
+
+
+def default_chunks(shape: tuple[int, ...]) -> tuple[int, ...] | None:
+    """Chunk shape for a stage dataset: one frame per chunk for images, ~64k rows for particles."""
+    if len(shape) == 0 or 0 in shape:
+        return None
+    if len(shape) >= 3:  # (T, H, W[, C]): one frame per chunk, streamed frame by frame
+        return (1,) + tuple(shape[1:])
+    if len(shape) == 2:
+        return (min(shape[0], 65536), shape[1])
+    return (min(shape[0], 65536),)
+
+
+def create_dataset(f: h5py.File | h5py.Group, name: str, shape: tuple[int, ...], dtype: Any, *,
+                   maxshape: tuple[int | None, ...] | None = None,
+                   chunks: tuple[int, ...] | None = None, data: Any = None) -> h5py.Dataset:
+    """Create a chunked, gzip-compressed dataset (readable by any HDF5 tool, not only h5py)."""
+    shape = tuple(int(s) for s in shape)
+    if chunks is None:
+        chunks = default_chunks(tuple(1 if m is None else s for s, m in
+                                      zip(shape, maxshape or shape)) if maxshape else shape)
+        if maxshape is not None and chunks is None:
+            chunks = tuple(max(1, min(s if s else 1, 65536)) for s in shape)
+    kwargs = dict(chunks=chunks, compression="gzip", compression_opts=1, shuffle=True) \
+        if chunks else {}
+    return f.create_dataset(name, shape=shape, dtype=dtype, maxshape=maxshape, data=data,
+                            track_times=False, **kwargs)
+
+
+# --------------------------------------------------------------------------- writing
+class StageWriter:
+    """Write one stage file atomically.
+
+    Use as a context manager: datasets are created on a temporary file in the output's folder;
+    on a clean exit ``complete`` is set true, the file is flushed, closed and renamed into place.
+    On an exception the temporary file is removed and the output path is left untouched.
+
+    Parameters
+    ----------
+    path : path-like
+        Final output path.
+    stage : str
+        One of ``reconstruct``, ``velocity``, ``volumize``, ``simulate``.
+    params, inputs : mapping
+        Parameters used (JSON-able) and :func:`describe_inputs` of the inputs.
+    fps : float
+        Frames per second of the clip.
+    meters_per_pixel : float
+        Scene scale s, m/px.
+    rows, cols : int
+        Video frame size, px.
+
+    Examples
+    --------
+    >>> with StageWriter(out, "reconstruct", params=p, inputs=i, fps=25, meters_per_pixel=0.01,
+    ...                  rows=H, cols=W) as w:                                  # doctest: +SKIP
+    ...     d = w.create_dataset("height", (T, H, W), "f4")
+    ...     w.attrs["method"] = "fourier"
+    """
+
+    def __init__(self, path: str | os.PathLike, stage: str, *, params: Mapping[str, Any],
+                 inputs: Mapping[str, Any], fps: float, meters_per_pixel: float, rows: int,
+                 cols: int) -> None:
+        self.path = Path(path)
+        self.stage = stage
+        self._root = dict(params=params, inputs=inputs, fps=fps,
+                          meters_per_pixel=meters_per_pixel, rows=rows, cols=cols)
+        self.tmp_path = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp.h5")
+        self.file: h5py.File | None = None
+
+    def __enter__(self) -> "StageWriter":
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.file = h5py.File(self.tmp_path, "w", track_order=True)
+        write_root_attrs(self.file, self.stage, **self._root)
+        return self
+
+    @property
+    def attrs(self) -> h5py.AttributeManager:
+        assert self.file is not None
+        return self.file.attrs
+
+    def create_dataset(self, name: str, shape: tuple[int, ...], dtype: Any, **kwargs: Any
+                       ) -> h5py.Dataset:
+        assert self.file is not None
+        return create_dataset(self.file, name, shape, dtype, **kwargs)
+
+    def require_group(self, name: str) -> h5py.Group:
+        assert self.file is not None
+        return self.file.require_group(name)
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        assert self.file is not None
+        try:
+            if exc_type is None:
+                self.file.attrs["complete"] = True  # the very last write
+                self.file.flush()
+            self.file.close()
+            if exc_type is None:
+                with open(self.tmp_path, "rb") as fh:
+                    os.fsync(fh.fileno())
+                os.replace(self.tmp_path, self.path)
+        finally:
+            if self.tmp_path.exists() and (exc_type is not None or self.path.exists()):
+                self.tmp_path.unlink(missing_ok=True)
+
+
+# --------------------------------------------------------------------------- reading
+class StageReader:
+    """A validated, open stage file. Use :func:`open_stage` to make one.
+
+    Datasets are returned as :class:`h5py.Dataset` so that stages can stream frame by frame.
+    """
+
+    def __init__(self, path: Path, f: h5py.File, stage: str) -> None:
+        self.path = path
+        self.file = f
+        self.stage = stage
+        self.attrs: dict[str, Any] = {k: _decode(v) for k, v in f.attrs.items()}
+
+    def __getitem__(self, name: str) -> h5py.Dataset:
+        return self.file[name]
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.file
+
+    @property
+    def params(self) -> dict[str, Any]:
+        return _load_json_attr(self.attrs.get("params"))
+
+    @property
+    def inputs(self) -> dict[str, Any]:
+        return _load_json_attr(self.attrs.get("inputs"))
+
+    @property
+    def fps(self) -> float:
+        return float(self.attrs["fps"])
+
+    @property
+    def meters_per_pixel(self) -> float:
+        return float(self.attrs["meters_per_pixel"])
+
+    @property
+    def rows(self) -> int:
+        return int(self.attrs["rows"])
+
+    @property
+    def cols(self) -> int:
+        return int(self.attrs["cols"])
+
+    @property
+    def n_frames(self) -> int:
+        if self.stage in IMAGE_STAGES:
+            return int(self.file["height"].shape[0])
+        return int(self.file["frame_offsets"].shape[0]) - 1
+
+    def frame_slice(self, k: int) -> slice:
+        """Rows of frame ``k`` in the concatenated particle datasets."""
+        off = self.file["frame_offsets"]
+        return slice(int(off[k]), int(off[k + 1]))
+
+    def close(self) -> None:
+        self.file.close()
+
+    def __enter__(self) -> "StageReader":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
+def _load_json_attr(value: Any) -> dict[str, Any]:
+    if value is None:
+        return {}
+    try:
+        return json.loads(value)
+    except (TypeError, ValueError):
+        return {}
+
+
+def _fail(path: Path, what: str) -> StageFileError:
+    return StageFileError(f"{path}: {what}")
+
+
+def open_stage(path: str | os.PathLike, stage: str, *, allow_incomplete: bool = False,
+               mode: str = "r") -> StageReader:
+    """Open a stage file for reading after checking it against the contract.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    stage : str
+        Expected ``vidfluid_stage``.
+    allow_incomplete : bool
+        Accept ``complete`` false (``simulate --resume`` reads its own partial output).
+    mode : str
+        h5py mode, ``"r"`` or ``"r+"``.
+
+    Raises
+    ------
+    StageFileError
+        The file is missing, not HDF5, truncated, foreign, of another stage, of an unsupported
+        schema version, incomplete, or lacks a required dataset or attribute.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise _fail(path, "no such file")
+    if path.is_dir():
+        raise _fail(path, f"is a folder, expected a {stage} HDF5 file")
+    try:
+        is_hdf5 = h5py.is_hdf5(path)
+    except OSError:
+        is_hdf5 = False
+    if not is_hdf5:
+        raise _fail(path, f"not an HDF5 file (expected a vidfluid {stage} file)")
+    try:
+        f = h5py.File(path, mode)
+    except OSError as e:
+        raise _fail(path, f"truncated or corrupt HDF5 file ({e})") from None
+    try:
+        _validate(path, f, stage, allow_incomplete)
+    except StageFileError:
+        f.close()
+        raise
+    except (OSError, KeyError, RuntimeError) as e:  # damaged objects inside an intact superblock
+        f.close()
+        raise _fail(path, f"truncated or corrupt HDF5 file ({e})") from None
+    return StageReader(path, f, stage)
+
+
+def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> None:
+    attrs = f.attrs
+    if "vidfluid_stage" not in attrs:
+        raise _fail(path, "not a vidfluid stage file (root attribute 'vidfluid_stage' missing)")
+    found = _decode(attrs["vidfluid_stage"])
+    if found != stage:
+        raise _fail(path, f"is a '{found}' file (vidfluid_stage), expected '{stage}'")
+    for a in ROOT_ATTRS:
+        if a not in attrs and a not in OPTIONAL_ROOT_ATTRS:
+            raise _fail(path, f"root attribute '{a}' missing")
+    version = _decode(attrs["schema_version"])
+    if not isinstance(version, (int, np.integer)) or int(version) not in SUPPORTED_SCHEMA_VERSIONS:
+        raise _fail(path, f"schema_version {version!r} is not supported "
+                          f"(this vidfluid reads {list(SUPPORTED_SCHEMA_VERSIONS)})")
+    if not allow_incomplete and not bool(_decode(attrs["complete"])):
+        raise _fail(path, "incomplete (root attribute 'complete' is false): the stage that "
+                          "wrote it did not finish; rerun it")
+    for a in STAGE_ATTRS[stage]:
+        if a not in attrs and a not in STAGE_OPTIONAL_ATTRS.get(stage, ()):
+            raise _fail(path, f"{stage} attribute '{a}' missing")
+    for key in ("fps", "meters_per_pixel"):
+        val = float(_decode(attrs[key]))
+        if not np.isfinite(val) or val <= 0:
+            raise _fail(path, f"root attribute '{key}' is {val}, expected a positive number")
+
+    shapes: dict[str, tuple[int, ...]] = {}
+    optional = STAGE_OPTIONAL_DATASETS.get(stage, ())
+    for name, spec in STAGE_DATASETS[stage].items():
+        obj = f.get(name)
+        if obj is None and name in optional:
+            continue
+        if not isinstance(obj, h5py.Dataset):
+            raise _fail(path, f"dataset '{name}' missing")
+        if obj.ndim != spec.ndim:
+            raise _fail(path, f"dataset '{name}' has {obj.ndim} dimensions, expected {spec.ndim}")
+        if obj.dtype.kind != spec.kind and not (spec.kind == "i" and obj.dtype.kind == "u"):
+            raise _fail(path, f"dataset '{name}' has dtype {obj.dtype}, expected kind "
+                              f"'{spec.kind}'")
+        shapes[name] = obj.shape
+
+    if stage in IMAGE_STAGES:
+        ref = shapes["height"]
+        rows, cols = int(_decode(attrs["rows"])), int(_decode(attrs["cols"]))
+        if ref[1:] != (rows, cols):
+            raise _fail(path, f"dataset 'height' is {ref[1]}x{ref[2]} but rows/cols say "
+                              f"{rows}x{cols}")
+        if ref[0] == 0:
+            raise _fail(path, "dataset 'height' holds no frames")
+        for name, s in shapes.items():
+            if s[:3] != ref:
+                raise _fail(path, f"dataset '{name}' has shape {s}, expected {ref} like 'height'")
+    else:
+        off = f["frame_offsets"][()]
+        n = shapes["position"][0]
+        if len(off) < 2 or off[0] != 0 or off[-1] != n or np.any(np.diff(off) < 0):
+            raise _fail(path, f"dataset 'frame_offsets' must start at 0, never decrease and end "
+                              f"at the particle count {n}")
+        for name, s in shapes.items():
+            if name in ("frame_offsets", "time"):
+                continue
+            if s[0] != n:
+                raise _fail(path, f"dataset '{name}' has {s[0]} rows, 'position' has {n}")
+            if len(s) == 2 and s[1] != 3:
+                raise _fail(path, f"dataset '{name}' has shape {s}, expected (N, 3)")
+        if stage == "simulate" and shapes["time"][0] != len(off) - 1:
+            raise _fail(path, f"dataset 'time' has {shapes['time'][0]} entries for "
+                              f"{len(off) - 1} frames")
+        if stage == "volumize":
+            for a in ("domain_min", "domain_max"):
+                v = np.asarray(attrs[a], dtype=float)
+                if v.shape != (3,) or not np.all(np.isfinite(v)):
+                    raise _fail(path, f"attribute '{a}' must be 3 finite numbers (m)")
+            if np.any(np.asarray(attrs["domain_max"]) <= np.asarray(attrs["domain_min"])):
+                raise _fail(path, "attribute 'domain_max' must exceed 'domain_min' on every axis")
+            r = float(_decode(attrs["particle_radius"]))
+            if not np.isfinite(r) or r <= 0:
+                raise _fail(path, f"attribute 'particle_radius' is {r}, expected > 0 (m)")
+
+
+def require_finite(array: np.ndarray, path: str | os.PathLike, name: str,
+                   frame: int | None = None) -> None:
+    """Raise :class:`StageFileError` when ``array`` (one frame of dataset ``name``) holds NaN/inf."""
+    if not np.all(np.isfinite(array)):
+        where = f" at frame {frame}" if frame is not None else ""
+        raise StageFileError(f"{path}: dataset '{name}' holds NaN or inf{where}")
+
+
+# --------------------------------------------------------------------------- skip or refuse
+def _same_inputs(old: Mapping[str, Any], new: Mapping[str, Any]) -> bool:
+    if set(old) != set(new):
+        return False
+    return all(old[k].get("digest") == new[k].get("digest") for k in new)
+
+
+def should_write(path: str | os.PathLike, stage: str, *, params: Mapping[str, Any],
+                 inputs: Mapping[str, Any], overwrite: bool) -> bool:
+    """Decide whether a stage must write ``path``.
+
+    Returns False (and logs that the work is skipped) when ``path`` is a complete ``stage`` file
+    made from the same inputs and parameters; True when the path is free or ``overwrite`` is set.
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists, is not current, and ``overwrite`` is false.
+    """
+    path = Path(path)
+    if not path.exists():
+        return True
+    reason = _staleness(path, stage, params, inputs)
+    if reason is None:
+        log.warning("%s is complete and was made from the same inputs and parameters: skipping",
+                    path)
+        return False
+    if overwrite:
+        log.info("overwriting %s (%s)", path, reason)
+        return True
+    raise OutputExistsError(f"{path}: already exists ({reason}); pass --overwrite to replace it")
+
+
+def is_current(path: str | os.PathLike, stage: str, *, params: Mapping[str, Any],
+               inputs: Mapping[str, Any]) -> bool:
+    """True when ``path`` is a complete ``stage`` file made from these inputs and parameters."""
+    return Path(path).exists() and _staleness(Path(path), stage, params, inputs) is None
+
+
+def _staleness(path: Path, stage: str, params: Mapping[str, Any],
+               inputs: Mapping[str, Any]) -> str | None:
+    if path.is_dir():
+        return "it is a folder"
+    try:
+        with h5py.File(path, "r") as f:
+            a = {k: _decode(v) for k, v in f.attrs.items()}
+    except OSError:
+        return "not a readable HDF5 file"
+    if a.get("vidfluid_stage") != stage:
+        return f"it is not a {stage} file"
+    if not a.get("complete", False):
+        return "it is incomplete"
+    if _load_json_attr(a.get("params")) != json.loads(canonical_json(params)):
+        return "it was made with other parameters"
+    if not _same_inputs(_load_json_attr(a.get("inputs")), json.loads(canonical_json(inputs))):
+        return "it was made from other inputs"
+    return None
+
+
+def summarize(path: str | os.PathLike) -> dict[str, Any]:
+    """Stage, root attributes and dataset shapes of any HDF5 file, for ``vidfluid info``.
+
+    Does not validate beyond "is HDF5"; raises :class:`StageFileError` otherwise.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise _fail(path, "no such file")
+    try:
+        ok = h5py.is_hdf5(path)
+    except OSError:
+        ok = False
+    if not ok:
+        raise _fail(path, "not an HDF5 file")
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = {k: _decode(v) for k, v in f.attrs.items()}
+            datasets: dict[str, tuple[tuple[int, ...], str]] = {}
+            groups: dict[str, dict[str, Any]] = {}
+
+            def visit(name: str, obj: Any) -> None:
+                if isinstance(obj, h5py.Dataset):
+                    datasets[name] = (obj.shape, str(obj.dtype))
+                elif isinstance(obj, h5py.Group) and obj.attrs:
+                    groups[name] = {k: _decode(v) for k, v in obj.attrs.items()}
+
+            f.visititems(visit)
+    except (OSError, KeyError, RuntimeError) as e:
+        raise _fail(path, f"truncated or corrupt HDF5 file ({e})") from None
+    return {"attrs": attrs, "datasets": datasets, "groups": groups}
+
+
+def iter_frames(dataset: h5py.Dataset, frames: Iterable[int]) -> Iterable[np.ndarray]:
+    """Read a (T, ...) dataset one frame at a time (bounded memory)."""
+    for k in frames:
+        yield dataset[k]

@@ -1,0 +1,186 @@
+"""Synthetic clips with exact truth: the scene, rendered and encoded, plus a truth file.
+
+``make_clip`` writes into a folder:
+
+* ``clip.mkv`` (FFV1, lossless; or lossy ``.mp4``/``.mov``/``.avi``, or ``frames/`` of PNGs): the
+  rendered video, encoded by OpenCV's FFmpeg, so every test and benchmark goes through real
+  decoding;
+* ``truth.h5``: ``height`` (T, H, W) px, ``u``, ``v`` (T, H, W) px/s (depth-averaged, +col/+row),
+  ``height_t`` (T, H, W) px/s, ``intensity`` (T, H, W) the noiseless grey level, and attributes
+  ``kind``, ``fps``, ``meters_per_pixel``, ``bed_depth_m``, ``light_tilt_deg``,
+  ``light_slant_deg``, ``albedo``, ``ambient``, ``noise``, ``glint_fraction``, ``params`` (JSON);
+* ``config.yaml``: a ``vidfluid run`` config for the clip with the scene's scale, depth and light.
+
+Kinds: ``waves`` (linear plane waves, exact solution of the linearised shallow-water equations)
+and ``hump`` (a released Gaussian hump in a closed box, nonlinear, from
+:func:`~vidfluid_cli.synthetic.shallow_water.simulate_shallow_water`).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import cv2
+import h5py
+import numpy as np
+import yaml
+
+from ..errors import InputError
+from ..io.video import VideoWriter
+from .render import ShadingParams, render_frame
+from .shallow_water import simulate_shallow_water
+from .waves import G, LinearWaves, Wave
+
+KINDS = ("waves", "hump")
+
+
+def default_waves(rows: int, cols: int, max_slope: float = 0.15) -> list[Wave]:
+    """Three crossing plane waves sized to the frame, each of slope amplitude max_slope / 3."""
+    size = max(rows, cols)
+    specs = [(size / 2.2, 10.0, 0.0), (size / 3.7, 65.0, 1.3), (size / 5.3, -35.0, 2.6)]
+    return [Wave(amplitude=(max_slope / 3) * lam / (2 * np.pi), wavelength=lam,
+                 direction_deg=d, phase=ph) for lam, d, ph in specs]
+
+
+def _truth_waves(rows, cols, times, depth_px, g_px, waves):
+    model = LinearWaves(waves=waves, depth_px=depth_px, g_px=g_px)
+    x, y = model.grid(rows, cols)
+    for t in times:
+        p, q = model.slopes(t, x, y)
+        u, v = model.velocity(t, x, y)
+        yield model.height(t, x, y), p, q, u, v, model.height_t(t, x, y)
+
+
+def _truth_hump(rows, cols, times, depth_px, g_px, amplitude, rng):
+    y, x = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    sigma = min(rows, cols) / 9.0
+    cx, cy = cols * rng.uniform(0.35, 0.5), rows * rng.uniform(0.4, 0.55)
+    h0 = depth_px + amplitude * np.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * sigma ** 2))
+    # integrate one extra sample on each side for a central time derivative of the truth
+    dt = 1e-3
+    ts = np.maximum(np.repeat(np.asarray(times), 3) + np.tile([-dt, 0.0, dt], len(times)), 0.0)
+    h, u, v = simulate_shallow_water(h0, ts, g_px)
+    for k in range(len(times)):
+        a, b, c = 3 * k, 3 * k + 1, 3 * k + 2
+        eta = h[b] - depth_px
+        q, p = np.gradient(eta)
+        h_t = (h[c] - h[a]) / (ts[c] - ts[a])
+        yield eta, p, q, u[b], v[b], h_t
+
+
+def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols: int = 352,
+              frames: int = 50, fps: float = 25.0, meters_per_pixel: float = 0.01,
+              bed_depth_m: float = 0.1, tilt_deg: float = 30.0, slant_deg: float = 45.0,
+              albedo: float = 0.7, ambient: float = 0.1, noise: float = 0.0,
+              glint_fraction: float = 0.0, shadows: bool = False, max_slope: float = 0.15,
+              container: str = "mkv", seed: int = 0,
+              waves: list[Wave] | None = None) -> Path:
+    """Generate a synthetic clip with its truth; returns the folder.
+
+    Parameters
+    ----------
+    outdir : path-like
+        Folder to write (created).
+    kind : {"waves", "hump"}
+    rows, cols, frames : int
+        Frame size (px) and count.
+    fps : float
+        Frame rate, 1/s.
+    meters_per_pixel, bed_depth_m : float
+        Scene scale s (m/px) and still-water depth d (m).
+    tilt_deg, slant_deg, albedo, ambient, noise, glint_fraction, shadows
+        Light and sensor, see :class:`~vidfluid_cli.synthetic.render.ShadingParams`.
+    max_slope : float
+        Largest surface slope the scene aims for (dimensionless).
+    container : {"mp4", "avi", "mov", "mkv", "folder"}
+        Output container; ``folder`` writes lossless PNG frames.
+    seed : int
+        Seed of the sensor noise and of the hump's position.
+    waves : list of Wave, optional
+        Plane waves (amplitude and wavelength in px) for ``kind="waves"``.
+    """
+    if kind not in KINDS:
+        raise InputError(f"--kind {kind!r}: expected one of {', '.join(KINDS)}")
+    out = Path(outdir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    g_px = G / meters_per_pixel
+    depth_px = bed_depth_m / meters_per_pixel
+    times = np.arange(frames) / fps
+    shading = ShadingParams(tilt_deg=tilt_deg, slant_deg=slant_deg, albedo=albedo,
+                            ambient=ambient, noise=noise, glint_fraction=glint_fraction,
+                            shadows=shadows)
+    if kind == "waves":
+        waves = waves if waves is not None else default_waves(rows, cols, max_slope)
+        truth = _truth_waves(rows, cols, times, depth_px, g_px, waves)
+        scene_params: dict[str, Any] = {"waves": [asdict(w) for w in waves]}
+    else:
+        amplitude = 0.3 * depth_px
+        truth = _truth_hump(rows, cols, times, depth_px, g_px, amplitude, rng)
+        scene_params = {"hump_amplitude_px": amplitude}
+
+    params = dict(kind=kind, rows=rows, cols=cols, frames=frames, fps=fps,
+                  meters_per_pixel=meters_per_pixel, bed_depth_m=bed_depth_m,
+                  shading=asdict(shading), max_slope=max_slope, container=container, seed=seed,
+                  **scene_params)
+    if container == "folder":
+        video_path = out / "frames"
+        video_path.mkdir(exist_ok=True)
+        writer = None
+    else:
+        video_path = out / f"clip.{container}"
+        writer = VideoWriter(video_path, fps, (cols, rows))
+    truth_tmp = out / ".truth.tmp.h5"
+    try:
+        with h5py.File(truth_tmp, "w") as f:
+            shape = (frames, rows, cols)
+            ds = {n: f.create_dataset(n, shape, "f4", chunks=(1, rows, cols), compression="gzip",
+                                      compression_opts=1)
+                  for n in ("height", "u", "v", "height_t", "intensity")}
+            for k, (eta, p, q, u, v, h_t) in enumerate(truth):
+                intensity, bgr = render_frame(eta, p, q, shading, rng)
+                ds["height"][k], ds["u"][k], ds["v"][k] = eta, u, v
+                ds["height_t"][k], ds["intensity"][k] = h_t, intensity
+                if writer is None:
+                    cv2.imwrite(str(video_path / f"{k:05d}.png"), bgr)
+                else:
+                    writer.write(bgr)
+            f.attrs.update(kind=kind, fps=float(fps), meters_per_pixel=float(meters_per_pixel),
+                           bed_depth_m=float(bed_depth_m), light_tilt_deg=float(tilt_deg),
+                           light_slant_deg=float(slant_deg), albedo=float(albedo),
+                           ambient=float(ambient), noise=float(noise),
+                           glint_fraction=float(glint_fraction), params=json.dumps(params))
+        if writer is not None:
+            writer.__exit__(None, None, None)
+        truth_tmp.replace(out / "truth.h5")
+    except BaseException as e:
+        if writer is not None:
+            writer.__exit__(type(e), e, None)
+        truth_tmp.unlink(missing_ok=True)
+        raise
+    config = {
+        "input": {"path": video_path.name},
+        "workdir": "work",
+        "scene": {"fps": float(fps), "meters_per_pixel": float(meters_per_pixel),
+                  "bed_depth_m": float(bed_depth_m), "light_tilt_deg": float(tilt_deg),
+                  "light_slant_deg": float(slant_deg)},
+    }
+    (out / "config.yaml").write_text(
+        f"# vidfluid run config for the synthetic '{kind}' clip in this folder "
+        f"(vidfluid synth); the light is the one it was rendered with.\n"
+        + yaml.safe_dump(config, sort_keys=False))
+    return out
+
+
+def read_truth(folder_or_file: str | Path) -> dict[str, Any]:
+    """Load a truth file (or the ``truth.h5`` in a clip folder) into memory: arrays and attributes."""
+    p = Path(folder_or_file)
+    if p.is_dir():
+        p = p / "truth.h5"
+    with h5py.File(p, "r") as f:
+        out: dict[str, Any] = {k: f[k][()] for k in f}
+        out.update({k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()})
+    out["params"] = json.loads(out["params"])
+    return out
