@@ -95,6 +95,22 @@ class VolumizeConfig:
 
 
 @dataclass
+class CorrectionConfig:
+    match_radius: float = opt(1.0, lo=0, lo_open=True, hi=20,
+                              help="pair an SPH and a video particle closer than this, in "
+                                   "particle radii R")
+    drop_radius: float = opt(3.0, lo=0, lo_open=True, hi=50,
+                             help="unmatched SPH particles closer than this to the video data "
+                                  "are dropped, farther ones kept as splash, in radii R")
+    icp_max_iterations: int = opt(30, lo=1, hi=1000, help="ICP iteration cap per frame")
+    icp_tolerance: float = opt(1e-6, lo=0, lo_open=True, hi=1,
+                               help="ICP stops when the update is below this (rad and radii)")
+    min_matched_fraction: float = opt(0.3, lo=0, hi=1,
+                                      help="skip a frame's correction when fewer of the video "
+                                           "particles match")
+
+
+@dataclass
 class SimulateConfig:
     kernel: str = opt("muller2003", choices=("muller2003", "cubic", "wendland"),
                       help="SPH kernel set")
@@ -110,6 +126,9 @@ class SimulateConfig:
                                          "expected speed")
     viscosity: float = opt(0.01, unit="Pa s", lo=0, hi=1e3, help="dynamic viscosity mu")
     correction: bool = opt(True, help="correct the fluid toward the video every frame")
+    correct: CorrectionConfig = field(default_factory=CorrectionConfig)
+    beta: float = opt(0.5, lo=0, hi=1, help="direct forcing: share of the tangential relative "
+                                            "velocity kept at a fluid-solid contact")
     frames: int | None = opt(None, lo=1, hi=10000000,
                              help="video-frame intervals to simulate; default: all")
     scene: dict = opt({}, help="solids, see docs/contract.md 'Scene'")
@@ -326,3 +345,34 @@ def describe_fields(cls: type = Config, prefix: str = "") -> list[tuple[str, Any
             rows.append((prefix + f.name, default, f.metadata.get("unit", ""),
                          f.metadata.get("help", "")))
     return rows
+
+
+def example_yaml() -> str:
+    """``configs/example.yaml``: every key with its default, unit and meaning, as comments.
+
+    Regenerate the file after adding a field:
+    ``python -c "from vidfluid_cli.config import example_yaml; print(example_yaml(), end='')" >
+    configs/example.yaml`` (a test checks that the two agree).
+    """
+    lines = ["# vidfluid configuration: `vidfluid run this.yaml`, or `--config this.yaml` on any",
+             "# stage command (which reads its own section). Command-line options override this",
+             "# file; this file overrides the built-in defaults shown here. Paths are relative",
+             "# to this file's folder.", ""]
+    opened: list[str] = []
+    for key, default, unit, help_text in describe_fields():
+        parts = key.split(".")
+        parents = parts[:-1]
+        common = 0
+        while common < min(len(opened), len(parents)) and opened[common] == parents[common]:
+            common += 1
+        for depth in range(common, len(parents)):
+            lines += ([""] if depth == 0 else []) + ["  " * depth + f"{parents[depth]}:"]
+        opened = parents
+        indent = "  " * (len(parts) - 1)
+        if key == "input.path":
+            default = "clip.mkv"
+        value = yaml.safe_dump(default, default_flow_style=True, width=1000).strip()
+        value = value.removesuffix("\n...").removesuffix("...").strip()
+        note = f"[{unit}] " if unit else ""
+        lines.append(f"{indent}{parts[-1]}: {value}    # {note}{help_text}".rstrip())
+    return "\n".join(lines) + "\n"
