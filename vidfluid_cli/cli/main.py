@@ -18,6 +18,8 @@ log = logging.getLogger("vidfluid_cli")
 
 #: command name -> module in vidfluid_cli.cli defining a click command of that name
 COMMANDS = {
+    "run": "run",
+    "batch": "batch",
     "info": "info",
     "synth": "synth",
 }
