@@ -18,9 +18,16 @@ scene:
   albedo: null    # surface albedo in grey levels / 255; default: estimated
 
 reconstruct:
-  method: fourier    # shape-from-shading method
+  method: fourier    # shape-from-shading method: fourier (regularised least squares of the linearised reflectance, accurate) or tsai-shah (the paper's)
   iterations: 5    # tsai-shah: Newton iterations per frame
   wn: 0.0001    # tsai-shah: Wn regulariser
+  fourier_lambda: 0.1    # fourier: smoothness weight, relative to ps^2 + qs^2
+  fourier_pad: 8    # [px] fourier: mirrored, faded padding on each side of the frame
+  fourier_refine: 0    # fourier: fixed-point refinement steps on the non-linear R
+  ambient: null    # grey level of unlit water in [0, 1]; default: per frame, from the mean brightness, the albedo and the slant
+  assumed_slant_deg: 45.0    # [deg] slant used when neither the slant nor the albedo is given (one image fixes only albedo x sin(slant))
+  light_frames: 10    # frames read to estimate the light when it is not given
+  cleanup: true    # outlier removal, hole filling and smoothing (method.md §2)
   outlier_k: 30    # statistical outlier removal: neighbours k
   outlier_std: 2.0    # outlier threshold: mean + this many standard deviations
   fill_window: 3    # hole-filling window (odd), px

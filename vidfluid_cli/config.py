@@ -64,9 +64,25 @@ class SceneConfig:
 @dataclass
 class ReconstructConfig:
     method: str = opt("fourier", choices=("fourier", "tsai-shah"),
-                      help="shape-from-shading method")
+                      help="shape-from-shading method: fourier (regularised least squares of the "
+                           "linearised reflectance, accurate) or tsai-shah (the paper's)")
     iterations: int = opt(5, lo=1, hi=10000, help="tsai-shah: Newton iterations per frame")
     wn: float = opt(1e-4, lo=0, lo_open=True, hi=1, help="tsai-shah: Wn regulariser")
+    fourier_lambda: float = opt(0.1, lo=0, lo_open=True, hi=1e3,
+                                help="fourier: smoothness weight, relative to ps^2 + qs^2")
+    fourier_pad: int = opt(8, unit="px", lo=0, hi=512,
+                           help="fourier: mirrored, faded padding on each side of the frame")
+    fourier_refine: int = opt(0, lo=0, hi=100,
+                              help="fourier: fixed-point refinement steps on the non-linear R")
+    ambient: float | None = opt(None, lo=0, hi=1,
+                                help="grey level of unlit water in [0, 1]; default: per frame, "
+                                     "from the mean brightness, the albedo and the slant")
+    assumed_slant_deg: float = opt(45.0, unit="deg", lo=1, hi=89,
+                                   help="slant used when neither the slant nor the albedo is "
+                                        "given (one image fixes only albedo x sin(slant))")
+    light_frames: int = opt(10, lo=1, hi=10000,
+                            help="frames read to estimate the light when it is not given")
+    cleanup: bool = opt(True, help="outlier removal, hole filling and smoothing (method.md §2)")
     outlier_k: int = opt(30, lo=1, hi=200, help="statistical outlier removal: neighbours k")
     outlier_std: float = opt(2.0, lo=0, lo_open=True, hi=100,
                              help="outlier threshold: mean + this many standard deviations")

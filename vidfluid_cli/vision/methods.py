@@ -1,0 +1,32 @@
+"""Registry of shape-from-shading methods: one line per method (style.md, point 3).
+
+A factory takes the frame shape, the light gradient (ps, qs) and the ``reconstruct`` config
+section and returns a callable ``E (H, W) -> Z (H, W)`` (height in px, any offset) that is reused
+for every frame of a clip (so per-clip set-up, e.g. a Fourier filter, is paid once).
+"""
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import numpy as np
+
+from .sfs_fourier import FourierSFS
+from .sfs_tsai_shah import tsai_shah
+
+SfsSolver = Callable[[np.ndarray], np.ndarray]
+
+
+def _fourier(shape: tuple[int, int], ps: float, qs: float, cfg: Any) -> SfsSolver:
+    return FourierSFS(shape, ps, qs, lam=cfg.fourier_lambda, pad=cfg.fourier_pad,
+                      refine=cfg.fourier_refine)
+
+
+def _tsai_shah(shape: tuple[int, int], ps: float, qs: float, cfg: Any) -> SfsSolver:
+    return lambda E: tsai_shah(E, ps, qs, iterations=cfg.iterations, wn=cfg.wn)
+
+
+#: method name (``reconstruct.method``) -> solver factory
+SFS_METHODS: dict[str, Callable[[tuple[int, int], float, float, Any], SfsSolver]] = {
+    "fourier": _fourier,
+    "tsai-shah": _tsai_shah,
+}

@@ -1,0 +1,155 @@
+"""Statistical outlier removal on a height field's points (x, y, h) (method.md §2, step 1).
+
+For each pixel the mean 3D distance to its k nearest other points; pixels whose mean exceeds
+mu + n_std sigma (global mean and standard deviation of those means) are outliers. This is PCL's
+/Open3D's ``statistical outlier removal``, but the points lie on the pixel grid, so instead of a
+tree the k nearest are found by scanning pixel offsets in order of growing in-plane distance: a
+point at in-plane squared distance r2 is at least that far in 3D, so the scan stops as soon as
+r2 reaches the current k-th smallest squared distance. Beyond the precomputed disc the scan goes
+on ring by ring. The result is the exact k-NN (the same neighbours as scipy's cKDTree, up to ties).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+_DISC = 8  # Chebyshev radius of the precomputed, distance-sorted offsets
+
+
+def _sorted_offsets(radius: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    dy, dx = np.mgrid[-radius:radius + 1, -radius:radius + 1]
+    dy, dx = dy.ravel(), dx.ravel()
+    r2 = dx * dx + dy * dy
+    keep = r2 > 0
+    dy, dx, r2 = dy[keep], dx[keep], r2[keep]
+    order = np.argsort(r2, kind="stable")
+    return dy[order].astype(np.int64), dx[order].astype(np.int64), r2[order].astype(np.float64)
+
+
+_OFF_DY, _OFF_DX, _OFF_R2 = _sorted_offsets(_DISC)
+
+
+@njit(cache=True, inline="always")
+def _heap_push(heap, n, k, v):
+    """Keep the k smallest values in a max-heap ``heap[:n]``; returns the new n."""
+    if n < k:
+        i = n
+        heap[i] = v
+        n += 1
+        while i > 0:
+            parent = (i - 1) >> 1
+            if heap[parent] < heap[i]:
+                heap[parent], heap[i] = heap[i], heap[parent]
+                i = parent
+            else:
+                break
+        return n
+    if v >= heap[0]:
+        return n
+    heap[0] = v
+    i = 0
+    while True:
+        left = 2 * i + 1
+        if left >= n:
+            break
+        c = left
+        if left + 1 < n and heap[left + 1] > heap[left]:
+            c = left + 1
+        if heap[c] > heap[i]:
+            heap[c], heap[i] = heap[i], heap[c]
+            i = c
+        else:
+            break
+    return n
+
+
+@njit(parallel=True, cache=True)
+def _knn_mean_distance(h, k, off_dy, off_dx, off_r2, disc, out):
+    H, W = h.shape
+    n_off = off_dy.shape[0]
+    for i in prange(H):
+        heap = np.empty(k, dtype=np.float64)
+        for j in range(W):
+            hij = h[i, j]
+            n = 0
+            done = False
+            for o in range(n_off):
+                r2 = off_r2[o]
+                if n == k and r2 >= heap[0]:
+                    done = True
+                    break
+                ii = i + off_dy[o]
+                jj = j + off_dx[o]
+                if ii < 0 or ii >= H or jj < 0 or jj >= W:
+                    continue
+                dh = h[ii, jj] - hij
+                n = _heap_push(heap, n, k, r2 + dh * dh)
+            w = disc
+            # rings beyond the disc: every unvisited point is at least (w + 1)^2 away in-plane
+            while not done:
+                if n == k and heap[0] <= (w + 1) * (w + 1):
+                    break
+                w += 1
+                if w > H + W:
+                    break
+                for di in range(-w, w + 1):
+                    ii = i + di
+                    if ii < 0 or ii >= H:
+                        continue
+                    step = 1 if (di == -w or di == w) else 2 * w
+                    for dj in range(-w, w + 1, step):
+                        jj = j + dj
+                        if jj < 0 or jj >= W:
+                            continue
+                        dh = h[ii, jj] - hij
+                        n = _heap_push(heap, n, k, float(di * di + dj * dj) + dh * dh)
+            s = 0.0
+            for m in range(n):
+                s += math.sqrt(heap[m])
+            out[i, j] = s / max(n, 1)
+
+
+def knn_mean_distance(height: np.ndarray, k: int = 30) -> np.ndarray:
+    """Mean distance (px) of every pixel's point (x, y, h) to its k nearest other points.
+
+    Parameters
+    ----------
+    height : (H, W) array
+        Height, px.
+    k : int
+        Neighbours (the point itself excluded).
+
+    Returns
+    -------
+    (H, W) float64, px.
+    """
+    h = np.ascontiguousarray(height, dtype=np.float64)
+    k = int(min(k, h.size - 1))
+    out = np.empty_like(h)
+    if k < 1:
+        out[:] = 0.0
+        return out
+    _knn_mean_distance(h, k, _OFF_DY, _OFF_DX, _OFF_R2, _DISC, out)
+    return out
+
+
+def statistical_outliers(height: np.ndarray, *, k: int = 30, n_std: float = 2.0) -> np.ndarray:
+    """Outlier mask (H, W) bool: mean k-NN distance above mu + n_std sigma (method.md §2)."""
+    md = knn_mean_distance(height, k)
+    mu, sigma = float(md.mean()), float(md.std())
+    return md > mu + n_std * sigma
+
+
+def statistical_outliers_kdtree(height: np.ndarray, *, k: int = 30, n_std: float = 2.0
+                                ) -> np.ndarray:
+    """Reference implementation with scipy's exact cKDTree (tests and benchmarks)."""
+    from scipy.spatial import cKDTree
+
+    H, W = height.shape
+    yy, xx = np.mgrid[0:H, 0:W]
+    pts = np.column_stack([xx.ravel(), yy.ravel(), np.asarray(height, float).ravel()])
+    d, _ = cKDTree(pts).query(pts, k=k + 1)
+    md = d[:, 1:].mean(axis=1)
+    return (md > md.mean() + n_std * md.std()).reshape(H, W)
