@@ -83,6 +83,10 @@ class ReconstructConfig:
     light_frames: int = opt(10, lo=1, hi=10000,
                             help="frames read to estimate the light when it is not given")
     cleanup: bool = opt(True, help="outlier removal, hole filling and smoothing (method.md §2)")
+    highlight_sigma: float = opt(4.0, lo=0, hi=100,
+                                 help="mask specular highlights brighter than median + this many "
+                                      "robust standard deviations of E before SFS, and fill "
+                                      "them (0 = off; only with cleanup)")
     outlier_k: int = opt(30, lo=1, hi=200, help="statistical outlier removal: neighbours k")
     outlier_std: float = opt(2.0, lo=0, lo_open=True, hi=100,
                              help="outlier threshold: mean + this many standard deviations")

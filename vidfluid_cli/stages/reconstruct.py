@@ -24,7 +24,7 @@ from ..store import StageWriter, describe_inputs, should_write
 from ..vision.cleanup import box_smooth, fill_holes, remove_mean
 from ..vision.light import LOW_SLANT_DEG, estimate_light
 from ..vision.methods import SFS_METHODS
-from ..vision.outliers import statistical_outliers
+from ..vision.outliers import highlight_mask, statistical_outliers
 from ..vision.reflectance import light_gradient
 from ..vision.remap import colour_remap
 from . import StageResult
@@ -109,6 +109,11 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
     # ambient per frame: the level that makes the mean of E the flat surface's R = cos(slant)
     ambient = rc.ambient if rc.ambient is not None else float(g.mean()) - light.albedo * cos_s
     E = (g - ambient) / light.albedo
+    glints = None
+    if rc.cleanup and rc.highlight_sigma > 0:
+        glints = highlight_mask(E, n_sigma=rc.highlight_sigma)
+        if glints.any():
+            E = fill_holes(E, glints, window=rc.fill_window)
     t1 = time.perf_counter()
     Z = solver(E)
     if not np.all(np.isfinite(Z)):
@@ -120,6 +125,8 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
     t["normalise"] = t1 - t0
     if rc.cleanup:
         mask = statistical_outliers(h_raw, k=rc.outlier_k, n_std=rc.outlier_std)
+        if glints is not None:
+            mask |= glints
         t3 = time.perf_counter()
         filled = fill_holes(h_raw, mask, window=rc.fill_window)
         t4 = time.perf_counter()

@@ -153,3 +153,30 @@ def statistical_outliers_kdtree(height: np.ndarray, *, k: int = 30, n_std: float
     d, _ = cKDTree(pts).query(pts, k=k + 1)
     md = d[:, 1:].mean(axis=1)
     return (md > md.mean() + n_std * md.std()).reshape(H, W)
+
+
+def highlight_mask(intensity: np.ndarray, *, n_sigma: float = 4.0) -> np.ndarray:
+    """Specular highlights: pixels brighter than median + n_sigma robust standard deviations.
+
+    Lambertian shading of gentle water varies smoothly around its median; glints add a
+    saturating bright spike on top. The global SFS solver would spread such a spike along the
+    light direction (a streak, not a local spike the height-domain outlier removal could catch), so
+    the stage masks and fills them in the intensity before SFS (an addition to method.md §2).
+
+    Parameters
+    ----------
+    intensity : (H, W) array
+        Normalised grey level E.
+    n_sigma : float
+        Threshold in robust standard deviations (1.4826 x median absolute deviation).
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    E = np.asarray(intensity, dtype=np.float64)
+    med = float(np.median(E))
+    mad = 1.4826 * float(np.median(np.abs(E - med)))
+    if mad <= 0.0:
+        return np.zeros(E.shape, dtype=bool)
+    return E > med + n_sigma * mad
