@@ -58,8 +58,8 @@ class FourierSFS:
         Threads of scipy.fft.
     """
 
-    def __init__(self, shape: tuple[int, int], ps: float, qs: float, *, lam: float = 1e-3,
-                 pad: int = 16, refine: int = 0, workers: int = -1) -> None:
+    def __init__(self, shape: tuple[int, int], ps: float, qs: float, *, lam: float = 0.1,
+                 pad: int = 8, refine: int = 0, workers: int = -1) -> None:
         H, W = int(shape[0]), int(shape[1])
         self.shape = (H, W)
         self.ps, self.qs = float(ps), float(qs)
@@ -163,7 +163,7 @@ def _residual(E, z, ps, qs, inv_norm_s, out):
             out[i, j] = E[i, j] - reflectance(p, q, ps, qs, inv_norm_s)
 
 
-def fourier_sfs(E: np.ndarray, ps: float, qs: float, *, lam: float = 1e-3, pad: int = 16,
+def fourier_sfs(E: np.ndarray, ps: float, qs: float, *, lam: float = 0.1, pad: int = 8,
                 refine: int = 0) -> np.ndarray:
     """One-shot :class:`FourierSFS` (for a single frame). See the class for the parameters."""
     return FourierSFS(np.shape(E), ps, qs, lam=lam, pad=pad, refine=refine)(E)
