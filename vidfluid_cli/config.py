@@ -82,6 +82,8 @@ class ReconstructConfig:
                                         "given (one image fixes only albedo x sin(slant))")
     light_frames: int = opt(10, lo=1, hi=10000,
                             help="frames read to estimate the light when it is not given")
+    workers: int = opt(0, lo=0, hi=1024,
+                       help="frames reconstructed in parallel (threads); 0 = one per CPU core")
     cleanup: bool = opt(True, help="outlier removal, hole filling and smoothing (method.md §2)")
     highlight_sigma: float = opt(4.0, lo=0, hi=100,
                                  help="mask specular highlights brighter than median + this many "

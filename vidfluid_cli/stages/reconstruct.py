@@ -2,14 +2,20 @@
 
 Per frame: grey level -> normalised intensity E -> shape from shading (``reconstruct.method``) ->
 height_raw -> statistical outliers -> hole filling -> box smoothing -> mean removal -> height,
-plus the colour remap. Frames are decoded, processed and written one at a time, so memory is a few
-frames whatever the clip's length; each kernel runs in parallel over the frame's rows.
+plus the colour remap. Frames are decoded and written in order on the main thread and processed on a
+pool of ``reconstruct.workers`` threads (the numba kernels release the GIL); at most two frames per
+worker are in flight, so memory is a few frames whatever the clip's length. Parallelism is over
+frames rather than inside a frame: one hand-off per frame instead of one per kernel, which holds up
+on a loaded machine where per-kernel thread launches stall.
 """
 from __future__ import annotations
 
 import logging
 import math
+import os
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -197,12 +203,13 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         done = 0
         bar = tqdm(total=T, desc="reconstruct", unit="frame", disable=(None if progress is None
                                                                         else not progress))
-        for frame in iter_frames(input_path, start, stop):
-            if frame.grey.shape != (H, W):
-                raise InputError(f"{input_path}: frame {frame.index} is "
-                                 f"{frame.grey.shape[1]}x{frame.grey.shape[0]}, expected {W}x{H}")
-            r = reconstruct_frame(frame.grey, frame.bgr, solver, light, cfg)
-            k = frame.index - start
+        workers = cfg.reconstruct.workers or os.cpu_count() or 1
+        pending: deque = deque()
+
+        def write_one() -> None:
+            nonlocal done, n_outliers
+            k, fut = pending.popleft()
+            r = fut.result()
             for name in ("intensity", "height_raw", "outlier_mask", "height", "remap"):
                 ds[name][k] = getattr(r, name)
             ambient[k] = r.ambient
@@ -211,6 +218,20 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                 totals[key] = totals.get(key, 0.0) + v
             done += 1
             bar.update(1)
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            for frame in iter_frames(input_path, start, stop):
+                if frame.grey.shape != (H, W):
+                    raise InputError(f"{input_path}: frame {frame.index} is "
+                                     f"{frame.grey.shape[1]}x{frame.grey.shape[0]}, expected "
+                                     f"{W}x{H}")
+                pending.append((frame.index - start,
+                                pool.submit(reconstruct_frame, frame.grey, frame.bgr, solver,
+                                            light, cfg)))
+                while len(pending) > 2 * workers:
+                    write_one()
+            while pending:
+                write_one()
         bar.close()
         if done != T:
             raise InputError(f"{input_path}: only {done} of {T} frames could be decoded "

@@ -3,14 +3,14 @@ smoothing and per-frame mean removal. Pure numba kernels on (H, W) arrays, heigh
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, nogil=True)
 def _fill_pass(h, valid, half, out, out_valid):
     H, W = h.shape
     filled = 0
-    for i in prange(H):
+    for i in range(H):
         for j in range(W):
             out[i, j] = h[i, j]
             out_valid[i, j] = valid[i, j]
@@ -63,10 +63,10 @@ def fill_holes(height: np.ndarray, holes: np.ndarray, *, window: int = 3) -> np.
             return a
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, nogil=True)
 def _box_rows(src, half, out):
     H, W = src.shape
-    for i in prange(H):
+    for i in range(H):
         for j in range(W):
             s = 0.0
             lo, hi = max(j - half, 0), min(j + half + 1, W)
@@ -75,10 +75,10 @@ def _box_rows(src, half, out):
             out[i, j] = s / (hi - lo)
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, nogil=True)
 def _box_cols(src, half, out):
     H, W = src.shape
-    for i in prange(H):
+    for i in range(H):
         lo, hi = max(i - half, 0), min(i + half + 1, H)
         inv = 1.0 / (hi - lo)
         for j in range(W):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 _DISC = 8  # Chebyshev radius of the precomputed, distance-sorted offsets
 
@@ -32,64 +32,69 @@ _OFF_DY, _OFF_DX, _OFF_R2 = _sorted_offsets(_DISC)
 
 
 @njit(cache=True, inline="always")
-def _heap_push(heap, n, k, v):
-    """Keep the k smallest values in a max-heap ``heap[:n]``; returns the new n."""
-    if n < k:
+def _sorted_push(buf, n, k, v):
+    """Keep the k smallest values ascending in ``buf[:n]``; returns the new n.
+
+    Candidates arrive in order of in-plane distance and heights vary slowly, so a new value
+    usually lands at the end: insertion from the back costs a compare or two, less than a heap.
+    """
+    if n == k:
+        if v >= buf[k - 1]:
+            return n
+        i = k - 1
+    else:
         i = n
-        heap[i] = v
         n += 1
-        while i > 0:
-            parent = (i - 1) >> 1
-            if heap[parent] < heap[i]:
-                heap[parent], heap[i] = heap[i], heap[parent]
-                i = parent
-            else:
-                break
-        return n
-    if v >= heap[0]:
-        return n
-    heap[0] = v
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= n:
-            break
-        c = left
-        if left + 1 < n and heap[left + 1] > heap[left]:
-            c = left + 1
-        if heap[c] > heap[i]:
-            heap[c], heap[i] = heap[i], heap[c]
-            i = c
-        else:
-            break
+    while i > 0 and buf[i - 1] > v:
+        buf[i] = buf[i - 1]
+        i -= 1
+    buf[i] = v
     return n
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
+def _mean_sqrt(buf, n):
+    s = 0.0
+    for m in range(n):
+        s += math.sqrt(buf[m])
+    return s / max(n, 1)
+
+
+@njit(cache=True, nogil=True)
 def _knn_mean_distance(h, k, off_dy, off_dx, off_r2, disc, out):
     H, W = h.shape
     n_off = off_dy.shape[0]
-    for i in prange(H):
-        heap = np.empty(k, dtype=np.float64)
+    buf = np.empty(k, dtype=np.float64)
+    for i in range(H):
+        inner_i = disc <= i < H - disc
         for j in range(W):
             hij = h[i, j]
             n = 0
             done = False
-            for o in range(n_off):
-                r2 = off_r2[o]
-                if n == k and r2 >= heap[0]:
-                    done = True
-                    break
-                ii = i + off_dy[o]
-                jj = j + off_dx[o]
-                if ii < 0 or ii >= H or jj < 0 or jj >= W:
-                    continue
-                dh = h[ii, jj] - hij
-                n = _heap_push(heap, n, k, r2 + dh * dh)
+            if inner_i and disc <= j < W - disc:  # the whole disc lies inside: no bounds checks
+                for o in range(n_off):
+                    r2 = off_r2[o]
+                    if n == k and r2 >= buf[k - 1]:
+                        done = True
+                        break
+                    dh = h[i + off_dy[o], j + off_dx[o]] - hij
+                    n = _sorted_push(buf, n, k, r2 + dh * dh)
+            else:
+                for o in range(n_off):
+                    r2 = off_r2[o]
+                    if n == k and r2 >= buf[k - 1]:
+                        done = True
+                        break
+                    ii = i + off_dy[o]
+                    jj = j + off_dx[o]
+                    if ii < 0 or ii >= H or jj < 0 or jj >= W:
+                        continue
+                    dh = h[ii, jj] - hij
+                    n = _sorted_push(buf, n, k, r2 + dh * dh)
             w = disc
             # rings beyond the disc: every unvisited point is at least (w + 1)^2 away in-plane
             while not done:
-                if n == k and heap[0] <= (w + 1) * (w + 1):
+                if n == k and buf[k - 1] <= (w + 1) * (w + 1):
                     break
                 w += 1
                 if w > H + W:
@@ -104,11 +109,8 @@ def _knn_mean_distance(h, k, off_dy, off_dx, off_r2, disc, out):
                         if jj < 0 or jj >= W:
                             continue
                         dh = h[ii, jj] - hij
-                        n = _heap_push(heap, n, k, float(di * di + dj * dj) + dh * dh)
-            s = 0.0
-            for m in range(n):
-                s += math.sqrt(heap[m])
-            out[i, j] = s / max(n, 1)
+                        n = _sorted_push(buf, n, k, float(di * di + dj * dj) + dh * dh)
+            out[i, j] = _mean_sqrt(buf, n)
 
 
 def knn_mean_distance(height: np.ndarray, k: int = 30) -> np.ndarray:

@@ -13,13 +13,13 @@ does not contain take the nearest level that it does.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, nogil=True)
 def _neighbour_ssd(rgb, out):
     H, W, _ = rgb.shape
-    for i in prange(H):
+    for i in range(H):
         for j in range(W):
             s = 0.0
             for di in range(-1, 2):
@@ -34,7 +34,7 @@ def _neighbour_ssd(rgb, out):
             out[i, j] = s
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _build_table(grey8, rgb, ssd, table, have):
     H, W = grey8.shape
     best = np.full(256, np.inf)
@@ -75,10 +75,10 @@ def _build_table(grey8, rgb, ssd, table, have):
                 table[g, c] = table[src, c]
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, nogil=True)
 def _apply(height, hmin, scale, gmin, table, out):
     H, W = height.shape
-    for i in prange(H):
+    for i in range(H):
         for j in range(W):
             g = int((height[i, j] - hmin) * scale + gmin + 0.5)
             g = min(max(g, 0), 255)

@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 import scipy.fft as sfft
-from numba import njit, prange
+from numba import njit
 
 from .reflectance import reflectance
 
@@ -55,11 +55,11 @@ class FourierSFS:
     refine : int
         Non-linear refinement steps.
     workers : int
-        Threads of scipy.fft.
+        Threads of scipy.fft (1: the stage runs frames in parallel instead).
     """
 
     def __init__(self, shape: tuple[int, int], ps: float, qs: float, *, lam: float = 0.1,
-                 pad: int = 8, refine: int = 0, workers: int = -1) -> None:
+                 pad: int = 8, refine: int = 0, workers: int = 1) -> None:
         H, W = int(shape[0]), int(shape[1])
         self.shape = (H, W)
         self.ps, self.qs = float(ps), float(qs)
@@ -114,11 +114,11 @@ def _taper(n: int, padded: int, pad: int) -> np.ndarray:
     return w
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, nogil=True)
 def _pad_fill(d, out, pad, wy, wx):
     H, W = d.shape
     PH, PW = out.shape
-    for i in prange(PH):
+    for i in range(PH):
         # mirror index into the frame (reflect without repeating the edge pixel)
         ii = i - pad
         if ii < 0:
@@ -142,11 +142,11 @@ def _pad_mirror_taper(d, PH, PW, pad, wy, wx):
     return out
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, nogil=True)
 def _residual(E, z, ps, qs, inv_norm_s, out):
     """out = E - R(p, q) with central-difference slopes of z (one-sided at the edges)."""
     H, W = z.shape
-    for i in prange(H):
+    for i in range(H):
         for j in range(W):
             if j == 0:
                 p = z[i, 1] - z[i, 0]

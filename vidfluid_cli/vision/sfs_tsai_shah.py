@@ -18,25 +18,25 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .reflectance import reflectance, reflectance_dz
 
 
-@njit(parallel=True, cache=True)
+@njit(cache=True, nogil=True)
 def _tsai_shah_sweeps(E, ps, qs, iterations, wn, s0, Z, S, Z_prev):
     """Run ``iterations`` Jacobi sweeps in place on Z (H, W) and S (H, W); Z_prev is scratch."""
     H, W = E.shape
     inv_norm_s = 1.0 / math.sqrt(1.0 + ps * ps + qs * qs)
-    for i in prange(H):
+    for i in range(H):
         for j in range(W):
             Z[i, j] = 0.0
             S[i, j] = s0
     for _ in range(iterations):
-        for i in prange(H):
+        for i in range(H):
             for j in range(W):
                 Z_prev[i, j] = Z[i, j]
-        for i in prange(H):
+        for i in range(H):
             for j in range(W):
                 z = Z_prev[i, j]
                 # the first row/column has no backward neighbour: its slope term is zero
