@@ -61,56 +61,117 @@ def _mean_sqrt(buf, n):
 
 
 @njit(cache=True, nogil=True)
-def _knn_mean_distance(h, k, off_dy, off_dx, off_r2, disc, out):
+def _knn_pixel(h, i, j, k, off_dy, off_dx, off_r2, disc, buf):
+    """Exact mean distance of pixel (i, j) to its k nearest: scan by in-plane distance."""
     H, W = h.shape
-    n_off = off_dy.shape[0]
+    hij = h[i, j]
+    n = 0
+    for o in range(off_dy.shape[0]):
+        r2 = off_r2[o]
+        if n == k and r2 >= buf[k - 1]:
+            return _mean_sqrt(buf, n)
+        ii = i + off_dy[o]
+        jj = j + off_dx[o]
+        if ii < 0 or ii >= H or jj < 0 or jj >= W:
+            continue
+        dh = h[ii, jj] - hij
+        n = _sorted_push(buf, n, k, r2 + dh * dh)
+    w = disc
+    # rings beyond the disc: every unvisited point is at least (w + 1)^2 away in-plane
+    while not (n == k and buf[k - 1] <= (w + 1) * (w + 1)) and w <= H + W:
+        w += 1
+        for di in range(-w, w + 1):
+            ii = i + di
+            if ii < 0 or ii >= H:
+                continue
+            step = 1 if (di == -w or di == w) else 2 * w
+            for dj in range(-w, w + 1, step):
+                jj = j + dj
+                if jj < 0 or jj >= W:
+                    continue
+                dh = h[ii, jj] - hij
+                n = _sorted_push(buf, n, k, float(di * di + dj * dj) + dh * dh)
+    return _mean_sqrt(buf, n)
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "nsz", "contract"})
+def _knn_mean_distance(h, k, off_dy, off_dx, off_r2, disc, n_full, n_part, r2_next, out):
+    """Mean k-NN distance of every pixel.
+
+    Fast path (interior pixels): the k nearest are almost always the ``n_full`` offsets of the
+    complete in-plane shells plus the ``k - n_full`` nearest of the next shell (offsets
+    ``n_full:n_part``). That holds exactly when every full-shell distance is at most every
+    partial-shell distance and the (k - n_full)-th partial one is at most ``r2_next``, the in-plane
+    distance of everything farther; both are checked, and pixels that fail (and the border) take
+    the general scan. The full shells are summed row by row, a loop the compiler vectorises.
+    """
+    H, W = h.shape
     buf = np.empty(k, dtype=np.float64)
+    acc = np.empty(W, dtype=np.float64)
+    mx = np.empty(W, dtype=np.float64)
+    need = k - n_full
+    part = np.empty(max(n_part - n_full, 1), dtype=np.float64)
+    fast = n_part > 0
     for i in range(H):
-        inner_i = disc <= i < H - disc
+        if not fast or i < disc or i >= H - disc:
+            for j in range(W):
+                out[i, j] = _knn_pixel(h, i, j, k, off_dy, off_dx, off_r2, disc, buf)
+            continue
+        j0, j1 = disc, W - disc
+        for j in range(j0, j1):
+            acc[j] = 0.0
+            mx[j] = 0.0
+        for o in range(n_full):
+            ri = i + off_dy[o]
+            dx = off_dx[o]
+            r2 = off_r2[o]
+            for j in range(j0, j1):
+                dh = h[ri, j + dx] - h[i, j]
+                d2 = r2 + dh * dh
+                acc[j] += math.sqrt(d2)
+                mx[j] = max(mx[j], d2)
         for j in range(W):
+            if j < j0 or j >= j1:
+                out[i, j] = _knn_pixel(h, i, j, k, off_dy, off_dx, off_r2, disc, buf)
+                continue
             hij = h[i, j]
-            n = 0
-            done = False
-            if inner_i and disc <= j < W - disc:  # the whole disc lies inside: no bounds checks
-                for o in range(n_off):
-                    r2 = off_r2[o]
-                    if n == k and r2 >= buf[k - 1]:
-                        done = True
-                        break
-                    dh = h[i + off_dy[o], j + off_dx[o]] - hij
-                    n = _sorted_push(buf, n, k, r2 + dh * dh)
+            m = 0
+            for o in range(n_full, n_part):  # the partial shell, sorted (4 or 8 values)
+                dh = h[i + off_dy[o], j + off_dx[o]] - hij
+                v = off_r2[o] + dh * dh
+                ii = m
+                while ii > 0 and part[ii - 1] > v:
+                    part[ii] = part[ii - 1]
+                    ii -= 1
+                part[ii] = v
+                m += 1
+            if need == 0:
+                ok = mx[j] <= part[0]
             else:
-                for o in range(n_off):
-                    r2 = off_r2[o]
-                    if n == k and r2 >= buf[k - 1]:
-                        done = True
-                        break
-                    ii = i + off_dy[o]
-                    jj = j + off_dx[o]
-                    if ii < 0 or ii >= H or jj < 0 or jj >= W:
-                        continue
-                    dh = h[ii, jj] - hij
-                    n = _sorted_push(buf, n, k, r2 + dh * dh)
-            w = disc
-            # rings beyond the disc: every unvisited point is at least (w + 1)^2 away in-plane
-            while not done:
-                if n == k and buf[k - 1] <= (w + 1) * (w + 1):
-                    break
-                w += 1
-                if w > H + W:
-                    break
-                for di in range(-w, w + 1):
-                    ii = i + di
-                    if ii < 0 or ii >= H:
-                        continue
-                    step = 1 if (di == -w or di == w) else 2 * w
-                    for dj in range(-w, w + 1, step):
-                        jj = j + dj
-                        if jj < 0 or jj >= W:
-                            continue
-                        dh = h[ii, jj] - hij
-                        n = _sorted_push(buf, n, k, float(di * di + dj * dj) + dh * dh)
-            out[i, j] = _mean_sqrt(buf, n)
+                ok = mx[j] <= part[0] and part[need - 1] <= r2_next
+            if ok:
+                s = acc[j]
+                for q in range(need):
+                    s += math.sqrt(part[q])
+                out[i, j] = s / k
+            else:
+                out[i, j] = _knn_pixel(h, i, j, k, off_dy, off_dx, off_r2, disc, buf)
+
+
+def _shells(k: int) -> tuple[int, int, float]:
+    """(n_full, n_part, r2_next) of the fast path for k neighbours; n_part 0 disables it."""
+    r2 = _OFF_R2
+    n = len(r2)
+    if k >= n:
+        return 0, 0, 0.0
+    shell_r2 = r2[k - 1] if k > 0 else r2[0]
+    n_full = int(np.searchsorted(r2, shell_r2, side="left"))
+    n_part = int(np.searchsorted(r2, shell_r2, side="right"))
+    if n_full == k:  # k ends exactly on a shell boundary: the "partial" shell is the next one
+        n_part = int(np.searchsorted(r2, r2[k], side="right"))
+    if n_part >= n or r2[min(n_part, n - 1)] > (_DISC + 1) ** 2 - 1:
+        return 0, 0, 0.0  # shells reach past the precomputed disc's complete circle
+    return n_full, n_part, float(r2[n_part])
 
 
 def knn_mean_distance(height: np.ndarray, k: int = 30) -> np.ndarray:
@@ -133,7 +194,8 @@ def knn_mean_distance(height: np.ndarray, k: int = 30) -> np.ndarray:
     if k < 1:
         out[:] = 0.0
         return out
-    _knn_mean_distance(h, k, _OFF_DY, _OFF_DX, _OFF_R2, _DISC, out)
+    n_full, n_part, r2_next = _shells(k)
+    _knn_mean_distance(h, k, _OFF_DY, _OFF_DX, _OFF_R2, _DISC, n_full, n_part, r2_next, out)
     return out
 
 
