@@ -215,6 +215,7 @@ def tradeoff(tmp: Path, frames: int, repeats: int) -> tuple[str, list]:
         cfg = load_config(clip / "config.yaml", over)
         ms = []
         for _ in range(max(1, repeats // 2)):
+            (tmp / "t.h5").unlink(missing_ok=True)
             res = run(clip / "clip.mkv", tmp / "t.h5", cfg, overwrite=True, progress=False)
             ms.append(sum(res.extra["timings"].values()) * 1e3)
         c, e = scores(tmp / "t.h5", truth)

@@ -239,8 +239,9 @@ def highlight_mask(intensity: np.ndarray, *, n_sigma: float = 4.0) -> np.ndarray
     (H, W) bool
     """
     E = np.asarray(intensity, dtype=np.float64)
-    med = float(np.median(E))
-    mad = 1.4826 * float(np.median(np.abs(E - med)))
+    sample = E[::2, ::2]  # a quarter of the pixels fixes median and MAD well enough, 4x cheaper
+    med = float(np.median(sample))
+    mad = 1.4826 * float(np.median(np.abs(sample - med)))
     if mad <= 0.0:
         return np.zeros(E.shape, dtype=bool)
     return E > med + n_sigma * mad
