@@ -22,6 +22,7 @@ COMMANDS = {
     "batch": "batch",
     "info": "info",
     "synth": "synth",
+    "reconstruct": "reconstruct",
 }
 
 
