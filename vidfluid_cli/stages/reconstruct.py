@@ -145,8 +145,19 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
         t5 = time.perf_counter()
     remap = colour_remap(height, bgr, grey)
     t["remap"] = time.perf_counter() - t5
-    return FrameResult(E.astype(np.float32), h_raw.astype(np.float32), mask,
-                       height.astype(np.float32), remap, float(ambient), t)
+    return FrameResult(_finite32(E), _finite32(h_raw), mask, _finite32(height), remap,
+                       float(ambient), t)
+
+
+def _finite32(a: np.ndarray) -> np.ndarray:
+    """float32 copy with NaN/inf (e.g. a diverging Tsai-Shah run overflowing float32) set to 0:
+    the file is guaranteed NaN-free."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = np.asarray(a, dtype=np.float32)
+    if not np.all(np.isfinite(out)):
+        log.warning("non-finite values in a frame set to 0 (the method diverged there)")
+        out = np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+    return out
 
 
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
