@@ -11,7 +11,6 @@ correlation of ``height`` with the true eta, and of the RMSE divided by eta's st
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -235,8 +234,10 @@ def chart(points: list, path: Path) -> None:
     for method, marker in (("fourier", "o"), ("tsai-shah", "s")):
         pts = [p for p in points if p["method"] == method]
         ax.scatter([p["ms"] for p in pts], [p["err"] for p in pts], marker=marker, label=method)
-        for p in pts:
-            ax.annotate(p["label"], (p["ms"], p["err"]), fontsize=7, xytext=(4, 2),
+        for n, p in enumerate(sorted(pts, key=lambda p: p["ms"])):
+            # stagger the labels: points of one method often sit at the same height
+            ax.annotate(p["label"], (p["ms"], p["err"]), fontsize=7,
+                        xytext=(4, 2 - 11 * (n % 3) if method == "tsai-shah" else 2),
                         textcoords="offset points")
     ax.set_xscale("log")
     ax.set_xlabel("compute ms per 352x288 frame (1 thread)")
@@ -264,7 +265,20 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer cases and repeats")
     ap.add_argument("--no-memory", action="store_true", help="skip the 2,000-frame memory run")
+    ap.add_argument("--chart-only", action="store_true",
+                    help="redraw the chart from the trade-off table in docs/reconstruct.md")
     args = ap.parse_args()
+    if args.chart_only:
+        import re
+        text = (DOCS / "reconstruct.md").read_text()
+        block = re.search(r"<!-- BEGIN tradeoff -->(.*?)<!-- END tradeoff -->", text, re.S)
+        points = []
+        for line in block.group(1).strip().splitlines()[2:]:
+            method, label, ms, corr, err = [c.strip() for c in line.strip("|").split("|")]
+            points.append(dict(method=method, label=label, ms=float(ms), corr=float(corr),
+                               err=float(err)))
+        chart(points, DOCS / "reconstruct_tradeoff.png")
+        return
     repeats = 3 if args.quick else 7
     frames = 3 if args.quick else 5
     with tempfile.TemporaryDirectory() as d:

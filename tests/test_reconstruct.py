@@ -78,6 +78,20 @@ def test_cli_tsai_shah_frames_and_estimated_light(tiny_waves, tmp_path, invoke):
     assert "modulo 180" in r.stderr
 
 
+def test_low_slant_warns_and_workers_do_not_change_the_result(tiny_waves, tmp_path, invoke):
+    args = (tiny_waves / "clip.mkv", "--light-tilt", "30", "--light-slant", "8")
+    r = invoke("reconstruct", *args, "-o", tmp_path / "a.h5")
+    assert r.exit_code == 0 and "close to the viewing axis" in r.stderr
+    cfg = load_config(None, {"scene.light_tilt_deg": 30.0, "scene.light_slant_deg": 8.0,
+                             "reconstruct.workers": 1})
+    res = run(tiny_waves / "clip.mkv", tmp_path / "a.h5", cfg)
+    assert res.skipped  # same parameters: the thread count is not one of them
+    cfg.reconstruct.workers = 3
+    run(tiny_waves / "clip.mkv", tmp_path / "b.h5", cfg)
+    with h5py.File(tmp_path / "a.h5") as a, h5py.File(tmp_path / "b.h5") as b:
+        np.testing.assert_array_equal(a["height"][()], b["height"][()])
+
+
 def test_outlier_removal_lowers_the_error_on_glints(tmp_path):
     clip = make_clip(tmp_path / "glint", "waves", rows=80, cols=96, frames=3,
                      glint_fraction=0.02)

@@ -84,7 +84,9 @@ def resolve_light(video: Path, start: int, stop: int, cfg: Config) -> Light:
 
 def stage_params(cfg: Config, light: Light, start: int, stop: int) -> dict[str, Any]:
     """What the file records in ``params`` (and what decides whether it is current)."""
-    return {"reconstruct": to_dict(cfg.reconstruct),
+    section = to_dict(cfg.reconstruct)
+    section.pop("workers")  # how many threads does not change the result
+    return {"reconstruct": section,
             "scene": {"light_tilt_deg": light.tilt_deg, "light_slant_deg": light.slant_deg,
                       "albedo": light.albedo, "light_estimated": light.estimated,
                       "fps": cfg.scene.fps, "meters_per_pixel": cfg.scene.meters_per_pixel},
