@@ -102,7 +102,7 @@ def speed(repeats: int) -> tuple[str, dict]:
 
 def end_to_end(tmp: Path, frames: int) -> tuple[str, dict]:
     clip = make_clip(tmp / "e2e", "waves", rows=H, cols=W, frames=frames)
-    lines = ["| workers | method | ms per frame (decode + reconstruct + HDF5 write), median of 3 "
+    lines = ["| workers | method | ms per frame (probe + decode + reconstruct + gzip HDF5 write), median of 3 "
              "runs |", "| ---: | --- | ---: |"]
     out = {}
     for method in ("fourier", "tsai-shah"):
@@ -216,7 +216,7 @@ def tradeoff(tmp: Path, frames: int, repeats: int) -> tuple[str, list]:
         for _ in range(max(1, repeats // 2)):
             (tmp / "t.h5").unlink(missing_ok=True)
             res = run(clip / "clip.mkv", tmp / "t.h5", cfg, overwrite=True, progress=False)
-            ms.append(sum(res.extra["timings"].values()) * 1e3)
+            ms.append(sum(v for key, v in res.extra["timings"].items() if key != "compress") * 1e3)
         c, e = scores(tmp / "t.h5", truth)
         out.append(dict(method=method, label=label, ms=statistics.median(ms), corr=c, err=e))
     lines = ["| method | setting | compute ms per frame (1 thread) | correlation | RMSE / std |",

@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import time
+import zlib
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -162,6 +163,32 @@ def _finite32(a: np.ndarray) -> np.ndarray:
     return out
 
 
+_DATASETS = ("intensity", "height_raw", "outlier_mask", "height", "remap")
+
+
+def gzip_shuffle_chunk(array: np.ndarray, level: int = 1) -> bytes:
+    """One HDF5 chunk as the shuffle + deflate filter pipeline stores it.
+
+    The datasets are made by :func:`~vidfluid_cli.store.create_dataset` (one frame per chunk,
+    shuffle, gzip level 1). Compressing a frame here, on the worker thread (zlib releases the GIL),
+    and handing HDF5 the finished chunk (``write_direct_chunk``) takes the compression, the
+    largest cost of writing, off the single writer thread. The file is the same standard gzip
+    file any HDF5 tool reads.
+    """
+    a = np.ascontiguousarray(array)
+    size = a.dtype.itemsize
+    raw = a.view(np.uint8).reshape(-1, size).T.tobytes() if size > 1 else a.view(np.uint8).tobytes()
+    return zlib.compress(raw, level)
+
+
+def _process(grey, bgr, solver, light, cfg) -> tuple[FrameResult, dict[str, bytes]]:
+    r = reconstruct_frame(grey, bgr, solver, light, cfg)
+    t0 = time.perf_counter()
+    chunks = {name: gzip_shuffle_chunk(getattr(r, name)) for name in _DATASETS}
+    r.timings["compress"] = time.perf_counter() - t0
+    return r, chunks
+
+
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
         progress: bool | None = None) -> StageResult:
     """Reconstruct a height field per frame of a video (or frame folder) into RECON.h5.
@@ -217,14 +244,21 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         bar = tqdm(total=T, desc="reconstruct", unit="frame", disable=(None if progress is None
                                                                         else not progress))
         workers = cfg.reconstruct.workers or os.cpu_count() or 1
+        direct = {name: (d.chunks == (1,) + d.shape[1:] and d.compression == "gzip"
+                         and d.compression_opts == 1 and d.shuffle and not d.fletcher32
+                         and d.scaleoffset is None) for name, d in ds.items()}
         pending: deque = deque()
 
         def write_one() -> None:
             nonlocal done, n_outliers
             k, fut = pending.popleft()
-            r = fut.result()
-            for name in ("intensity", "height_raw", "outlier_mask", "height", "remap"):
-                ds[name][k] = getattr(r, name)
+            r, chunks = fut.result()
+            for name in _DATASETS:
+                if direct[name]:
+                    ds[name].id.write_direct_chunk((k,) + (0,) * (ds[name].ndim - 1),
+                                                   chunks[name])
+                else:
+                    ds[name][k] = getattr(r, name)
             ambient[k] = r.ambient
             n_outliers += int(r.outlier_mask.sum())
             for key, v in r.timings.items():
@@ -239,8 +273,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                                      f"{frame.grey.shape[1]}x{frame.grey.shape[0]}, expected "
                                      f"{W}x{H}")
                 pending.append((frame.index - start,
-                                pool.submit(reconstruct_frame, frame.grey, frame.bgr, solver,
-                                            light, cfg)))
+                                pool.submit(_process, frame.grey, frame.bgr, solver, light,
+                                            cfg)))
                 while len(pending) > 2 * workers:
                     write_one()
             while pending:
