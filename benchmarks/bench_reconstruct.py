@@ -78,7 +78,8 @@ def speed(repeats: int) -> tuple[str, dict]:
     t_ts1 = t("tsai-shah, per iteration (numba, 50 iterations / 50)",
               lambda: tsai_shah(E, ps, qs, iterations=50)) / 50
     rows[-1] = (rows[-1][0], t_ts1)
-    t_np1 = median_time(lambda: tsai_shah_numpy(E, ps, qs, iterations=10), repeats=max(3, repeats // 2)) * 1e3 / 10
+    t_np1 = median_time(lambda: tsai_shah_numpy(E, ps, qs, iterations=10),
+                        repeats=max(3, repeats // 2)) * 1e3 / 10
     rows.append(("tsai-shah, per iteration (vectorised numpy)", t_np1))
     t_o = t("outlier removal, grid k-NN (k 30)", lambda: statistical_outliers(z))
     t_kd = median_time(lambda: statistical_outliers_kdtree(z), repeats=3, warmup=0) * 1e3
@@ -102,8 +103,8 @@ def speed(repeats: int) -> tuple[str, dict]:
 
 def end_to_end(tmp: Path, frames: int) -> tuple[str, dict]:
     clip = make_clip(tmp / "e2e", "waves", rows=H, cols=W, frames=frames)
-    lines = ["| workers | method | ms per frame (probe + decode + reconstruct + gzip HDF5 write), median of 3 "
-             "runs |", "| ---: | --- | ---: |"]
+    lines = ["| workers | method | ms per frame (probe + decode + reconstruct + gzip HDF5 "
+             "write), median of 3 runs |", "| ---: | --- | ---: |"]
     out = {}
     for method in ("fourier", "tsai-shah"):
         for workers in (1, 2):
@@ -216,7 +217,8 @@ def tradeoff(tmp: Path, frames: int, repeats: int) -> tuple[str, list]:
         for _ in range(max(1, repeats // 2)):
             (tmp / "t.h5").unlink(missing_ok=True)
             res = run(clip / "clip.mkv", tmp / "t.h5", cfg, overwrite=True, progress=False)
-            ms.append(sum(v for key, v in res.extra["timings"].items() if key != "compress") * 1e3)
+            timings = res.extra["timings"]
+            ms.append(sum(v for key, v in timings.items() if key != "compress") * 1e3)
         c, e = scores(tmp / "t.h5", truth)
         out.append(dict(method=method, label=label, ms=statistics.median(ms), corr=c, err=e))
     lines = ["| method | setting | compute ms per frame (1 thread) | correlation | RMSE / std |",

@@ -136,3 +136,22 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, invoke, tiny_waves):
     assert_one_line_error(invoke("reconstruct", tiny_waves / "clip.mkv", "-o", out,
                                  "--frames", "9:3"), "frames")
     assert not out.exists() and list(tmp_path.glob(".*tmp*")) == []
+
+
+def test_precompressed_chunks_read_back_as_written(tmp_path):
+    """The stage hands HDF5 finished gzip+shuffle chunks; any reader must see the arrays."""
+    from vidfluid_cli.stages.reconstruct import gzip_shuffle_chunk
+    from vidfluid_cli.store import create_dataset
+    rng = np.random.default_rng(0)
+    arrays = {"f": rng.normal(size=(3, 5, 7)).astype(np.float32),
+              "b": rng.random((3, 5, 7)) < 0.5,
+              "u": rng.integers(0, 256, (3, 5, 7, 3), dtype=np.uint8)}
+    with h5py.File(tmp_path / "c.h5", "w") as f:
+        for name, a in arrays.items():
+            d = create_dataset(f, name, a.shape, a.dtype)
+            for k in range(3):
+                d.id.write_direct_chunk((k,) + (0,) * (a.ndim - 1), gzip_shuffle_chunk(a[k]))
+    with h5py.File(tmp_path / "c.h5") as f:
+        for name, a in arrays.items():
+            np.testing.assert_array_equal(f[name][()], a)
+            assert f[name].compression == "gzip" and f[name].shuffle
