@@ -11,7 +11,6 @@ correlation of ``height`` with the true eta, and of the RMSE divided by eta's st
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import subprocess
@@ -79,7 +78,8 @@ def speed(repeats: int) -> tuple[str, dict]:
     t_ts1 = t("tsai-shah, per iteration (numba, 50 iterations / 50)",
               lambda: tsai_shah(E, ps, qs, iterations=50)) / 50
     rows[-1] = (rows[-1][0], t_ts1)
-    t_np1 = median_time(lambda: tsai_shah_numpy(E, ps, qs, iterations=10), repeats=max(3, repeats // 2)) * 1e3 / 10
+    t_np1 = median_time(lambda: tsai_shah_numpy(E, ps, qs, iterations=10),
+                        repeats=max(3, repeats // 2)) * 1e3 / 10
     rows.append(("tsai-shah, per iteration (vectorised numpy)", t_np1))
     t_o = t("outlier removal, grid k-NN (k 30)", lambda: statistical_outliers(z))
     t_kd = median_time(lambda: statistical_outliers_kdtree(z), repeats=3, warmup=0) * 1e3
@@ -103,8 +103,8 @@ def speed(repeats: int) -> tuple[str, dict]:
 
 def end_to_end(tmp: Path, frames: int) -> tuple[str, dict]:
     clip = make_clip(tmp / "e2e", "waves", rows=H, cols=W, frames=frames)
-    lines = ["| workers | method | ms per frame (decode + reconstruct + HDF5 write), median of 3 "
-             "runs |", "| ---: | --- | ---: |"]
+    lines = ["| workers | method | ms per frame (probe + decode + reconstruct + gzip HDF5 "
+             "write), median of 3 runs |", "| ---: | --- | ---: |"]
     out = {}
     for method in ("fourier", "tsai-shah"):
         for workers in (1, 2):
@@ -217,7 +217,8 @@ def tradeoff(tmp: Path, frames: int, repeats: int) -> tuple[str, list]:
         for _ in range(max(1, repeats // 2)):
             (tmp / "t.h5").unlink(missing_ok=True)
             res = run(clip / "clip.mkv", tmp / "t.h5", cfg, overwrite=True, progress=False)
-            ms.append(sum(res.extra["timings"].values()) * 1e3)
+            timings = res.extra["timings"]
+            ms.append(sum(v for key, v in timings.items() if key != "compress") * 1e3)
         c, e = scores(tmp / "t.h5", truth)
         out.append(dict(method=method, label=label, ms=statistics.median(ms), corr=c, err=e))
     lines = ["| method | setting | compute ms per frame (1 thread) | correlation | RMSE / std |",
@@ -235,8 +236,10 @@ def chart(points: list, path: Path) -> None:
     for method, marker in (("fourier", "o"), ("tsai-shah", "s")):
         pts = [p for p in points if p["method"] == method]
         ax.scatter([p["ms"] for p in pts], [p["err"] for p in pts], marker=marker, label=method)
-        for p in pts:
-            ax.annotate(p["label"], (p["ms"], p["err"]), fontsize=7, xytext=(4, 2),
+        for n, p in enumerate(sorted(pts, key=lambda p: p["ms"])):
+            # stagger the labels: points of one method often sit at the same height
+            ax.annotate(p["label"], (p["ms"], p["err"]), fontsize=7,
+                        xytext=(4, 2 - 11 * (n % 3) if method == "tsai-shah" else 2),
                         textcoords="offset points")
     ax.set_xscale("log")
     ax.set_xlabel("compute ms per 352x288 frame (1 thread)")
@@ -264,7 +267,20 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="fewer cases and repeats")
     ap.add_argument("--no-memory", action="store_true", help="skip the 2,000-frame memory run")
+    ap.add_argument("--chart-only", action="store_true",
+                    help="redraw the chart from the trade-off table in docs/reconstruct.md")
     args = ap.parse_args()
+    if args.chart_only:
+        import re
+        text = (DOCS / "reconstruct.md").read_text()
+        block = re.search(r"<!-- BEGIN tradeoff -->(.*?)<!-- END tradeoff -->", text, re.S)
+        points = []
+        for line in block.group(1).strip().splitlines()[2:]:
+            method, label, ms, corr, err = [c.strip() for c in line.strip("|").split("|")]
+            points.append(dict(method=method, label=label, ms=float(ms), corr=float(corr),
+                               err=float(err)))
+        chart(points, DOCS / "reconstruct_tradeoff.png")
+        return
     repeats = 3 if args.quick else 7
     frames = 3 if args.quick else 5
     with tempfile.TemporaryDirectory() as d:

@@ -78,6 +78,20 @@ def test_cli_tsai_shah_frames_and_estimated_light(tiny_waves, tmp_path, invoke):
     assert "modulo 180" in r.stderr
 
 
+def test_low_slant_warns_and_workers_do_not_change_the_result(tiny_waves, tmp_path, invoke):
+    args = (tiny_waves / "clip.mkv", "--light-tilt", "30", "--light-slant", "8")
+    r = invoke("reconstruct", *args, "-o", tmp_path / "a.h5")
+    assert r.exit_code == 0 and "close to the viewing axis" in r.stderr
+    cfg = load_config(None, {"scene.light_tilt_deg": 30.0, "scene.light_slant_deg": 8.0,
+                             "reconstruct.workers": 1})
+    res = run(tiny_waves / "clip.mkv", tmp_path / "a.h5", cfg)
+    assert res.skipped  # same parameters: the thread count is not one of them
+    cfg.reconstruct.workers = 3
+    run(tiny_waves / "clip.mkv", tmp_path / "b.h5", cfg)
+    with h5py.File(tmp_path / "a.h5") as a, h5py.File(tmp_path / "b.h5") as b:
+        np.testing.assert_array_equal(a["height"][()], b["height"][()])
+
+
 def test_outlier_removal_lowers_the_error_on_glints(tmp_path):
     clip = make_clip(tmp_path / "glint", "waves", rows=80, cols=96, frames=3,
                      glint_fraction=0.02)
@@ -122,3 +136,22 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, invoke, tiny_waves):
     assert_one_line_error(invoke("reconstruct", tiny_waves / "clip.mkv", "-o", out,
                                  "--frames", "9:3"), "frames")
     assert not out.exists() and list(tmp_path.glob(".*tmp*")) == []
+
+
+def test_precompressed_chunks_read_back_as_written(tmp_path):
+    """The stage hands HDF5 finished gzip+shuffle chunks; any reader must see the arrays."""
+    from vidfluid_cli.stages.reconstruct import gzip_shuffle_chunk
+    from vidfluid_cli.store import create_dataset
+    rng = np.random.default_rng(0)
+    arrays = {"f": rng.normal(size=(3, 5, 7)).astype(np.float32),
+              "b": rng.random((3, 5, 7)) < 0.5,
+              "u": rng.integers(0, 256, (3, 5, 7, 3), dtype=np.uint8)}
+    with h5py.File(tmp_path / "c.h5", "w") as f:
+        for name, a in arrays.items():
+            d = create_dataset(f, name, a.shape, a.dtype)
+            for k in range(3):
+                d.id.write_direct_chunk((k,) + (0,) * (a.ndim - 1), gzip_shuffle_chunk(a[k]))
+    with h5py.File(tmp_path / "c.h5") as f:
+        for name, a in arrays.items():
+            np.testing.assert_array_equal(f[name][()], a)
+            assert f[name].compression == "gzip" and f[name].shuffle

@@ -14,6 +14,7 @@ import logging
 import math
 import os
 import time
+import zlib
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -84,7 +85,9 @@ def resolve_light(video: Path, start: int, stop: int, cfg: Config) -> Light:
 
 def stage_params(cfg: Config, light: Light, start: int, stop: int) -> dict[str, Any]:
     """What the file records in ``params`` (and what decides whether it is current)."""
-    return {"reconstruct": to_dict(cfg.reconstruct),
+    section = to_dict(cfg.reconstruct)
+    section.pop("workers")  # how many threads does not change the result
+    return {"reconstruct": section,
             "scene": {"light_tilt_deg": light.tilt_deg, "light_slant_deg": light.slant_deg,
                       "albedo": light.albedo, "light_estimated": light.estimated,
                       "fps": cfg.scene.fps, "meters_per_pixel": cfg.scene.meters_per_pixel},
@@ -145,8 +148,45 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
         t5 = time.perf_counter()
     remap = colour_remap(height, bgr, grey)
     t["remap"] = time.perf_counter() - t5
-    return FrameResult(E.astype(np.float32), h_raw.astype(np.float32), mask,
-                       height.astype(np.float32), remap, float(ambient), t)
+    return FrameResult(_finite32(E), _finite32(h_raw), mask, _finite32(height), remap,
+                       float(ambient), t)
+
+
+def _finite32(a: np.ndarray) -> np.ndarray:
+    """float32 copy with NaN/inf (e.g. a diverging Tsai-Shah run overflowing float32) set to 0:
+    the file is guaranteed NaN-free."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = np.asarray(a, dtype=np.float32)
+    if not np.all(np.isfinite(out)):
+        log.warning("non-finite values in a frame set to 0 (the method diverged there)")
+        out = np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+    return out
+
+
+_DATASETS = ("intensity", "height_raw", "outlier_mask", "height", "remap")
+
+
+def gzip_shuffle_chunk(array: np.ndarray, level: int = 1) -> bytes:
+    """One HDF5 chunk as the shuffle + deflate filter pipeline stores it.
+
+    The datasets are made by :func:`~vidfluid_cli.store.create_dataset` (one frame per chunk,
+    shuffle, gzip level 1). Compressing a frame here, on the worker thread (zlib releases the GIL),
+    and handing HDF5 the finished chunk (``write_direct_chunk``) takes the compression, the
+    largest cost of writing, off the single writer thread. The file is the same standard gzip
+    file any HDF5 tool reads.
+    """
+    a = np.ascontiguousarray(array)
+    size = a.dtype.itemsize
+    raw = a.view(np.uint8).reshape(-1, size).T.tobytes() if size > 1 else a.view(np.uint8).tobytes()
+    return zlib.compress(raw, level)
+
+
+def _process(grey, bgr, solver, light, cfg) -> tuple[FrameResult, dict[str, bytes]]:
+    r = reconstruct_frame(grey, bgr, solver, light, cfg)
+    t0 = time.perf_counter()
+    chunks = {name: gzip_shuffle_chunk(getattr(r, name)) for name in _DATASETS}
+    r.timings["compress"] = time.perf_counter() - t0
+    return r, chunks
 
 
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
@@ -204,14 +244,21 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         bar = tqdm(total=T, desc="reconstruct", unit="frame", disable=(None if progress is None
                                                                         else not progress))
         workers = cfg.reconstruct.workers or os.cpu_count() or 1
+        direct = {name: (d.chunks == (1,) + d.shape[1:] and d.compression == "gzip"
+                         and d.compression_opts == 1 and d.shuffle and not d.fletcher32
+                         and d.scaleoffset is None) for name, d in ds.items()}
         pending: deque = deque()
 
         def write_one() -> None:
             nonlocal done, n_outliers
             k, fut = pending.popleft()
-            r = fut.result()
-            for name in ("intensity", "height_raw", "outlier_mask", "height", "remap"):
-                ds[name][k] = getattr(r, name)
+            r, chunks = fut.result()
+            for name in _DATASETS:
+                if direct[name]:
+                    ds[name].id.write_direct_chunk((k,) + (0,) * (ds[name].ndim - 1),
+                                                   chunks[name])
+                else:
+                    ds[name][k] = getattr(r, name)
             ambient[k] = r.ambient
             n_outliers += int(r.outlier_mask.sum())
             for key, v in r.timings.items():
@@ -226,8 +273,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                                      f"{frame.grey.shape[1]}x{frame.grey.shape[0]}, expected "
                                      f"{W}x{H}")
                 pending.append((frame.index - start,
-                                pool.submit(reconstruct_frame, frame.grey, frame.bgr, solver,
-                                            light, cfg)))
+                                pool.submit(_process, frame.grey, frame.bgr, solver, light,
+                                            cfg)))
                 while len(pending) > 2 * workers:
                     write_one()
             while pending:
