@@ -58,4 +58,14 @@ simulate:
 
 mesh:
   cell_radii: 0.5    # grid cell of the surface field, in particle radii
+  kernel_radii: 4.0    # support h of the Zhu-Bridson averaging kernel, in particle radii (4 = twice the particle spacing)
+  smoothing_cells: 0.0    # Gaussian smoothing of the field before meshing, standard deviation in grid cells (0 = off)
   render: true    # render PNG frames and render.mp4
+  side_by_side: true    # also write side_by_side.mp4 (input | remapped height | render) when RECON.h5 is reachable through the inputs
+  width: 640    # [px] rendered image width
+  height: 360    # [px] rendered image height
+  fov_deg: 60.0    # [deg] vertical field of view
+  camera_position: null    # [m] camera eye, world; default: the paper's (176, -50, 50) px scaled to the scene
+  camera_target: null    # [m] camera look-at point, world; default: the paper's (176, 144, 0) px scaled to the scene
+  water_color: [0.05, 0.28, 0.45]    # water base colour, linear RGB in [0, 1]
+  solid_color: [0.85, 0.45, 0.15]    # solid base colour, linear RGB in [0, 1]

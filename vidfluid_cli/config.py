@@ -138,7 +138,28 @@ class SimulateConfig:
 class MeshConfig:
     cell_radii: float = opt(0.5, lo=0.05, hi=10,
                             help="grid cell of the surface field, in particle radii")
+    kernel_radii: float = opt(4.0, lo=1.5, hi=12,
+                              help="support h of the Zhu-Bridson averaging kernel, in particle "
+                                   "radii (4 = twice the particle spacing)")
+    smoothing_cells: float = opt(0.0, lo=0, hi=10,
+                                 help="Gaussian smoothing of the field before meshing, standard "
+                                      "deviation in grid cells (0 = off)")
     render: bool = opt(True, help="render PNG frames and render.mp4")
+    side_by_side: bool = opt(True, help="also write side_by_side.mp4 (input | remapped height | "
+                                        "render) when RECON.h5 is reachable through the inputs")
+    width: int = opt(640, unit="px", lo=16, hi=8192, help="rendered image width")
+    height: int = opt(360, unit="px", lo=16, hi=8192, help="rendered image height")
+    fov_deg: float = opt(60.0, unit="deg", lo=1, hi=170, help="vertical field of view")
+    camera_position: list[float] | None = opt(None, unit="m", length=3,
+                                              help="camera eye, world; default: the paper's "
+                                                   "(176, -50, 50) px scaled to the scene")
+    camera_target: list[float] | None = opt(None, unit="m", length=3,
+                                            help="camera look-at point, world; default: the "
+                                                 "paper's (176, 144, 0) px scaled to the scene")
+    water_color: list[float] = opt([0.05, 0.28, 0.45], length=3,
+                                   help="water base colour, linear RGB in [0, 1]")
+    solid_color: list[float] = opt([0.85, 0.45, 0.15], length=3,
+                                   help="solid base colour, linear RGB in [0, 1]")
 
 
 @dataclass
