@@ -138,9 +138,10 @@ class SimulateConfig:
 class MeshConfig:
     cell_radii: float = opt(0.5, lo=0.05, hi=10,
                             help="grid cell of the surface field, in particle radii")
-    kernel_radii: float = opt(4.0, lo=1.5, hi=12,
+    kernel_radii: float = opt(3.0, lo=1.5, hi=12,
                               help="support h of the Zhu-Bridson averaging kernel, in particle "
-                                   "radii (4 = twice the particle spacing)")
+                                   "radii (3 = 1.5 particle spacings; larger is smoother but "
+                                   "shrinks corners)")
     smoothing_cells: float = opt(0.0, lo=0, hi=10,
                                  help="Gaussian smoothing of the field before meshing, standard "
                                       "deviation in grid cells (0 = off)")

@@ -220,8 +220,6 @@ def _read_solids(sim, radius: float, cell: float, kernel: float, base_dir: Path
                                      base_dir=base_dir)
         except ValueError as e:
             raise StageFileError(f"{sim.path}: solids/{name}: {e}") from None
-        log.info("solid %s: meshed from its %s (%d triangles, volume %.4g m^3)", name, source,
-                 len(mesh.faces), mesh.volume)
         solids.append(dict(name=name, mesh=mesh, position=pos, orientation=rot, source=source,
                            volume=float(mesh.volume)))
     return solids
@@ -303,13 +301,20 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[
                              f"must be a positive number of metres")
     cell = mcfg.cell_radii * radius
     kernel = mcfg.kernel_radii * radius
-    log.info("particle radius %.4g m (%s); grid cell %.3g m, kernel %.3g m", radius,
-             radius_source, cell, kernel)
-    solids = _read_solids(sim, radius, cell, kernel, input_path.parent)
+    # fail on bad data before any work (or any progress message): a one-line error, no output
+    for k in range(sim.n_frames):
+        require_finite(np.asarray(sim["position"][sim.frame_slice(k)]), input_path, "position", k)
+    # a solid is meshed once, so its particle fallback affords a finer grid than the fluid's
+    solids = _read_solids(sim, radius, min(cell, 0.5 * radius), kernel, input_path.parent)
     for s in solids:
         if not s["name"].replace("-", "").replace("_", "").isalnum():
             raise StageFileError(f"{input_path}: solids/{s['name']}: a solid's name must be "
                                  f"letters, digits, '-' or '_' (it names the PLY files)")
+    log.info("particle radius %.4g m (%s); grid cell %.3g m, kernel %.3g m", radius,
+             radius_source, cell, kernel)
+    for s in solids:
+        log.info("solid %s: meshed from its %s (%d triangles, volume %.4g m^3)", s["name"],
+                 s["source"], len(s["mesh"].faces), s["volume"])
 
     camera = _camera(mcfg, sim, input_path) if mcfg.render else None
     recon = None
@@ -332,7 +337,6 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[
         for k in tqdm(range(n_frames), desc="mesh", unit="frame", disable=None, leave=False):
             t0 = time.perf_counter()
             pos = np.asarray(sim["position"][sim.frame_slice(k)], dtype=np.float64)
-            require_finite(pos, input_path, "position", k)
             if len(pos):
                 phi, grid = zhu_bridson_field(pos, radius, cell=cell, kernel_radius=kernel)
                 if mcfg.smoothing_cells > 0:

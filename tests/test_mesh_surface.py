@@ -1,0 +1,165 @@
+"""Surface kernels: Zhu-Bridson field, marching cubes, solid meshes (issue 8 mesh acceptance)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from skimage.measure import marching_cubes as skimage_marching_cubes
+
+from vidfluid_cli.surface.field import grid_around, zhu_bridson_field
+from vidfluid_cli.surface.marching import marching_cubes
+from vidfluid_cli.surface.solids import (body_mesh, box_mesh, particles_mesh, posed_vertices,
+                                         quaternion_matrix, sphere_mesh)
+
+from _simfiles import lattice
+
+R = 0.01  # particle radius, m
+
+
+def _mesh(points, *, cell_radii=0.5, kernel_radii=3.0):
+    phi, grid = zhu_bridson_field(points, R, cell=cell_radii * R, kernel_radius=kernel_radii * R)
+    v, f, n = marching_cubes(phi, grid)
+    return trimesh.Trimesh(v, f, vertex_normals=n, process=False), n
+
+
+def test_single_particle_is_a_sphere_of_radius_R():
+    phi, grid = zhu_bridson_field(np.array([[0.3, -0.2, 0.1]]), R, cell=0.25 * R,
+                                  kernel_radius=3 * R)
+    v, _, _ = marching_cubes(phi, grid)
+    r = np.linalg.norm(v - [0.3, -0.2, 0.1], axis=1)
+    assert len(v) > 100
+    np.testing.assert_allclose(r, R, rtol=0.02)
+
+
+def test_field_sign_and_far_value():
+    pts = lattice((0, 0, 0), (0.1, 0.1, 0.1), 2 * R)
+    phi, grid = zhu_bridson_field(pts, R, cell=R, kernel_radius=3 * R)
+    centre = tuple(int(round((0.05 - o) / grid.cell)) for o in grid.origin)
+    assert phi[centre] < 0
+    assert phi[0, 0, 0] == pytest.approx(3 * R)  # no particle within reach: "outside"
+    assert phi.dtype == np.float32
+
+
+@pytest.mark.parametrize("kernel_radii", [3.0, 4.0])
+@pytest.mark.parametrize("cell_radii", [0.5, 1.0])
+def test_closed_blob_is_watertight_and_keeps_its_volume(kernel_radii, cell_radii):
+    g = lattice((-0.1,) * 3, (0.1,) * 3, 2 * R)
+    blob = g[np.linalg.norm(g, axis=1) < 0.09]
+    mesh, normals = _mesh(blob, cell_radii=cell_radii, kernel_radii=kernel_radii)
+    assert mesh.is_watertight
+    assert mesh.is_winding_consistent
+    assert mesh.euler_number == 2  # one closed surface of genus 0
+    assert mesh.volume > 0  # outward winding
+    # each particle stands for a cube of side 2R: the blob's water volume
+    water = len(blob) * (2 * R) ** 3
+    assert abs(mesh.volume / water - 1) < 0.1
+    # vertex normals point away from the blob's centre
+    radial = mesh.vertices / np.linalg.norm(mesh.vertices, axis=1, keepdims=True)
+    assert np.mean(np.sum(normals * radial, axis=1)) > 0.9
+
+
+@pytest.mark.parametrize("kernel_radii", [3.0, 4.0])
+def test_flat_water_surface_lies_on_the_plane(kernel_radii):
+    """Lattice of spacing 2R from Z = 0 to Z = d: surface at Z = d + R within 0.5 R.
+
+    Each particle stands for a cube of side 2R (its volume m / rho0), so the water of a
+    column of particles reaches R above the top particle's centre.
+    """
+    d = 0.08
+    pts = lattice((0, 0, 0), (0.3, 0.3, d), 2 * R)
+    mesh, normals = _mesh(pts, kernel_radii=kernel_radii)
+    v = mesh.vertices
+    interior = (v[:, 0] > 0.05) & (v[:, 0] < 0.25) & (v[:, 1] > 0.05) & (v[:, 1] < 0.25)
+    top = interior & (v[:, 2] > d / 2)
+    assert top.sum() > 500
+    err = (v[top, 2] - (d + R)) / R
+    assert np.max(np.abs(err)) < 0.5, (err.min(), err.max())
+    assert np.min(normals[top, 2]) > 0.99  # flat, no blobby ripples
+    bottom = interior & (v[:, 2] < d / 2)
+    assert np.max(np.abs(v[bottom, 2] + R)) < 0.5 * R
+
+
+def test_marching_cubes_equals_scikit_image_on_the_full_grid():
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0, 0.1, (300, 3))
+    phi, grid = zhu_bridson_field(pts, R, cell=0.7 * R, kernel_radius=3 * R)
+    v, f, n = marching_cubes(phi, grid)
+    v_ref, f_ref, _, _ = skimage_marching_cubes(phi, 0.0, spacing=(grid.cell,) * 3)
+    v_ref = v_ref + grid.origin
+    assert len(v) == len(v_ref) and len(f) == len(f_ref)
+    np.testing.assert_allclose(np.sort(v, axis=0), np.sort(v_ref, axis=0), atol=1e-6)
+    assert trimesh.Trimesh(v, f, process=False).volume == pytest.approx(
+        trimesh.Trimesh(v_ref, f_ref, process=False).volume, rel=1e-5)
+
+
+def test_marching_cubes_of_an_empty_field():
+    grid = grid_around(np.zeros((1, 3)), 0.1, 0.5)
+    v, f, n = marching_cubes(np.ones(grid.shape, np.float32), grid)
+    assert v.shape == (0, 3) and f.shape == (0, 3)
+
+
+# --------------------------------------------------------------------------- solids
+def test_quaternion_matrix_is_a_rotation():
+    q = np.array([np.cos(np.pi / 4), 0, 0, np.sin(np.pi / 4)])  # 90 deg about Z
+    m = quaternion_matrix(q)
+    np.testing.assert_allclose(m @ [1, 0, 0], [0, 1, 0], atol=1e-12)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        m = quaternion_matrix(rng.normal(size=4) * 3)  # unnormalised on purpose
+        np.testing.assert_allclose(m @ m.T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(m) == pytest.approx(1.0)
+
+
+@pytest.mark.parametrize("attrs, volume", [
+    (dict(shape="box", size=[0.3, 0.2, 0.1]), 0.3 * 0.2 * 0.1),
+    (dict(shape="sphere", radius=0.15), 4 / 3 * np.pi * 0.15 ** 3),
+])
+def test_primitive_meshes_match_the_volume(attrs, volume):
+    mesh, source = body_mesh(attrs, None, R, cell=0.5 * R, kernel_radius=3 * R)
+    assert source == attrs["shape"]
+    assert mesh.is_watertight
+    assert abs(mesh.volume / volume - 1) < 0.05
+    assert abs(mesh.volume / volume - 1) < 1e-6  # in fact exact
+    q = np.array([0.9, 0.1, -0.3, 0.2])
+    v, n = posed_vertices(mesh, np.array([1.0, 2.0, 0.5]), q)
+    moved = trimesh.Trimesh(v, mesh.faces, process=False)
+    assert moved.volume == pytest.approx(mesh.volume, rel=1e-5)
+    np.testing.assert_allclose(moved.center_mass, [1.0, 2.0, 0.5], atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1, atol=1e-5)
+
+
+def test_mesh_file_solid(tmp_path):
+    path = tmp_path / "rock.obj"
+    box_mesh([1.0, 2.0, 3.0]).apply_translation([5, 5, 5]).export(path)
+    mesh, source = body_mesh(dict(shape="mesh", file="rock.obj", scale=0.1), None, R, cell=R,
+                             kernel_radius=3 * R, base_dir=tmp_path)
+    assert source == "mesh file"
+    assert mesh.volume == pytest.approx(0.006, rel=1e-6)
+    np.testing.assert_allclose(mesh.center_mass, 0, atol=1e-9)  # body frame: centre of mass
+
+
+@pytest.mark.parametrize("shape", ["box", "sphere"])
+def test_particle_fallback_matches_the_primitive_volume(shape):
+    """A body known only by particles (spacing 2R inside the shape) is meshed within 5 %."""
+    g = lattice((-0.09,) * 3, (0.09,) * 3, 2 * R)
+    if shape == "box":
+        inside = np.all(np.abs(g) < 0.06, axis=1)  # centres -0.05..0.05: a 0.12 m cube
+        volume = 0.12 ** 3
+    else:
+        inside = np.linalg.norm(g, axis=1) < 0.08
+        volume = inside.sum() * (2 * R) ** 3  # the particles' voxelised sphere
+    mesh, source = body_mesh(dict(shape=shape), g[inside], R, cell=0.5 * R,
+                             kernel_radius=3 * R)
+    assert source == "particles"
+    assert mesh.is_watertight
+    assert abs(mesh.volume / volume - 1) < 0.05
+
+
+def test_sphere_mesh_volume_is_exact():
+    assert sphere_mesh(0.2, subdivisions=2).volume == pytest.approx(4 / 3 * np.pi * 0.008)
+
+
+def test_particles_mesh_rejects_nothing_to_mesh():
+    with pytest.raises(ValueError):
+        body_mesh(dict(shape="box"), None, R, cell=R, kernel_radius=3 * R)
+    assert particles_mesh(np.zeros((1, 3)), R, cell=0.5 * R, kernel_radius=3 * R).is_watertight
