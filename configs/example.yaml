@@ -57,7 +57,7 @@ simulate:
   scene: {}    # solids, see docs/contract.md 'Scene'
 
 mesh:
-  cell_radii: 0.5    # grid cell of the surface field, in particle radii
+  cell_radii: 1.0    # grid cell of the surface field, in particle radii
   kernel_radii: 3.0    # support h of the Zhu-Bridson averaging kernel, in particle radii (3 = 1.5 particle spacings; larger is smoother but shrinks corners)
   smoothing_cells: 0.0    # Gaussian smoothing of the field before meshing, standard deviation in grid cells (0 = off)
   render: true    # render PNG frames and render.mp4

@@ -136,7 +136,7 @@ class SimulateConfig:
 
 @dataclass
 class MeshConfig:
-    cell_radii: float = opt(0.5, lo=0.05, hi=10,
+    cell_radii: float = opt(1.0, lo=0.05, hi=10,
                             help="grid cell of the surface field, in particle radii")
     kernel_radii: float = opt(3.0, lo=1.5, hi=12,
                               help="support h of the Zhu-Bridson averaging kernel, in particle "

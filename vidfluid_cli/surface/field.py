@@ -176,11 +176,15 @@ def zhu_bridson_field(positions: np.ndarray, radius: float, *, cell: float,
     origin = np.asarray(grid.origin, dtype=np.float64)
     reach = int(math.ceil(kernel_radius / grid.cell))
     slab_cells = 2 * reach + 2
-    slab = ((pos[:, 0] - origin[0]) / (grid.cell * slab_cells)).astype(np.int64)
-    slab = np.clip(slab, 0, None)
-    order = np.argsort(slab, kind="stable")
-    n_slabs = int(slab.max()) + 1
-    bounds = np.searchsorted(slab[order], np.arange(n_slabs + 1)).astype(np.int64)
+    # particles in grid-cell order (i-major): neighbours in the list splat onto neighbouring
+    # memory, which matters more than the arithmetic once the grid outgrows the caches
+    cells = np.floor((pos - origin) / grid.cell + 0.5).astype(np.int64)
+    np.clip(cells, 0, np.array(grid.shape) - 1, out=cells)
+    key = (cells[:, 0] * grid.shape[1] + cells[:, 1]) * grid.shape[2] + cells[:, 2]
+    order = np.argsort(key, kind="stable")
+    slab = cells[order, 0] // slab_cells  # non-decreasing along ``order``
+    n_slabs = int(slab[-1]) + 1
+    bounds = np.searchsorted(slab, np.arange(n_slabs + 1)).astype(np.int64)
     acc = np.zeros(grid.shape + (4,), dtype=np.float32)
     _splat_sums(pos, order, bounds, origin, grid.cell, float(kernel_radius), acc)
     phi = np.empty(grid.shape, dtype=np.float32)

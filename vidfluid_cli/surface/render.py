@@ -148,46 +148,84 @@ def _project(verts, basis, focal, cx, cy, near, screen):
             screen[v, 2] = 0.0
 
 
+@njit(cache=True)
+def _bin_faces(verts, screen, faces, eye, height, band_rows):
+    """Bucket the faces that may be drawn into the row bands they overlap (CSR layout).
+
+    A face is dropped when a vertex is behind the near plane (the camera stands outside the
+    scene), when it faces away from the eye (the meshes are closed and wound outward), or
+    when it lies off the image rows. Returns ``band_start`` (n_bands + 1,) and the face
+    indices of band b in ``band_faces[band_start[b]:band_start[b + 1]]``.
+    """
+    n_bands = (height + band_rows - 1) // band_rows
+    band_start = np.zeros(n_bands + 1, np.int64)
+    lo = np.full(faces.shape[0], -1, np.int64)
+    hi = np.full(faces.shape[0], -2, np.int64)
+    counts = np.zeros(n_bands, np.int64)
+    for f in range(faces.shape[0]):
+        a = faces[f, 0]
+        b = faces[f, 1]
+        c = faces[f, 2]
+        if screen[a, 2] <= 0.0 or screen[b, 2] <= 0.0 or screen[c, 2] <= 0.0:
+            continue
+        e1x = verts[b, 0] - verts[a, 0]
+        e1y = verts[b, 1] - verts[a, 1]
+        e1z = verts[b, 2] - verts[a, 2]
+        e2x = verts[c, 0] - verts[a, 0]
+        e2y = verts[c, 1] - verts[a, 1]
+        e2z = verts[c, 2] - verts[a, 2]
+        nx = e1y * e2z - e1z * e2y
+        ny = e1z * e2x - e1x * e2z
+        nz = e1x * e2y - e1y * e2x
+        if nx * (eye[0] - verts[a, 0]) + ny * (eye[1] - verts[a, 1]) + \
+                nz * (eye[2] - verts[a, 2]) <= 0.0:
+            continue
+        ymin = min(screen[a, 1], min(screen[b, 1], screen[c, 1]))
+        ymax = max(screen[a, 1], max(screen[b, 1], screen[c, 1]))
+        if ymax < 0.0 or ymin >= height:
+            continue
+        b0 = max(int(math.floor(ymin)), 0) // band_rows
+        b1 = min(int(math.ceil(ymax)), height - 1) // band_rows
+        lo[f] = b0
+        hi[f] = b1
+        for bb in range(b0, b1 + 1):
+            counts[bb] += 1
+    for bb in range(n_bands):
+        band_start[bb + 1] = band_start[bb] + counts[bb]
+    band_faces = np.empty(band_start[n_bands], np.int64)
+    fill = band_start[:-1].copy()
+    for f in range(faces.shape[0]):
+        for bb in range(lo[f], hi[f] + 1):
+            band_faces[fill[bb]] = f
+            fill[bb] += 1
+    return band_start, band_faces
+
+
 @njit(cache=True, parallel=True)
-def _rasterise(verts, screen, faces, eye, band_rows, inv_depth, face_id, bary):
+def _rasterise(screen, faces, band_start, band_faces, band_rows, inv_depth, face_id, bary):
     """Z-buffered rasterisation into face ids and perspective-correct barycentrics.
 
-    Back faces (seen from ``eye``) are culled. Bands of ``band_rows`` rows run in parallel.
+    Each band of ``band_rows`` rows draws its own faces (:func:`_bin_faces`) into its own rows,
+    so the bands run in parallel without write races.
     """
     height, width = face_id.shape
-    n_bands = (height + band_rows - 1) // band_rows
+    n_bands = band_start.shape[0] - 1
     for b in prange(n_bands):
         r0 = b * band_rows
         r1 = min(r0 + band_rows, height)
-        for f in range(faces.shape[0]):
+        for q in range(band_start[b], band_start[b + 1]):
+            f = band_faces[q]
             a = faces[f, 0]
             c1 = faces[f, 1]
             c2 = faces[f, 2]
             wa = screen[a, 2]
             wb = screen[c1, 2]
             wc = screen[c2, 2]
-            if wa <= 0.0 or wb <= 0.0 or wc <= 0.0:
-                continue  # crosses the near plane: the camera stands outside the scene
             ya = screen[a, 1]
             yb = screen[c1, 1]
             yc = screen[c2, 1]
             ymin = min(ya, min(yb, yc))
             ymax = max(ya, max(yb, yc))
-            if ymax < r0 or ymin >= r1:
-                continue
-            # cull faces turned away from the eye (world-space test, exact for any camera)
-            e1x = verts[c1, 0] - verts[a, 0]
-            e1y = verts[c1, 1] - verts[a, 1]
-            e1z = verts[c1, 2] - verts[a, 2]
-            e2x = verts[c2, 0] - verts[a, 0]
-            e2y = verts[c2, 1] - verts[a, 1]
-            e2z = verts[c2, 2] - verts[a, 2]
-            nx = e1y * e2z - e1z * e2y
-            ny = e1z * e2x - e1x * e2z
-            nz = e1x * e2y - e1y * e2x
-            if nx * (eye[0] - verts[a, 0]) + ny * (eye[1] - verts[a, 1]) + \
-                    nz * (eye[2] - verts[a, 2]) <= 0.0:
-                continue
             xa = screen[a, 0]
             xb = screen[c1, 0]
             xc = screen[c2, 0]
@@ -332,7 +370,8 @@ def render(meshes: list[SceneMesh], camera: Camera, shading: Shading = Shading()
     face_id = np.full((h, w), -1, np.int64)
     bary = np.zeros((h, w, 3))
     eye = basis[0].copy()
-    _rasterise(verts, screen, faces, eye, band_rows, inv_depth, face_id, bary)
+    band_start, band_faces = _bin_faces(verts, screen, faces, eye, h, band_rows)
+    _rasterise(screen, faces, band_start, band_faces, band_rows, inv_depth, face_id, bary)
     light = np.asarray(shading.light, dtype=np.float64)
     light /= np.linalg.norm(light)
     colours = np.array([shading.water, shading.solid, shading.sky_top, shading.sky_horizon],
