@@ -163,3 +163,24 @@ def test_particles_mesh_rejects_nothing_to_mesh():
     with pytest.raises(ValueError):
         body_mesh(dict(shape="box"), None, R, cell=R, kernel_radius=3 * R)
     assert particles_mesh(np.zeros((1, 3)), R, cell=0.5 * R, kernel_radius=3 * R).is_watertight
+
+
+def test_field_matches_a_direct_evaluation():
+    """The numba splat equals phi = |x - xbar| - R summed directly with a k-d tree."""
+    from scipy.spatial import cKDTree
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(0, 0.08, (150, 3))
+    h = 3 * R
+    phi, grid = zhu_bridson_field(pts, R, cell=0.8 * R, kernel_radius=h)
+    idx = np.stack(np.meshgrid(*[np.arange(n) for n in grid.shape], indexing="ij"), -1)
+    nodes = (grid.origin + grid.cell * idx).reshape(-1, 3)
+    ref = np.full(len(nodes), np.nan)
+    for n, near in enumerate(cKDTree(pts).query_ball_point(nodes, h)):
+        if near:
+            x = pts[near]
+            w = np.maximum(0, 1 - np.sum((x - nodes[n]) ** 2, axis=1) / h ** 2) ** 3
+            if w.sum() > 1e-6:  # away from the support's rim (see _splat_sums)
+                ref[n] = np.linalg.norm(nodes[n] - w @ x / w.sum()) - R
+    ok = np.isfinite(ref)
+    assert ok.sum() > 1000
+    np.testing.assert_allclose(phi.reshape(-1)[ok], ref[ok], atol=2e-6)

@@ -96,16 +96,24 @@ def _splat_sums(pos, order, slab_bounds, origin, cell, h, acc):
                 qy = py - origin[1]
                 qz = pz - origin[2]
                 for i in range(max(ci - reach, 0), min(ci + reach + 1, nx)):
-                    dx = origin[0] + i * cell - px
+                    dx = i * cell - qx
                     for j in range(max(cj - reach, 0), min(cj + reach + 1, ny)):
-                        dy = origin[1] + j * cell - py
-                        dxy = dx * dx + dy * dy
-                        if dxy >= h * h:
+                        dy = j * cell - qy
+                        rest = h * h - dx * dx - dy * dy
+                        if rest <= 0.0:
                             continue
-                        for k in range(max(ck - reach, 0), min(ck + reach + 1, nz)):
-                            dz = origin[2] + k * cell - pz
+                        # only the nodes of this column inside the kernel's sphere
+                        half = math.sqrt(rest)
+                        k0 = max(int(math.ceil((qz - half) / cell)), 0)
+                        k1 = min(int(math.floor((qz + half) / cell)), nz - 1)
+                        dxy = dx * dx + dy * dy
+                        for k in range(k0, k1 + 1):
+                            dz = k * cell - qz
                             s2 = (dxy + dz * dz) * inv_h2
-                            if s2 < 1.0:
+                            # at the rim of the support w underflows float32 to subnormals,
+                            # where w*x / w is noise: a node that only the rim reaches has
+                            # phi ~ h - r > 0 anyway, so such weights are dropped
+                            if s2 < 1.0 - 1e-4:
                                 w = (1.0 - s2) ** 3
                                 acc[i, j, k, 0] += w
                                 acc[i, j, k, 1] += w * qx
