@@ -7,6 +7,7 @@ docs/performance.md, docs/mesh_timing.png and docs/mesh_render.png).
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import tempfile
@@ -48,18 +49,27 @@ def time_scene(name, rows, cols, s, depth, radius, cell_radii, kernel_radii, rep
     phi, grid = zhu_bridson_field(pos, radius, cell=cell, kernel_radius=kernel)  # warm-up/compile
     t_field = median_time(lambda: zhu_bridson_field(pos, radius, cell=cell, kernel_radius=kernel),
                           repeats=repeats, warmup=0)
-    verts, faces, normals = marching_cubes(phi, grid)
-    # interleave vidfluid's and scikit-image's marching cubes on the very same grid
+    verts, faces, normals = marching_cubes(phi, grid)  # also compiles the numba mesher
+    # interleave vidfluid's and scikit-image's marching cubes on the very same grid, swapping
+    # which goes first every repeat
     t_ours, t_sk = [], []
     phi32 = np.ascontiguousarray(phi, dtype=np.float32)
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        marching_cubes(phi, grid)
-        t1 = time.perf_counter()
+
+    def ours():
+        marching_cubes(phi32, grid)
+
+    def theirs():
         skimage_marching_cubes(phi32, 0.0, spacing=(grid.cell,) * 3)
-        t2 = time.perf_counter()
-        t_ours.append(t1 - t0)
-        t_sk.append(t2 - t1)
+
+    for rep in range(repeats):
+        pair = (ours, theirs) if rep % 2 == 0 else (theirs, ours)
+        times = {}
+        for fn in pair:
+            t0 = time.perf_counter()
+            fn()
+            times[fn] = time.perf_counter() - t0
+        t_ours.append(times[ours])
+        t_sk.append(times[theirs])
     box = box_mesh([0.15 * cols * s, 0.15 * cols * s, 0.6 * depth])
     bv, bn = posed_vertices(box, np.array([0.5 * cols * s, 0.45 * rows * s, depth]),
                             np.array([0.96, 0.1, 0.05, 0.25]))
@@ -111,6 +121,7 @@ def main(argv=None) -> None:
     ap.add_argument("--frames", type=int, default=16)
     args = ap.parse_args(argv)
     cfg = load_config(None).mesh
+    load_before = os.getloadavg()[0]
     scenes = [
         # the paper's 352x288 scene, R = 1.5 px, deep enough for ~200k particles
         ("paper 352x288, R 1.5 px", 288, 352, 0.01, 0.51, 0.015, cfg.cell_radii),
@@ -123,14 +134,17 @@ def main(argv=None) -> None:
 
     lines = [f"Command: `.venv/bin/python -m benchmarks.bench_mesh --repeats {args.repeats} "
              f"--frames {args.frames}`  ",
-             f"Machine: {machine()}", "",
-             "Per frame, medians over the repeats; marching cubes of vidfluid (scikit-image's "
-             "Lewiner on the grid cropped to the surface band) and scikit-image's own "
-             "`marching_cubes` on the full grid run interleaved on the same field; the ratio is "
-             "the median of the per-repeat ratios. Render: 640x360, fluid + one box solid. "
-             f"Kernel h = {cfg.kernel_radii:g} R.", "",
-             "| scene | particles | grid (cells) | triangles | field ms | marching cubes ms | "
-             "scikit-image ms | ratio | render ms |",
+             f"Machine: {machine()}; load average during the run {load_before:.1f} -> "
+             f"{os.getloadavg()[0]:.1f} (other jobs share the 2 cores: absolute times are "
+             f"inflated accordingly, the side-by-side ratio is the figure to read)", "",
+             "Per frame, medians over the repeats. Field: Zhu-Bridson splat (numba, parallel). "
+             "Marching cubes: vidfluid's parallel numba mesher (`mesh.mesher: numba`, the "
+             "default) and scikit-image's own `marching_cubes` (Lewiner) on the very same "
+             "field, interleaved (alternating which runs first); ratio = median of the "
+             "per-repeat ratios vidfluid / scikit-image (below 1: vidfluid faster). Render: "
+             f"640x360, fluid + one box solid. Kernel h = {cfg.kernel_radii:g} R.", "",
+             "| scene | particles | grid (cells) | triangles | field ms | vidfluid MC ms | "
+             "scikit-image MC ms | ratio | render ms |",
              "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         g = "x".join(map(str, r["grid"]))
@@ -150,7 +164,7 @@ def main(argv=None) -> None:
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(7, 3.2))
     labels = [r["name"] for r in rows]
-    parts = [("field", "field"), ("mc", "marching cubes"), ("mc_skimage", "scikit-image MC"),
+    parts = [("field", "field"), ("mc", "vidfluid MC"), ("mc_skimage", "scikit-image MC"),
              ("render", "render")]
     width = 0.2
     for i, (key, lab) in enumerate(parts):

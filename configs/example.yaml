@@ -59,6 +59,7 @@ simulate:
 mesh:
   cell_radii: 1.0    # grid cell of the surface field, in particle radii
   kernel_radii: 3.0    # support h of the Zhu-Bridson averaging kernel, in particle radii (3 = 1.5 particle spacings; larger is smoother but shrinks corners)
+  mesher: numba    # marching cubes: vidfluid's parallel numba mesher or scikit-image's Lewiner (docs/mesh.md)
   smoothing_cells: 0.0    # Gaussian smoothing of the field before meshing, standard deviation in grid cells (0 = off)
   render: true    # render PNG frames and render.mp4
   side_by_side: true    # also write side_by_side.mp4 (input | remapped height | render) when RECON.h5 is reachable through the inputs

@@ -16,9 +16,9 @@ from _simfiles import lattice
 R = 0.01  # particle radius, m
 
 
-def _mesh(points, *, cell_radii=0.5, kernel_radii=3.0):
+def _mesh(points, *, cell_radii=0.5, kernel_radii=3.0, method="numba"):
     phi, grid = zhu_bridson_field(points, R, cell=cell_radii * R, kernel_radius=kernel_radii * R)
-    v, f, n = marching_cubes(phi, grid)
+    v, f, n = marching_cubes(phi, grid, method=method)
     return trimesh.Trimesh(v, f, vertex_normals=n, process=False), n
 
 
@@ -40,12 +40,13 @@ def test_field_sign_and_far_value():
     assert phi.dtype == np.float32
 
 
+@pytest.mark.parametrize("method", ["numba", "skimage"])
 @pytest.mark.parametrize("kernel_radii", [3.0, 4.0])
 @pytest.mark.parametrize("cell_radii", [0.5, 1.0])
-def test_closed_blob_is_watertight_and_keeps_its_volume(kernel_radii, cell_radii):
+def test_closed_blob_is_watertight_and_keeps_its_volume(kernel_radii, cell_radii, method):
     g = lattice((-0.1,) * 3, (0.1,) * 3, 2 * R)
     blob = g[np.linalg.norm(g, axis=1) < 0.09]
-    mesh, normals = _mesh(blob, cell_radii=cell_radii, kernel_radii=kernel_radii)
+    mesh, normals = _mesh(blob, cell_radii=cell_radii, kernel_radii=kernel_radii, method=method)
     assert mesh.is_watertight
     assert mesh.is_winding_consistent
     assert mesh.euler_number == 2  # one closed surface of genus 0
@@ -58,8 +59,9 @@ def test_closed_blob_is_watertight_and_keeps_its_volume(kernel_radii, cell_radii
     assert np.mean(np.sum(normals * radial, axis=1)) > 0.9
 
 
+@pytest.mark.parametrize("method", ["numba", "skimage"])
 @pytest.mark.parametrize("kernel_radii", [3.0, 4.0])
-def test_flat_water_surface_lies_on_the_plane(kernel_radii):
+def test_flat_water_surface_lies_on_the_plane(kernel_radii, method):
     """Lattice of spacing 2R from Z = 0 to Z = d: surface at Z = d + R within 0.5 R.
 
     Each particle stands for a cube of side 2R (its volume m / rho0), so the water of a
@@ -67,7 +69,7 @@ def test_flat_water_surface_lies_on_the_plane(kernel_radii):
     """
     d = 0.08
     pts = lattice((0, 0, 0), (0.3, 0.3, d), 2 * R)
-    mesh, normals = _mesh(pts, kernel_radii=kernel_radii)
+    mesh, normals = _mesh(pts, kernel_radii=kernel_radii, method=method)
     v = mesh.vertices
     interior = (v[:, 0] > 0.05) & (v[:, 0] < 0.25) & (v[:, 1] > 0.05) & (v[:, 1] < 0.25)
     top = interior & (v[:, 2] > d / 2)
@@ -79,11 +81,11 @@ def test_flat_water_surface_lies_on_the_plane(kernel_radii):
     assert np.max(np.abs(v[bottom, 2] + R)) < 0.5 * R
 
 
-def test_marching_cubes_equals_scikit_image_on_the_full_grid():
+def test_skimage_mesher_equals_scikit_image():
     rng = np.random.default_rng(3)
     pts = rng.uniform(0, 0.1, (300, 3))
     phi, grid = zhu_bridson_field(pts, R, cell=0.7 * R, kernel_radius=3 * R)
-    v, f, n = marching_cubes(phi, grid)
+    v, f, n = marching_cubes(phi, grid, method="skimage")
     v_ref, f_ref, _, _ = skimage_marching_cubes(phi, 0.0, spacing=(grid.cell,) * 3)
     v_ref = v_ref + grid.origin
     assert len(v) == len(v_ref) and len(f) == len(f_ref)
@@ -92,10 +94,48 @@ def test_marching_cubes_equals_scikit_image_on_the_full_grid():
         trimesh.Trimesh(v_ref, f_ref, process=False).volume, rel=1e-5)
 
 
-def test_marching_cubes_of_an_empty_field():
+def test_numba_mesher_matches_scikit_image_on_a_smooth_field():
+    """Same crossing points on the same edges: the same vertices, area and volume."""
+    x, y, z = np.meshgrid(*[np.arange(n, dtype=np.float32) for n in (30, 26, 22)],
+                          indexing="ij")
+    phi = np.sqrt((x - 14.2) ** 2 + (y - 12.7) ** 2 + 2 * (z - 10.1) ** 2) - 8 + \
+        0.8 * np.sin(x / 2.0)
+    grid = grid_around(np.zeros((1, 3)), 0.01, 0.0)
+    grid = type(grid)(origin=np.array([0.1, 0.2, 0.3]), cell=0.01, shape=phi.shape)
+    a = trimesh.Trimesh(*marching_cubes(phi, grid, method="numba")[:2], process=False)
+    b = trimesh.Trimesh(*marching_cubes(phi, grid, method="skimage")[:2], process=False)
+    assert len(a.vertices) == len(b.vertices)
+    np.testing.assert_allclose(np.sort(a.vertices, axis=0), np.sort(b.vertices, axis=0),
+                               atol=1e-6)
+    assert a.volume == pytest.approx(b.volume, rel=1e-3)  # other diagonals in some cells
+    assert a.area == pytest.approx(b.area, rel=2e-3)  # cells may split into triangles apart
+    assert a.is_watertight and a.is_winding_consistent and a.volume > 0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_numba_mesher_is_watertight_on_a_random_cloud(seed):
+    """Random particles make ambiguous faces: the face-consistent table leaves no crack."""
+    pts = np.random.default_rng(seed).uniform(-0.1, 0.1, (400, 3))
+    phi, grid = zhu_bridson_field(pts, R, cell=0.7 * R, kernel_radius=3 * R)
+    v, f, n = marching_cubes(phi, grid)
+    mesh = trimesh.Trimesh(v, f, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.volume > 0
+    assert len(np.unique(np.sort(f, axis=1), axis=0)) == len(f)  # no doubled triangles
+    # ... and the volume is scikit-image's to within the ambiguous cells
+    ref = trimesh.Trimesh(*marching_cubes(phi, grid, method="skimage")[:2], process=False)
+    assert mesh.volume == pytest.approx(ref.volume, rel=0.03)
+    # outward normals: along the faces' own normals
+    assert np.mean(np.sum(mesh.vertex_normals * n, axis=1)) > 0.8
+
+
+@pytest.mark.parametrize("method", ["numba", "skimage"])
+def test_marching_cubes_of_an_empty_field(method):
     grid = grid_around(np.zeros((1, 3)), 0.1, 0.5)
-    v, f, n = marching_cubes(np.ones(grid.shape, np.float32), grid)
-    assert v.shape == (0, 3) and f.shape == (0, 3)
+    for value in (1.0, -1.0):
+        v, f, n = marching_cubes(np.full(grid.shape, value, np.float32), grid, method=method)
+        assert v.shape == (0, 3) and f.shape == (0, 3)
+    with pytest.raises(ValueError):
+        marching_cubes(np.ones(grid.shape, np.float32), grid, method="nope")
 
 
 # --------------------------------------------------------------------------- solids

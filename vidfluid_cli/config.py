@@ -142,6 +142,9 @@ class MeshConfig:
                               help="support h of the Zhu-Bridson averaging kernel, in particle "
                                    "radii (3 = 1.5 particle spacings; larger is smoother but "
                                    "shrinks corners)")
+    mesher: str = opt("numba", choices=("numba", "skimage"),
+                      help="marching cubes: vidfluid's parallel numba mesher or scikit-image's "
+                           "Lewiner (docs/mesh.md)")
     smoothing_cells: float = opt(0.0, lo=0, hi=10,
                                  help="Gaussian smoothing of the field before meshing, standard "
                                       "deviation in grid cells (0 = off)")

@@ -342,7 +342,7 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[
                 if mcfg.smoothing_cells > 0:
                     phi = gaussian_filter(phi, mcfg.smoothing_cells, mode="nearest")
                 t1 = time.perf_counter()
-                verts, faces, normals = marching_cubes(phi, grid)
+                verts, faces, normals = marching_cubes(phi, grid, method=mcfg.mesher)
             else:
                 t1 = time.perf_counter()
                 verts = normals = np.zeros((0, 3), np.float32)
