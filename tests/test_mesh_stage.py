@@ -190,3 +190,15 @@ def test_solid_file_layout_is_validated(tmp_path, invoke):
         f["solids/crate/orientation"] = np.tile([1.0, 0, 0, 0], (5, 1))
     assert_one_line_error(invoke("mesh", path, "-o", tmp_path / "o", "--no-render"),
                           "solids/crate", "(2, 4)")
+
+
+def test_a_frame_without_particles_gets_an_empty_mesh(tmp_path):
+    frames = [_frames(1)[0], np.zeros((0, 3))]
+    sim = write_sim(tmp_path / "SIM.h5", frames, radius=R, rows=ROWS, cols=COLS)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("mesh:\n  width: 48\n  height: 32\n  cell_radii: 1.0\n")
+    out = tmp_path / "out"
+    result = mesh_stage.run(sim, out, load_config(cfg))
+    assert result.extra["per_frame"][1] == dict(particles=0, vertices=0, triangles=0)
+    assert (out / "fluid_00001.ply").stat().st_size > 0
+    assert (out / "frames" / "00001.png").exists()

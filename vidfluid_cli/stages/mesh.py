@@ -184,7 +184,9 @@ def _check_colour(values: list[float], key: str) -> tuple[float, float, float]:
 
 
 def _write_ply(path: Path, verts: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> None:
-    mesh = trimesh.Trimesh(verts, faces, vertex_normals=normals, process=False)
+    """Binary PLY with vertex normals; a frame without water still gets its (empty) file."""
+    mesh = trimesh.Trimesh(verts, faces, vertex_normals=normals if len(verts) else None,
+                           process=False)
     path.write_bytes(trimesh.exchange.ply.export_ply(mesh, encoding="binary",
                                                     include_attributes=True))
 

@@ -114,7 +114,8 @@ def _splat_sums(pos, order, slab_bounds, origin, cell, h, acc):
                             # where w*x / w is noise: a node that only the rim reaches has
                             # phi ~ h - r > 0 anyway, so such weights are dropped
                             if s2 < 1.0 - 1e-4:
-                                w = (1.0 - s2) ** 3
+                                t = 1.0 - s2
+                                w = t * t * t
                                 acc[i, j, k, 0] += w
                                 acc[i, j, k, 1] += w * qx
                                 acc[i, j, k, 2] += w * qy

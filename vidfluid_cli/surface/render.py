@@ -256,10 +256,16 @@ def _rasterise(screen, faces, band_start, band_faces, band_rows, inv_depth, face
                     bary[j, i, 2] = l2 * wc / w
 
 
+@njit(cache=True, inline="always")
+def _put(image, j, i, ch, value):
+    """Store a linear [0, 1] RGB channel value as 8-bit BGR (OpenCV's order)."""
+    image[j, i, 2 - ch] = np.uint8(min(max(value * 255.0 + 0.5, 0.0), 255.0))
+
+
 @njit(cache=True, parallel=True)
 def _shade(verts, normals, faces, face_mat, face_flat, face_id, bary, eye, light, colours,
            ambient, image):
-    """Shade every pixel once (deferred): water, solid or sky. ``image`` is (H, W, 3) RGB."""
+    """Shade every pixel once (deferred): water, solid or sky, into ``image`` (H, W, 3) uint8 BGR."""
     height, width = face_id.shape
     for j in prange(height):
         t = j / max(height - 1, 1)
@@ -267,7 +273,7 @@ def _shade(verts, normals, faces, face_mat, face_flat, face_id, bary, eye, light
             f = face_id[j, i]
             if f < 0:
                 for ch in range(3):
-                    image[j, i, ch] = (1.0 - t) * colours[2, ch] + t * colours[3, ch]
+                    _put(image, j, i, ch, (1.0 - t) * colours[2, ch] + t * colours[3, ch])
                 continue
             a = faces[f, 0]
             b = faces[f, 1]
@@ -320,11 +326,11 @@ def _shade(verts, normals, faces, face_mat, face_flat, face_id, bary, eye, light
                 for ch in range(3):
                     base = colours[0, ch] * diffuse
                     sky = colours[3, ch]
-                    image[j, i, ch] = (1.0 - fresnel) * base + fresnel * sky + spec
+                    _put(image, j, i, ch, (1.0 - fresnel) * base + fresnel * sky + spec)
             else:
                 spec = 0.15 * ndh ** 16
                 for ch in range(3):
-                    image[j, i, ch] = colours[1, ch] * diffuse + spec
+                    _put(image, j, i, ch, colours[1, ch] * diffuse + spec)
 
 
 def render(meshes: list[SceneMesh], camera: Camera, shading: Shading = Shading(), *,
@@ -376,11 +382,10 @@ def render(meshes: list[SceneMesh], camera: Camera, shading: Shading = Shading()
     light /= np.linalg.norm(light)
     colours = np.array([shading.water, shading.solid, shading.sky_top, shading.sky_horizon],
                        dtype=np.float64)
-    image = np.empty((h, w, 3))
+    image = np.empty((h, w, 3), np.uint8)
     _shade(verts, normals, faces, face_mat, face_flat, face_id, bary, eye, light, colours,
            float(shading.ambient), image)
-    rgb = np.clip(image * 255.0 + 0.5, 0, 255).astype(np.uint8)
-    return np.ascontiguousarray(rgb[..., ::-1])
+    return image
 
 
 def side_by_side(panels: list[np.ndarray | None], height: int, *, missing_aspect: float
