@@ -28,7 +28,8 @@ from ._common import DOCS, ROOT, machine, median_time, write_section
 
 
 def wave_particles(rows: int, cols: int, s: float, depth: float, radius: float, phase=0.0):
-    """A lattice of spacing 2R from the bed to a wavy surface, like volumize's (world m)."""
+    """Particles like volumize's (method.md §4): a lattice of spacing 2R from the bed, and each
+    column's top particle on the wavy surface Z = d + eta (world m)."""
     xs = np.arange(0, (cols - 1) * s + 1e-9, 2 * radius)
     ys = np.arange(0, (rows - 1) * s + 1e-9, 2 * radius)
     X, Y = np.meshgrid(xs, ys, indexing="ij")
@@ -37,10 +38,11 @@ def wave_particles(rows: int, cols: int, s: float, depth: float, radius: float, 
     top = depth + eta
     layers = int(np.ceil(top.max() / (2 * radius))) + 1
     Z = np.arange(layers) * 2 * radius
-    keep = Z[None, None, :] <= top[..., None]
+    # lattice layers up to R below the surface, then one particle on the surface itself
+    keep = Z[None, None, :] < top[..., None] - radius
     pts = np.stack(np.broadcast_arrays(X[..., None], Y[..., None], Z[None, None, :]), -1)[keep]
-    # the top particle of each column sits on the surface (method.md §4)
-    return pts
+    surface = np.stack([X.ravel(), Y.ravel(), top.ravel()], -1)
+    return np.concatenate([pts, surface])
 
 
 def time_scene(name, rows, cols, s, depth, radius, cell_radii, kernel_radii, repeats):
