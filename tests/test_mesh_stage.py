@@ -64,7 +64,7 @@ def meshed(chain, tmp_path_factory):
     return out, result
 
 
-def test_outputs_per_frame(meshed):
+def test_outputs_per_frame(meshed, chain):
     out, result = meshed
     assert not result.skipped
     for k in range(3):
@@ -86,6 +86,20 @@ def test_outputs_per_frame(meshed):
         cap = cv2.VideoCapture(str(out / video))
         assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 3
         cap.release()
+    # side by side: RECON's intensity | RECON's remap | the render, scaled to 64 rows
+    cap = cv2.VideoCapture(str(out / "side_by_side.mp4"))
+    ok, first = cap.read()
+    cap.release()
+    assert ok and first.shape[0] == 64
+    panel_w = int(round(64 * COLS / ROWS))
+    with h5py.File(chain[0] / "RECON.h5") as f:
+        intensity = f["intensity"][0]
+    grey = cv2.resize(first[:, :panel_w, 1].astype(np.float32), (COLS, ROWS),
+                      interpolation=cv2.INTER_AREA)
+    assert np.corrcoef(grey.ravel(), intensity.ravel())[0, 1] > 0.5
+    assert abs(float(first[:, panel_w + 4: 2 * panel_w - 4].mean()) - 128) < 10
+    render0 = cv2.imread(str(out / "frames" / "00000.png"))
+    assert np.abs(first[:, -96:].astype(int) - render0[:, -96:]).mean() < 20
     m = json.loads((out / "manifest.json").read_text())
     assert m["complete"] and m["frames"] == 3 and m["side_by_side"]
     assert m["particle_radius"] == pytest.approx(R)

@@ -167,9 +167,9 @@ def _particle_radius(sim, path: Path) -> tuple[float, str]:
 
 
 def _surface_z(sim, path: Path) -> float:
-    for where in (sim.attrs, ):
-        if "bed_depth_m" in where:
-            return float(where["bed_depth_m"])
+    """World Z of the mean water surface (= bed depth d), for the default camera."""
+    if "bed_depth_m" in sim.attrs:
+        return float(sim.attrs["bed_depth_m"])
     d = _upstream_attr(path, "volumize", "bed_depth_m")
     if d is not None:
         return float(d)

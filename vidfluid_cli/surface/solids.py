@@ -6,6 +6,7 @@ A body's mesh is built once in its body frame (origin at the centre of mass, the
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,8 @@ import trimesh
 
 from .field import zhu_bridson_field
 from .marching import marching_cubes
+
+log = logging.getLogger(__name__)
 
 
 def quaternion_matrix(q: np.ndarray) -> np.ndarray:
@@ -113,6 +116,7 @@ def body_mesh(attrs: dict, body_particles: np.ndarray | None, radius: float, *, 
             path = base_dir / path
         if path.exists():
             return file_mesh(path, attrs.get("scale", 1.0)), "mesh file"
+        log.warning("mesh file %s not found: meshing the solid from its particles", path)
     if body_particles is None or len(body_particles) == 0:
         raise ValueError("the solid has neither a primitive's size nor body particles")
     return particles_mesh(body_particles, radius, cell=cell, kernel_radius=kernel_radius), \
