@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import cv2
+import numba
 import numpy as np
 from skimage.measure import marching_cubes as skimage_marching_cubes
 
@@ -52,26 +53,32 @@ def time_scene(name, rows, cols, s, depth, radius, cell_radii, kernel_radii, rep
     t_field = median_time(lambda: zhu_bridson_field(pos, radius, cell=cell, kernel_radius=kernel),
                           repeats=repeats, warmup=0)
     verts, faces, normals = marching_cubes(phi, grid)  # also compiles the numba mesher
-    # interleave vidfluid's and scikit-image's marching cubes on the very same grid, swapping
-    # which goes first every repeat
-    t_ours, t_sk = [], []
+    # interleave vidfluid's (all threads, and one thread) and scikit-image's marching cubes on
+    # the very same grid, rotating which goes first every repeat
     phi32 = np.ascontiguousarray(phi, dtype=np.float32)
+    threads = numba.get_num_threads()
 
     def ours():
         marching_cubes(phi32, grid)
 
+    def ours_serial():
+        numba.set_num_threads(1)
+        try:
+            marching_cubes(phi32, grid)
+        finally:
+            numba.set_num_threads(threads)
+
     def theirs():
         skimage_marching_cubes(phi32, 0.0, spacing=(grid.cell,) * 3)
 
+    runs: dict = {ours: [], ours_serial: [], theirs: []}
+    order = [ours, ours_serial, theirs]
     for rep in range(repeats):
-        pair = (ours, theirs) if rep % 2 == 0 else (theirs, ours)
-        times = {}
-        for fn in pair:
+        for fn in order[rep % 3:] + order[:rep % 3]:
             t0 = time.perf_counter()
             fn()
-            times[fn] = time.perf_counter() - t0
-        t_ours.append(times[ours])
-        t_sk.append(times[theirs])
+            runs[fn].append(time.perf_counter() - t0)
+    t_ours, t_serial, t_sk = (np.array(runs[f]) for f in order)
     box = box_mesh([0.15 * cols * s, 0.15 * cols * s, 0.6 * depth])
     bv, bn = posed_vertices(box, np.array([0.5 * cols * s, 0.45 * rows * s, depth]),
                             np.array([0.96, 0.1, 0.05, 0.25]))
@@ -83,7 +90,8 @@ def time_scene(name, rows, cols, s, depth, radius, cell_radii, kernel_radii, rep
     return dict(name=name, cell_radii=cell_radii, particles=len(pos), radius_px=radius / s, grid=grid.shape,
                 cells=int(np.prod(grid.shape)), triangles=len(faces), field=t_field,
                 mc=float(np.median(t_ours)), mc_skimage=float(np.median(t_sk)),
-                mc_ratio=float(np.median(np.array(t_ours) / np.array(t_sk))), render=t_render,
+                mc_ratio=float(np.median(t_ours / t_sk)), mc_serial=float(np.median(t_serial)),
+                mc_serial_ratio=float(np.median(t_serial / t_sk)), render=t_render,
                 image=img)
 
 
@@ -141,18 +149,22 @@ def main(argv=None) -> None:
              f"inflated accordingly, the side-by-side ratio is the figure to read)", "",
              "Per frame, medians over the repeats. Field: Zhu-Bridson splat (numba, parallel). "
              "Marching cubes: vidfluid's parallel numba mesher (`mesh.mesher: numba`, the "
-             "default) and scikit-image's own `marching_cubes` (Lewiner) on the very same "
-             "field, interleaved (alternating which runs first); ratio = median of the "
-             "per-repeat ratios vidfluid / scikit-image (below 1: vidfluid faster). Render: "
+             "default) with numba's threads and with one thread, and scikit-image's own "
+             "`marching_cubes` (Lewiner, single-threaded) on the very same field, interleaved "
+             "(rotating which runs first); ratio = median of the per-repeat ratios vidfluid / "
+             "scikit-image (below 1: vidfluid faster). On a loaded machine the parallel "
+             "kernels wait for descheduled threads, so the one-thread column is the fair "
+             "algorithm-to-algorithm comparison. Render: "
              f"640x360, fluid + one box solid. Kernel h = {cfg.kernel_radii:g} R.", "",
              "| scene | particles | grid (cells) | triangles | field ms | vidfluid MC ms | "
-             "scikit-image MC ms | ratio | render ms |",
-             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+             "ratio | vidfluid MC, 1 thread, ms | ratio | scikit-image MC ms | render ms |",
+             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         g = "x".join(map(str, r["grid"]))
         lines.append(f"| {r['name']}, cell {r['cell_radii']:.2g} R | {r['particles']:,} | {g} ({r['cells'] / 1e6:.1f} M) | "
                      f"{r['triangles']:,} | {1e3 * r['field']:.0f} | {1e3 * r['mc']:.0f} | "
-                     f"{1e3 * r['mc_skimage']:.0f} | {r['mc_ratio']:.2f} | "
+                     f"{r['mc_ratio']:.2f} | {1e3 * r['mc_serial']:.0f} | "
+                     f"{r['mc_serial_ratio']:.2f} | {1e3 * r['mc_skimage']:.0f} | "
                      f"{1e3 * r['render']:.0f} |")
     lines += ["", f"Whole `mesh` stage with rendering (PLYs, PNGs, render.mp4; no side-by-side) "
                   f"on a demo-sized SIM.h5: {args.frames} frames of {stage_n:,} particles and "

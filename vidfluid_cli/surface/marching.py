@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange
 from skimage.measure import marching_cubes as _skimage_marching_cubes
@@ -222,6 +223,12 @@ def _emit_triangles(cases, start, tri_counts, tri_table, edge_grid, edge_id, fac
                     f += 1
 
 
+#: grids smaller than this run the mesher on one thread: a small grid takes tens of ms, and on
+#: a shared machine a parallel region waits for descheduled threads (benchmarks/bench_mesh.py
+#: measured 73 ms on two threads against 29 ms on one, scikit-image 52 ms, for 0.5 M nodes)
+SERIAL_BELOW_NODES = 2_000_000
+
+
 def marching_cubes_numba(phi: np.ndarray, grid: Grid, *, level: float = 0.0
                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Parallel marching cubes (numba), same interface and conventions as :func:`marching_cubes`.
@@ -234,6 +241,16 @@ def marching_cubes_numba(phi: np.ndarray, grid: Grid, *, level: float = 0.0
     phi = np.ascontiguousarray(phi, dtype=np.float32)
     if phi.ndim != 3 or min(phi.shape) < 2:
         raise ValueError(f"phi must be a 3-D array with at least 2 nodes per axis, got {phi.shape}")
+    threads = numba.get_num_threads()
+    if phi.size < SERIAL_BELOW_NODES:
+        numba.set_num_threads(1)
+    try:
+        return _marching_cubes_numba(phi, grid, level)
+    finally:
+        numba.set_num_threads(threads)
+
+
+def _marching_cubes_numba(phi, grid, level):
     nx, ny, nz = phi.shape
     lvl = np.float32(level)
     cases = np.empty((nx - 1, ny - 1, nz - 1), np.uint8)
