@@ -23,6 +23,7 @@ COMMANDS = {
     "info": "info",
     "synth": "synth",
     "reconstruct": "reconstruct",
+    "mesh": "mesh",
 }
 
 
