@@ -108,6 +108,17 @@ class CorrectionConfig:
     min_matched_fraction: float = opt(0.3, lo=0, hi=1,
                                       help="skip a frame's correction when fewer of the video "
                                            "particles match")
+    merge_position: str = opt("video", choices=("video", "average"),
+                              help="position of a merged pair: the video particle's (the "
+                                   "surface follows the footage without lag) or the midpoint")
+    protect_radius: float = opt(6.0, lo=0, hi=100,
+                                help="fluid and video particles closer than this to a solid "
+                                     "particle are not corrected (splash and wake survive), in "
+                                     "radii R; 0 turns protection off")
+    icp_apply: str = opt("near", choices=("near", "all", "none"),
+                         help="which fluid particles the ICP transform moves before pairing: "
+                              "those within drop_radius of the video data and away from solids "
+                              "(near), every fluid particle as in the paper (all), or none")
 
 
 @dataclass
@@ -254,6 +265,10 @@ def _cross_checks(cfg: Config, src: str) -> None:
         if getattr(cfg.reconstruct, key) % 2 == 0:
             raise ConfigError(f"{src}: reconstruct.{key} = {getattr(cfg.reconstruct, key)} "
                               f"must be odd")
+    corr = cfg.simulate.correct
+    if corr.drop_radius < corr.match_radius:
+        raise ConfigError(f"{src}: simulate.correct.drop_radius = {corr.drop_radius} must be >= "
+                          f"simulate.correct.match_radius = {corr.match_radius}")
 
 
 def load_config(path: str | Path | None, overrides: Mapping[str, Any] | None = None) -> Config:

@@ -1,0 +1,201 @@
+"""Correction of the SPH fluid toward the video (method.md §7, the paper's §5.3 and Algorithm 1).
+
+:func:`correct_toward_video` is what the simulate stage calls after each video-frame interval:
+
+1. Protection: fluid and video particles within ``protect_radius`` of a solid particle are taken
+   out of the correction (the splash and the wake that the solids made survive).
+2. ICP (:mod:`.icp`): point-to-plane, the SPH free surface (highest fluid particle per column of
+   width 2R, away from solids) against the video's surface particles and their normals, pairs
+   within ``drop_radius``. How the transform is used (``icp_apply``): by default it moves only
+   the fluid particles within ``drop_radius`` of the video data and away from solids, the ones
+   about to be merged, so that pairing sees the aligned set; the paper moves every fluid
+   particle, which would also move the splash that the correction is meant to leave alone.
+   A transform that did not converge, or that moves the fluid by more than ``drop_radius``, is
+   not applied (the frame's correction is damped to the plain merge) and the reason is reported.
+3. The merge (:mod:`.merge`): pairs, averaged velocities/accelerations, drops, splash, adds.
+4. A frame where fewer than ``min_matched_fraction`` of the eligible video particles found a
+   partner (a frame the SFS got wrong, a cut in the video) is skipped: the fluid is returned
+   unchanged and ``stats["skipped"]`` / ``stats["reason"]`` say why.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .grid import build_grid, column_tops, nearest
+from .icp import ICPResult, point_to_plane_icp
+from .merge import ORIGIN_SIMULATED, ORIGIN_SPLASH, ORIGIN_VIDEO, MergeResult, merge_particles
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..config import CorrectionConfig
+
+__all__ = ["CorrectionResult", "correct_toward_video", "point_to_plane_icp", "merge_particles",
+           "ORIGIN_SIMULATED", "ORIGIN_VIDEO", "ORIGIN_SPLASH"]
+
+
+@dataclass
+class CorrectionResult:
+    """Corrected fluid of one frame.
+
+    Attributes
+    ----------
+    position, velocity : (N', 3) float64
+        World m, m/s.
+    origin : (N',) uint8
+        0 simulated/matched, 1 taken from the video, 2 kept splash (or protected near a solid).
+    acceleration : (N', 3) float64 or None
+        Only when an ``acceleration`` was passed in.
+    stats : dict
+        ``iterations`` (ICP), ``residual`` (ICP RMS point-to-plane distance, m), ``converged``,
+        ``matched``, ``dropped``, ``added``, ``splash``, ``protected``, ``skipped`` (bool),
+        ``reason`` ('' when the frame was fully corrected), ``matched_fraction``,
+        ``rotation_deg``, ``translation_m`` (the ICP transform), ``transform_applied``,
+        ``seconds``.
+    """
+
+    position: np.ndarray
+    velocity: np.ndarray
+    origin: np.ndarray
+    acceleration: np.ndarray | None
+    stats: dict = field(default_factory=dict)
+
+
+def _near_solids(points: np.ndarray, solid_grid, dist: float) -> np.ndarray:
+    if solid_grid is None or points.shape[0] == 0:
+        return np.zeros(points.shape[0], bool)
+    j, _ = nearest(solid_grid, points, dist)
+    return j >= 0
+
+
+def correct_toward_video(position, velocity, video_position, video_velocity, video_normal,
+                         video_surface, *, particle_radius: float, cfg: "CorrectionConfig",
+                         solid_positions: np.ndarray | None = None,
+                         acceleration: np.ndarray | None = None,
+                         video_acceleration: np.ndarray | None = None) -> CorrectionResult:
+    """Correct the SPH fluid toward one video frame (see the module docstring).
+
+    Parameters
+    ----------
+    position, velocity : (N, 3) array
+        SPH fluid particles, world m and m/s.
+    video_position, video_velocity, video_normal : (M, 3) array
+        VOLUME.h5 frame k+1: positions m, velocities m/s, unit normals (zero inside).
+    video_surface : (M,) bool
+        Surface layer flags of the video particles.
+    particle_radius : float
+        R, m; every threshold in ``cfg`` is in units of R.
+    cfg : CorrectionConfig
+        ``simulate.correct``.
+    solid_positions : (K, 3) array, optional
+        All solid (rigid-body) particles, m. They are never corrected; fluid near them is protected.
+    acceleration, video_acceleration : (N, 3), (M, 3) array, optional
+        Averaged for merged pairs (see :func:`.merge.merge_particles`).
+
+    Returns
+    -------
+    CorrectionResult
+    """
+    t0 = time.perf_counter()
+    r = float(particle_radius)
+    pos = np.ascontiguousarray(position, dtype=np.float64).reshape(-1, 3)
+    vel = np.ascontiguousarray(velocity, dtype=np.float64).reshape(-1, 3)
+    vpos = np.ascontiguousarray(video_position, dtype=np.float64).reshape(-1, 3)
+    vvel = np.ascontiguousarray(video_velocity, dtype=np.float64).reshape(-1, 3)
+    vnrm = np.ascontiguousarray(video_normal, dtype=np.float64).reshape(-1, 3)
+    vsurf = np.asarray(video_surface, bool).reshape(-1)
+    acc = None if acceleration is None else np.asarray(acceleration, np.float64).reshape(-1, 3)
+    match_dist, drop_dist = cfg.match_radius * r, cfg.drop_radius * r
+    stats = dict(iterations=0, residual=float("nan"), converged=False, matched=0, dropped=0,
+                 added=0, splash=0, protected=0, skipped=False, reason="",
+                 matched_fraction=0.0, rotation_deg=0.0, translation_m=0.0,
+                 transform_applied=False, seconds=0.0)
+
+    pos0, vel0, acc0 = pos, vel, acc
+
+    def unchanged(reason: str) -> CorrectionResult:
+        stats.update(skipped=True, reason=reason, seconds=time.perf_counter() - t0)
+        return CorrectionResult(pos0.copy(), vel0.copy(), np.zeros(pos0.shape[0], np.uint8),
+                                None if acc0 is None else acc0.copy(), stats)
+
+    if vpos.shape[0] == 0:
+        return unchanged("empty video frame")
+    if pos.shape[0] == 0:
+        # nothing simulated (yet): the video frame is the fluid
+        stats.update(added=vpos.shape[0], seconds=time.perf_counter() - t0)
+        return CorrectionResult(vpos.copy(), vvel.copy(), np.full(vpos.shape[0], ORIGIN_VIDEO,
+                                                                  np.uint8),
+                                None if acc is None else (
+                                    np.zeros_like(vpos) if video_acceleration is None
+                                    else np.asarray(video_acceleration, np.float64).copy()),
+                                stats)
+
+    solid_grid = None
+    if solid_positions is not None and len(solid_positions) and cfg.protect_radius > 0:
+        solid_grid = build_grid(np.asarray(solid_positions, np.float64).reshape(-1, 3),
+                                cfg.protect_radius * r)
+    protect_dist = cfg.protect_radius * r
+    sph_prot = _near_solids(pos, solid_grid, protect_dist)
+    vid_prot = _near_solids(vpos, solid_grid, protect_dist)
+
+    # the video grid serves both the near-set selection and the merge; cells of one spacing 2R
+    video_grid = build_grid(vpos, 2.0 * r)
+
+    # --- ICP: SPH free surface against the video's surface particles
+    target_mask = vsurf & ~vid_prot & (np.einsum("ij,ij->i", vnrm, vnrm) > 0.25)
+    icp: ICPResult | None = None
+    if np.count_nonzero(target_mask) >= 6:
+        source = pos[column_tops(pos, 2.0 * r, ~sph_prot)]
+        icp = point_to_plane_icp(source, vpos[target_mask], vnrm[target_mask],
+                                 max_distance=drop_dist, max_iterations=cfg.icp_max_iterations,
+                                 tolerance=cfg.icp_tolerance, length_scale=r, cell=2.0 * r)
+        stats.update(iterations=icp.iterations, residual=icp.residual, converged=icp.converged,
+                     rotation_deg=icp.angle_deg,
+                     translation_m=float(np.linalg.norm(icp.translation)))
+    reasons = []
+    if icp is None:
+        reasons.append("too few video surface particles for ICP")
+    elif not icp.converged:
+        reasons.append(f"ICP did not converge in {icp.iterations} iterations "
+                       f"(residual {icp.residual:.3g} m); transform not applied")
+    elif cfg.icp_apply != "none":
+        # the largest displacement of the transform over the fluid's extent
+        lo, hi = pos.min(axis=0), pos.max(axis=0)
+        corners = np.array(np.meshgrid(*zip(lo, hi))).T.reshape(-1, 3)
+        shift = np.linalg.norm(icp.apply(corners) - corners, axis=1).max()
+        if shift > drop_dist:
+            reasons.append(f"ICP transform moves the fluid by {shift:.3g} m > drop radius; "
+                           f"not applied")
+        else:
+            if cfg.icp_apply == "all":
+                moved = np.ones(pos.shape[0], bool)
+            else:
+                _, d = nearest(video_grid, pos, drop_dist)
+                moved = np.isfinite(d) & ~sph_prot
+            pos = pos.copy()
+            vel = vel.copy()
+            pos[moved] = icp.apply(pos[moved])
+            # a rigid motion of the fluid rotates its velocities (and accelerations) with it
+            vel[moved] = vel[moved] @ icp.rotation.T
+            if acc is not None:
+                acc = acc.copy()
+                acc[moved] = acc[moved] @ icp.rotation.T
+            sph_prot = _near_solids(pos, solid_grid, protect_dist)
+            stats["transform_applied"] = True
+
+    merged: MergeResult = merge_particles(
+        pos, vel, video_grid, vvel, match_dist=match_dist, drop_dist=drop_dist,
+        acceleration=acc, video_acceleration=video_acceleration, sph_protected=sph_prot,
+        video_protected=vid_prot, position_rule=cfg.merge_position)
+    stats["matched_fraction"] = merged.matched_fraction
+    if merged.matched_fraction < cfg.min_matched_fraction:
+        reasons.append(f"only {merged.matched_fraction:.1%} of the video particles matched "
+                       f"(< {cfg.min_matched_fraction:.0%}); frame skipped")
+        return unchanged("; ".join(reasons))
+    stats.update(matched=merged.matched, dropped=merged.dropped, added=merged.added,
+                 splash=merged.splash, protected=merged.protected, reason="; ".join(reasons),
+                 seconds=time.perf_counter() - t0)
+    return CorrectionResult(merged.position, merged.velocity, merged.origin, merged.acceleration,
+                            stats)

@@ -1,0 +1,242 @@
+"""Point-to-plane ICP with the linearisation of Low (2004).
+
+Finds the rigid transform ``x -> R x + t`` that moves the source points onto the target surface,
+minimising the point-to-plane error
+
+    E(R, t) = sum_i ((R s_i + t - d_i) . n_i)^2,
+
+with d_i the target point nearest to the (transformed) source point s_i and n_i its unit normal.
+For a small rotation R ~ I + [w]x about the centre c, each pair's residual is linear in
+x = (w, t):
+
+    r_i = (s_i - d_i) . n_i + ((s_i - c) x n_i) . w + n_i . t,
+
+so each iteration solves the 6x6 normal equations (A^T A) x = -A^T b, with a_i = ((s_i - c) x n_i,
+n_i) and b_i = (s_i - d_i) . n_i, applies the exact rotation exp([w]x) (so R stays orthonormal),
+re-pairs and repeats until the update is below the tolerance or the iteration cap is reached.
+The pairing (nearest neighbour in a uniform grid built once on the target) and the accumulation
+of A^T A and A^T b are one fused numba pass over the source points per iteration.
+
+Reference: K.-L. Low, "Linear least-squares optimization for point-to-plane ICP surface
+registration", Tech. Rep. TR04-004, UNC Chapel Hill, 2004.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import get_num_threads, njit, prange
+
+from .grid import UniformGrid, build_grid, nearest_one
+
+# 21 entries of the symmetric A^T A (upper triangle), 6 of A^T b, sum of b^2, pair count
+_N_ACC = 21 + 6 + 2
+
+
+@dataclass(frozen=True)
+class ICPResult:
+    """Outcome of :func:`point_to_plane_icp`.
+
+    Attributes
+    ----------
+    rotation : (3, 3) float64
+        R of the transform ``x -> R x + t`` that maps the source onto the target.
+    translation : (3,) float64
+        t, in the units of the points.
+    iterations : int
+        Linearised solves done.
+    converged : bool
+        The last update was below the tolerance (rotation in rad, translation in
+        ``tolerance * length_scale``) before the iteration cap.
+    residual : float
+        RMS point-to-plane distance of the last iteration's pairs (before its update, which on
+        convergence is below the tolerance), units of the points.
+    pairs : int
+        Source points paired with a target point within ``max_distance`` in the last iteration
+        (of the subsample, if the coarse stage was still running).
+    history : (iterations,) float64
+        RMS residual before each solve (for the convergence report).
+    """
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    iterations: int
+    converged: bool
+    residual: float
+    pairs: int
+    history: np.ndarray
+
+    @property
+    def angle_deg(self) -> float:
+        """Rotation angle of ``rotation``, degrees."""
+        c = (np.trace(self.rotation) - 1.0) / 2.0
+        return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """``R p + t`` for (N, 3) points."""
+        return np.asarray(points, np.float64) @ self.rotation.T + self.translation
+
+
+@njit(cache=True, parallel=True)
+def _accumulate(src, rot, trans, center, tgt, nrm, origin, cell, dims, start, order, max_dist,
+                n_chunks):
+    """Pair every transformed source point with its nearest target point and sum A^T A, A^T b.
+
+    Returns (n_chunks, 29) partial sums: per-chunk rows keep the reduction race-free and its
+    result independent of the thread schedule (same chunks, same order of summation).
+    """
+    n = src.shape[0]
+    out = np.zeros((n_chunks, _N_ACC))
+    size = (n + n_chunks - 1) // n_chunks
+    for ch in prange(n_chunks):
+        acc = out[ch]
+        for i in range(ch * size, min(n, (ch + 1) * size)):
+            sx = rot[0, 0] * src[i, 0] + rot[0, 1] * src[i, 1] + rot[0, 2] * src[i, 2] + trans[0]
+            sy = rot[1, 0] * src[i, 0] + rot[1, 1] * src[i, 1] + rot[1, 2] * src[i, 2] + trans[1]
+            sz = rot[2, 0] * src[i, 0] + rot[2, 1] * src[i, 1] + rot[2, 2] * src[i, 2] + trans[2]
+            j, d2 = nearest_one(sx, sy, sz, tgt, origin, cell, dims, start, order, max_dist)
+            if j < 0:
+                continue
+            nx = nrm[j, 0]
+            ny = nrm[j, 1]
+            nz = nrm[j, 2]
+            if nx * nx + ny * ny + nz * nz < 0.25:
+                # interior video particle (zero normal): no plane to project on
+                continue
+            b = (sx - tgt[j, 0]) * nx + (sy - tgt[j, 1]) * ny + (sz - tgt[j, 2]) * nz
+            px = sx - center[0]
+            py = sy - center[1]
+            pz = sz - center[2]
+            a0 = py * nz - pz * ny
+            a1 = pz * nx - px * nz
+            a2 = px * ny - py * nx
+            a = (a0, a1, a2, nx, ny, nz)
+            k = 0
+            for r in range(6):
+                ar = a[r]
+                for c in range(r, 6):
+                    acc[k] += ar * a[c]
+                    k += 1
+            for r in range(6):
+                acc[21 + r] += a[r] * b
+            acc[27] += b * b
+            acc[28] += 1.0
+    return out
+
+
+def _rotation_from_vector(w: np.ndarray) -> np.ndarray:
+    """exp([w]x): the rotation by |w| rad about w (Rodrigues)."""
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-300:
+        return np.eye(3)
+    k = w / theta
+    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    return np.eye(3) + math.sin(theta) * kx + (1 - math.cos(theta)) * (kx @ kx)
+
+
+def _solve(sums: np.ndarray) -> np.ndarray | None:
+    ata = np.empty((6, 6))
+    k = 0
+    for r in range(6):
+        for c in range(r, 6):
+            ata[r, c] = ata[c, r] = sums[k]
+            k += 1
+    atb = sums[21:27]
+    # a flat or cylindrical target leaves some directions unconstrained; lstsq returns the
+    # minimum-norm update there (no motion along the free directions) instead of failing
+    x, *_ = np.linalg.lstsq(ata, -atb, rcond=1e-12)
+    return x if np.all(np.isfinite(x)) else None
+
+
+def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
+                       target_normal: np.ndarray, *, max_distance: float,
+                       max_iterations: int = 30, tolerance: float = 1e-6,
+                       length_scale: float = 1.0, cell: float | None = None,
+                       init: tuple[np.ndarray, np.ndarray] | None = None,
+                       coarse_points: int = 16384, coarse_tolerance: float = 1e-3) -> ICPResult:
+    """Rigid transform aligning ``source`` to the ``target`` surface (point-to-plane ICP).
+
+    Parameters
+    ----------
+    source : (N, 3) array
+        Points to move (the SPH free surface in the pipeline), world metres or any unit.
+    target : (M, 3) array or UniformGrid
+        Target points (the video's surface particles), same unit; a prebuilt grid is reused.
+    target_normal : (M, 3) array
+        Unit normals of the target points; rows of (near) zero length are ignored as targets of
+        the projection (their pairs are skipped).
+    max_distance : float
+        Pairs farther apart than this are rejected (same unit as the points).
+    max_iterations : int
+        Iteration cap.
+    tolerance : float
+        Convergence: rotation update below ``tolerance`` rad and translation update below
+        ``tolerance * length_scale``.
+    length_scale : float
+        Length that makes the translation tolerance relative (the particle radius in the pipeline).
+    cell : float, optional
+        Grid cell edge; default ``max_distance / 2``.
+    init : (R, t), optional
+        Initial transform.
+    coarse_points : int
+        Iterate first on an evenly strided subsample of about this many source points, until the
+        update is below ``coarse_tolerance``; 0 uses every point throughout.
+    coarse_tolerance : float
+        Update (rad, and ``length_scale``) below which the coarse stage hands over to all points.
+
+    Returns
+    -------
+    ICPResult
+    """
+    src = np.ascontiguousarray(source, dtype=np.float64).reshape(-1, 3)
+    grid = target if isinstance(target, UniformGrid) else build_grid(
+        target, cell if cell is not None else max_distance / 2)
+    nrm = np.ascontiguousarray(target_normal, dtype=np.float64).reshape(-1, 3)
+    if nrm.shape[0] != grid.points.shape[0]:
+        raise ValueError(f"target_normal has {nrm.shape[0]} rows, target {grid.points.shape[0]}")
+    rot = np.eye(3) if init is None else np.array(init[0], np.float64)
+    trans = np.zeros(3) if init is None else np.array(init[1], np.float64)
+    # linearising about the target's centroid keeps A^T A well conditioned for world coordinates
+    # far from the origin (a rotation about the origin would couple with a large translation)
+    center = grid.points.mean(axis=0)
+    n_chunks = max(4 * get_num_threads(), 1)
+    # Coarse to fine: while the pairs are far apart (first iterations) a subsample pins the
+    # transform down as well as every point would, at a fraction of the cost of the long
+    # ring searches; the full set then refines to the tolerance.
+    stride = max(1, src.shape[0] // coarse_points) if coarse_points else 1
+    coarse = src[::stride] if stride > 1 else src
+    history = []
+    converged = False
+    it = 0
+    pairs = 0
+    residual = float("nan")
+    for it in range(1, max_iterations + 1):
+        pts = coarse if stride > 1 else src
+        sums = _accumulate(pts, rot, trans, center, grid.points, nrm, grid.origin, grid.cell,
+                           grid.dims, grid.start, grid.order, float(max_distance),
+                           n_chunks).sum(axis=0)
+        if sums[28] < 6:
+            history.append(np.nan)
+            pairs, residual = int(sums[28]), float("nan")
+            break
+        pairs, residual = int(sums[28]), math.sqrt(sums[27] / sums[28])
+        history.append(residual)
+        x = _solve(sums)
+        if x is None:
+            break
+        d_rot = _rotation_from_vector(x[:3])
+        # x -> d_rot (x - c) + c + dt composed after the current transform
+        rot = d_rot @ rot
+        trans = d_rot @ (trans - center) + center + x[3:]
+        small = (np.linalg.norm(x[:3]) < coarse_tolerance
+                 and np.linalg.norm(x[3:]) < coarse_tolerance * length_scale)
+        if stride > 1:
+            if small:
+                stride = 1
+            continue
+        if (np.linalg.norm(x[:3]) < tolerance
+                and np.linalg.norm(x[3:]) < tolerance * length_scale):
+            converged = True
+            break
+    return ICPResult(rot, trans, it, converged, residual, pairs, np.array(history))
