@@ -186,6 +186,10 @@ def _nearest_many(query, points, origin, cell, dims, start, order, max_dist, out
         out_d[i] = math.sqrt(d2) if j >= 0 else np.inf
 
 
+_nearest_serial = njit(cache=True)(_nearest_many.py_func)
+_PARALLEL_MIN = 20_000
+
+
 def nearest(grid: UniformGrid, query: np.ndarray, max_dist: float) -> tuple[np.ndarray, np.ndarray]:
     """Nearest target point of every query point, within ``max_dist``.
 
@@ -207,7 +211,8 @@ def nearest(grid: UniformGrid, query: np.ndarray, max_dist: float) -> tuple[np.n
     out_j = np.empty(q.shape[0], np.int64)
     out_d = np.empty(q.shape[0], np.float64)
     if q.shape[0]:
-        _nearest_many(q, grid.points, grid.origin, grid.cell, grid.dims, grid.start, grid.order,
+        kernel = _nearest_many if q.shape[0] >= _PARALLEL_MIN else _nearest_serial
+        kernel(q, grid.points, grid.origin, grid.cell, grid.dims, grid.start, grid.order,
                       float(max_dist), out_j, out_d)
     return out_j, out_d
 

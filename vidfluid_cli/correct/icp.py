@@ -47,8 +47,9 @@ class ICPResult:
     iterations : int
         Linearised solves done.
     converged : bool
-        The last update was below the tolerance (rotation in rad, translation in
-        ``tolerance * length_scale``) before the iteration cap.
+        Before the iteration cap, the last update was below the tolerance (rotation in rad,
+        translation in ``tolerance * length_scale``) or the RMS residual changed by less than
+        ``tolerance`` relative to the previous iteration.
     residual : float
         RMS point-to-plane distance of the last iteration's pairs (before its update, which on
         convergence is below the tolerance), units of the points.
@@ -123,6 +124,12 @@ def _accumulate(src, rot, trans, center, tgt, nrm, origin, cell, dims, start, or
             acc[27] += b * b
             acc[28] += 1.0
     return out
+
+
+# Below this many source points the thread pool's wake-up costs more than the pass itself
+# (measured: ~7 ms per parallel call for 1k points on a loaded 2-core machine, 0.2 ms serial).
+_PARALLEL_MIN = 20_000
+_accumulate_serial = njit(cache=True)(_accumulate.py_func)
 
 
 def _rotation_from_vector(w: np.ndarray) -> np.ndarray:
@@ -211,9 +218,11 @@ def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
     it = 0
     pairs = 0
     residual = float("nan")
+    prev_residual = math.inf
     for it in range(1, max_iterations + 1):
         pts = coarse if stride > 1 else src
-        sums = _accumulate(pts, rot, trans, center, grid.points, nrm, grid.origin, grid.cell,
+        kernel = _accumulate if pts.shape[0] >= _PARALLEL_MIN else _accumulate_serial
+        sums = kernel(pts, rot, trans, center, grid.points, nrm, grid.origin, grid.cell,
                            grid.dims, grid.start, grid.order, float(max_distance),
                            n_chunks).sum(axis=0)
         if sums[28] < 6:
@@ -239,4 +248,11 @@ def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
                 and np.linalg.norm(x[3:]) < tolerance * length_scale):
             converged = True
             break
+        # On noisy or non-rigid data the pairs keep switching and the update dithers around a
+        # fixed point instead of vanishing; a residual that no longer falls is the same
+        # optimum (Open3D's relative-RMSE criterion).
+        if abs(prev_residual - residual) <= tolerance * max(residual, 1e-300):
+            converged = True
+            break
+        prev_residual = residual
     return ICPResult(rot, trans, it, converged, residual, pairs, np.array(history))

@@ -1,0 +1,117 @@
+"""Point-to-plane ICP and its uniform-grid nearest-neighbour search (vidfluid_cli.correct)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from vidfluid_cli.correct.grid import build_grid, column_tops, nearest
+from vidfluid_cli.correct.icp import _rotation_from_vector, point_to_plane_icp
+
+
+def wave_cloud(n: int):
+    """(n*n, 3) points of a two-wave surface z(x, y) on a unit-spacing grid, with exact normals."""
+    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
+    waves = [(3.0, 60.0, 0.3, 0.0), (2.0, 45.0, 1.9, 1.0)]
+    z = np.zeros_like(x)
+    p = np.zeros_like(x)
+    q = np.zeros_like(x)
+    for a, lam, th, ph in waves:
+        k = 2 * np.pi / lam
+        arg = k * (x * np.cos(th) + y * np.sin(th)) + ph
+        z += a * np.cos(arg)
+        p -= a * k * np.cos(th) * np.sin(arg)
+        q -= a * k * np.sin(th) * np.sin(arg)
+    pts = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    nrm = np.column_stack([-p.ravel(), -q.ravel(), np.ones(x.size)])
+    return pts, nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+
+
+def known_transform(angle_deg: float, shift: float):
+    axis = np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0)
+    rot = _rotation_from_vector(np.deg2rad(angle_deg) * axis)
+    t = shift * np.array([0.6, -0.64, 0.48])  # unit length
+    return rot, t
+
+
+def angle_between(r1, r2) -> float:
+    c = (np.trace(r1 @ r2.T) - 1) / 2
+    return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+
+
+def test_icp_recovers_known_transform_220k():
+    """Acceptance: 2 deg and 1 spacing between two 220k-point clouds -> <= 0.01 deg, 0.01 spacing."""
+    target, normal = wave_cloud(470)
+    assert target.shape[0] >= 220_000
+    rot, t = known_transform(2.0, 1.0)
+    source = (target - t) @ rot  # R^T (x - t): the target moved back by the inverse transform
+    res = point_to_plane_icp(source, target, normal, max_distance=5.0, max_iterations=30,
+                             tolerance=1e-6)
+    assert res.converged
+    assert res.iterations < 30
+    assert angle_between(res.rotation, rot) <= 0.01
+    assert np.linalg.norm(res.translation - t) <= 0.01
+    assert res.residual < 1e-3
+    assert res.pairs > 0.99 * target.shape[0]
+    # the convergence report: the residual falls
+    assert res.history[0] > 10 * res.history[-1]
+
+
+def test_icp_iteration_cap_is_reported():
+    target, normal = wave_cloud(120)
+    rot, t = known_transform(2.0, 1.0)
+    source = (target - t) @ rot
+    res = point_to_plane_icp(source, target, normal, max_distance=5.0, max_iterations=1,
+                             coarse_points=0)
+    assert res.iterations == 1
+    assert not res.converged
+    assert angle_between(res.rotation, rot) > 0.01
+
+
+def test_icp_identity_and_flat_target_free_directions():
+    """A plane constrains only 3 DoF: no motion along the free directions (min-norm solve)."""
+    y, x = np.mgrid[0:60, 0:60].astype(np.float64)
+    plane = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)])
+    normal = np.tile([0.0, 0.0, 1.0], (plane.shape[0], 1))
+    res = point_to_plane_icp(plane + [0.0, 0.0, 0.5], plane, normal, max_distance=3.0)
+    assert res.converged
+    np.testing.assert_allclose(res.translation, [0.0, 0.0, -0.5], atol=1e-9)
+    assert res.angle_deg < 1e-9
+
+
+def test_icp_ignores_zero_normals_and_far_pairs():
+    target, normal = wave_cloud(80)
+    normal[::2] = 0.0  # interior particles: no plane
+    far = target[:50] + [0.0, 0.0, 100.0]  # outliers beyond max_distance
+    source = np.concatenate([target + [0.0, 0.0, 0.3], far])
+    res = point_to_plane_icp(source, target, normal, max_distance=2.0)
+    assert res.converged
+    assert res.pairs <= target.shape[0] // 2 + 1
+    np.testing.assert_allclose(res.apply(target[:3]), target[:3] - [0, 0, 0.3], atol=1e-6)
+
+
+@pytest.mark.parametrize("cell", [0.05, 0.2, 1.0])
+def test_grid_nearest_matches_kdtree(cell):
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0, 1, (3000, 3)) * [2.0, 1.0, 0.3]
+    query = rng.uniform(-0.5, 1.5, (2000, 3)) * [2.0, 1.0, 0.3]  # some outside the grid box
+    grid = build_grid(pts, cell)
+    for max_dist in (0.03, 0.2, 5.0):
+        j, d = nearest(grid, query, max_dist)
+        dd, jj = cKDTree(pts).query(query, distance_upper_bound=max_dist)
+        hit = np.isfinite(dd)
+        np.testing.assert_array_equal(j >= 0, hit)
+        np.testing.assert_allclose(d[hit], dd[hit], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(j[~hit], -1)
+
+
+def test_column_tops_is_highest_per_column():
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(0, 1, (5000, 3))
+    idx = column_tops(pts, 0.1)
+    cols = np.floor(pts[:, :2] / 0.1).astype(int)
+    key = cols[:, 0] * 1000 + cols[:, 1]
+    for k in np.unique(key)[:40]:
+        members = np.flatnonzero(key == k)
+        assert members[np.argmax(pts[members, 2])] in idx
+    assert len(idx) == len(np.unique(key))
