@@ -1,0 +1,100 @@
+"""Boundary particles, Akinci et al. 2012 ("Versatile rigid-fluid coupling for incompressible SPH").
+
+A wall is sampled with particles b of volume psi_b = 1 / sum_k W(x_b - x_k) (k over boundary
+particles), which corrects for uneven sampling. A boundary particle acts on fluid particle i as a
+fluid particle of mass rho0 psi_b whose pressure and density are the fluid particle's own
+(pressure mirroring):
+
+    rho_i  += rho0 psi_b W(x_ib)
+    a_i    += -rho0 psi_b (p_i / rho_i^2) grad W(x_ib)
+              + mu_wall rho0 psi_b (v_b - v_i) / rho_i^2 lap W(x_ib)
+
+The static box is sampled with ``layers`` lattice layers of the fluid spacing outside each face,
+offset by half a spacing, so a fluid particle resting half a spacing from the wall sees the
+lattice continued through it (no gap, no density bump at the wall).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .kernels import density_kernel, gradient_factor, viscosity_laplacian
+from .neighbours import Grid, cell_of, sort_by_cell
+
+
+@njit(cache=True, inline="always")
+def boundary_density(r2, psi, h, kernel, rho0):
+    """Density contribution rho0 psi W of one boundary particle (kg/m^3)."""
+    return rho0 * psi * density_kernel(r2, h, kernel)
+
+
+@njit(cache=True, inline="always")
+def boundary_pair_acceleration(dx, dy, dz, r2, dvx, dvy, dvz, psi, p_over_rho2, rho, h, kernel,
+                               rho0, mu_wall):
+    """Acceleration (m/s^2) of fluid particle i from boundary particle b.
+
+    (dx, dy, dz) = x_i - x_b (m), (dvx, dvy, dvz) = v_i - v_b (m/s), ``p_over_rho2`` = p_i/rho_i^2.
+    """
+    r = np.sqrt(r2)
+    if r <= 0.0:
+        return 0.0, 0.0, 0.0
+    mb = rho0 * psi
+    fp = -mb * p_over_rho2 * gradient_factor(r, h, kernel)
+    fv = -mu_wall * mb / (rho * rho) * viscosity_laplacian(r, h, kernel)
+    return fp * dx + fv * dvx, fp * dy + fv * dvy, fp * dz + fv * dvz
+
+
+def sample_box(domain_min: np.ndarray, domain_max: np.ndarray, spacing: float,
+               layers: int) -> np.ndarray:
+    """Boundary particles (K, 3) m outside the six faces of the box [domain_min, domain_max].
+
+    Layer l (0-based) lies (l + 1/2) spacing outside a face; edges and corners are filled so the
+    walls are closed.
+    """
+    lo = np.asarray(domain_min, dtype=np.float64)
+    hi = np.asarray(domain_max, dtype=np.float64)
+    # lattice nodes of spacing `spacing` at lo + (k + 1/2) spacing, extended by `layers` outside
+    n_in = np.maximum(np.round((hi - lo) / spacing).astype(np.int64), 1)
+    axes = []
+    for d in range(3):
+        k = np.arange(-layers, n_in[d] + layers)
+        axes.append(lo[d] + (k + 0.5) * (hi[d] - lo[d]) / n_in[d])
+    gx, gy, gz = np.meshgrid(*axes, indexing="ij")
+    pts = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
+    outside = np.any((pts < lo) | (pts > hi), axis=1)
+    return np.ascontiguousarray(pts[outside])
+
+
+@njit(cache=True, parallel=True)
+def _volumes(bpos, bcs, origin, inv_cell, dims, h, kernel, out):
+    nx, ny, nz = dims[0], dims[1], dims[2]
+    h2 = h * h
+    for b in prange(bpos.shape[0]):
+        cx, cy, cz = cell_of(bpos[b, 0], bpos[b, 1], bpos[b, 2], origin, inv_cell, dims)
+        s = 0.0
+        for zz in range(max(cz - 1, 0), min(cz + 2, nz)):
+            for yy in range(max(cy - 1, 0), min(cy + 2, ny)):
+                row = nx * (yy + ny * zz)
+                for k in range(bcs[row + max(cx - 1, 0)], bcs[row + min(cx + 1, nx - 1) + 1]):
+                    dx = bpos[b, 0] - bpos[k, 0]
+                    dy = bpos[b, 1] - bpos[k, 1]
+                    dz = bpos[b, 2] - bpos[k, 2]
+                    r2 = dx * dx + dy * dy + dz * dz
+                    if r2 < h2:
+                        s += density_kernel(r2, h, kernel)
+        out[b] = 1.0 / s
+
+
+def boundary_volumes(bpos: np.ndarray, h: float, kernel: int) -> np.ndarray:
+    """Akinci volumes psi_b = 1 / sum_k W(x_b - x_k) (m^3) of boundary particles (K, 3) m."""
+    bpos = np.ascontiguousarray(bpos, dtype=np.float64)
+    if len(bpos) == 0:
+        return np.zeros(0)
+    grid = Grid.covering(bpos.min(axis=0) - h, bpos.max(axis=0) + h, h)
+    order, bcs = sort_by_cell(bpos, grid)
+    sorted_pos = np.ascontiguousarray(bpos[order])
+    psi_sorted = np.empty(len(bpos))
+    _volumes(sorted_pos, bcs, grid.origin, 1.0 / grid.cell, grid.dims, h, kernel, psi_sorted)
+    psi = np.empty_like(psi_sorted)
+    psi[order] = psi_sorted
+    return psi

@@ -1,0 +1,215 @@
+"""WCSPHSolver: one video-frame interval of weakly compressible SPH, sub-stepped adaptively.
+
+Sequences the pure kernels of :mod:`.wcsph`, the wall models and the step hook (see
+:mod:`.hooks` for the order of a sub-step). No I/O: the simulate stage writes the frames.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from . import wcsph
+from .boundary_akinci2012 import boundary_volumes, sample_box
+from .boundary_penalty import penalty_acceleration
+from .hooks import StepHook
+from .kernels import KERNEL_IDS, lattice_mass
+from .neighbours import Grid, sort_by_cell
+from .state import FluidState
+from .timestep import cfl_timestep, split_remaining
+
+GRAVITY = (0.0, 0.0, -9.81)
+RHO0 = 1000.0
+
+
+class BlowUp(Exception):
+    """The simulation became unstable; ``cause`` says what was detected and the likely reason."""
+
+    def __init__(self, cause: str, time: float) -> None:
+        super().__init__(cause)
+        self.cause = cause
+        self.time = time
+
+
+def expected_speed(position: np.ndarray, velocity: np.ndarray, bed_z: float) -> float:
+    """Largest speed the scene is expected to reach, m/s: max(sqrt(2 g H), max |v0|).
+
+    H is the fluid's height above the bed (free fall from the top of the fluid).
+    """
+    height = float(position[:, 2].max() - bed_z) if len(position) else 0.0
+    v0 = float(np.sqrt((velocity ** 2).sum(axis=1)).max()) if len(velocity) else 0.0
+    return max(math.sqrt(2 * 9.81 * max(height, 0.0)), v0, 1e-3)
+
+
+@dataclass
+class SolverParams:
+    """Numerical parameters (SI). ``spacing`` is the particle spacing 2R, m."""
+
+    spacing: float
+    smoothing: float = 2.0          # h in spacings
+    kernel: str = "muller2003"
+    boundary: str = "akinci2012"    # or "penalty"
+    cfl: float = 0.4
+    dt_max: float = 1e-3
+    adaptive: bool = True           # False: the paper's fixed step dt_max
+    sound_speed: float = 20.0
+    viscosity: float = 0.01         # Pa s
+    wall_viscosity: float = 0.0     # Pa s, boundary friction (0: free slip)
+    max_density_ratio: float = 1.5  # blow-up when rho / rho0 exceeds this
+    rho0: float = RHO0
+    gravity: tuple = GRAVITY
+
+    @property
+    def h(self) -> float:
+        return self.smoothing * self.spacing
+
+
+@dataclass
+class IntervalStats:
+    """What :meth:`WCSPHSolver.advance` did in one interval."""
+
+    substeps: int = 0
+    dt_min: float = math.inf
+    dt_max: float = 0.0
+    wall_hits: int = 0
+    dts: list = field(default_factory=list)
+
+
+class WCSPHSolver:
+    """WCSPH in the box [domain_min, domain_max] (m) with boundary particles or penalty walls."""
+
+    def __init__(self, domain_min, domain_max, params: SolverParams) -> None:
+        self.p = params
+        self.lo = np.asarray(domain_min, dtype=np.float64).copy()
+        self.hi = np.asarray(domain_max, dtype=np.float64).copy()
+        self.kernel = KERNEL_IDS[params.kernel]
+        self.h = params.h
+        self.stiffness = params.rho0 * params.sound_speed ** 2 / 7.0
+        self.gravity = np.asarray(params.gravity, dtype=np.float64)
+        self.mass = lattice_mass(params.spacing, self.h, self.kernel, params.rho0)
+        self.layers = max(1, math.ceil(self.h / params.spacing))
+        margin = (self.layers + 1) * params.spacing + self.h
+        self.grid = Grid.covering(self.lo - margin, self.hi + margin, self.h)
+        if params.boundary == "akinci2012":
+            b = sample_box(self.lo, self.hi, params.spacing, self.layers)
+            psi = boundary_volumes(b, self.h, self.kernel)
+        else:
+            b = np.zeros((0, 3))
+            psi = np.zeros(0)
+        order, self._static_cs = sort_by_cell(b, self.grid)
+        self.static_pos = np.ascontiguousarray(b[order])
+        self.static_psi = np.ascontiguousarray(psi[order])
+        self.static_vel = np.zeros_like(self.static_pos)
+        self._gravity_off = not np.any(self.gravity)
+        # the safety net sits a hair inside the walls so clamped particles stay in the grid box
+        eps = 1e-6 * params.spacing
+        self.box_lo = self.lo + eps
+        self.box_hi = self.hi - eps
+
+    # ------------------------------------------------------------------ one sub-step pieces
+    def _boundary(self, hook: StepHook | None):
+        if hook is None:
+            return (self.static_pos, self.static_vel, self.static_psi, self._static_cs,
+                    None)
+        mpos, mvel, mpsi = hook.boundary_particles()
+        mpos = np.ascontiguousarray(mpos, dtype=np.float64).reshape(-1, 3)
+        mvel = np.ascontiguousarray(mvel, dtype=np.float64).reshape(-1, 3)
+        mpsi = np.ascontiguousarray(mpsi, dtype=np.float64).reshape(-1)
+        allpos = np.concatenate([self.static_pos, mpos])
+        order, cs = sort_by_cell(allpos, self.grid)
+        return (np.ascontiguousarray(allpos[order]),
+                np.ascontiguousarray(np.concatenate([self.static_vel, mvel])[order]),
+                np.ascontiguousarray(np.concatenate([self.static_psi, mpsi])[order]), cs,
+                (mpos, mvel, mpsi))
+
+    def compute_forces(self, state: FluidState, hook: StepHook | None = None):
+        """Sort, density, pressure and accelerations of ``state`` (in place).
+
+        Returns the (K, 3) N reaction on the hook's boundary particles (or None).
+        """
+        p, g = self.p, self.grid
+        order, cs = sort_by_cell(state.position, g)
+        state.permute(order)
+        bpos, bvel, bpsi, bcs, moving = self._boundary(hook)
+        inv = 1.0 / g.cell
+        wcsph.density_pressure(state.position, state.mass, cs, bpos, bpsi, bcs, g.origin, inv,
+                               g.dims, self.h, self.kernel, p.rho0, self.stiffness,
+                               state.density, state.pressure)
+        wcsph.accelerations(state.position, state.velocity, state.mass, state.density,
+                            state.pressure, cs, bpos, bvel, bpsi, bcs, g.origin, inv, g.dims,
+                            self.h, self.kernel, p.rho0, p.viscosity, p.wall_viscosity,
+                            self.gravity, state.acceleration)
+        if p.boundary == "penalty":
+            c_h = p.sound_speed / self.h
+            penalty_acceleration(state.position, state.velocity, state.acceleration, self.lo,
+                                 self.hi, 0.5 * p.spacing, c_h * c_h, 2.0 * c_h)
+        if moving is None:
+            return None
+        force = np.zeros_like(moving[0])
+        wcsph.boundary_reaction(moving[0], moving[1], moving[2], state.position, state.velocity,
+                                state.mass, state.density, state.pressure, cs, g.origin, inv,
+                                g.dims, self.h, self.kernel, p.rho0, p.wall_viscosity, force)
+        return force
+
+    def step(self, state: FluidState, remaining: float, hook: StepHook | None = None,
+             time: float = 0.0) -> tuple[float, int]:
+        """One sub-step of at most ``remaining`` seconds; returns (dt, wall hits)."""
+        p = self.p
+        reaction = self.compute_forces(state, hook)
+        vmax, amax, rmax, bad = wcsph.extremes(state.velocity, state.acceleration,
+                                               state.density)
+        if bad:
+            raise BlowUp("non-finite position, velocity or density (NaN/inf): the step was "
+                         "too large for the particle size or the fluid was compressed too "
+                         "hard (CFL)", time)
+        if rmax > p.max_density_ratio * p.rho0:
+            raise BlowUp(f"density reached {rmax / p.rho0:.2f} x rho0 (limit "
+                         f"{p.max_density_ratio}): particles overran each other; the time step "
+                         f"is too large for the particle size (CFL) or the sound speed too low",
+                         time)
+        if vmax > p.sound_speed:
+            raise BlowUp(f"a particle moved at {vmax:.3g} m/s, above the speed of sound "
+                         f"{p.sound_speed:.3g} m/s: the step breaks the CFL condition or the "
+                         f"sound speed is too low for this scene", time)
+        if p.adaptive:
+            vmax_all = max(vmax, hook.max_speed() if hook is not None else 0.0)
+            dt = cfl_timestep(h=self.h, sound_speed=p.sound_speed, max_speed=vmax_all,
+                              max_accel=amax, viscosity=max(p.viscosity, p.wall_viscosity),
+                              rho0=p.rho0, cfl=p.cfl, dt_max=p.dt_max)
+        else:
+            dt = p.dt_max
+        dt = split_remaining(remaining, dt)
+        wcsph.kick(state.velocity, state.acceleration, state.active, dt)
+        if hook is not None:
+            hook.apply(state, reaction, dt)
+        hits = wcsph.drift(state.position, state.velocity, state.active, dt, self.box_lo,
+                           self.box_hi)
+        return dt, int(hits)
+
+    def advance(self, state: FluidState, duration: float, hook: StepHook | None = None,
+                time: float = 0.0,
+                on_step: Callable[[float], None] | None = None) -> IntervalStats:
+        """Advance ``state`` by exactly ``duration`` seconds (sub-stepped); returns the stats.
+
+        Raises
+        ------
+        BlowUp
+            NaN, density ratio beyond ``max_density_ratio`` or a speed above the sound speed.
+        """
+        stats = IntervalStats()
+        elapsed = 0.0
+        while duration - elapsed > 1e-12 * max(duration, 1e-9):
+            dt, hits = self.step(state, duration - elapsed, hook, time + elapsed)
+            elapsed += dt
+            stats.substeps += 1
+            stats.dt_min = min(stats.dt_min, dt)
+            stats.dt_max = max(stats.dt_max, dt)
+            stats.wall_hits += hits
+            stats.dts.append(dt)
+            if on_step is not None:
+                on_step(dt)
+        if not np.all(np.isfinite(state.position)):
+            raise BlowUp("non-finite positions after the interval", time + duration)
+        return stats
