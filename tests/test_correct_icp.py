@@ -7,24 +7,12 @@ from scipy.spatial import cKDTree
 
 from vidfluid_cli.correct.grid import build_grid, column_tops, nearest
 from vidfluid_cli.correct.icp import _rotation_from_vector, point_to_plane_icp
+from vidfluid_cli.synthetic.lattice import wave_surface_points
 
 
 def wave_cloud(n: int):
-    """(n*n, 3) points of a two-wave surface z(x, y) on a unit-spacing grid, with exact normals."""
-    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
-    waves = [(3.0, 60.0, 0.3, 0.0), (2.0, 45.0, 1.9, 1.0)]
-    z = np.zeros_like(x)
-    p = np.zeros_like(x)
-    q = np.zeros_like(x)
-    for a, lam, th, ph in waves:
-        k = 2 * np.pi / lam
-        arg = k * (x * np.cos(th) + y * np.sin(th)) + ph
-        z += a * np.cos(arg)
-        p -= a * k * np.cos(th) * np.sin(arg)
-        q -= a * k * np.sin(th) * np.sin(arg)
-    pts = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
-    nrm = np.column_stack([-p.ravel(), -q.ravel(), np.ones(x.size)])
-    return pts, nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+    """(n*n, 3) points of a two-wave surface on a unit-spacing grid, with exact normals."""
+    return wave_surface_points(n)
 
 
 def known_transform(angle_deg: float, shift: float):

@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .grid import build_grid, column_tops, nearest
-from .icp import ICPResult, point_to_plane_icp
+from .icp import ICPResult, point_to_plane_icp, rigid_apply
 from .merge import ORIGIN_SIMULATED, ORIGIN_SPLASH, ORIGIN_VIDEO, MergeResult, merge_particles
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -140,9 +140,6 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     sph_prot = _near_solids(pos, solid_grid, protect_dist)
     vid_prot = _near_solids(vpos, solid_grid, protect_dist)
 
-    # the video grid serves both the near-set selection and the merge; cells of one spacing 2R
-    video_grid = build_grid(vpos, 2.0 * r)
-
     # --- ICP: SPH free surface against the video's surface particles
     target_mask = vsurf & ~vid_prot & (np.einsum("ij,ij->i", vnrm, vnrm) > 0.25)
     icp: ICPResult | None = None
@@ -155,6 +152,8 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
                      rotation_deg=icp.angle_deg,
                      translation_m=float(np.linalg.norm(icp.translation)))
     reasons = []
+    pair_video = vpos  # the video positions the pairing is done against
+    transform = None
     if icp is None:
         reasons.append("too few video surface particles for ICP")
     elif not icp.converged:
@@ -168,27 +167,29 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
         if shift > drop_dist:
             reasons.append(f"ICP transform moves the fluid by {shift:.3g} m > drop radius; "
                            f"not applied")
-        else:
-            if cfg.icp_apply == "all":
-                moved = np.ones(pos.shape[0], bool)
-            else:
-                _, d = nearest(video_grid, pos, drop_dist)
-                moved = np.isfinite(d) & ~sph_prot
-            pos = pos.copy()
-            vel = vel.copy()
-            pos[moved] = icp.apply(pos[moved])
-            # a rigid motion of the fluid rotates its velocities (and accelerations) with it
-            vel[moved] = vel[moved] @ icp.rotation.T
+        elif cfg.icp_apply == "all":
+            # the paper: every fluid particle moves, splash and protected fluid included
+            pos = icp.apply(pos)
+            vel = rigid_apply(vel, icp.rotation)
             if acc is not None:
-                acc = acc.copy()
-                acc[moved] = acc[moved] @ icp.rotation.T
+                acc = rigid_apply(acc, icp.rotation)
             sph_prot = _near_solids(pos, solid_grid, protect_dist)
             stats["transform_applied"] = True
+        else:
+            # 'near': pair against the video moved by the inverse transform, which equals
+            # moving the fluid (distances are invariant), and move only the merged particles
+            pair_video = rigid_apply(vpos, *icp.inverse())
+            transform = (icp.rotation, icp.translation)
+            stats["transform_applied"] = True
 
+    # cells of one lattice spacing 2R: the nearest video particle is almost always within the
+    # 27 cells around a query
+    video_grid = build_grid(pair_video, 2.0 * r)
     merged: MergeResult = merge_particles(
         pos, vel, video_grid, vvel, match_dist=match_dist, drop_dist=drop_dist,
         acceleration=acc, video_acceleration=video_acceleration, sph_protected=sph_prot,
-        video_protected=vid_prot, position_rule=cfg.merge_position)
+        video_protected=vid_prot, position_rule=cfg.merge_position, video_position=vpos,
+        transform=transform)
     stats["matched_fraction"] = merged.matched_fraction
     if merged.matched_fraction < cfg.min_matched_fraction:
         reasons.append(f"only {merged.matched_fraction:.1%} of the video particles matched "

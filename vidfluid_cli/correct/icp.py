@@ -76,7 +76,34 @@ class ICPResult:
 
     def apply(self, points: np.ndarray) -> np.ndarray:
         """``R p + t`` for (N, 3) points."""
-        return np.asarray(points, np.float64) @ self.rotation.T + self.translation
+        return rigid_apply(points, self.rotation, self.translation)
+
+    def inverse(self) -> tuple[np.ndarray, np.ndarray]:
+        """(R^T, -R^T t): the transform that undoes this one."""
+        return self.rotation.T.copy(), -self.rotation.T @ self.translation
+
+
+@njit(cache=True, parallel=True)
+def _rigid_apply(points, rot, trans, out):
+    for i in prange(points.shape[0]):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        for r in range(3):
+            out[i, r] = rot[r, 0] * x + rot[r, 1] * y + rot[r, 2] * z + trans[r]
+
+
+def rigid_apply(points: np.ndarray, rotation: np.ndarray,
+                translation: np.ndarray | None = None) -> np.ndarray:
+    """``R p + t`` for (N, 3) points (a new float64 array); ``t = 0`` rotates vectors.
+
+    A numba loop rather than ``points @ R.T``: the BLAS call behind ``@`` is tens of times slower
+    for an (N, 3) x (3, 3) product on a busy machine (thread spin-up for a tiny inner dimension).
+    """
+    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.empty_like(pts)
+    t = np.zeros(3) if translation is None else np.asarray(translation, np.float64)
+    if pts.shape[0]:
+        _rigid_apply(pts, np.ascontiguousarray(rotation, dtype=np.float64), t, out)
+    return out
 
 
 @njit(cache=True, parallel=True)
@@ -241,8 +268,13 @@ def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
         small = (np.linalg.norm(x[:3]) < coarse_tolerance
                  and np.linalg.norm(x[3:]) < coarse_tolerance * length_scale)
         if stride > 1:
-            if small:
+            # hand over once the subsample's estimate has settled: the update is small, or
+            # (noisy data) the residual has stopped falling
+            if small or abs(prev_residual - residual) <= 10 * coarse_tolerance * residual:
                 stride = 1
+                prev_residual = math.inf
+            else:
+                prev_residual = residual
             continue
         if (np.linalg.norm(x[:3]) < tolerance
                 and np.linalg.norm(x[3:]) < tolerance * length_scale):

@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .grid import UniformGrid, nearest
 
@@ -97,13 +97,60 @@ def _resolve_pairs(nn_j, nn_d, match_dist, sph_protected, video_protected, n_vid
     return owner, shadow
 
 
+@njit(cache=True, parallel=True)
+def _assemble(pos, vel, acc, vpos, vvel, vacc, keep_idx, pair_sph, pair_video, add_idx, rot,
+              trans, average_position, out_pos, out_vel, out_acc):
+    """Write kept SPH, merged pairs and added video particles into the output arrays.
+
+    Merged SPH contributions are first moved by (rot, trans) (the ICP transform, identity when
+    not applied); ``acc``/``vacc`` with zero rows mean 'not given'.
+    """
+    n_keep = keep_idx.shape[0]
+    n_pair = pair_sph.shape[0]
+    has_acc = acc.shape[0] > 0
+    has_vacc = vacc.shape[0] > 0
+    for k in prange(n_keep):
+        i = keep_idx[k]
+        for c in range(3):
+            out_pos[k, c] = pos[i, c]
+            out_vel[k, c] = vel[i, c]
+            if has_acc:
+                out_acc[k, c] = acc[i, c]
+    for k in prange(n_pair):
+        i = pair_sph[k]
+        j = pair_video[k]
+        o = n_keep + k
+        for c in range(3):
+            v_s = rot[c, 0] * vel[i, 0] + rot[c, 1] * vel[i, 1] + rot[c, 2] * vel[i, 2]
+            out_vel[o, c] = 0.5 * (v_s + vvel[j, c])
+            if average_position:
+                p_s = (rot[c, 0] * pos[i, 0] + rot[c, 1] * pos[i, 1] + rot[c, 2] * pos[i, 2]
+                       + trans[c])
+                out_pos[o, c] = 0.5 * (p_s + vpos[j, c])
+            else:
+                out_pos[o, c] = vpos[j, c]
+            if has_acc:
+                a_s = rot[c, 0] * acc[i, 0] + rot[c, 1] * acc[i, 1] + rot[c, 2] * acc[i, 2]
+                out_acc[o, c] = 0.5 * (a_s + vacc[j, c]) if has_vacc else a_s
+    for k in prange(add_idx.shape[0]):
+        j = add_idx[k]
+        o = n_keep + n_pair + k
+        for c in range(3):
+            out_pos[o, c] = vpos[j, c]
+            out_vel[o, c] = vvel[j, c]
+            if has_acc:
+                out_acc[o, c] = vacc[j, c] if has_vacc else 0.0
+
+
 def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: UniformGrid,
                     video_velocity: np.ndarray, *, match_dist: float, drop_dist: float,
                     acceleration: np.ndarray | None = None,
                     video_acceleration: np.ndarray | None = None,
                     sph_protected: np.ndarray | None = None,
                     video_protected: np.ndarray | None = None,
-                    position_rule: str = "video") -> MergeResult:
+                    position_rule: str = "video",
+                    video_position: np.ndarray | None = None,
+                    transform: tuple[np.ndarray, np.ndarray] | None = None) -> MergeResult:
     """Merge the SPH fluid with one video frame's particles (see the module docstring).
 
     Parameters
@@ -111,7 +158,8 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
     position, velocity : (N, 3) array
         SPH fluid particles, world m and m/s.
     video_grid : UniformGrid
-        The video particles (positions in world m) binned by :func:`~.grid.build_grid`.
+        The video particles binned by :func:`~.grid.build_grid`, in the frame the pairing is done
+        in (world m; with ``transform``, the video moved by its inverse).
     video_velocity : (M, 3) array
         Video particle velocities, m/s.
     match_dist : float
@@ -130,6 +178,13 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
         Video particles near a solid: never added or merged.
     position_rule : {"video", "average"}
         Position of a merged pair.
+    video_position : (M, 3) array, optional
+        The video positions written to the output (default: the grid's points).
+    transform : (R (3, 3), t (3,)), optional
+        Rigid map of the SPH particles onto the video (ICP). Pairing SPH particles against the
+        video moved by the inverse map is the same as moving the SPH particles (distances are
+        invariant), but only the merged ones are then actually moved (their velocities and
+        accelerations rotated): kept splash and protected particles stay where they are.
 
     Returns
     -------
@@ -137,7 +192,8 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
     """
     pos = np.ascontiguousarray(position, dtype=np.float64).reshape(-1, 3)
     vel = np.ascontiguousarray(velocity, dtype=np.float64).reshape(-1, 3)
-    vpos = video_grid.points
+    vpos = (video_grid.points if video_position is None
+            else np.ascontiguousarray(video_position, dtype=np.float64).reshape(-1, 3))
     vvel = np.ascontiguousarray(video_velocity, dtype=np.float64).reshape(-1, 3)
     n, m = pos.shape[0], vpos.shape[0]
     if drop_dist < match_dist:
@@ -160,32 +216,29 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
     matched_sph = np.zeros(n, bool)
     matched_sph[pair_sph] = True
     keep = ~matched_sph & (sph_prot | ~near)
-    dropped = int(np.count_nonzero(~matched_sph & ~keep))
+    keep_idx = np.flatnonzero(keep)
+    dropped = n - keep_idx.size - pair_sph.size
     add_video = np.flatnonzero((owner < 0) & ~vid_prot & ~shadow)
 
-    if position_rule == "video":
-        merged_pos = vpos[pair_video]
-    else:
-        merged_pos = 0.5 * (vpos[pair_video] + pos[pair_sph])
-    merged_vel = 0.5 * (vvel[pair_video] + vel[pair_sph])
-    out_pos = np.concatenate([pos[keep], merged_pos, vpos[add_video]])
-    out_vel = np.concatenate([vel[keep], merged_vel, vvel[add_video]])
-    out_acc = None
-    if acceleration is not None:
-        acc = np.asarray(acceleration, np.float64).reshape(-1, 3)
-        if video_acceleration is not None:
-            vacc = np.asarray(video_acceleration, np.float64).reshape(-1, 3)
-            merged_acc = 0.5 * (vacc[pair_video] + acc[pair_sph])
-            added_acc = vacc[add_video]
-        else:
-            merged_acc = acc[pair_sph]
-            added_acc = np.zeros((add_video.size, 3))
-        out_acc = np.concatenate([acc[keep], merged_acc, added_acc])
-    n_keep = int(np.count_nonzero(keep))
-    origin = np.concatenate([np.full(n_keep, ORIGIN_SPLASH, np.uint8),
-                             np.full(pair_video.size, ORIGIN_SIMULATED, np.uint8),
-                             np.full(add_video.size, ORIGIN_VIDEO, np.uint8)])
-    return MergeResult(out_pos, out_vel, out_acc, origin, matched=int(pair_video.size),
-                       dropped=dropped, added=int(add_video.size), splash=n_keep,
+    rot, trans = (np.eye(3), np.zeros(3)) if transform is None else (
+        np.ascontiguousarray(transform[0], np.float64), np.asarray(transform[1], np.float64))
+    n_out = keep_idx.size + pair_sph.size + add_video.size
+    empty = np.zeros((0, 3))
+    acc = empty if acceleration is None else np.ascontiguousarray(
+        acceleration, np.float64).reshape(-1, 3)
+    vacc = empty if video_acceleration is None or acceleration is None else np.ascontiguousarray(
+        video_acceleration, np.float64).reshape(-1, 3)
+    out_pos = np.empty((n_out, 3))
+    out_vel = np.empty((n_out, 3))
+    out_acc = np.empty((n_out if acceleration is not None else 0, 3))
+    _assemble(pos, vel, acc, vpos, vvel, vacc, keep_idx, pair_sph, pair_video, add_video, rot,
+              trans, position_rule == "average", out_pos, out_vel, out_acc)
+    origin = np.empty(n_out, np.uint8)
+    origin[:keep_idx.size] = ORIGIN_SPLASH
+    origin[keep_idx.size:keep_idx.size + pair_sph.size] = ORIGIN_SIMULATED
+    origin[keep_idx.size + pair_sph.size:] = ORIGIN_VIDEO
+    return MergeResult(out_pos, out_vel, out_acc if acceleration is not None else None, origin,
+                       matched=int(pair_sph.size), dropped=int(dropped),
+                       added=int(add_video.size), splash=int(keep_idx.size),
                        protected=int(np.count_nonzero(sph_prot & ~matched_sph)),
                        eligible_video=int(np.count_nonzero(~vid_prot)))

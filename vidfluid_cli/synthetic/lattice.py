@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .waves import LinearWaves
+from .waves import LinearWaves, Wave
 
 
 @dataclass(frozen=True)
@@ -59,8 +59,9 @@ def wave_lattice(waves: LinearWaves, t: float, *, rows: int, cols: int, meters_p
     eta_t = waves.height_t(t, x, y)
     zs = bed_depth_m + eta * s
     r_m = radius_px * s
-    # interior layers at (k + 1/2) 2R above the bed, at least R below the surface
-    n_layers = np.maximum(np.floor((zs - r_m) / (2 * r_m) + 0.5).astype(np.int64), 0)
+    # interior layers at (k + 1/2) 2R above the bed, at least 1.5 R below the surface particle
+    # (closer, the pair would start compressed and the SPH would spray it apart)
+    n_layers = np.maximum(np.floor((zs - 1.5 * r_m) / (2 * r_m) + 0.5).astype(np.int64), 0)
     col = np.repeat(np.arange(x.size), n_layers)
     k = np.arange(col.size) - np.repeat(np.cumsum(n_layers) - n_layers, n_layers)
     z_in = (k + 0.5) * 2 * r_m
@@ -81,3 +82,23 @@ def wave_lattice(waves: LinearWaves, t: float, *, rows: int, cols: int, meters_p
     surface[col.size:] = True
     normal[col.size:] = nrm
     return LatticeFrame(position, velocity, normal, surface)
+
+
+def wave_surface_points(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """A two-wave surface sampled on an n x n grid of unit spacing, with exact unit normals.
+
+    Image-like units (spacing 1, heights of a few spacings); the point cloud of the ICP
+    acceptance test and benchmark (n = 470 gives 220,900 points).
+
+    Returns
+    -------
+    points : (n*n, 3) float64
+    normals : (n*n, 3) float64
+    """
+    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
+    waves = LinearWaves([Wave(3.0, 60.0, np.degrees(0.3)), Wave(2.0, 45.0, np.degrees(1.9), 1.0)])
+    z = waves.height(0.0, x, y)
+    p, q = waves.slopes(0.0, x, y)
+    pts = np.column_stack([x.ravel(), y.ravel(), z.ravel()])
+    nrm = np.column_stack([-p.ravel(), -q.ravel(), np.ones(x.size)])
+    return pts, nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
