@@ -91,6 +91,9 @@ def _rigid_apply(points, rot, trans, out):
             out[i, r] = rot[r, 0] * x + rot[r, 1] * y + rot[r, 2] * z + trans[r]
 
 
+_rigid_apply_serial = njit(cache=True)(_rigid_apply.py_func)
+
+
 def rigid_apply(points: np.ndarray, rotation: np.ndarray,
                 translation: np.ndarray | None = None) -> np.ndarray:
     """``R p + t`` for (N, 3) points (a new float64 array); ``t = 0`` rotates vectors.
@@ -102,7 +105,8 @@ def rigid_apply(points: np.ndarray, rotation: np.ndarray,
     out = np.empty_like(pts)
     t = np.zeros(3) if translation is None else np.asarray(translation, np.float64)
     if pts.shape[0]:
-        _rigid_apply(pts, np.ascontiguousarray(rotation, dtype=np.float64), t, out)
+        kernel = _rigid_apply if pts.shape[0] >= _PARALLEL_MIN else _rigid_apply_serial
+        kernel(pts, np.ascontiguousarray(rotation, dtype=np.float64), t, out)
     return out
 
 

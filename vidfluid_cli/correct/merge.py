@@ -142,6 +142,10 @@ def _assemble(pos, vel, acc, vpos, vvel, vacc, keep_idx, pair_sph, pair_video, a
                 out_acc[o, c] = vacc[j, c] if has_vacc else 0.0
 
 
+_assemble_serial = njit(cache=True)(_assemble.py_func)
+_PARALLEL_MIN = 20_000  # below, the thread pool's wake-up costs more than the loop
+
+
 def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: UniformGrid,
                     video_velocity: np.ndarray, *, match_dist: float, drop_dist: float,
                     acceleration: np.ndarray | None = None,
@@ -231,7 +235,8 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
     out_pos = np.empty((n_out, 3))
     out_vel = np.empty((n_out, 3))
     out_acc = np.empty((n_out if acceleration is not None else 0, 3))
-    _assemble(pos, vel, acc, vpos, vvel, vacc, keep_idx, pair_sph, pair_video, add_video, rot,
+    kernel = _assemble if n_out >= _PARALLEL_MIN else _assemble_serial
+    kernel(pos, vel, acc, vpos, vvel, vacc, keep_idx, pair_sph, pair_video, add_video, rot,
               trans, position_rule == "average", out_pos, out_vel, out_acc)
     origin = np.empty(n_out, np.uint8)
     origin[:keep_idx.size] = ORIGIN_SPLASH
