@@ -164,8 +164,10 @@ def test_icp_transform_moves_near_fluid_not_splash(apply):
     drift = (f.position - c) @ rot.T + c + [1.2 * R, -0.8 * R, 0.0]
     splash = f.position[f.surface][::40] + [0.0, 0.0, 12 * R]
     pos = np.concatenate([drift, splash])
+    origin = np.zeros(len(pos), np.uint8)
+    origin[len(drift):] = ORIGIN_SPLASH  # in flight since an earlier frame
     cfg = dataclasses.replace(CorrectionConfig(), icp_apply=apply)
-    res = correct(pos, np.zeros_like(pos), f, cfg)
+    res = correct(pos, np.zeros_like(pos), f, cfg, origin=origin)
     st = res.stats
     assert st["converged"] and st["transform_applied"] == (apply != "none")
     if apply == "none":
@@ -186,3 +188,24 @@ def test_empty_sph_takes_video_frame():
     f = frame(0.0)
     res = correct(np.zeros((0, 3)), np.zeros((0, 3)), f)
     assert len(res.position) == len(f.position) and np.all(res.origin == ORIGIN_VIDEO)
+
+
+def test_far_particles_are_splash_only_where_a_solid_can_have_thrown_them():
+    f = frame(0.0)
+    top = f.position[f.surface]
+    spray = top[::25] + [0.0, 0.0, 10 * R]  # far above the video surface
+    pos = np.concatenate([f.position, spray])
+    # no solid, not splash before: SPH spray the footage contradicts, dropped
+    res = correct(pos, np.zeros_like(pos), f)
+    assert res.stats["splash"] == 0 and res.stats["dropped_far"] == len(spray)
+    # already splash last frame (in flight): kept
+    origin = np.r_[np.zeros(len(f.position)), np.full(len(spray), ORIGIN_SPLASH)].astype(np.uint8)
+    res = correct(pos, np.zeros_like(pos), f, origin=origin)
+    assert res.stats["splash"] == len(spray)
+    # a solid near some of them: those are kept (within splash_radius), the rest dropped
+    solid = spray[:3] + [0.0, 0.0, 4 * R]
+    res = correct(pos, np.zeros_like(pos), f, solid_positions=solid)
+    near = np.min(np.linalg.norm(spray[:, None] - solid[None], axis=2), axis=1) < 20 * R
+    kept = res.position[res.origin == ORIGIN_SPLASH]
+    assert 0 < len(kept) and set(map(tuple, kept)) <= set(map(tuple, pos))
+    assert len(kept) >= near.sum() and res.stats["dropped_far"] == (~near).sum()

@@ -115,6 +115,12 @@ class CorrectionConfig:
                                 help="fluid and video particles closer than this to a solid "
                                      "particle are not corrected (splash and wake survive), in "
                                      "radii R; 0 turns protection off")
+    splash_radius: float = opt(20.0, lo=0, hi=1e6,
+                               help="fluid particles farther than drop_radius from the video "
+                                    "data are kept as splash only within this distance of a "
+                                    "solid (or when already splash last frame), in radii R; "
+                                    "elsewhere the video wins. 1e6 keeps every far particle, "
+                                    "as the paper does")
     icp_apply: str = opt("near", choices=("near", "all", "none"),
                          help="which fluid particles the ICP transform moves before pairing: "
                               "those within drop_radius of the video data and away from solids "

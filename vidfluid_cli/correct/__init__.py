@@ -13,6 +13,8 @@
    A transform that did not converge, or that moves the fluid by more than ``drop_radius``, is
    not applied (the frame's correction is damped to the plain merge) and the reason is reported.
 3. The merge (:mod:`.merge`): pairs, averaged velocities/accelerations, drops, splash, adds.
+   Far-from-video particles count as splash only within ``splash_radius`` of a solid or when
+   they were splash already (``origin``), i.e. only where a solid can have thrown them.
 4. A frame where fewer than ``min_matched_fraction`` of the eligible video particles found a
    partner (a frame the SFS got wrong, a cut in the video) is skipped: the fluid is returned
    unchanged and ``stats["skipped"]`` / ``stats["reason"]`` say why.
@@ -50,7 +52,8 @@ class CorrectionResult:
         Only when an ``acceleration`` was passed in.
     stats : dict
         ``iterations`` (ICP), ``residual`` (ICP RMS point-to-plane distance, m), ``converged``,
-        ``matched``, ``dropped``, ``added``, ``splash``, ``protected``, ``skipped`` (bool),
+        ``matched``, ``dropped`` (``dropped_far``: of them, far from the video but not allowed
+        as splash), ``added``, ``splash``, ``protected``, ``skipped`` (bool),
         ``reason`` ('' when the frame was fully corrected), ``matched_fraction``,
         ``rotation_deg``, ``translation_m`` (the ICP transform), ``transform_applied``,
         ``seconds``.
@@ -74,7 +77,8 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
                          video_surface, *, particle_radius: float, cfg: "CorrectionConfig",
                          solid_positions: np.ndarray | None = None,
                          acceleration: np.ndarray | None = None,
-                         video_acceleration: np.ndarray | None = None) -> CorrectionResult:
+                         video_acceleration: np.ndarray | None = None,
+                         origin: np.ndarray | None = None) -> CorrectionResult:
     """Correct the SPH fluid toward one video frame (see the module docstring).
 
     Parameters
@@ -93,6 +97,9 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
         All solid (rigid-body) particles, m. They are never corrected; fluid near them is protected.
     acceleration, video_acceleration : (N, 3), (M, 3) array, optional
         Averaged for merged pairs (see :func:`.merge.merge_particles`).
+    origin : (N,) uint8, optional
+        The fluid's ``origin`` flags from the last correction: particles already splash (2)
+        stay splash while they are far from the video data, wherever they have flown.
 
     Returns
     -------
@@ -109,6 +116,7 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     acc = None if acceleration is None else np.asarray(acceleration, np.float64).reshape(-1, 3)
     match_dist, drop_dist = cfg.match_radius * r, cfg.drop_radius * r
     stats = dict(iterations=0, residual=float("nan"), converged=False, matched=0, dropped=0,
+                 dropped_far=0,
                  added=0, splash=0, protected=0, skipped=False, reason="",
                  matched_fraction=0.0, rotation_deg=0.0, translation_m=0.0,
                  transform_applied=False, seconds=0.0)
@@ -133,12 +141,16 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
                                 stats)
 
     solid_grid = None
-    if solid_positions is not None and len(solid_positions) and cfg.protect_radius > 0:
+    if solid_positions is not None and len(solid_positions):
         solid_grid = build_grid(np.asarray(solid_positions, np.float64).reshape(-1, 3),
-                                cfg.protect_radius * r)
+                                max(cfg.protect_radius, 2.0) * r)
     protect_dist = cfg.protect_radius * r
     sph_prot = _near_solids(pos, solid_grid, protect_dist)
     vid_prot = _near_solids(vpos, solid_grid, protect_dist)
+    splash_allowed = _near_solids(pos, solid_grid, cfg.splash_radius * r) if solid_grid is not None \
+        else np.zeros(pos.shape[0], bool)
+    if origin is not None:
+        splash_allowed |= np.asarray(origin).reshape(-1) == ORIGIN_SPLASH
 
     # --- ICP: SPH free surface against the video's surface particles
     target_mask = vsurf & ~vid_prot & (np.einsum("ij,ij->i", vnrm, vnrm) > 0.25)
@@ -189,13 +201,14 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
         pos, vel, video_grid, vvel, match_dist=match_dist, drop_dist=drop_dist,
         acceleration=acc, video_acceleration=video_acceleration, sph_protected=sph_prot,
         video_protected=vid_prot, position_rule=cfg.merge_position, video_position=vpos,
-        transform=transform)
+        transform=transform, splash_allowed=splash_allowed)
     stats["matched_fraction"] = merged.matched_fraction
     if merged.matched_fraction < cfg.min_matched_fraction:
         reasons.append(f"only {merged.matched_fraction:.1%} of the video particles matched "
                        f"(< {cfg.min_matched_fraction:.0%}); frame skipped")
         return unchanged("; ".join(reasons))
-    stats.update(matched=merged.matched, dropped=merged.dropped, added=merged.added,
+    stats.update(matched=merged.matched, dropped=merged.dropped, dropped_far=merged.dropped_far,
+                 added=merged.added,
                  splash=merged.splash, protected=merged.protected, reason="; ".join(reasons),
                  seconds=time.perf_counter() - t0)
     return CorrectionResult(merged.position, merged.velocity, merged.origin, merged.acceleration,

@@ -11,7 +11,10 @@ video frame's particles:
    corrected fluid near the video data is exactly the video's particle set (no clumps or holes
    from averaging two lattices), and the surface follows the footage without a lag.
 3. Unmatched SPH particles closer to the video data than the drop radius are dropped (the video
-   frame replaces them); farther ones are splash and kept.
+   frame replaces them); farther ones are splash and kept -- where a solid can have thrown them
+   (``splash_allowed``: within the splash radius of a solid, or splash already last frame, i.e.
+   in flight). Far particles with no solid nearby are SPH artefacts the footage contradicts and
+   are dropped too ("far from solids the surface follows the video").
 4. Unmatched video particles are added.
 
 Protection (what makes the method work with solids): SPH particles within the protection radius
@@ -49,9 +52,10 @@ class MergeResult:
     acceleration : (N', 3) float64 or None
     origin : (N',) uint8
         :data:`ORIGIN_SIMULATED` (merged), :data:`ORIGIN_VIDEO` (added), :data:`ORIGIN_SPLASH` (kept).
-    matched, dropped, added, splash, protected : int
-        Pairs merged; SPH particles dropped; video particles added; SPH particles kept (splash
-        includes the protected ones); SPH particles protected by a solid.
+    matched, dropped, dropped_far, added, splash, protected : int
+        Pairs merged; SPH particles dropped (``dropped_far`` of them far from the video data but
+        not allowed as splash); video particles added; SPH particles kept (splash includes the
+        protected ones); SPH particles protected by a solid.
     eligible_video : int
         Video particles outside the solids' protection (the denominator of the matched fraction).
     """
@@ -62,6 +66,7 @@ class MergeResult:
     origin: np.ndarray
     matched: int
     dropped: int
+    dropped_far: int
     added: int
     splash: int
     protected: int
@@ -151,6 +156,7 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
                     acceleration: np.ndarray | None = None,
                     video_acceleration: np.ndarray | None = None,
                     sph_protected: np.ndarray | None = None,
+                    splash_allowed: np.ndarray | None = None,
                     video_protected: np.ndarray | None = None,
                     position_rule: str = "video",
                     video_position: np.ndarray | None = None,
@@ -176,6 +182,10 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
         (averaged with ``video_acceleration`` where that is given, else the SPH value for merged
         particles and zero for added ones).
     video_acceleration : (M, 3) array, optional
+    splash_allowed : (N,) bool, optional
+        Unmatched SPH particles farther than ``drop_dist`` from the video data are kept as
+        splash only where this is true (near a solid, or already splash last frame), and
+        dropped elsewhere; default: all kept (the paper's rule).
     sph_protected : (N,) bool, optional
         SPH particles near a solid: kept as they are.
     video_protected : (M,) bool, optional
@@ -219,7 +229,9 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
     pair_sph = owner[pair_video]
     matched_sph = np.zeros(n, bool)
     matched_sph[pair_sph] = True
-    keep = ~matched_sph & (sph_prot | ~near)
+    far = ~near if splash_allowed is None else ~near & np.asarray(splash_allowed, bool)
+    keep = ~matched_sph & (sph_prot | far)
+    dropped_far = int(np.count_nonzero(~near & ~keep))
     keep_idx = np.flatnonzero(keep)
     dropped = n - keep_idx.size - pair_sph.size
     add_video = np.flatnonzero((owner < 0) & ~vid_prot & ~shadow)
@@ -244,6 +256,7 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
     origin[keep_idx.size + pair_sph.size:] = ORIGIN_VIDEO
     return MergeResult(out_pos, out_vel, out_acc if acceleration is not None else None, origin,
                        matched=int(pair_sph.size), dropped=int(dropped),
+                       dropped_far=dropped_far,
                        added=int(add_video.size), splash=int(keep_idx.size),
                        protected=int(np.count_nonzero(sph_prot & ~matched_sph)),
                        eligible_video=int(np.count_nonzero(~vid_prot)))

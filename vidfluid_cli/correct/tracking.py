@@ -145,6 +145,7 @@ class TrackingRun:
     error_before: np.ndarray   # RMS surface error after the SPH interval, before correcting, m
     error_after: np.ndarray    # ... after correcting (== before without correction), m
     error_far: np.ndarray      # before correcting, columns farther than exclude radius, m
+    error_no_splash: np.ndarray  # before correcting, particles not flagged splash (origin != 2)
     count: np.ndarray          # fluid particles after the frame
     video_count: np.ndarray    # particles of the video frame
     splash_near_solid: np.ndarray  # origin-2 particles within 3 ball radii of the ball
@@ -176,7 +177,7 @@ def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
         hook = KinematicBall.make(ball["centre"], ball["radius"], 2 * r, solver.h,
                                   KERNEL_IDS[params.kernel], ball["velocity"], ball["stop_z"])
     state = FluidState(f0.position, f0.velocity, solver.mass)
-    rec = {k: [] for k in ("eb", "ea", "ef", "n", "nv", "sp", "ts", "tc")}
+    rec = {k: [] for k in ("eb", "ea", "ef", "ens", "n", "nv", "sp", "ts", "tc")}
     stats = []
     dt = 1.0 / scene.fps
     for k in range(frames):
@@ -188,6 +189,7 @@ def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
         excl = 3 * ball["radius"] if ball is not None else 0.0
         rec["eb"].append(surface_error(state.position, video, r)[0])
         rec["ef"].append(surface_error(state.position, video, r, centre, excl)[0])
+        rec["ens"].append(surface_error(state.position[state.origin != 2], video, r)[0])
         tc = 0.0
         if correction:
             solid = hook.positions() if hook is not None else None
@@ -195,7 +197,7 @@ def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
             res = correct_toward_video(state.position, state.velocity, video.position,
                                        video.velocity, video.normal, video.surface,
                                        particle_radius=r, cfg=cfg, solid_positions=solid,
-                                       acceleration=state.acceleration)
+                                       acceleration=state.acceleration, origin=state.origin)
             tc = time.perf_counter() - t0
             state = FluidState(res.position, res.velocity, solver.mass,
                                acceleration=res.acceleration, origin=res.origin)
@@ -210,5 +212,5 @@ def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
         else:
             rec["sp"].append(0)
     a = {k: np.asarray(v) for k, v in rec.items()}
-    return TrackingRun(a["eb"], a["ea"], a["ef"], a["n"], a["nv"], a["sp"], a["ts"], a["tc"],
+    return TrackingRun(a["eb"], a["ea"], a["ef"], a["ens"], a["n"], a["nv"], a["sp"], a["ts"], a["tc"],
                        stats)
