@@ -159,7 +159,9 @@ def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
                  sound_speed: float | None = None) -> TrackingRun:
     """Simulate ``frames`` video-frame intervals of ``scene`` from its frame 0.
 
-    ``ball``: ``dict(centre=(3,), radius=m, velocity=(3,), stop_z=m)`` adds a kinematic ball.
+    ``ball``: ``dict(centre=(3,), radius=m, velocity=(3,), stop_z=m[, exclude=m])`` adds a
+    kinematic ball; ``error_far`` leaves out the columns within ``exclude`` (default: ball radius
+    + ``cfg.splash_radius`` R) of it horizontally.
     """
     from ..sph.kernels import KERNEL_IDS
     from ..sph.solver import SolverParams, WCSPHSolver, expected_speed
@@ -186,7 +188,10 @@ def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
         rec["ts"].append(time.perf_counter() - t0)
         video = scene.frame(k + 1)
         centre = hook.centre if hook is not None else None
-        excl = 3 * ball["radius"] if ball is not None else 0.0
+        # the solid's zone of influence: its radius plus the splash radius, beyond which the
+        # correction lets the video win (the far-from-the-solid measure)
+        excl = (ball.get("exclude", ball["radius"] + cfg.splash_radius * r)
+                if ball is not None else 0.0)
         rec["eb"].append(surface_error(state.position, video, r)[0])
         rec["ef"].append(surface_error(state.position, video, r, centre, excl)[0])
         rec["ens"].append(surface_error(state.position[state.origin != 2], video, r)[0])
