@@ -243,7 +243,7 @@ def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
     # transform down as well as every point would, at a fraction of the cost of the long
     # ring searches; the full set then refines to the tolerance.
     stride = max(1, src.shape[0] // coarse_points) if coarse_points else 1
-    coarse = src[::stride] if stride > 1 else src
+    coarse = np.ascontiguousarray(src[::stride]) if stride > 1 else src
     history = []
     converged = False
     it = 0
