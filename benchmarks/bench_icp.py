@@ -145,11 +145,13 @@ def bench_apply():
     drift = (f.position - c) @ rot.T + c + [1.2 * r, -0.8 * r, 0.0]
     splash = f.position[f.surface][::40] + [0.0, 0.0, 12 * r]
     pos = np.concatenate([drift, splash])
+    origin = np.zeros(len(pos), np.uint8)
+    origin[len(drift):] = ORIGIN_SPLASH  # splash in flight since an earlier frame
     rows = []
     for apply in ("near", "all", "none"):
         cfg = dataclasses.replace(CorrectionConfig(), icp_apply=apply)
         res = correct_toward_video(pos, np.zeros_like(pos), f.position, f.velocity, f.normal,
-                                   f.surface, particle_radius=r, cfg=cfg)
+                                   f.surface, particle_radius=r, cfg=cfg, origin=origin)
         kept = res.position[res.origin == ORIGIN_SPLASH]
         if len(kept) and not res.stats["skipped"]:
             moved = np.min(np.linalg.norm(kept[:, None] - splash[None], axis=2), axis=0)

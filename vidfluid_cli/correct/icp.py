@@ -192,7 +192,7 @@ def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
                        max_iterations: int = 30, tolerance: float = 1e-6,
                        length_scale: float = 1.0, cell: float | None = None,
                        init: tuple[np.ndarray, np.ndarray] | None = None,
-                       coarse_points: int = 16384, coarse_tolerance: float = 1e-3) -> ICPResult:
+                       coarse_points: int = 4096, coarse_tolerance: float = 1e-3) -> ICPResult:
     """Rigid transform aligning ``source`` to the ``target`` surface (point-to-plane ICP).
 
     Parameters
@@ -239,7 +239,8 @@ def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
     # far from the origin (a rotation about the origin would couple with a large translation)
     center = grid.points.mean(axis=0)
     n_chunks = max(4 * get_num_threads(), 1)
-    # Coarse to fine: while the pairs are far apart (first iterations) a subsample pins the
+    # Coarse to fine: while the pairs are far apart (first iterations) a subsample of a few
+    # thousand points (6 unknowns) pins the
     # transform down as well as every point would, at a fraction of the cost of the long
     # ring searches; the full set then refines to the tolerance.
     stride = max(1, src.shape[0] // coarse_points) if coarse_points else 1
