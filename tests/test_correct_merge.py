@@ -136,10 +136,12 @@ def test_solid_protects_wake_and_splash():
     assert np.all(res.origin[far_r] != ORIGIN_SPLASH)
 
 
-def test_cut_in_video_skips_frame_and_reports():
+def test_cut_in_video_skips_frame_and_reports(caplog):
     f = frame(0.0)
     pos = f.position + [0.0, 0.0, 40 * R]  # nothing near the video data
-    res = correct(pos, f.velocity, f)
+    with caplog.at_level("WARNING", logger="vidfluid_cli.correct"):
+        res = correct(pos, f.velocity, f)
+    assert "correction skipped" in caplog.text
     assert res.stats["skipped"]
     assert "matched" in res.stats["reason"]
     np.testing.assert_array_equal(res.position, pos)

@@ -21,6 +21,7 @@
 """
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -33,6 +34,8 @@ from .merge import ORIGIN_SIMULATED, ORIGIN_SPLASH, ORIGIN_VIDEO, MergeResult, m
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..config import CorrectionConfig
+
+log = logging.getLogger(__name__)
 
 __all__ = ["CorrectionResult", "correct_toward_video", "point_to_plane_icp", "merge_particles",
            "ORIGIN_SIMULATED", "ORIGIN_VIDEO", "ORIGIN_SPLASH"]
@@ -124,6 +127,7 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     pos0, vel0, acc0 = pos, vel, acc
 
     def unchanged(reason: str) -> CorrectionResult:
+        log.warning("correction skipped: %s", reason)
         stats.update(skipped=True, reason=reason, seconds=time.perf_counter() - t0)
         return CorrectionResult(pos0.copy(), vel0.copy(), np.zeros(pos0.shape[0], np.uint8),
                                 None if acc0 is None else acc0.copy(), stats)
@@ -207,6 +211,8 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
         reasons.append(f"only {merged.matched_fraction:.1%} of the video particles matched "
                        f"(< {cfg.min_matched_fraction:.0%}); frame skipped")
         return unchanged("; ".join(reasons))
+    if reasons:
+        log.info("correction damped: %s", "; ".join(reasons))
     stats.update(matched=merged.matched, dropped=merged.dropped, dropped_far=merged.dropped_far,
                  added=merged.added,
                  splash=merged.splash, protected=merged.protected, reason="; ".join(reasons),
