@@ -130,7 +130,28 @@ def bench_correction(repeats: int):
         res = run()
         times.append(time.perf_counter() - t0)
         icp_iters.append(res.stats["iterations"])
-    return len(pos), len(f1.position), statistics.median(times), res.stats
+    return len(pos), len(f1.position), statistics.median(times), res.stats, (f0, r)
+
+
+def bench_sph_substep(f0, r, repeats: int):
+    """Median SPH sub-step time on the same frame, and sub-steps per 1/30 s from its dt."""
+    from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver, expected_speed
+    from vidfluid_cli.sph.state import FluidState
+    lo = f0.position.min(axis=0) - r
+    hi = f0.position.max(axis=0) + r
+    lo[2] = 0.0
+    hi[2] = 3 * f0.position[:, 2].max()
+    c = 10 * expected_speed(f0.position, f0.velocity, 0.0)
+    solver = WCSPHSolver(lo, hi, SolverParams(spacing=2 * r, sound_speed=c))
+    state = FluidState(f0.position, f0.velocity, solver.mass)
+    solver.step(state, 1.0)  # compile
+    times, dts = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        dt, _ = solver.step(state, 1.0)
+        times.append(time.perf_counter() - t0)
+        dts.append(dt)
+    return statistics.median(times), (1 / 30) / statistics.median(dts)
 
 
 def bench_apply():
@@ -176,7 +197,8 @@ def main(argv=None):
             use_o3d = False
 
     n, rows, normals = bench_icp(args.repeats, use_o3d)
-    n_sph, n_vid, t_corr, st = bench_correction(args.repeats)
+    n_sph, n_vid, t_corr, st, (f0, r0) = bench_correction(args.repeats)
+    t_step, steps = bench_sph_substep(f0, r0, args.repeats)
     n_splash, apply_rows = bench_apply()
 
     vid_t = rows[0][1]
@@ -209,6 +231,10 @@ def main(argv=None):
         f"(ICP {st['iterations']} iterations, converged {st['converged']}; matched "
         f"{st['matched']:,}, dropped {st['dropped']:,}, added {st['added']:,}). The paper's "
         "Table 1 gives 85-127 ms per frame for SPH + correction together on a GPU.",
+        f"Beside it, one SPH sub-step (`vidfluid_cli.sph` WCSPH, same particles, h = 2 "
+        f"spacings) takes a median {t_step:.2f} s here, and the CFL step gives {steps:.0f} "
+        f"sub-steps per 1/30 s frame, i.e. ~{t_step * steps:.0f} s of SPH per frame: the "
+        f"correction is {100 * t_corr / (t_step * steps):.1f} % of a frame's cost.",
         "",
         f"**Use of the ICP transform** (`simulate.correct.icp_apply`): fluid drifted rigidly by "
         f"0.3 deg and 1.44 R, {n_splash} splash particles 12 R above the surface.",
