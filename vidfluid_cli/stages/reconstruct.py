@@ -80,7 +80,10 @@ def resolve_light(video: Path, start: int, stop: int, cfg: Config) -> Light:
         log.warning("%s: light slant unknown and albedo unknown: assuming slant %.0f deg (it "
                     "sets only the height scale); pass --light-slant or scene.albedo", video,
                     slant)
-    return Light(tilt, slant, albedo, True, est.anisotropy)
+    # light_estimated is about the light direction: an albedo estimated from given angles is not
+    # an estimated light
+    direction_estimated = sc.light_tilt_deg is None or sc.light_slant_deg is None
+    return Light(tilt, slant, albedo, direction_estimated, est.anisotropy)
 
 
 def stage_params(cfg: Config, light: Light, start: int, stop: int) -> dict[str, Any]:
