@@ -27,15 +27,21 @@ reconstruct:
   smooth_window: 3    # box smoothing window (odd; 1 = off), px
 
 velocity:
-  method: momentum    # continuity: the paper's energy (eq. 7); momentum: adds the shallow-water momentum equation
-  alpha: 1.0    # smoothness weight alpha
-  tol: 1.0e-06    # relative residual of the solver
-  maxiter: 1000    # solver iteration cap per frame
+  method: momentum    # continuity: the paper's energy (eq. 7); momentum: adds the shallow-water momentum equation (docs/velocity.md)
+  alpha: 1.0    # [px] smoothness weight alpha
+  tol: 1.0e-05    # relative residual at which the CG solver stops
+  maxiter: 2000    # solver iteration cap per solve
+  window: 0    # [frames] momentum: frames of mass equation around each frame that fix the unknown initial velocity; 0 = the whole clip
+  rest_weight: 1.0    # momentum: weight of the prior that the water has no mean current over the window (0 = off)
+  advection_passes: 1    # momentum: Picard passes adding the advection term (u.grad)u; 0 = linearised momentum
 
 volumize:
-  radius_px: null    # [px] particle radius R (spacing 2R); default: chosen for a sensible particle count
-  max_particles: 300000    # target particle count per frame when radius_px is not set
+  radius_px: null    # [px] particle radius R (spacing 2R); default: the paper's 1.5 px, enlarged where needed to stay within max_particles
+  max_particles: 250000    # largest particle count per frame when radius_px is not set
   smoothing: true    # smooth particle velocities with the paper's kernel
+  smoothing_radius: 4.0    # [R] support h of the smoothing kernel, in particle radii
+  surface_velocity_factor: 1.0    # surface velocity = this x the depth-averaged velocity (paper: 1; 2 keeps the depth-averaged flux of the linear profile)
+  headroom: 1.0    # [bed depths] space above the highest surface in the domain box, for waves and splashes
 
 simulate:
   kernel: muller2003    # SPH kernel set

@@ -78,20 +78,41 @@ class ReconstructConfig:
 class VelocityConfig:
     method: str = opt("momentum", choices=("momentum", "continuity"),
                       help="continuity: the paper's energy (eq. 7); momentum: adds the "
-                           "shallow-water momentum equation")
-    alpha: float = opt(1.0, lo=0, lo_open=True, hi=1e6, help="smoothness weight alpha")
-    tol: float = opt(1e-6, lo=0, lo_open=True, hi=1, help="relative residual of the solver")
-    maxiter: int = opt(1000, lo=1, hi=1000000, help="solver iteration cap per frame")
+                           "shallow-water momentum equation (docs/velocity.md)")
+    alpha: float = opt(1.0, unit="px", lo=0, lo_open=True, hi=1e6,
+                       help="smoothness weight alpha")
+    tol: float = opt(1e-3, lo=0, lo_open=True, hi=1,
+                     help="relative residual at which the CG solver stops")
+    maxiter: int = opt(2000, lo=1, hi=1000000, help="solver iteration cap per solve")
+    window: int = opt(0, unit="frames", lo=0, hi=1000000,
+                      help="momentum: frames of mass equation around each frame that fix the "
+                           "unknown initial velocity; 0 = the whole clip")
+    rest_weight: float = opt(1.0, lo=0, hi=1e6,
+                             help="momentum: weight of the prior that the water has no mean "
+                                  "current over the window (0 = off)")
+    advection_passes: int = opt(1, lo=0, hi=10,
+                                help="momentum: Picard passes adding the advection term "
+                                     "(u.grad)u; 0 = linearised momentum")
 
 
 @dataclass
 class VolumizeConfig:
     radius_px: float | None = opt(None, unit="px", lo=0.1, hi=1000,
-                                  help="particle radius R (spacing 2R); default: chosen for a "
-                                       "sensible particle count")
-    max_particles: int = opt(300000, lo=100, hi=100000000,
-                             help="target particle count per frame when radius_px is not set")
+                                  help="particle radius R (spacing 2R); default: the paper's "
+                                       "1.5 px, enlarged where needed to stay within "
+                                       "max_particles")
+    max_particles: int = opt(250000, lo=100, hi=100000000,
+                             help="largest particle count per frame when radius_px is not set")
     smoothing: bool = opt(True, help="smooth particle velocities with the paper's kernel")
+    smoothing_radius: float = opt(4.0, unit="R", lo=0.5, hi=20,
+                                  help="support h of the smoothing kernel, in particle radii")
+    surface_velocity_factor: float = opt(1.0, lo=0, hi=10,
+                                         help="surface velocity = this x the depth-averaged "
+                                              "velocity (paper: 1; 2 keeps the depth-averaged "
+                                              "flux of the linear profile)")
+    headroom: float = opt(1.0, unit="bed depths", lo=0, hi=1000,
+                          help="space above the highest surface in the domain box, for waves "
+                               "and splashes")
 
 
 @dataclass

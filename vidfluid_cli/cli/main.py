@@ -20,6 +20,8 @@ log = logging.getLogger("vidfluid_cli")
 COMMANDS = {
     "info": "info",
     "synth": "synth",
+    "velocity": "velocity",
+    "volumize": "volumize",
 }
 
 

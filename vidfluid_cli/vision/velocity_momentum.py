@@ -1,0 +1,170 @@
+"""Velocity from the shallow-water mass *and* momentum equations (vidfluid's default).
+
+The mass equation alone (the paper's eq. 7, :mod:`.velocity_continuity`) cannot tell a wave
+travelling at c = sqrt(g h) from a current at c. The momentum equation
+
+    u_t + (u . grad) u + g grad(eta) = 0                       (px, s; g_px = 9.81 / s)
+
+can: it fixes how the velocity *changes* between frames from the observed heights. We integrate it
+exactly in time (trapezoid rule over the frame interval) into a known part,
+
+    u~_k = u~_{k-1} - dt [ g grad(eta_{k-1/2}) + ((u . grad) u)_{k-1/2} ],     u~_0 = 0,
+
+so that the velocity is u_k = u~_k + b with one unknown field b (the velocity the water would have
+at t = 0). b is found by least squares on the mass equation over a window of frames around k,
+
+    E_k(b) = sum_{j in window(k)} sum_px (h_t + div(h (u~_j + b)))_j^2 + alpha^2 |grad b|^2,
+
+with h = d + eta. A wave and a current now differ: a uniform current added to b would have to
+satisfy the mass equation at every frame of the window while the waves move on, which it cannot.
+The window slides, so b adapts to slow drift (height noise integrated by the momentum step, or
+forcing the model does not know); its frames' mass residuals enter and leave running per-pixel
+moments (:func:`.velocity_operators.accumulate_moments`), so a frame costs one CG solve however
+long the window is. The advection term is taken from the previous pass (Picard iteration;
+``advection_passes`` = 0 is the linearised model).
+
+Design and measurements (window, alpha, tolerance against error and time): docs/velocity.md.
+"""
+from __future__ import annotations
+
+from collections import deque
+from typing import Callable
+
+import numpy as np
+
+from .velocity_operators import accumulate_frame, momentum_step, solve_moments, time_derivative
+
+
+def integrate_momentum(eta: np.ndarray, *, fps: float, g_px: float,
+                       u_prev: np.ndarray | None = None, v_prev: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """The known part u~ of the velocity: the momentum equation integrated from u~_0 = 0.
+
+    Parameters
+    ----------
+    eta : (T, H, W) float64
+        Height field, px.
+    fps : float
+        Frame rate, 1/s.
+    g_px : float
+        Gravity, px/s^2.
+    u_prev, v_prev : (T, H, W) arrays, optional
+        A velocity estimate (px/s) for the advection term (u . grad) u; omitted: linearised.
+
+    Returns
+    -------
+    ut, vt : (T, H, W) float64
+        px/s.
+    """
+    T, H, W = eta.shape
+    ut = np.zeros((T, H, W))
+    vt = np.zeros((T, H, W))
+    advect = u_prev is not None
+    um = np.zeros((H, W))
+    vm = np.zeros((H, W))
+    for k in range(1, T):
+        if advect:
+            um[:] = u_prev[k - 1]
+            um += u_prev[k]
+            um *= 0.5
+            vm[:] = v_prev[k - 1]
+            vm += v_prev[k]
+            vm *= 0.5
+        momentum_step(eta[k - 1], eta[k], um, vm, advect, float(g_px), 1.0 / fps,
+                      ut[k - 1], vt[k - 1], ut[k], vt[k])
+    return ut, vt
+
+
+def _window_solve(eta, h_t, ut, vt, depth_px, alpha, rest_weight, tol, maxiter, window,
+                  progress):
+    """u_k = u~_k + b_k, b_k from the running moments of the frames in the window around k."""
+    T, H, W = eta.shape
+    if window <= 0 or window >= 2 * T:
+        window = 2 * T + 1  # every frame sees the whole clip: one solve serves all
+    half_lo = window // 2
+    half_hi = window - 1 - half_lo
+    rest2 = float(rest_weight) ** 2
+    M = np.zeros((6, H, W))
+    q = np.zeros((3, H, W))
+    inside = deque()  # frames inside the running moments, oldest first
+    B = np.zeros((H, W))
+    C = np.zeros((H, W))
+    u = np.empty((T, H, W), np.float32)
+    v = np.empty((T, H, W), np.float32)
+    iters = np.zeros(T, np.int64)
+    res = np.zeros(T)
+    next_in = 0
+    for k in range(T):
+        lo, hi = max(0, k - half_lo), min(T - 1, k + half_hi)
+        changed = False
+        while next_in <= hi:
+            accumulate_frame(eta[next_in], h_t[next_in], ut[next_in], vt[next_in], depth_px,
+                             rest2, M, q, 1.0)
+            inside.append(next_in)
+            next_in += 1
+            changed = True
+        while inside and inside[0] < lo:
+            j = inside.popleft()
+            accumulate_frame(eta[j], h_t[j], ut[j], vt[j], depth_px, rest2, M, q, -1.0)
+            changed = True
+        if changed:
+            # b changes slowly from frame to frame: the previous solution is a close warm start
+            iters[k], res[k] = solve_moments(M, q, alpha, B, C, tol=tol, maxiter=maxiter)
+        else:
+            res[k] = res[k - 1]
+        u[k] = ut[k] + B
+        v[k] = vt[k] + C
+        if progress is not None:
+            progress(1)
+    return u, v, iters, res
+
+
+def momentum_velocity(height: np.ndarray, *, fps: float, depth_px: float, g_px: float,
+                      alpha: float = 1.0, rest_weight: float = 1.0, tol: float = 1e-6, maxiter: int = 1000,
+                      window: int = 25, advection_passes: int = 1,
+                      progress: Callable[[int], None] | None = None, **_unused
+                      ) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Depth-averaged velocity from the shallow-water mass and momentum equations.
+
+    Parameters
+    ----------
+    height : (T, H, W) float array
+        Surface height eta above the still-water level, px.
+    fps : float
+        Frame rate, 1/s.
+    depth_px : float
+        Still-water depth d, px.
+    g_px : float
+        Gravity in image units, px/s^2 (9.81 / meters_per_pixel).
+    alpha : float
+        Smoothness weight on the unknown field b, px.
+    rest_weight : float
+        Weight of the prior ``|u|^2`` per frame of the window (dimensionless; 0 = off): where
+        the mass equation cannot see a uniform current (it looks like the waves' own motion),
+        assume the water has none.
+    tol, maxiter
+        Relative residual and iteration cap of each CG solve.
+    window : int
+        Frames in the mass-equation window around each frame; 0 = the whole clip.
+    advection_passes : int
+        Picard passes that add (u . grad) u from the previous pass; 0 = linearised momentum.
+    progress : callable, optional
+        Called with 1 after each frame of each pass.
+
+    Returns
+    -------
+    u, v : (T, H, W) float32
+        Velocity along +column and +row, px/s.
+    info : dict
+        ``iterations`` (T,) and ``residual`` (T,) of the last pass's CG solves.
+    """
+    eta = np.asarray(height, dtype=np.float64)
+    h_t = time_derivative(eta, fps)
+    ut, vt = integrate_momentum(eta, fps=fps, g_px=g_px)
+    u, v, iters, res = _window_solve(eta, h_t, ut, vt, depth_px, alpha, rest_weight, tol, maxiter,
+                                     window, progress)
+    for _ in range(advection_passes):
+        ut, vt = integrate_momentum(eta, fps=fps, g_px=g_px, u_prev=u, v_prev=v)
+        u, v, iters, res = _window_solve(eta, h_t, ut, vt, depth_px, alpha, rest_weight, tol,
+                                         maxiter, window, progress)
+    return u, v, {"iterations": iters, "residual": res}

@@ -1,0 +1,180 @@
+"""Volume particles under a height field (paper §4.4, method.md §4): a lattice from bed to surface.
+
+World frame (method.md §0): X = col s, Y = (rows - 1 - row) s, Z = d + eta s, bed at Z = 0, with
+s = meters_per_pixel (m/px) and d the bed depth (m). The fluid's footprint is the frame's pixel
+area, X in [-s/2, (cols - 1/2) s], Y likewise.
+
+Columns stand on a square horizontal lattice of spacing 2R (R the particle radius), centred in
+the frame. In each column of water depth H = d + eta s (eta bilinear at the column centre):
+
+* interior particles sit on the lattice Z = R + 2R k, k = 0 .. m - 1;
+* one surface particle sits exactly on the surface, Z = H, flagged ``surface``, with the unit
+  normal (-p, q, 1) / |.| from the height gradient (p = d eta / d col, q = d eta / d row; the
+  row axis points down, Y up, hence +q);
+* m = floor(H / 2R - 1/2 + delta), with a fixed per-column dither delta in [-1/2, 1/2) (an
+  R2 low-discrepancy sequence over the columns). Each particle stands for a (2R)^3 cell, so the count
+  of a column should be H / 2R; plain rounding is off by up to half a particle per column (15 %
+  for flat water 3.3 cells deep), the dither makes the count unbiased for any depth, so the total
+  particle count matches the filled volume / (2R)^3 (tested within 1 %).
+
+Velocity: horizontal (u s, -v s) x factor x Z / H, decreasing linearly from the surface value to
+0 at the bed; vertical eta_t s Z / H (the kinematic surface condition at the top, 0 at the bed).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+# R2 low-discrepancy sequence (generalised golden ratio): the dither is well spread over any
+# block of neighbouring columns, so local counts are unbiased too
+_R2_A = 0.7548776662466927
+_R2_B = 0.5698402909980532
+
+
+def lattice_columns(rows: int, cols: int, radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+    """Column centres of the 2R lattice, in fractional pixel coordinates.
+
+    Returns
+    -------
+    xs : (nx,) float64
+        Column coordinate (px) of each lattice column.
+    ys : (ny,) float64
+        Row coordinate (px) of each lattice row.
+    """
+    step = 2.0 * radius_px
+    nx = max(1, int(math.floor(cols / step + 1e-9)))
+    ny = max(1, int(math.floor(rows / step + 1e-9)))
+    x0 = -0.5 + 0.5 * (cols - nx * step) + radius_px
+    y0 = -0.5 + 0.5 * (rows - ny * step) + radius_px
+    return x0 + step * np.arange(nx), y0 + step * np.arange(ny)
+
+
+@njit(cache=True, inline="always")
+def _bilinear(f, x, y):
+    H, W = f.shape
+    x = min(max(x, 0.0), W - 1.0)
+    y = min(max(y, 0.0), H - 1.0)
+    j0 = min(int(x), W - 2) if W > 1 else 0
+    i0 = min(int(y), H - 2) if H > 1 else 0
+    fx = x - j0
+    fy = y - i0
+    j1 = min(j0 + 1, W - 1)
+    i1 = min(i0 + 1, H - 1)
+    return ((1 - fy) * ((1 - fx) * f[i0, j0] + fx * f[i0, j1])
+            + fy * ((1 - fx) * f[i1, j0] + fx * f[i1, j1]))
+
+
+@njit(cache=True, parallel=True)
+def _column_counts(eta, xs, ys, radius_m, s, d, counts):
+    ny, nx = counts.shape
+    for a in prange(ny):
+        for b in range(nx):
+            depth = d + _bilinear(eta, xs[b], ys[a]) * s
+            if depth <= 0.0:
+                counts[a, b] = 0
+                continue
+            dither = (_R2_A * b + _R2_B * a) % 1.0 - 0.5
+            m = int(math.floor(depth / (2.0 * radius_m) - 0.5 + dither))
+            counts[a, b] = 1 + max(m, 0)
+
+
+def column_counts(eta: np.ndarray, radius_px: float, *, meters_per_pixel: float,
+                  bed_depth_m: float) -> np.ndarray:
+    """Particles per lattice column, (ny, nx) int64 (for the count before writing)."""
+    eta = np.ascontiguousarray(eta, dtype=np.float64)
+    xs, ys = lattice_columns(*eta.shape, radius_px)
+    counts = np.empty((len(ys), len(xs)), np.int64)
+    _column_counts(eta, xs, ys, radius_px * meters_per_pixel, float(meters_per_pixel),
+                   float(bed_depth_m), counts)
+    return counts
+
+
+@njit(cache=True, parallel=True)
+def _fill(eta, eta_t, u, v, p, q, xs, ys, radius_m, s, d, rows, factor, offsets,
+          pos, vel, surf, nrm):
+    ny, nx = len(ys), len(xs)
+    for a in prange(ny):
+        for b in range(nx):
+            c = a * nx + b
+            start = offsets[c]
+            n = offsets[c + 1] - start
+            if n == 0:
+                continue
+            x, y = xs[b], ys[a]
+            depth = d + _bilinear(eta, x, y) * s
+            us = _bilinear(u, x, y) * s * factor
+            vs = -_bilinear(v, x, y) * s * factor
+            ws = _bilinear(eta_t, x, y) * s
+            X = x * s
+            Y = (rows - 1 - y) * s
+            for k in range(n):
+                z = depth if k == n - 1 else radius_m * (1.0 + 2.0 * k)
+                f = z / depth
+                i = start + k
+                pos[i, 0] = X
+                pos[i, 1] = Y
+                pos[i, 2] = z
+                vel[i, 0] = us * f
+                vel[i, 1] = vs * f
+                vel[i, 2] = ws * f
+                surf[i] = False
+                nrm[i, 0] = 0.0
+                nrm[i, 1] = 0.0
+                nrm[i, 2] = 0.0
+            i = start + n - 1
+            surf[i] = True
+            gx = _bilinear(p, x, y)
+            gy = _bilinear(q, x, y)
+            norm = math.sqrt(gx * gx + gy * gy + 1.0)
+            nrm[i, 0] = -gx / norm
+            nrm[i, 1] = gy / norm
+            nrm[i, 2] = 1.0 / norm
+
+
+def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.ndarray, *,
+                     radius_px: float, meters_per_pixel: float, bed_depth_m: float,
+                     surface_velocity_factor: float = 1.0) -> dict[str, np.ndarray]:
+    """Particles of one frame, from the bed to the surface (module docstring).
+
+    Parameters
+    ----------
+    eta, eta_t : (H, W) float
+        Height (px) and its time derivative (px/s).
+    u, v : (H, W) float
+        Depth-averaged velocity along +column and +row, px/s.
+    radius_px : float
+        Particle radius R, px (lattice spacing 2R).
+    meters_per_pixel, bed_depth_m : float
+        Scene scale s (m/px) and bed depth d (m).
+    surface_velocity_factor : float
+        Surface velocity = this x (u, v).
+
+    Returns
+    -------
+    dict with ``position`` (N, 3) float32 m, ``velocity`` (N, 3) float32 m/s, ``surface`` (N,)
+    bool, ``normal`` (N, 3) float32 (unit for surface particles, zero inside), ``offsets``
+    (ncol + 1,) int64 (particles of column c are ``offsets[c]:offsets[c+1]``, surface last),
+    ``columns`` (ny, nx) shape as a (2,) int64.
+    """
+    eta = np.ascontiguousarray(eta, dtype=np.float64)
+    rows, cols = eta.shape
+    s, d = float(meters_per_pixel), float(bed_depth_m)
+    xs, ys = lattice_columns(rows, cols, radius_px)
+    counts = np.empty((len(ys), len(xs)), np.int64)
+    radius_m = radius_px * s
+    _column_counts(eta, xs, ys, radius_m, s, d, counts)
+    offsets = np.zeros(counts.size + 1, np.int64)
+    np.cumsum(counts.ravel(), out=offsets[1:])
+    n = int(offsets[-1])
+    pos = np.empty((n, 3), np.float32)
+    vel = np.empty((n, 3), np.float32)
+    surf = np.empty(n, np.bool_)
+    nrm = np.empty((n, 3), np.float32)
+    q, p = np.gradient(eta)
+    _fill(eta, np.ascontiguousarray(eta_t, np.float64), np.ascontiguousarray(u, np.float64),
+          np.ascontiguousarray(v, np.float64), p, q, xs, ys, radius_m, s, d, rows,
+          float(surface_velocity_factor), offsets, pos, vel, surf, nrm)
+    return dict(position=pos, velocity=vel, surface=surf, normal=nrm, offsets=offsets,
+                columns=np.array(counts.shape, np.int64))
