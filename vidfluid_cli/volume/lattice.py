@@ -11,11 +11,12 @@ the frame. In each column of water depth H = d + eta s (eta bilinear at the colu
 * one surface particle sits exactly on the surface, Z = H, flagged ``surface``, with the unit
   normal (-p, q, 1) / |.| from the height gradient (p = d eta / d col, q = d eta / d row; the
   row axis points down, Y up, hence +q);
-* m = floor(H / 2R - 1/2 + delta), with a fixed per-column dither delta in [-1/2, 1/2) (an
-  R2 low-discrepancy sequence over the columns). Each particle stands for a (2R)^3 cell, so the count
-  of a column should be H / 2R; plain rounding is off by up to half a particle per column (15 %
-  for flat water 3.3 cells deep), the dither makes the count unbiased for any depth, so the total
-  particle count matches the filled volume / (2R)^3 (tested within 1 %).
+* the column holds n = m + 1 particles, n the rounding of H / 2R + e, with e the rounding error
+  carried over from the previous column (error diffusion along a serpentine over the columns).
+  Each particle stands for a (2R)^3 cell, so a column should hold H / 2R of them; plain rounding
+  is off by up to half a particle per column (15 % for flat water 3.3 cells deep), the carried
+  error keeps the total within one particle of the filled volume / (2R)^3 for any depth (tested
+  within 1 %), and keeps it unbiased locally too.
 
 Velocity: horizontal (u s, -v s) x factor x Z / H, decreasing linearly from the surface value to
 0 at the bed; vertical eta_t s Z / H (the kinematic surface condition at the top, 0 at the bed).
@@ -27,10 +28,6 @@ import math
 import numpy as np
 from numba import njit, prange
 
-# R2 low-discrepancy sequence (generalised golden ratio): the dither is well spread over any
-# block of neighbouring columns, so local counts are unbiased too
-_R2_A = 0.7548776662466927
-_R2_B = 0.5698402909980532
 
 
 def lattice_columns(rows: int, cols: int, radius_px: float) -> tuple[np.ndarray, np.ndarray]:
@@ -66,18 +63,21 @@ def _bilinear(f, x, y):
             + fy * ((1 - fx) * f[i1, j0] + fx * f[i1, j1]))
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _column_counts(eta, xs, ys, radius_m, s, d, counts):
     ny, nx = counts.shape
-    for a in prange(ny):
-        for b in range(nx):
+    carry = 0.0
+    for a in range(ny):
+        for bb in range(nx):
+            b = bb if a % 2 == 0 else nx - 1 - bb  # serpentine: the carry stays local
             depth = d + _bilinear(eta, xs[b], ys[a]) * s
             if depth <= 0.0:
                 counts[a, b] = 0
                 continue
-            dither = (_R2_A * b + _R2_B * a) % 1.0 - 0.5
-            m = int(math.floor(depth / (2.0 * radius_m) - 0.5 + dither))
-            counts[a, b] = 1 + max(m, 0)
+            target = depth / (2.0 * radius_m)
+            n = max(1, int(math.floor(target + carry + 0.5)))
+            carry += target - n
+            counts[a, b] = n
 
 
 def column_counts(eta: np.ndarray, radius_px: float, *, meters_per_pixel: float,
