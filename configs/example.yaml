@@ -29,7 +29,7 @@ reconstruct:
 velocity:
   method: momentum    # continuity: the paper's energy (eq. 7); momentum: adds the shallow-water momentum equation (docs/velocity.md)
   alpha: 1.0    # [px] smoothness weight alpha
-  tol: 1.0e-05    # relative residual at which the CG solver stops
+  tol: 0.001    # relative residual at which the CG solver stops
   maxiter: 2000    # solver iteration cap per solve
   window: 0    # [frames] momentum: frames of mass equation around each frame that fix the unknown initial velocity; 0 = the whole clip
   rest_weight: 1.0    # momentum: weight of the prior that the water has no mean current over the window (0 = off)
