@@ -33,7 +33,7 @@ velocity:
   maxiter: 2000    # solver iteration cap per solve
   window: 0    # [frames] momentum: frames of mass equation around each frame that fix the unknown initial velocity; 0 = the whole clip
   rest_weight: 1.0    # momentum: weight of the prior that the water has no mean current over the window (0 = off)
-  advection_passes: 1    # momentum: Picard passes adding the advection term (u.grad)u; 0 = linearised momentum
+  advection_passes: 0    # momentum: Picard passes adding the advection term (u.grad)u; 0 = linearised momentum
 
 volumize:
   radius_px: null    # [px] particle radius R (spacing 2R); default: the paper's 1.5 px, enlarged where needed to stay within max_particles

@@ -90,7 +90,7 @@ class VelocityConfig:
     rest_weight: float = opt(1.0, lo=0, hi=1e6,
                              help="momentum: weight of the prior that the water has no mean "
                                   "current over the window (0 = off)")
-    advection_passes: int = opt(1, lo=0, hi=10,
+    advection_passes: int = opt(0, lo=0, hi=10,
                                 help="momentum: Picard passes adding the advection term "
                                      "(u.grad)u; 0 = linearised momentum")
 

@@ -24,7 +24,7 @@ from .velocity_operators import accumulate_frame, solve_moments, time_derivative
 
 
 def continuity_velocity(height: np.ndarray, *, fps: float, depth_px: float, alpha: float = 1.0,
-                        tol: float = 1e-6, maxiter: int = 1000,
+                        tol: float = 1e-3, maxiter: int = 2000,
                         progress: Callable[[int], None] | None = None, **_unused
                         ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Depth-averaged velocity from the mass equation alone, frame by frame.

@@ -120,8 +120,9 @@ def _window_solve(eta, h_t, ut, vt, depth_px, alpha, rest_weight, tol, maxiter, 
 
 
 def momentum_velocity(height: np.ndarray, *, fps: float, depth_px: float, g_px: float,
-                      alpha: float = 1.0, rest_weight: float = 1.0, tol: float = 1e-6, maxiter: int = 1000,
-                      window: int = 25, advection_passes: int = 1,
+                      alpha: float = 1.0, rest_weight: float = 1.0, tol: float = 1e-3,
+                      maxiter: int = 2000,
+                      window: int = 0, advection_passes: int = 0,
                       progress: Callable[[int], None] | None = None, **_unused
                       ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Depth-averaged velocity from the shallow-water mass and momentum equations.

@@ -40,13 +40,19 @@ def _smooth(pos, vel, offsets, ny, nx, radius_m, h, out):
                 s2 = 0.0
                 for a2 in range(max(0, a - reach), min(ny, a + reach + 1)):
                     for b2 in range(max(0, b - reach), min(nx, b + reach + 1)):
+                        # columns are exactly 2R apart: skip those beyond the support and
+                        # visit only the levels within the remaining vertical reach
+                        dxy2 = step * step * ((a2 - a) * (a2 - a) + (b2 - b) * (b2 - b))
+                        if dxy2 >= h * h:
+                            continue
+                        rz = math.sqrt(h * h - dxy2)
                         c2 = a2 * nx + b2
                         start = offsets[c2]
                         n2 = offsets[c2 + 1] - start
                         if n2 == 0:
                             continue
-                        klo = max(0, int(math.ceil((zi - h - radius_m) / step)))
-                        khi = min(n2 - 2, int(math.floor((zi + h - radius_m) / step)))
+                        klo = max(0, int(math.ceil((zi - rz - radius_m) / step)))
+                        khi = min(n2 - 2, int(math.floor((zi + rz - radius_m) / step)))
                         klo = min(klo, khi + 1)
                         for k in range(klo, khi + 2):
                             # interior levels within reach, then the column's surface particle

@@ -1,0 +1,185 @@
+"""Velocity accuracy and speed: momentum (default) vs the paper's continuity energy vs OpenCV flow.
+
+Run: ``.venv/bin/python -m benchmarks.bench_velocity`` (writes the ``velocity`` section of
+docs/performance.md and docs/velocity_error_vs_time.png). Inputs are the synthetic truth heights
+(isolating this stage from SFS error); with ``vidfluid_cli.stages.reconstruct`` present it also
+runs end to end on reconstructed heights.
+"""
+from __future__ import annotations
+
+import importlib.util
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from benchmarks._common import DOCS, machine, median_time, write_section
+from vidfluid_cli.io.video import iter_frames
+from vidfluid_cli.synthetic import make_clip, read_truth
+from vidfluid_cli.vision.velocity_continuity import continuity_velocity
+from vidfluid_cli.vision.velocity_momentum import momentum_velocity
+
+G = 9.81
+MARGIN = 8
+
+
+def rel_rms(u, v, ut, vt, margin=MARGIN):
+    sl = (slice(None), slice(margin, -margin), slice(margin, -margin))
+    return float(np.sqrt(np.sum((u[sl] - ut[sl]) ** 2 + (v[sl] - vt[sl]) ** 2)
+                         / np.sum(ut[sl] ** 2 + vt[sl] ** 2)))
+
+
+def opencv_flow(clip: Path, kind: str, fps: float, frames: int):
+    """Optical flow between consecutive frames (px/frame -> px/s), at frame k from (k, k+1)."""
+    video = next(p for p in clip.iterdir() if p.name.startswith("clip."))
+    grey = [np.clip(f.grey * 255, 0, 255).astype(np.uint8) for f in iter_frames(video, 0, frames)]
+    if kind == "dis":
+        dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_MEDIUM)
+        fn = lambda a, b: dis.calc(a, b, None)  # noqa: E731
+    else:
+        fn = lambda a, b: cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0)  # noqa
+    flows, times = [], []
+    for k in range(len(grey) - 1):
+        t0 = time.perf_counter()
+        f = fn(grey[k], grey[k + 1])
+        times.append(time.perf_counter() - t0)
+        flows.append(f)
+    flows.append(flows[-1])
+    fl = np.stack(flows) * fps
+    return fl[..., 0], fl[..., 1], float(np.median(times))
+
+
+def _env() -> str:
+    """The thread setting the numbers were measured with, as a command prefix."""
+    n = os.environ.get("NUMBA_NUM_THREADS")
+    return f"NUMBA_NUM_THREADS={n} " if n else ""
+
+
+def main(quick: bool = False) -> None:
+    rows, cols, T = (144, 176, 20) if quick else (288, 352, 50)
+    tmp = Path(tempfile.mkdtemp(prefix="bench_velocity_"))
+    s, d, fps = 0.01, 0.1, 25.0
+    scenes = {}
+    t0 = time.perf_counter()
+    scenes["linear waves"] = make_clip(tmp / "waves", "waves", rows=rows, cols=cols, frames=T,
+                                       meters_per_pixel=s, bed_depth_m=d, fps=fps)
+    scenes["nonlinear hump"] = make_clip(tmp / "hump", "hump", rows=rows // 2, cols=cols // 2,
+                                         frames=T, meters_per_pixel=s, bed_depth_m=d, fps=fps)
+    print(f"scenes made in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    common = dict(fps=fps, depth_px=d / s, g_px=G / s)
+    momentum_velocity(np.zeros((3, 16, 16)), **common)  # compile outside the timings
+    continuity_velocity(np.zeros((2, 16, 16)), **common)
+    rows_md = []
+    sweep = []
+    n_cont = 6 if not quick else 4
+    for scene, clip in scenes.items():
+        t = read_truth(clip)
+        eta, ut, vt = t["height"], t["u"], t["v"]
+        H, W = eta.shape[1:]
+        runs = [("momentum (default)", momentum_velocity, {}),
+                ("momentum + advection (advection_passes 1)", momentum_velocity,
+                 dict(advection_passes=1)),
+                (f"continuity (paper eq. 7), first {n_cont} frames", continuity_velocity,
+                 dict(frames=n_cont))]
+        for name, fn, kw in runs:
+            kw = dict(kw)
+            n = kw.pop("frames", eta.shape[0])
+            out = {}
+
+            def once():
+                out["r"] = fn(eta[:n], **common, **kw)
+            sec = median_time(once, repeats=1 if fn is continuity_velocity else 3, warmup=0)
+            u, v, info = out["r"]
+            e = rel_rms(u, v, ut[:n], vt[:n])
+            rows_md.append((scene, f"{W}x{H}", name, e, 1000 * sec / n,
+                            int(np.sum(info["iterations"]))))
+            print(rows_md[-1], file=sys.stderr)
+        for kind in ("dis", "farneback"):
+            u, v, sec = opencv_flow(clip, kind, fps, eta.shape[0])
+            e = rel_rms(u, v, ut, vt)
+            label = "DIS" if kind == "dis" else "Farneback"
+            rows_md.append((scene, f"{W}x{H}", f"OpenCV {label} optical flow", e, 1000 * sec, 0))
+            print(rows_md[-1], file=sys.stderr)
+        if scene == "linear waves":
+            for label, kw in ([("tol", dict(tol=x)) for x in (1e-1, 1e-2, 1e-3, 1e-4, 1e-5)]
+                              + [("alpha", dict(alpha=x)) for x in (0.3, 3.0, 10.0)]
+                              + [("rest_weight", dict(rest_weight=x)) for x in (0.3, 3.0)]
+                              + [("window", dict(window=x)) for x in (25,)]):
+                out = {}
+
+                def once():
+                    out["r"] = momentum_velocity(eta, **common, **kw)
+                sec = median_time(once, repeats=1, warmup=0)
+                u, v, _ = out["r"]
+                sweep.append((label, list(kw.values())[0], rel_rms(u, v, ut, vt),
+                              1000 * sec / eta.shape[0]))
+                print(sweep[-1], file=sys.stderr)
+    e2e = "reconstruct stage not on this branch: end-to-end run skipped."
+    if importlib.util.find_spec("vidfluid_cli.stages.reconstruct") is not None:
+        try:
+            from vidfluid_cli.config import load_config
+            from vidfluid_cli.stages import reconstruct, velocity
+            clip = scenes["linear waves"]
+            cfg = load_config(clip / "config.yaml")
+            video = next(p for p in clip.iterdir() if p.name.startswith("clip."))
+            reconstruct.run(video, tmp / "RECON.h5", cfg, overwrite=True)
+            velocity.run(tmp / "RECON.h5", tmp / "VELOCITY.h5", cfg, overwrite=True)
+            import h5py
+            with h5py.File(tmp / "VELOCITY.h5", "r") as f:
+                t = read_truth(clip)
+                e2e = (f"end to end (reconstruct defaults -> velocity defaults), linear waves: "
+                       f"relative RMS error {rel_rms(f['u'][()], f['v'][()], t['u'], t['v']):.3f}")
+        except Exception as ex:  # report, do not hide, a failing hook
+            e2e = f"end-to-end run failed: {type(ex).__name__}: {ex}"
+    print(e2e, file=sys.stderr)
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for label, marker in (("tol", "o"), ("alpha", "s"), ("rest_weight", "^"), ("window", "D")):
+        pts = [(ms, e, val) for lab, val, e, ms in sweep if lab == label]
+        if pts:
+            ax.scatter([p[0] for p in pts], [p[1] for p in pts], marker=marker,
+                       label=f"momentum, {label}")
+            for ms, e, val in pts:
+                ax.annotate(f"{val:g}", (ms, e), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points")
+    for scene, size, name, e, ms, _ in rows_md:
+        if scene == "linear waves" and not name.startswith("momentum (default)"):
+            ax.scatter([ms], [e], marker="x", label=name)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("ms per frame")
+    ax.set_ylabel("relative RMS velocity error")
+    ax.set_title(f"velocity on exact linear waves, {cols}x{rows}, true heights")
+    ax.axhline(0.35, color="grey", lw=0.8, ls="--")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(DOCS / "velocity_error_vs_time.png", dpi=110)
+
+    import numba
+    lines = [f"Command: `{_env()}.venv/bin/python -m benchmarks.bench_velocity`; machine: {machine()}, "
+             f"numba threads {numba.get_num_threads()} (shared machine: timings are medians of "
+             f"3 runs for momentum, 1 for continuity, and noisy).",
+             "Inputs: the synthetic truth heights (this stage isolated from SFS error); error = "
+             f"relative RMS ||u - u_true|| / ||u_true|| over the interior ({MARGIN} px margin). "
+             "OpenCV flow runs on the decoded rendered frames (px/frame x fps).", "",
+             "| scene | size | method | rel. RMS error | ms/frame | CG iterations |",
+             "| --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {a} | {b} | {c} | {e:.3f} | {ms:.1f} | {it} |" for a, b, c, e, ms, it in rows_md]
+    lines += ["", "Momentum parameter sweep on the linear waves (chart: "
+              "`docs/velocity_error_vs_time.png`):", "",
+              "| parameter | value | rel. RMS error | ms/frame |", "| --- | --- | --- | --- |"]
+    lines += [f"| {a} | {b:g} | {e:.3f} | {ms:.1f} |" for a, b, e, ms in sweep]
+    lines += ["", e2e]
+    write_section("velocity", "\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main(quick="--quick" in sys.argv)
