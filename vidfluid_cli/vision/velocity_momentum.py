@@ -16,12 +16,18 @@ at t = 0). b is found by least squares on the mass equation over a window of fra
     E_k(b) = sum_{j in window(k)} sum_px (h_t + div(h (u~_j + b)))_j^2 + alpha^2 |grad b|^2,
 
 with h = d + eta. A wave and a current now differ: a uniform current added to b would have to
-satisfy the mass equation at every frame of the window while the waves move on, which it cannot.
-The window slides, so b adapts to slow drift (height noise integrated by the momentum step, or
-forcing the model does not know); its frames' mass residuals enter and leave running per-pixel
-moments (:func:`.velocity_operators.accumulate_moments`), so a frame costs one CG solve however
-long the window is. The advection term is taken from the previous pass (Picard iteration;
-``advection_passes`` = 0 is the linearised model).
+satisfy the mass equation at every frame of the window while the waves move on. That test is
+weak, though: a uniform current U changes the mass residual only by U . grad(eta), so any model
+mismatch of relative size eps (e.g. the eta/d by which linear waves miss the nonlinear mass
+equation) buys a current of ~eps c. Measured on exact linear waves, that alone left relative
+errors of 0.6-1.2 (docs/velocity.md). So each frame of the window also adds a weak prior ``rest_weight^2 |u~_j + b|^2``:
+the water has no mean current over the window unless the mass equation demands one. Over a
+window of at least a wave period the true b satisfies it (the waves' velocity averages out),
+hence the default window is the whole clip (``window`` = 0); a sliding window of a given number
+of frames lets b follow slow drift instead (its frames' mass residuals enter and leave running
+per-pixel moments, :func:`.velocity_operators.accumulate_frame`, so a frame costs one warm-started
+CG solve however long the window is; with the whole clip there is one solve in all). The
+advection term can be added from the previous pass (Picard iteration, ``advection_passes``).
 
 Design and measurements (window, alpha, tolerance against error and time): docs/velocity.md.
 """
