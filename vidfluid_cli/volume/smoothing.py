@@ -27,12 +27,24 @@ def paper_kernel(r, h):
 
 @njit(cache=True, parallel=True)
 def _smooth(pos, vel, offsets, ny, nx, radius_m, h, out):
-    reach = int(math.ceil(h / (2.0 * radius_m)))
     step = 2.0 * radius_m
+    h2 = h * h
+    reach = int(math.ceil(h / step))
+    # interior particles sit exactly on the lattice: their pair weights depend only on the
+    # column and level offsets, so they come from a table (no square roots, no position loads)
+    table = np.zeros((2 * reach + 1, 2 * reach + 1, 2 * reach + 1))
+    for da in range(-reach, reach + 1):
+        for db in range(-reach, reach + 1):
+            for dk in range(-reach, reach + 1):
+                r = step * math.sqrt(da * da + db * db + dk * dk)
+                table[da + reach, db + reach, dk + reach] = paper_kernel(r, h)
     for a in prange(ny):
         for b in range(nx):
             c = a * nx + b
+            n1 = offsets[c + 1] - offsets[c]
             for i in range(offsets[c], offsets[c + 1]):
+                k1 = i - offsets[c]
+                interior = k1 < n1 - 1
                 xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
                 sw = 0.0
                 s0 = 0.0
@@ -43,9 +55,9 @@ def _smooth(pos, vel, offsets, ny, nx, radius_m, h, out):
                         # columns are exactly 2R apart: skip those beyond the support and
                         # visit only the levels within the remaining vertical reach
                         dxy2 = step * step * ((a2 - a) * (a2 - a) + (b2 - b) * (b2 - b))
-                        if dxy2 >= h * h:
+                        if dxy2 >= h2:
                             continue
-                        rz = math.sqrt(h * h - dxy2)
+                        rz = math.sqrt(h2 - dxy2)
                         c2 = a2 * nx + b2
                         start = offsets[c2]
                         n2 = offsets[c2 + 1] - start
@@ -57,10 +69,14 @@ def _smooth(pos, vel, offsets, ny, nx, radius_m, h, out):
                         for k in range(klo, khi + 2):
                             # interior levels within reach, then the column's surface particle
                             j = start + k if k <= khi else start + n2 - 1
-                            dx = pos[j, 0] - xi
-                            dy = pos[j, 1] - yi
-                            dz = pos[j, 2] - zi
-                            w = paper_kernel(math.sqrt(dx * dx + dy * dy + dz * dz), h)
+                            if interior and k <= khi:
+                                w = table[a2 - a + reach, b2 - b + reach, k - k1 + reach]
+                            else:
+                                dx = pos[j, 0] - xi
+                                dy = pos[j, 1] - yi
+                                dz = pos[j, 2] - zi
+                                r2 = dx * dx + dy * dy + dz * dz
+                                w = paper_kernel(math.sqrt(r2), h) if r2 < h2 else 0.0
                             if w > 0.0:
                                 sw += w
                                 s0 += w * vel[j, 0]
