@@ -163,7 +163,8 @@ def main(quick: bool = False) -> None:
     fig.savefig(DOCS / "velocity_error_vs_time.png", dpi=110)
 
     import numba
-    lines = [f"Command: `{_env()}.venv/bin/python -m benchmarks.bench_velocity`; machine: {machine()}, "
+    lines = [f"Command: `{_env()}.venv/bin/python -m benchmarks.bench_velocity`; "
+             f"machine: {machine()}, "
              f"numba threads {numba.get_num_threads()} (shared machine: timings are medians of "
              f"3 runs for momentum, 1 for continuity, and noisy).",
              "Inputs: the synthetic truth heights (this stage isolated from SFS error); error = "

@@ -8,8 +8,6 @@ from __future__ import annotations
 import os
 import sys
 
-import numpy as np
-
 from benchmarks._common import machine, median_time, write_section
 from vidfluid_cli.stages.volumize import default_radius
 from vidfluid_cli.synthetic.scenes import default_waves
@@ -58,12 +56,14 @@ def main() -> None:
         rows_md.append((f"{label}", f"{cols}x{rows}", d, r, n, int(p["surface"].sum()),
                         1000 * t_build, 1000 * t_smooth))
         print(rows_md[-1], file=sys.stderr)
-    lines = [f"Command: `{_env()}.venv/bin/python -m benchmarks.bench_volumize`; machine: {machine()}, "
+    lines = [f"Command: `{_env()}.venv/bin/python -m benchmarks.bench_volumize`; "
+             f"machine: {machine()}, "
              f"numba threads {numba.get_num_threads()}; medians of 7 runs (shared machine: "
              f"noisy). One frame of exact linear waves; smoothing support 4R (the default).", "",
              "| scene | size | bed depth m | R px | particles | surface | build ms | "
-             "smoothing ms | total ms/frame |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    lines += [f"| {a} | {b} | {d:g} | {r:.3g} | {n} | {ns} | {tb:.1f} | {ts:.1f} | {tb + ts:.1f} |"
+             "smoothing ms | total ms/frame |", "|" + " --- |" * 9]
+    lines += [f"| {a} | {b} | {d:g} | {r:.3g} | {n} | {ns} | {tb:.1f} | {ts:.1f} | "
+              f"{tb + ts:.1f} |"
               for a, b, d, r, n, ns, tb, ts in rows_md]
     write_section("volumize", "\n".join(lines))
     print("\n".join(lines))

@@ -72,7 +72,6 @@ def _cfg(**velocity):
 def test_operator_is_symmetric_and_solves_the_energy():
     rng = np.random.default_rng(1)
     H, W = 9, 11
-    eta = rng.normal(0, 0.3, (H, W))
     M, q = np.zeros((6, H, W)), np.zeros((3, H, W))
     for _ in range(2):
         accumulate_frame(rng.normal(0, 0.3, (H, W)), rng.normal(0, 1, (H, W)),
@@ -93,7 +92,6 @@ def test_operator_is_symmetric_and_solves_the_energy():
     assert res <= 1e-10 and it > 0
     assert np.allclose(KU, bU, atol=1e-7 * np.abs(bU).max())
     assert np.allclose(KV, bV, atol=1e-7 * np.abs(bV).max())
-    del eta
 
 
 def test_removing_a_frame_undoes_adding_it():

@@ -1,7 +1,6 @@
 """volumize stage: particle count, surface, velocity profile, smoothing, file round trip, CLI."""
 from __future__ import annotations
 
-import h5py
 import numpy as np
 import pytest
 

@@ -20,7 +20,8 @@ satisfy the mass equation at every frame of the window while the waves move on. 
 weak, though: a uniform current U changes the mass residual only by U . grad(eta), so any model
 mismatch of relative size eps (e.g. the eta/d by which linear waves miss the nonlinear mass
 equation) buys a current of ~eps c. Measured on exact linear waves, that alone left relative
-errors of 0.6-1.2 (docs/velocity.md). So each frame of the window also adds a weak prior ``rest_weight^2 |u~_j + b|^2``:
+errors of 0.6-1.2 (docs/velocity.md). So each frame of the window also adds a weak prior
+``rest_weight^2 |u~_j + b|^2``:
 the water has no mean current over the window unless the mass equation demands one. Over a
 window of at least a wave period the true b satisfies it (the waves' velocity averages out),
 hence the default window is the whole clip (``window`` = 0); a sliding window of a given number

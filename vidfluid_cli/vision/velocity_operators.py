@@ -7,8 +7,8 @@ Both velocity methods minimise, over a 2D velocity field x = (U, V) on the pixel
 with the local vector w_i = (U_i, V_i, (D_x U + D_y V)_i) at pixel i. Each frame j in the data
 term contributes the mass equation h_t + h_x u + h_y v + h (u_x + v_y) = 0 as the residual
 g_j^T w - r_j with g_j = (h_x, h_y, h), so M_i = sum_j g_j g_j^T (3x3, symmetric) and
-q_i = sum_j r_j g_j (:func:`accumulate_frame`). Keeping only these per-pixel moments makes the cost of an operator product
-independent of how many frames the data term sums over.
+q_i = sum_j r_j g_j (:func:`accumulate_frame`). Keeping only these per-pixel moments makes the
+cost of an operator product independent of how many frames the data term sums over.
 
 The Euler-Lagrange equations are the sparse SPD system K x = P^T q,
 
@@ -89,47 +89,6 @@ def _dyT(z, i, j, H):
     for r in range(max(i - 1, 0), min(i + 2, H)):
         s += _dcoef(r, i, H) * z[r, j]
     return s
-
-
-@njit(cache=True, parallel=True)
-def gradient(f, gx, gy):
-    """Central-difference gradient of a (H, W) field into preallocated ``gx``, ``gy`` (per px)."""
-    H, W = f.shape
-    for i in prange(H):
-        for j in range(W):
-            if j == 0:
-                gx[i, j] = f[i, 1] - f[i, 0]
-            elif j == W - 1:
-                gx[i, j] = f[i, W - 1] - f[i, W - 2]
-            else:
-                gx[i, j] = 0.5 * (f[i, j + 1] - f[i, j - 1])
-            if i == 0:
-                gy[i, j] = f[1, j] - f[0, j]
-            elif i == H - 1:
-                gy[i, j] = f[H - 1, j] - f[H - 2, j]
-            else:
-                gy[i, j] = 0.5 * (f[i + 1, j] - f[i - 1, j])
-
-
-@njit(cache=True, parallel=True)
-def divergence(U, V, out):
-    """D_x U + D_y V (px/s per px) into ``out``; the same differences as :func:`gradient`."""
-    H, W = U.shape
-    for i in prange(H):
-        for j in range(W):
-            if j == 0:
-                dx = U[i, 1] - U[i, 0]
-            elif j == W - 1:
-                dx = U[i, W - 1] - U[i, W - 2]
-            else:
-                dx = 0.5 * (U[i, j + 1] - U[i, j - 1])
-            if i == 0:
-                dy = V[1, j] - V[0, j]
-            elif i == H - 1:
-                dy = V[H - 1, j] - V[H - 2, j]
-            else:
-                dy = 0.5 * (V[i + 1, j] - V[i - 1, j])
-            out[i, j] = dx + dy
 
 
 @njit(cache=True, parallel=True)

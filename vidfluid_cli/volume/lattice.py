@@ -1,4 +1,4 @@
-"""Volume particles under a height field (paper §4.4, method.md §4): a lattice from bed to surface.
+"""Volume particles under a height field (paper §4.4, method.md §4): a lattice, bed to surface.
 
 World frame (method.md §0): X = col s, Y = (rows - 1 - row) s, Z = d + eta s, bed at Z = 0, with
 s = meters_per_pixel (m/px) and d the bed depth (m). The fluid's footprint is the frame's pixel
