@@ -153,6 +153,13 @@ def test_round_trip_and_cli(wave_clip, wave_recon, tmp_path, invoke):
     # other parameters without --overwrite: refused
     res = invoke("velocity", wave_recon, "-o", out, "--bed-depth", "0.2")
     assert_one_line_error(res, str(out), "--overwrite")
+    # --meters-per-pixel overrides the input file's scale (and so g and d in pixels)
+    res = invoke("velocity", wave_recon, "-o", out, "--meters-per-pixel", "0.03",
+                 "--method", "continuity", "--overwrite")
+    assert res.exit_code == 0, res.output
+    with open_stage(out, "velocity") as r:
+        assert r.meters_per_pixel == 0.03 and r.attrs["method"] == "continuity"
+        assert r.attrs["g_px"] == pytest.approx(9.81 / 0.03)
 
 
 def test_bad_inputs(wave_clip, wave_recon, tmp_path, invoke):
