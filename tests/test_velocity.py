@@ -185,3 +185,30 @@ def test_bad_inputs(wave_clip, wave_recon, tmp_path, invoke):
     res = invoke("velocity", nan, "-o", out)
     assert_one_line_error(res, "nan.h5", "height", "NaN")
     assert not out.exists()
+
+
+def test_sliding_window_equals_a_fresh_solve_over_its_frames():
+    from vidfluid_cli.vision.velocity_momentum import integrate_momentum, momentum_velocity
+    from vidfluid_cli.vision.velocity_operators import time_derivative
+    rng = np.random.default_rng(3)
+    T, H, W = 8, 12, 14
+    y, x = np.mgrid[0:H, 0:W]
+    eta = np.stack([0.3 * np.cos(0.4 * x - 0.7 * k) + 0.2 * np.sin(0.3 * y + 0.5 * k)
+                    for k in range(T)]) + rng.normal(0, 0.01, (T, H, W))
+    kw = dict(fps=25.0, depth_px=5.0, g_px=490.0, alpha=0.8, rest_weight=0.5, tol=1e-12,
+              maxiter=20000)
+    u, v, _ = momentum_velocity(eta, window=3, **kw)
+    ut, vt = integrate_momentum(eta, fps=25.0, g_px=490.0)
+    h_t = time_derivative(eta, 25.0)
+    for k in (0, 4, T - 1):
+        M, q = np.zeros((6, H, W)), np.zeros((3, H, W))
+        for j in range(max(0, k - 1), min(T, k + 2)):
+            accumulate_frame(eta[j], h_t[j], ut[j], vt[j], 5.0, 0.25, M, q, 1.0)
+        B, C = np.zeros((H, W)), np.zeros((H, W))
+        solve_moments(M, q, 0.8, B, C, tol=1e-12, maxiter=20000)
+        np.testing.assert_allclose(u[k], ut[k] + B, rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(v[k], vt[k] + C, rtol=1e-5, atol=1e-5)
+    # a window as long as the clip's double is the whole-clip default
+    u0, v0, _ = momentum_velocity(eta, window=0, **kw)
+    u2, v2, _ = momentum_velocity(eta, window=2 * T, **kw)
+    np.testing.assert_array_equal(u0, u2)
