@@ -24,6 +24,8 @@ COMMANDS = {
     "synth": "synth",
     "reconstruct": "reconstruct",
     "mesh": "mesh",
+    "velocity": "velocity",
+    "volumize": "volumize",
 }
 
 
