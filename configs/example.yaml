@@ -45,6 +45,9 @@ simulate:
   dt_max: 0.001    # [s] upper bound of the adaptive time step (paper: fixed 1 ms)
   sound_speed: null    # [m/s] speed of sound; default: 10 x the largest expected speed
   viscosity: 0.01    # [Pa s] dynamic viscosity mu
+  wall_viscosity: 0.0    # [Pa s] friction of the box walls and solids' boundary particles (0: free slip)
+  adaptive_dt: true    # CFL-adaptive step capped at dt_max; false: the paper's fixed step dt_max
+  max_density_ratio: 1.5    # blow-up detection: stop when a density exceeds this many rho0
   correction: true    # correct the fluid toward the video every frame
   correct:
     match_radius: 1.0    # pair an SPH and a video particle closer than this, in particle radii R

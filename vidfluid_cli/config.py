@@ -125,6 +125,14 @@ class SimulateConfig:
                                     help="speed of sound; default: 10 x the largest "
                                          "expected speed")
     viscosity: float = opt(0.01, unit="Pa s", lo=0, hi=1e3, help="dynamic viscosity mu")
+    wall_viscosity: float = opt(0.0, unit="Pa s", lo=0, hi=1e3,
+                                help="friction of the box walls and solids' boundary particles "
+                                     "(0: free slip)")
+    adaptive_dt: bool = opt(True, help="CFL-adaptive step capped at dt_max; false: the paper's "
+                                       "fixed step dt_max")
+    max_density_ratio: float = opt(1.5, lo=1.01, hi=100,
+                                   help="blow-up detection: stop when a density exceeds this "
+                                        "many rho0")
     correction: bool = opt(True, help="correct the fluid toward the video every frame")
     correct: CorrectionConfig = field(default_factory=CorrectionConfig)
     beta: float = opt(0.5, lo=0, hi=1, help="direct forcing: share of the tangential relative "

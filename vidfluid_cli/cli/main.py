@@ -20,6 +20,7 @@ log = logging.getLogger("vidfluid_cli")
 COMMANDS = {
     "info": "info",
     "synth": "synth",
+    "simulate": "simulate",
 }
 
 

@@ -11,7 +11,9 @@ fluid particle of mass rho0 psi_b whose pressure and density are the fluid parti
 
 The static box is sampled with ``layers`` lattice layers of the fluid spacing outside each face,
 offset by half a spacing, so a fluid particle resting half a spacing from the wall sees the
-lattice continued through it (no gap, no density bump at the wall).
+lattice continued through it (no gap, no density bump at the wall); those particles get the
+lattice volume as psi (see :class:`~.solver.WCSPHSolver`). :func:`boundary_volumes` is the
+general Akinci sum, for sampled solids.
 """
 from __future__ import annotations
 
@@ -49,7 +51,8 @@ def sample_box(domain_min: np.ndarray, domain_max: np.ndarray, spacing: float,
     """Boundary particles (K, 3) m outside the six faces of the box [domain_min, domain_max].
 
     Layer l (0-based) lies (l + 1/2) spacing outside a face; edges and corners are filled so the
-    walls are closed.
+    walls are closed. Returns the particles and the (3,) lattice step used on each axis (the
+    spacing, adjusted so a whole number of cells fits the box).
     """
     lo = np.asarray(domain_min, dtype=np.float64)
     hi = np.asarray(domain_max, dtype=np.float64)
@@ -62,7 +65,7 @@ def sample_box(domain_min: np.ndarray, domain_max: np.ndarray, spacing: float,
     gx, gy, gz = np.meshgrid(*axes, indexing="ij")
     pts = np.stack([gx.ravel(), gy.ravel(), gz.ravel()], axis=1)
     outside = np.any((pts < lo) | (pts > hi), axis=1)
-    return np.ascontiguousarray(pts[outside])
+    return np.ascontiguousarray(pts[outside]), (hi - lo) / n_in
 
 
 @njit(cache=True, parallel=True)

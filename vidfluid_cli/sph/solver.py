@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from . import wcsph
-from .boundary_akinci2012 import boundary_volumes, sample_box
+from .boundary_akinci2012 import sample_box
 from .boundary_penalty import penalty_acceleration
 from .hooks import StepHook
 from .kernels import KERNEL_IDS, lattice_mass
@@ -93,8 +93,12 @@ class WCSPHSolver:
         margin = (self.layers + 1) * params.spacing + self.h
         self.grid = Grid.covering(self.lo - margin, self.hi + margin, self.h)
         if params.boundary == "akinci2012":
-            b = sample_box(self.lo, self.hi, params.spacing, self.layers)
-            psi = boundary_volumes(b, self.h, self.kernel)
+            b, cell = sample_box(self.lo, self.hi, params.spacing, self.layers)
+            # The box sampling continues the fluid lattice through the walls, so each boundary
+            # particle stands for one lattice cell: psi = cell volume x (m / rho0) / spacing^3,
+            # what Akinci's 1 / sum W gives inside an unbounded lattice. Evaluating that sum on
+            # the finite wall would inflate psi at the outer layer, edges and corners.
+            psi = np.full(len(b), np.prod(cell) / params.spacing ** 3 * self.mass / params.rho0)
         else:
             b = np.zeros((0, 3))
             psi = np.zeros(0)

@@ -1,0 +1,170 @@
+"""simulate stage and CLI: hand-written volumes, SIM.h5 layout, resume, errors, correction site."""
+from __future__ import annotations
+
+import types
+
+import h5py
+import numpy as np
+import pytest
+
+from tests.conftest import assert_one_line_error
+from vidfluid_cli.config import load_config
+from vidfluid_cli.sph.scenes import dam_break, write_volume
+from vidfluid_cli.stages import simulate as stage
+from vidfluid_cli.store import open_stage
+
+
+@pytest.fixture(scope="module")
+def column(tmp_path_factory):
+    """A tiny dam-break column (6 x 12 x 2 particles) at 200 fps."""
+    return dam_break(tmp_path_factory.mktemp("col") / "VOLUME.h5", a=0.03, resolution=6,
+                     depth_layers=2, tank_length=3.0, tank_height=2.5, fps=200.0)
+
+
+def _cfg(**kw):
+    return load_config(None, {f"simulate.{k}": v for k, v in kw.items()})
+
+
+def test_cli_simulates_hand_written_volume(column, tmp_path, invoke):
+    out = tmp_path / "SIM.h5"
+    r = invoke("simulate", column, "-o", out, "--frames", 3, "--no-correction")
+    assert r.exit_code == 0, r.output
+    assert r.stdout == ""
+    with open_stage(out, "simulate") as s:
+        assert s.attrs["frames_done"] == 4 and s.n_frames == 4
+        np.testing.assert_allclose(s["time"][()], np.arange(4) / 200.0)
+        assert s.attrs["substeps"] >= 3 and 0 < s.attrs["dt_min"] <= s.attrs["dt_max"] <= 1e-3
+        assert s.attrs["particle_radius"] == pytest.approx(0.0025)
+        assert s.attrs["smoothing_length"] == pytest.approx(0.01)
+        pos = s["position"][()]
+        lo = np.array([0, 0, 0])
+        hi = np.array([0.09, 0.01, 0.075])
+        assert np.all(pos >= lo) and np.all(pos <= hi)
+        # frame 0 is the initial state; the column falls and spreads afterwards
+        z0 = pos[s.frame_slice(0), 2].mean()
+        z3 = pos[s.frame_slice(3), 2].mean()
+        assert z3 < z0
+    # current output: skipped, not refused
+    r = invoke("simulate", column, "-o", out, "--frames", 3, "--no-correction")
+    assert r.exit_code == 0, r.output
+    # other parameters: refused without --overwrite
+    r = invoke("simulate", column, "-o", out, "--frames", 2, "--no-correction")
+    assert_one_line_error(r, str(out), "--overwrite")
+
+
+def test_resume_is_bit_identical(column, tmp_path):
+    full = tmp_path / "full.h5"
+    part = tmp_path / "part.h5"
+    cfg = _cfg(correction=False)
+    stage.run(column, full, cfg, frames=4, progress=False)
+    stage.run(column, part, cfg, frames=2, progress=False)
+    # simulate a kill in the middle of frame 3: its rows are written, frames_done not bumped
+    with h5py.File(part, "r+") as f:
+        f.attrs["complete"] = False
+        n = f["position"].shape[0]
+        f["position"].resize(n + 5, axis=0)
+        f["position"][n:] = 123.0
+    stage.run(column, part, cfg, frames=4, resume=True, progress=False)
+    with h5py.File(full) as a, h5py.File(part) as b:
+        assert b.attrs["complete"] and b.attrs["frames_done"] == 5
+        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
+            np.testing.assert_array_equal(a[name][()], b[name][()])
+        np.testing.assert_array_equal(a["resume/slot0/position"][()],
+                                      b["resume/slot0/position"][()])
+        assert a.attrs["substeps"] == b.attrs["substeps"]
+
+
+def test_blow_up_is_exit_1_and_keeps_frames(column, tmp_path, invoke):
+    # the paper's settings pushed further: h = spacing and a fixed 20 ms step
+    cfg_file = tmp_path / "c.yaml"
+    cfg_file.write_text("simulate:\n  smoothing_length: 1.0\n  adaptive_dt: false\n"
+                        "  dt_max: 0.02\n  correction: false\n")
+    out = tmp_path / "SIM.h5"
+    vol = tmp_path / "v.h5"
+    dam_break(vol, a=0.03, resolution=6, depth_layers=2, fps=20.0)
+    r = invoke("simulate", vol, "-o", out, "--config", cfg_file, "--frames", 20)
+    assert_one_line_error(r, str(out), "frame", "unstable", code=1)
+    with h5py.File(out) as f:
+        assert not f.attrs["complete"]
+        done = int(f.attrs["frames_done"])
+        assert done >= 1 and f["time"].shape == (done,)
+        assert np.all(np.isfinite(f["position"][()]))
+
+
+def test_bad_inputs_are_one_line_errors(column, tmp_path, invoke):
+    out = tmp_path / "SIM.h5"
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5")
+    assert_one_line_error(invoke("simulate", junk, "-o", out), str(junk), "HDF5")
+    assert_one_line_error(invoke("simulate", tmp_path / "none.h5", "-o", out), "no such file")
+    # a volume with NaN positions
+    bad = tmp_path / "nan.h5"
+    p = np.array([[0.01, 0.01, 0.01], [np.nan, 0.01, 0.01]])
+    write_volume(bad, p, np.zeros_like(p), particle_radius=0.005, domain_min=[0, 0, 0],
+                 domain_max=[0.1, 0.1, 0.1], fps=25)
+    assert_one_line_error(invoke("simulate", bad, "-o", out, "--frames", 1), "position", "NaN")
+    # one frame and no --frames
+    assert_one_line_error(invoke("simulate", column, "-o", out), "--frames")
+    # solids without the rigid-body package (or with it: then the scene must still load)
+    scene = tmp_path / "scene.yaml"
+    scene.write_text("solids:\n  - {name: crate, shape: box, size: [0.01, 0.01, 0.01], "
+                     "center: [0.05, 0.005, 0.05], density: 500}\n")
+    try:
+        import vidfluid_cli.rigid  # noqa: F401
+    except ImportError:
+        r = invoke("simulate", column, "-o", out, "--frames", 1, "--scene", scene)
+        assert_one_line_error(r, "solids", "rigid")
+    assert not out.exists()
+    # the stage's own config bounds
+    cfg = tmp_path / "bad.yaml"
+    cfg.write_text("simulate:\n  cfl: 2.0\n")
+    assert_one_line_error(invoke("simulate", column, "-o", out, "--config", cfg), "cfl")
+    assert not out.exists()
+
+
+def test_correction_call_site_with_injected_corrector(tmp_path):
+    """The stage calls the corrector once per interval with the next volume frame and applies
+    its result (particles added/dropped, origin, statistics in SIM.h5)."""
+    rng = np.random.default_rng(0)
+    n = 40
+    base = np.column_stack([rng.uniform(0.01, 0.05, n), rng.uniform(0.01, 0.05, n),
+                            rng.uniform(0.005, 0.02, n)])
+    frames = [base, base + [0.001, 0, 0], base + [0.002, 0, 0]]
+    vol = tmp_path / "VOLUME.h5"
+    write_volume(vol, base, np.zeros_like(base), particle_radius=0.0025, domain_min=[0, 0, 0],
+                 domain_max=[0.06, 0.06, 0.04], fps=50)
+    with h5py.File(vol, "r+") as f:  # make it a 3-frame volume
+        allp = np.concatenate(frames).astype(np.float32)
+        for name, data in (("position", allp), ("velocity", np.zeros_like(allp)),
+                           ("normal", np.zeros_like(allp)),
+                           ("surface", np.zeros(len(allp), bool))):
+            del f[name]
+            f.create_dataset(name, data=data)
+        del f["frame_offsets"]
+        f.create_dataset("frame_offsets", data=np.array([0, n, 2 * n, 3 * n]))
+    calls = []
+
+    def fake(position, velocity, video_position, video_velocity, video_normal, video_surface,
+             *, particle_radius, cfg, solid_positions=None, acceleration=None,
+             video_acceleration=None):
+        calls.append(video_position.copy())
+        keep = len(position) - 2
+        pos = np.concatenate([position[:keep], video_position[:3]])
+        vel = np.concatenate([velocity[:keep], video_velocity[:3]])
+        origin = np.r_[np.zeros(keep, np.uint8), np.ones(3, np.uint8)]
+        return types.SimpleNamespace(position=pos, velocity=vel, origin=origin,
+                                     acceleration=None,
+                                     stats=dict(iterations=4, residual=1e-7, converged=True,
+                                                matched=keep, dropped=2, added=3, splash=0,
+                                                skipped=False, reason=""))
+
+    out = tmp_path / "SIM.h5"
+    stage.run(vol, out, load_config(None), corrector=fake, progress=False)
+    assert len(calls) == 2
+    np.testing.assert_allclose(calls[0], frames[1], atol=1e-6)
+    with open_stage(out, "simulate") as s:
+        off = s["frame_offsets"][()]
+        np.testing.assert_array_equal(np.diff(off), [n, n + 1, n + 2])
+        assert s["origin"][s.frame_slice(2)].sum() >= 3
+        np.testing.assert_array_equal(s["correction/added"][()][1:], [3, 3])
+        assert np.isnan(s["correction/added"][0])
