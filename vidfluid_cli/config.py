@@ -125,6 +125,9 @@ class SimulateConfig:
                                     help="speed of sound; default: 10 x the largest "
                                          "expected speed")
     viscosity: float = opt(0.01, unit="Pa s", lo=0, hi=1e3, help="dynamic viscosity mu")
+    artificial_viscosity: float = opt(0.1, lo=0, hi=10,
+                                      help="Monaghan alpha: adds alpha rho0 c (h/2) / 10 to the "
+                                           "viscosity (numerical damping WCSPH needs)")
     wall_viscosity: float = opt(0.0, unit="Pa s", lo=0, hi=1e3,
                                 help="friction of the box walls and solids' boundary particles "
                                      "(0: free slip)")

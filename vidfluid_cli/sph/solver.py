@@ -43,6 +43,19 @@ def expected_speed(position: np.ndarray, velocity: np.ndarray, bed_z: float) -> 
     return max(math.sqrt(2 * 9.81 * max(height, 0.0)), v0, 1e-3)
 
 
+def effective_viscosity(viscosity: float, alpha: float, sound_speed: float, h: float,
+                        rho0: float = RHO0) -> float:
+    """Dynamic viscosity (Pa s) for the Müller term: physical mu plus Monaghan's artificial part.
+
+    Monaghan's (1992) artificial viscosity alpha acts like a kinematic viscosity
+    nu = alpha c h_s / 10 in 3D (h_s = h/2, Monaghan's smoothing length for support h), so
+    mu_art = alpha rho0 c (h/2) / 10. Without it WCSPH at these resolutions keeps the acoustic
+    waves of its start-up and of every impact, and they grow until the run blows up (measured:
+    a still tank reached 6 m/s within 0.2 s at mu = 0.01 Pa s, alpha = 0).
+    """
+    return viscosity + alpha * rho0 * sound_speed * 0.5 * h / 10.0
+
+
 @dataclass
 class SolverParams:
     """Numerical parameters (SI). ``spacing`` is the particle spacing 2R, m."""

@@ -27,7 +27,8 @@ from tqdm import tqdm
 
 from ..config import Config, to_dict
 from ..errors import InputError, OutputExistsError, RunFailure
-from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed
+from ..sph.solver import (RHO0, BlowUp, SolverParams, WCSPHSolver, effective_viscosity,
+                          expected_speed)
 from ..sph.state import FluidState
 from ..store import (canonical_json, create_dataset, describe_inputs, is_current, open_stage,
                      require_finite, should_write, write_root_attrs)
@@ -291,7 +292,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     c = sc.sound_speed or 10.0 * expected_speed(pos0, vel0, bed_z)
     params = SolverParams(spacing=spacing, smoothing=sc.smoothing_length, kernel=sc.kernel,
                           boundary=sc.boundary, cfl=sc.cfl, dt_max=sc.dt_max,
-                          adaptive=sc.adaptive_dt, sound_speed=c, viscosity=sc.viscosity,
+                          adaptive=sc.adaptive_dt, sound_speed=c,
+                          viscosity=effective_viscosity(sc.viscosity, sc.artificial_viscosity, c,
+                                                        sc.smoothing_length * spacing),
                           wall_viscosity=sc.wall_viscosity,
                           max_density_ratio=sc.max_density_ratio)
     scene = _scene_solids(cfg, scene_path)
