@@ -26,6 +26,7 @@ COMMANDS = {
     "mesh": "mesh",
     "velocity": "velocity",
     "volumize": "volumize",
+    "simulate": "simulate",
 }
 
 
