@@ -1,0 +1,269 @@
+"""A rigid body made of particles (method.md §6): mass, centre of mass, inertia tensor, motion.
+
+Quaternions are (w, x, y, z), unit, rotating body-frame vectors into the world frame. Angular
+velocity ω is in the world frame. The body keeps its angular momentum L = I_world ω as the state
+that torques change, so that a torque-free body conserves L exactly; the orientation is advanced
+by a midpoint rule (second order), which keeps the rotational energy drift small.
+
+The inertia tensor is the full 3×3 tensor. For boxes and spheres it is the closed form of the solid
+shape, for meshes trimesh's exact volume integral; :func:`particle_inertia` is method.md's particle
+sum ``m_s Σ (q_iᵀq_i E − q_i q_iᵀ)`` (plus each particle's own cell), which converges to it
+(tests/test_rigid_body.py) — the paper's scalar ``m_s Σ q_iᵀq_i`` is only the trace of it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .scene import SolidSpec
+from . import sampling
+
+
+# --------------------------------------------------------------------------------------------
+# quaternions (w, x, y, z)
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b of two (4,) quaternions (w, x, y, z)."""
+    w1, x1, y1, z1 = a
+    w2, x2, y2, z2 = b
+    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+
+
+def quat_from_rotation_vector(theta: np.ndarray) -> np.ndarray:
+    """Unit quaternion of a rotation by |θ| rad about θ/|θ| (exact exponential map)."""
+    angle = float(np.linalg.norm(theta))
+    if angle < 1e-14:
+        return np.array([1.0, 0.5 * theta[0], 0.5 * theta[1], 0.5 * theta[2]]) / np.sqrt(
+            1.0 + 0.25 * angle * angle)
+    axis = theta / angle
+    s = np.sin(0.5 * angle)
+    return np.array([np.cos(0.5 * angle), axis[0] * s, axis[1] * s, axis[2] * s])
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation matrix of a unit quaternion (w, x, y, z)."""
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+# --------------------------------------------------------------------------------------------
+# mass properties
+
+def box_inertia(mass: float, size: np.ndarray) -> np.ndarray:
+    """Inertia tensor (3, 3) kg m² of a solid box of full extents ``size`` (m) about its centre."""
+    a, b, c = np.asarray(size, dtype=np.float64)
+    return mass / 12.0 * np.diag([b * b + c * c, a * a + c * c, a * a + b * b])
+
+
+def sphere_inertia(mass: float, radius: float) -> np.ndarray:
+    """Inertia tensor (3, 3) kg m² of a solid sphere about its centre: 2/5 M r² E."""
+    return 0.4 * mass * radius * radius * np.eye(3)
+
+
+def particle_inertia(offsets: np.ndarray, particle_mass: float,
+                     cell: np.ndarray | None = None) -> np.ndarray:
+    """method.md §6: I = m_s Σ_i (q_iᵀq_i E − q_i q_iᵀ), the full tensor (kg m²).
+
+    Parameters
+    ----------
+    offsets : (K, 3) array
+        Particle offsets q_i from the centre of mass, m.
+    particle_mass : float
+        m_s, kg.
+    cell : (3,) array, optional
+        Extents of the lattice cell each particle stands for, m; adds each cell's own inertia
+        m_s/12 (b²+c², a²+c², a²+b²), which makes a lattice-sampled box exact.
+    """
+    q = np.asarray(offsets, dtype=np.float64)
+    sq = np.einsum("ij,ij->", q, q)
+    inertia = particle_mass * (sq * np.eye(3) - q.T @ q)
+    if cell is not None:
+        inertia += len(q) * box_inertia(particle_mass, cell)
+    return inertia
+
+
+@dataclass
+class ShapeSample:
+    """A solid's particles and exact mass properties in its body frame (origin: centre of mass)."""
+
+    offsets: np.ndarray      # (K, 3) m
+    mass: float              # kg
+    volume: float            # m^3
+    inertia: np.ndarray      # (3, 3) kg m^2 about the centre of mass, body axes
+    center_of_mass: np.ndarray = field(default_factory=lambda: np.zeros(3))  # in the shape's
+    # own frame (a mesh file's coordinates, scaled), m; zero for boxes and spheres
+
+
+def sample_solid(spec: SolidSpec, spacing: float) -> ShapeSample:
+    """Sample a solid with particles at ``spacing`` (2R, m) and compute its mass properties."""
+    if spec.shape == "box":
+        offsets = sampling.sample_box(spec.size, spacing)
+        volume = float(np.prod(spec.size))
+        mass = spec.density * volume
+        return ShapeSample(offsets, mass, volume, box_inertia(mass, spec.size))
+    if spec.shape == "sphere":
+        offsets = sampling.sample_sphere(spec.radius, spacing)
+        volume = 4.0 / 3.0 * np.pi * spec.radius ** 3
+        mass = spec.density * volume
+        return ShapeSample(offsets, mass, volume, sphere_inertia(mass, spec.radius))
+    mesh = sampling.load_mesh(spec.file, spec.scale, where=f"solid {spec.name}")
+    points = sampling.sample_mesh(mesh, spacing)
+    com = np.asarray(mesh.center_mass, dtype=np.float64)
+    volume = float(mesh.volume)
+    mass = spec.density * volume
+    # trimesh integrates the tensor at unit density about the centre of mass.
+    inertia = np.asarray(mesh.moment_inertia, dtype=np.float64) * (spec.density / mesh.density)
+    return ShapeSample(points - com, mass, volume, inertia, com)
+
+
+# --------------------------------------------------------------------------------------------
+# the body
+
+@dataclass
+class RigidBody:
+    """One rigid body: its particles in the body frame and its state in the world frame.
+
+    Attributes
+    ----------
+    offsets : (K, 3) float64
+        Particle offsets q_i in the body frame, m (rows of SIM.h5 ``body_particles``).
+    mass : float
+        M, kg.
+    inertia_body : (3, 3) float64
+        Inertia tensor about the centre of mass in body axes, kg m².
+    position : (3,) float64
+        Centre of mass x_o, m.
+    orientation : (4,) float64
+        Unit quaternion (w, x, y, z).
+    velocity : (3,) float64
+        v_o, m/s.
+    angular_momentum : (3,) float64
+        L = I_world ω, kg m²/s.
+    """
+
+    name: str
+    offsets: np.ndarray
+    mass: float
+    inertia_body: np.ndarray
+    position: np.ndarray
+    orientation: np.ndarray
+    velocity: np.ndarray
+    angular_momentum: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def __post_init__(self) -> None:
+        self.offsets = np.ascontiguousarray(self.offsets, dtype=np.float64)
+        self.inertia_body = np.asarray(self.inertia_body, dtype=np.float64)
+        self._inertia_body_inv = np.linalg.inv(self.inertia_body)
+        self.position = np.array(self.position, dtype=np.float64)
+        self.orientation = np.array(self.orientation, dtype=np.float64)
+        self.orientation /= np.linalg.norm(self.orientation)
+        self.velocity = np.array(self.velocity, dtype=np.float64)
+        self.angular_momentum = np.array(self.angular_momentum, dtype=np.float64)
+
+    # -- derived quantities --------------------------------------------------------------
+    @property
+    def rotation(self) -> np.ndarray:
+        """(3, 3) body-to-world rotation."""
+        return quat_to_matrix(self.orientation)
+
+    def inertia_world(self, orientation: np.ndarray | None = None) -> np.ndarray:
+        """I_world = R I_body Rᵀ, kg m²."""
+        r = quat_to_matrix(self.orientation if orientation is None else orientation)
+        return r @ self.inertia_body @ r.T
+
+    def inertia_world_inv(self, orientation: np.ndarray | None = None) -> np.ndarray:
+        """I_world⁻¹ = R I_body⁻¹ Rᵀ, 1/(kg m²)."""
+        r = quat_to_matrix(self.orientation if orientation is None else orientation)
+        return r @ self._inertia_body_inv @ r.T
+
+    @property
+    def angular_velocity(self) -> np.ndarray:
+        """ω = I_world⁻¹ L, rad/s, world frame."""
+        return self.inertia_world_inv() @ self.angular_momentum
+
+    def set_angular_velocity(self, omega: np.ndarray) -> None:
+        """Set ω (rad/s, world frame) by setting L = I_world ω."""
+        self.angular_momentum = self.inertia_world() @ np.asarray(omega, dtype=np.float64)
+
+    def kinetic_energy(self) -> float:
+        """½ M |v|² + ½ ωᵀ I_world ω, J."""
+        w = self.angular_velocity
+        return 0.5 * self.mass * float(self.velocity @ self.velocity) + 0.5 * float(
+            w @ self.angular_momentum)
+
+    def particle_positions(self, out: np.ndarray | None = None) -> np.ndarray:
+        """World positions x_o + R q_i of the particles (K, 3), m: the shape restored exactly."""
+        res = np.matmul(self.offsets, self.rotation.T, out=out)
+        res += self.position
+        return res
+
+    def particle_velocities(self, positions: np.ndarray,
+                            out: np.ndarray | None = None) -> np.ndarray:
+        """Rigid velocities v_o + ω × (x_i − x_o) at ``positions`` (K, 3), m/s."""
+        r = positions - self.position
+        res = np.cross(self.angular_velocity, r)
+        res += self.velocity
+        if out is not None:
+            out[...] = res
+            return out
+        return res
+
+    # -- impulses and integration --------------------------------------------------------
+    def apply_impulse(self, impulse: np.ndarray, angular_impulse: np.ndarray) -> None:
+        """Change the momenta by a linear impulse (N s) and an angular impulse about x_o (N m s)."""
+        self.velocity += np.asarray(impulse) / self.mass
+        self.angular_momentum += np.asarray(angular_impulse)
+
+    def advance(self, force: np.ndarray, torque: np.ndarray, dt: float) -> None:
+        """Integrate one step: symplectic Euler for x_o and v_o, L += τ dt, midpoint rotation.
+
+        Parameters
+        ----------
+        force : (3,) array
+            Total force on the body, N (gravity included by the caller).
+        torque : (3,) array
+            Total torque about x_o, N m.
+        dt : float
+            Step, s.
+        """
+        self.velocity += np.asarray(force) * (dt / self.mass)
+        self.position += self.velocity * dt
+        self.angular_momentum += np.asarray(torque) * dt
+        self.rotate(dt)
+
+    def rotate(self, dt: float) -> None:
+        """Advance the orientation by dt at constant angular momentum (midpoint rule)."""
+        L = self.angular_momentum
+        w0 = self.inertia_world_inv() @ L
+        q_half = quat_multiply(quat_from_rotation_vector(0.5 * dt * w0), self.orientation)
+        w_half = self.inertia_world_inv(q_half) @ L
+        q = quat_multiply(quat_from_rotation_vector(dt * w_half), self.orientation)
+        self.orientation = q / np.linalg.norm(q)
+
+    # -- state for SIM.h5 / resume -------------------------------------------------------
+    def state(self) -> dict[str, np.ndarray]:
+        return dict(position=self.position.copy(), orientation=self.orientation.copy(),
+                    velocity=self.velocity.copy(), angular_velocity=self.angular_velocity.copy())
+
+    def restore(self, state: dict) -> None:
+        self.position = np.array(state["position"], dtype=np.float64)
+        self.orientation = np.array(state["orientation"], dtype=np.float64)
+        self.orientation /= np.linalg.norm(self.orientation)
+        self.velocity = np.array(state["velocity"], dtype=np.float64)
+        self.set_angular_velocity(np.asarray(state["angular_velocity"], dtype=np.float64))
+
+
+def make_body(spec: SolidSpec, spacing: float) -> tuple[RigidBody, ShapeSample]:
+    """Build a :class:`RigidBody` from a validated scene solid sampled at ``spacing`` (2R, m)."""
+    sample = sample_solid(spec, spacing)
+    body = RigidBody(name=spec.name, offsets=sample.offsets, mass=sample.mass,
+                     inertia_body=sample.inertia, position=spec.center,
+                     orientation=spec.orientation, velocity=spec.velocity)
+    body.set_angular_velocity(spec.angular_velocity)
+    return body, sample

@@ -1,0 +1,226 @@
+"""Fluid–solid contact impulses by direct forcing (method.md §6, the seed paper's §5.2).
+
+A fluid particle A and a solid particle B touch when |x_A − x_B| < 2R. With n = (x_A − x_B)/|·|,
+the contact point x_c = x_B + R n on body o, and the relative velocity v_r = v_A − v_c,
+v_c = v_o + ω × (x_c − x_o), the target change of v_r is
+
+    v_t = β [v_r − (v_r·n) n] − v_r          (cancel the normal part, keep β of the tangential)
+
+and the impulse J = K⁻¹ v_t with the contact's inverse effective mass
+
+    K = (1/m_A + 1/M) E − [r]× I⁻¹ [r]×,     r = x_c − x_o,  I⁻¹ the world inverse inertia TENSOR
+
+(the paper writes a scalar I, which is a bug for anything but a sphere). +J goes to the fluid
+particle, −J to the body (force −J/Δt, torque r × (−J)/Δt), so linear momentum balances exactly.
+
+Two choices that the paper leaves open, made here and tested:
+
+* Only approaching contacts (v_r·n < 0) are corrected. Cancelling the normal velocity of a fluid
+  particle that is already leaving would glue it to the body ("sticking").
+* All contacts of one step are solved at once against the body's velocity at the start of the
+  pass (a Jacobi sweep, which parallelises). A body with n_o simultaneous contacts would then take
+  n_o full impulses computed each as if it were alone and overshoot when it is light; each contact
+  therefore sees the body's mass and inertia split n_o ways (K with n_o/M and n_o I⁻¹, "mass
+  splitting", Tonge et al. 2012). With one contact this is exactly the formula above.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numba import njit, prange
+
+from ._grid import build_grid
+
+
+@njit(cache=True, inline="always")
+def _solve3(k, b):
+    """Solve the 3×3 system k x = b (k symmetric positive definite) by Cramer's rule."""
+    a00, a01, a02 = k[0, 0], k[0, 1], k[0, 2]
+    a10, a11, a12 = k[1, 0], k[1, 1], k[1, 2]
+    a20, a21, a22 = k[2, 0], k[2, 1], k[2, 2]
+    c00 = a11 * a22 - a12 * a21
+    c01 = a12 * a20 - a10 * a22
+    c02 = a10 * a21 - a11 * a20
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    inv = 1.0 / det
+    x0 = (b[0] * c00 + b[1] * (a02 * a21 - a01 * a22) + b[2] * (a01 * a12 - a02 * a11)) * inv
+    x1 = (b[0] * c01 + b[1] * (a00 * a22 - a02 * a20) + b[2] * (a02 * a10 - a00 * a12)) * inv
+    x2 = (b[0] * c02 + b[1] * (a01 * a20 - a00 * a21) + b[2] * (a00 * a11 - a01 * a10)) * inv
+    return x0, x1, x2
+
+
+@njit(cache=True)
+def _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
+              lo, dims, start, order, split, a0, a1, out_imp, out_ang, out_cnt, apply):
+    """Contacts of fluid particles a0..a1 (one chunk). With ``apply`` False only counts them."""
+    two_r = 2.0 * radius
+    two_r2 = two_r * two_r
+    k = np.empty((3, 3))
+    tmp = np.empty((3, 3))
+    sk = np.zeros((3, 3))
+    vt = np.empty(3)
+    for a in range(a0, a1):
+        xa = fpos[a, 0]
+        ya = fpos[a, 1]
+        za = fpos[a, 2]
+        ci = int(np.floor((xa - lo[0]) / two_r))
+        cj = int(np.floor((ya - lo[1]) / two_r))
+        ck = int(np.floor((za - lo[2]) / two_r))
+        if ci < -1 or cj < -1 or ck < -1 or ci > dims[0] or cj > dims[1] or ck > dims[2]:
+            continue
+        ma = fmass[a] if fmass.shape[0] > 1 else fmass[0]
+        for di in range(max(ci - 1, 0), min(ci + 2, dims[0])):
+            for dj in range(max(cj - 1, 0), min(cj + 2, dims[1])):
+                for dk in range(max(ck - 1, 0), min(ck + 2, dims[2])):
+                    c = (di * dims[1] + dj) * dims[2] + dk
+                    for s in range(start[c], start[c + 1]):
+                        b = order[s]
+                        dx = xa - spos[b, 0]
+                        dy = ya - spos[b, 1]
+                        dz = za - spos[b, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 >= two_r2 or d2 < 1e-30:
+                            continue
+                        d = np.sqrt(d2)
+                        nx = dx / d
+                        ny = dy / d
+                        nz = dz / d
+                        o = sbody[b]
+                        # r = x_c - x_o with x_c = x_B + R n
+                        rx = spos[b, 0] + radius * nx - bpos[o, 0]
+                        ry = spos[b, 1] + radius * ny - bpos[o, 1]
+                        rz = spos[b, 2] + radius * nz - bpos[o, 2]
+                        wx, wy, wz = bomega[o, 0], bomega[o, 1], bomega[o, 2]
+                        vcx = bvel[o, 0] + wy * rz - wz * ry
+                        vcy = bvel[o, 1] + wz * rx - wx * rz
+                        vcz = bvel[o, 2] + wx * ry - wy * rx
+                        vrx = fvel[a, 0] - vcx
+                        vry = fvel[a, 1] - vcy
+                        vrz = fvel[a, 2] - vcz
+                        vn = vrx * nx + vry * ny + vrz * nz
+                        if vn >= 0.0:
+                            continue
+                        if not apply:
+                            out_cnt[o] += 1
+                            continue
+                        ns = split[o]
+                        # v_t = beta (v_r - vn n) - v_r
+                        vt[0] = beta * (vrx - vn * nx) - vrx
+                        vt[1] = beta * (vry - vn * ny) - vry
+                        vt[2] = beta * (vrz - vn * nz) - vrz
+                        # K = (1/mA + ns/M) E - ns [r]x Iinv [r]x
+                        inv_m = 1.0 / ma + ns / bmass[o]
+                        sk[0, 1] = -rz
+                        sk[0, 2] = ry
+                        sk[1, 0] = rz
+                        sk[1, 2] = -rx
+                        sk[2, 0] = -ry
+                        sk[2, 1] = rx
+                        for p in range(3):
+                            for q in range(3):
+                                acc = 0.0
+                                for m in range(3):
+                                    acc += sk[p, m] * biinv[o, m, q]
+                                tmp[p, q] = acc
+                        for p in range(3):
+                            for q in range(3):
+                                acc = 0.0
+                                for m in range(3):
+                                    acc += tmp[p, m] * sk[m, q]
+                                k[p, q] = -ns * acc
+                            k[p, p] += inv_m
+                        jx, jy, jz = _solve3(k, vt)
+                        fvel[a, 0] += jx / ma
+                        fvel[a, 1] += jy / ma
+                        fvel[a, 2] += jz / ma
+                        out_imp[o, 0] -= jx
+                        out_imp[o, 1] -= jy
+                        out_imp[o, 2] -= jz
+                        # r x (-J)
+                        out_ang[o, 0] -= ry * jz - rz * jy
+                        out_ang[o, 1] -= rz * jx - rx * jz
+                        out_ang[o, 2] -= rx * jy - ry * jx
+                        out_cnt[o] += 1
+
+
+@njit(cache=True, parallel=True)
+def _direct_forcing(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius,
+                    beta, nchunk):
+    nb = bpos.shape[0]
+    n = fpos.shape[0]
+    lo, dims, start, order = build_grid(spos, 2.0 * radius)
+    imp = np.zeros((nchunk, nb, 3))
+    ang = np.zeros((nchunk, nb, 3))
+    cnt = np.zeros((nchunk, nb), np.int64)
+    size = (n + nchunk - 1) // nchunk
+    ones = np.ones(nb)
+    # pass 1: count the approaching contacts per body (for the mass splitting)
+    for t in prange(nchunk):
+        _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
+                  lo, dims, start, order, ones, t * size, min(n, (t + 1) * size), imp[t], ang[t],
+                  cnt[t], False)
+    split = np.maximum(cnt.sum(axis=0), 1).astype(np.float64)
+    cnt[:] = 0
+    for t in prange(nchunk):
+        _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
+                  lo, dims, start, order, split, t * size, min(n, (t + 1) * size), imp[t], ang[t],
+                  cnt[t], True)
+    return imp.sum(axis=0), ang.sum(axis=0), cnt.sum(axis=0)
+
+
+def direct_forcing(fluid_position, fluid_velocity, fluid_mass, solid_position, solid_body,
+                   body_position, body_velocity, body_omega, body_mass, body_inertia_inv, *,
+                   radius: float, beta: float):
+    """Apply the contact impulses of method.md §6 to the fluid, return the bodies' reaction.
+
+    Parameters
+    ----------
+    fluid_position : (N, 3) float64
+        Fluid particle positions, m.
+    fluid_velocity : (N, 3) float64
+        Fluid velocities, m/s; changed in place by +J/m_A per contact.
+    fluid_mass : (N,) or (1,) float64
+        Fluid particle masses, kg (one value for all when of length 1).
+    solid_position : (K, 3) float64
+        Solid particle positions, m.
+    solid_body : (K,) int64
+        Body index of each solid particle.
+    body_position, body_velocity, body_omega : (B, 3) float64
+        Centre of mass (m), velocity (m/s), angular velocity (rad/s, world).
+    body_mass : (B,) float64
+        kg.
+    body_inertia_inv : (B, 3, 3) float64
+        World inverse inertia tensors, 1/(kg m²).
+    radius : float
+        Particle radius R, m (contact distance 2R).
+    beta : float
+        Share of the tangential relative velocity kept, in [0, 1] (paper 0.5).
+
+    Returns
+    -------
+    impulse : (B, 3) float64
+        Σ −J on each body, N s (divide by Δt for the force).
+    angular_impulse : (B, 3) float64
+        Σ r × (−J) about each centre of mass, N m s.
+    contacts : (B,) int64
+        Number of corrected contacts per body.
+    """
+    if not 0.0 <= beta <= 1.0:
+        raise ValueError(f"beta = {beta} must be in [0, 1]")
+    if radius <= 0:
+        raise ValueError(f"radius = {radius} must be > 0")
+    fm = np.atleast_1d(np.asarray(fluid_mass, dtype=np.float64))
+    nb = len(body_mass)
+    if len(solid_position) == 0 or len(fluid_position) == 0:
+        return np.zeros((nb, 3)), np.zeros((nb, 3)), np.zeros(nb, np.int64)
+    nchunk = max(1, min(4 * numba.get_num_threads(), len(fluid_position) // 256 + 1))
+    return _direct_forcing(np.ascontiguousarray(fluid_position, dtype=np.float64),
+                           fluid_velocity, fm,
+                           np.ascontiguousarray(solid_position, dtype=np.float64),
+                           np.ascontiguousarray(solid_body, dtype=np.int64),
+                           np.ascontiguousarray(body_position, dtype=np.float64),
+                           np.ascontiguousarray(body_velocity, dtype=np.float64),
+                           np.ascontiguousarray(body_omega, dtype=np.float64),
+                           np.ascontiguousarray(body_mass, dtype=np.float64),
+                           np.ascontiguousarray(body_inertia_inv, dtype=np.float64),
+                           float(radius), float(beta), nchunk)

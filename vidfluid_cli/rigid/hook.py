@@ -1,0 +1,257 @@
+"""The SPH step hook for rigid bodies (``vidfluid_cli.sph.hooks.StepHook``), two-way coupled.
+
+Per sub-step the SPH solver (vidfluid_cli/sph/hooks.py gives the order) sees the bodies' shell
+particles as moving Akinci-2012 boundary particles, computes the fluid, updates the fluid
+velocities and calls :meth:`RigidHook.apply`, which
+
+1. sums the pressure + viscous force the fluid exerted on each body's particles (force and torque
+   about the centre of mass) and kicks the body's momenta with it and gravity;
+2. applies direct forcing (method.md §6, :mod:`.direct_forcing`) between fluid particles and body
+   particles closer than 2R: +J on the fluid velocities (in place), −J on the bodies;
+3. drifts the bodies (x_o += v_o dt, orientation by the angular momentum) and restores their
+   shapes (x_i = x_o + Rot q_i);
+4. resolves solid–wall contact with the domain box and solid–solid contact (:mod:`.contact`).
+
+The fluid positions are drifted by the solver after this call, with the velocities changed here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit, prange
+
+from ..sph.kernels import KERNEL_IDS, density_kernel
+from . import contact
+from ._grid import build_grid
+from .body import RigidBody, make_body
+from .direct_forcing import direct_forcing
+from .sampling import shell_mask
+from .scene import SolidSpec
+
+GRAVITY = np.array([0.0, 0.0, -9.81])
+
+
+@njit(cache=True, parallel=True)
+def boundary_volumes(points, h, kernel):
+    """Akinci et al. 2012 boundary particle volumes psi_b = 1 / Σ_k W(x_b − x_k, h), m³.
+
+    The sum runs over all particles of the same body (``points`` (K, 3) m) including b itself, so
+    particles at edges and corners, with fewer neighbours, stand for more volume.
+    """
+    lo, dims, start, order = build_grid(points, h)
+    n = points.shape[0]
+    out = np.empty(n)
+    for i in prange(n):
+        ci = min(int((points[i, 0] - lo[0]) / h), dims[0] - 1)
+        cj = min(int((points[i, 1] - lo[1]) / h), dims[1] - 1)
+        ck = min(int((points[i, 2] - lo[2]) / h), dims[2] - 1)
+        total = 0.0
+        for di in range(max(ci - 1, 0), min(ci + 2, dims[0])):
+            for dj in range(max(cj - 1, 0), min(cj + 2, dims[1])):
+                for dk in range(max(ck - 1, 0), min(ck + 2, dims[2])):
+                    c = (di * dims[1] + dj) * dims[2] + dk
+                    for s in range(start[c], start[c + 1]):
+                        j = order[s]
+                        dx = points[i, 0] - points[j, 0]
+                        dy = points[i, 1] - points[j, 1]
+                        dz = points[i, 2] - points[j, 2]
+                        total += density_kernel(dx * dx + dy * dy + dz * dz, h, kernel)
+        out[i] = 1.0 / total
+    return out
+
+
+@dataclass
+class Solid:
+    """A body with what the hook needs besides its motion: scene entry and shell particles."""
+
+    spec: SolidSpec
+    body: RigidBody
+    density: float
+    volume: float
+    shell: np.ndarray        # (Ks,) indices into body.offsets of the particles the fluid sees
+    psi: np.ndarray          # (Ks,) Akinci volumes, m^3
+    center_of_mass: np.ndarray  # (3,) in the shape's own frame (mesh file, scaled), m
+
+    def attrs(self) -> dict:
+        """Group attributes of ``solids/<name>`` in SIM.h5 (so the mesher builds exact shapes)."""
+        out = dict(mass=float(self.body.mass), density=float(self.density),
+                   shape=self.spec.shape, volume=float(self.volume))
+        if self.spec.shape == "box":
+            out["size"] = np.asarray(self.spec.size, dtype=np.float64)
+        elif self.spec.shape == "sphere":
+            out["radius"] = float(self.spec.radius)
+        else:
+            out["file"] = str(self.spec.file)
+            out["scale"] = float(self.spec.scale)
+            # the mesh file's point that sits at the body's centre of mass, after scaling, m
+            out["mesh_center_of_mass"] = np.asarray(self.center_of_mass, dtype=np.float64)
+        return out
+
+
+class RigidHook:
+    """Rigid bodies two-way coupled to the SPH fluid (implements ``sph.hooks.StepHook``).
+
+    Parameters
+    ----------
+    solids : list of SolidSpec
+        Validated scene solids (:func:`~vidfluid_cli.rigid.scene.parse_scene`).
+    particle_radius : float
+        R, m: solids are sampled at spacing 2R, contacts at 2R.
+    smoothing_length : float
+        Kernel support h of the fluid, m (the depth of the shell the fluid sees, and psi).
+    domain_min, domain_max : (3,) arrays
+        The domain box, m (solid–wall contact).
+    rho0 : float
+        Rest density of the fluid, kg/m³ (recorded; psi is a volume).
+    beta : float
+        Direct forcing: share of the tangential relative velocity kept (method.md §6, paper 0.5).
+    kernel : str
+        The fluid's kernel set (``simulate.kernel``), for psi.
+    gravity : (3,) array
+        m/s²; (0, 0, −9.81) by default.
+    friction, restitution : float
+        Coulomb friction coefficient and restitution of solid–wall and solid–solid contact.
+    open_top : bool
+        The box's top face is open (a tank), not a wall for the solids.
+    """
+
+    def __init__(self, solids: list[SolidSpec], *, particle_radius: float,
+                 smoothing_length: float, domain_min, domain_max, rho0: float = 1000.0,
+                 beta: float = 0.5, kernel: str = "muller2003", gravity=GRAVITY,
+                 friction: float = 0.4, restitution: float = 0.0, open_top: bool = True):
+        self.radius = float(particle_radius)
+        self.h = float(smoothing_length)
+        self.domain_min = np.asarray(domain_min, dtype=np.float64)
+        self.domain_max = np.asarray(domain_max, dtype=np.float64)
+        self.rho0 = float(rho0)
+        self.beta = float(beta)
+        self.gravity = np.asarray(gravity, dtype=np.float64)
+        self.friction = float(friction)
+        self.restitution = float(restitution)
+        self.open_top = bool(open_top)
+        self.last_contacts = np.zeros(len(solids), np.int64)
+        kid = KERNEL_IDS[kernel]
+        spacing = 2.0 * self.radius
+        self.solids: list[Solid] = []
+        for spec in solids:
+            body, sample = make_body(spec, spacing)
+            shell = np.flatnonzero(shell_mask(body.offsets, spacing, self.h))
+            psi_all = boundary_volumes(body.offsets, self.h, kid)
+            solid = Solid(spec=spec, body=body, density=spec.density, volume=sample.volume,
+                          shell=shell, psi=psi_all[shell], center_of_mass=sample.center_of_mass)
+            self.solids.append(solid)
+        counts = [len(s.shell) for s in self.solids]
+        self._slices = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self._body_of = np.repeat(np.arange(len(self.solids)), counts).astype(np.int64)
+        self._psi = (np.concatenate([s.psi for s in self.solids]) if self.solids
+                     else np.zeros(0))
+        self._update_particles()
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _update_particles(self) -> None:
+        k = int(self._slices[-1])
+        self._pos = np.empty((k, 3))
+        self._vel = np.empty((k, 3))
+        for i, s in enumerate(self.solids):
+            sl = slice(self._slices[i], self._slices[i + 1])
+            b = s.body
+            self._pos[sl] = b.offsets[s.shell] @ b.rotation.T + b.position
+            b.particle_velocities(self._pos[sl], out=self._vel[sl])
+
+    def _shell_positions(self, i: int) -> np.ndarray:
+        s = self.solids[i]
+        return s.body.offsets[s.shell] @ s.body.rotation.T + s.body.position
+
+    # -- StepHook ----------------------------------------------------------------------------
+    def boundary_particles(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self._pos, self._vel, self._psi
+
+    def max_speed(self) -> float:
+        top = 0.0
+        for s in self.solids:
+            b = s.body
+            reach = float(np.sqrt((b.offsets ** 2).sum(axis=1).max())) + self.radius
+            top = max(top, float(np.linalg.norm(b.velocity))
+                      + float(np.linalg.norm(b.angular_velocity)) * reach)
+        return top
+
+    def apply(self, fluid, boundary_force: np.ndarray, dt: float) -> None:
+        if not self.solids:
+            return
+        nb = len(self.solids)
+        f = np.asarray(boundary_force, dtype=np.float64).reshape(-1, 3)
+        # 1. fluid pressure/viscosity + gravity
+        r = self._pos - np.array([s.body.position for s in self.solids])[self._body_of]
+        torque_p = np.cross(r, f)
+        for i, s in enumerate(self.solids):
+            sl = slice(self._slices[i], self._slices[i + 1])
+            b = s.body
+            b.velocity += (f[sl].sum(axis=0) / b.mass + self.gravity) * dt
+            b.angular_momentum += torque_p[sl].sum(axis=0) * dt
+        # 2. direct forcing, with the bodies' kicked velocities
+        bpos = np.array([s.body.position for s in self.solids])
+        bvel = np.array([s.body.velocity for s in self.solids])
+        bome = np.array([s.body.angular_velocity for s in self.solids])
+        bmass = np.array([s.body.mass for s in self.solids])
+        biinv = np.array([s.body.inertia_world_inv() for s in self.solids])
+        imp, ang, cnt = direct_forcing(fluid.position, fluid.velocity, fluid.mass, self._pos,
+                                       self._body_of, bpos, bvel, bome, bmass, biinv,
+                                       radius=self.radius, beta=self.beta)
+        self.last_contacts = cnt
+        for i, s in enumerate(self.solids):
+            s.body.apply_impulse(imp[i], ang[i])
+        # 3. drift and restore the shapes
+        for s in self.solids:
+            s.body.position += s.body.velocity * dt
+            s.body.rotate(dt)
+        # 4. walls and solid–solid contact
+        shells = [self._shell_positions(i) for i in range(nb)]
+        for i, s in enumerate(self.solids):
+            contact.resolve_wall(s.body, shells[i], self.domain_min, self.domain_max,
+                                 self.radius, friction=self.friction,
+                                 restitution=self.restitution, open_top=self.open_top)
+        if nb > 1:
+            shells = [self._shell_positions(i) for i in range(nb)]
+            for i in range(nb):
+                for j in range(i + 1, nb):
+                    contact.resolve_pair(self.solids[i].body, self.solids[j].body, shells[i],
+                                         shells[j], self.radius, friction=self.friction,
+                                         restitution=self.restitution)
+        self._update_particles()
+
+    def state(self) -> dict:
+        out = {}
+        for s in self.solids:
+            d = s.body.state()
+            d["body_particles"] = s.body.offsets.copy()
+            d["angular_momentum"] = s.body.angular_momentum.copy()
+            d.update(s.attrs())
+            out[s.spec.name] = d
+        return {"solids": out}
+
+    def restore(self, state: dict) -> None:
+        solids = state.get("solids", state)
+        for s in self.solids:
+            if s.spec.name not in solids:
+                raise KeyError(f"solids/{s.spec.name}: missing from the resume state")
+            d = solids[s.spec.name]
+            s.body.restore(d)
+            if "angular_momentum" in d:
+                s.body.angular_momentum = np.array(d["angular_momentum"], dtype=np.float64)
+        self._update_particles()
+
+    # -- diagnostics ---------------------------------------------------------------------------
+    def momentum(self) -> np.ndarray:
+        """Total linear momentum of the bodies (3,), kg m/s."""
+        out = np.zeros(3)
+        for s in self.solids:
+            out += s.body.mass * s.body.velocity
+        return out
+
+    def body(self, name: str) -> RigidBody:
+        for s in self.solids:
+            if s.spec.name == name:
+                return s.body
+        raise KeyError(name)
+
