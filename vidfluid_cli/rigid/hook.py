@@ -19,46 +19,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
 
-from ..sph.kernels import KERNEL_IDS, density_kernel
+from ..sph.kernels import KERNEL_IDS, lattice_mass
 from . import contact
-from ._grid import build_grid
 from .body import RigidBody, make_body
 from .direct_forcing import direct_forcing
 from .sampling import shell_mask
 from .scene import SolidSpec
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
-
-
-@njit(cache=True, parallel=True)
-def boundary_volumes(points, h, kernel):
-    """Akinci et al. 2012 boundary particle volumes psi_b = 1 / Σ_k W(x_b − x_k, h), m³.
-
-    The sum runs over all particles of the same body (``points`` (K, 3) m) including b itself, so
-    particles at edges and corners, with fewer neighbours, stand for more volume.
-    """
-    lo, dims, start, order = build_grid(points, h)
-    n = points.shape[0]
-    out = np.empty(n)
-    for i in prange(n):
-        ci = min(int((points[i, 0] - lo[0]) / h), dims[0] - 1)
-        cj = min(int((points[i, 1] - lo[1]) / h), dims[1] - 1)
-        ck = min(int((points[i, 2] - lo[2]) / h), dims[2] - 1)
-        total = 0.0
-        for di in range(max(ci - 1, 0), min(ci + 2, dims[0])):
-            for dj in range(max(cj - 1, 0), min(cj + 2, dims[1])):
-                for dk in range(max(ck - 1, 0), min(ck + 2, dims[2])):
-                    c = (di * dims[1] + dj) * dims[2] + dk
-                    for s in range(start[c], start[c + 1]):
-                        j = order[s]
-                        dx = points[i, 0] - points[j, 0]
-                        dy = points[i, 1] - points[j, 1]
-                        dz = points[i, 2] - points[j, 2]
-                        total += density_kernel(dx * dx + dy * dy + dz * dz, h, kernel)
-        out[i] = 1.0 / total
-    return out
 
 
 @dataclass
@@ -112,14 +81,19 @@ class RigidHook:
         m/s²; (0, 0, −9.81) by default.
     friction, restitution : float
         Coulomb friction coefficient and restitution of solid–wall and solid–solid contact.
+    forcing : bool
+        Apply the direct forcing contact impulses (False: the fluid acts on the bodies through
+        the boundary particles' pressure and viscosity only; an ablation for validation).
     open_top : bool
-        The box's top face is open (a tank), not a wall for the solids.
+        The box's top face is no wall for the solids (the SPH box is closed on all six faces,
+        so by default neither is the solids').
     """
 
     def __init__(self, solids: list[SolidSpec], *, particle_radius: float,
                  smoothing_length: float, domain_min, domain_max, rho0: float = 1000.0,
                  beta: float = 0.5, kernel: str = "muller2003", gravity=GRAVITY,
-                 friction: float = 0.4, restitution: float = 0.0, open_top: bool = True):
+                 friction: float = 0.4, restitution: float = 0.0, open_top: bool = False,
+                 forcing: bool = True):
         self.radius = float(particle_radius)
         self.h = float(smoothing_length)
         self.domain_min = np.asarray(domain_min, dtype=np.float64)
@@ -130,16 +104,22 @@ class RigidHook:
         self.friction = float(friction)
         self.restitution = float(restitution)
         self.open_top = bool(open_top)
+        self.forcing = bool(forcing)
         self.last_contacts = np.zeros(len(solids), np.int64)
         kid = KERNEL_IDS[kernel]
         spacing = 2.0 * self.radius
+        # The bodies are sampled through their volume on the fluid's lattice, so a body
+        # particle stands for one lattice cell, exactly like a fluid particle: psi = V0 =
+        # 1 / sum_lattice W. Akinci's psi_b = 1 / sum_k W_bk is meant for single-layer surface
+        # samplings; on a volume sampling it doubles the face particles' volume (x4 at edges)
+        # and makes the fluid next to a body ~5 % too dense (measured on the SPH box walls).
+        v0 = lattice_mass(spacing, self.h, kid, 1.0)
         self.solids: list[Solid] = []
         for spec in solids:
             body, sample = make_body(spec, spacing)
             shell = np.flatnonzero(shell_mask(body.offsets, spacing, self.h))
-            psi_all = boundary_volumes(body.offsets, self.h, kid)
             solid = Solid(spec=spec, body=body, density=spec.density, volume=sample.volume,
-                          shell=shell, psi=psi_all[shell], center_of_mass=sample.center_of_mass)
+                          shell=shell, psi=np.full(len(shell), v0), center_of_mass=sample.center_of_mass)
             self.solids.append(solid)
         counts = [len(s.shell) for s in self.solids]
         self._slices = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
@@ -195,12 +175,13 @@ class RigidHook:
         bome = np.array([s.body.angular_velocity for s in self.solids])
         bmass = np.array([s.body.mass for s in self.solids])
         biinv = np.array([s.body.inertia_world_inv() for s in self.solids])
-        imp, ang, cnt = direct_forcing(fluid.position, fluid.velocity, fluid.mass, self._pos,
-                                       self._body_of, bpos, bvel, bome, bmass, biinv,
-                                       radius=self.radius, beta=self.beta)
-        self.last_contacts = cnt
-        for i, s in enumerate(self.solids):
-            s.body.apply_impulse(imp[i], ang[i])
+        if self.forcing:
+            imp, ang, cnt = direct_forcing(fluid.position, fluid.velocity, fluid.mass,
+                                           self._pos, self._body_of, bpos, bvel, bome, bmass,
+                                           biinv, radius=self.radius, beta=self.beta)
+            self.last_contacts = cnt
+            for i, s in enumerate(self.solids):
+                s.body.apply_impulse(imp[i], ang[i])
         # 3. drift and restore the shapes
         for s in self.solids:
             s.body.position += s.body.velocity * dt

@@ -1,0 +1,157 @@
+"""Validation scenes for the rigid coupling, shared by the tests and benchmarks/bench_rigid.py.
+
+* :func:`tank_with_solid`: a tank of still water and one solid released in it (Archimedes: a body
+  of density ratio ρ/ρ0 < 1 settles with the immersed fraction ρ/ρ0 of its volume under the
+  water line; a denser one rests on the bed);
+* :func:`water_level`: the free-surface height away from the solids;
+* :func:`immersed_fraction`: the share of a box's height below the water line.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..sph.scenes import lattice_block
+from ..sph.solver import SolverParams, WCSPHSolver
+from ..sph.state import FluidState
+from .hook import RigidHook
+from .scene import parse_scene
+
+
+@dataclass
+class TankRun:
+    """Time series of a tank run (SI units)."""
+
+    time: list = field(default_factory=list)
+    body_z: list = field(default_factory=list)         # centre of mass height, m
+    body_vz: list = field(default_factory=list)        # m/s
+    level: list = field(default_factory=list)          # hydrostatic water line, m
+    surface: list = field(default_factory=list)        # top particles + R away from the body, m
+    fraction: list = field(default_factory=list)       # immersed fraction (hydrostatic line)
+    fraction_surface: list = field(default_factory=list)   # immersed fraction (top particles)
+    max_density_ratio: list = field(default_factory=list)
+
+
+def water_level(position: np.ndarray, spacing: float, exclude_center: np.ndarray,
+                exclude_half: np.ndarray) -> float:
+    """Free-surface height (m): mean over lattice columns of the top particle + R.
+
+    Columns within ``exclude_half`` (2,) + one spacing of ``exclude_center`` (x, y) are left out
+    (the water there is disturbed by the body).
+    """
+    col = np.floor(position[:, :2] / spacing).astype(np.int64)
+    key = col[:, 0] * 1_000_003 + col[:, 1]
+    order = np.lexsort((position[:, 2], key))
+    k = key[order]
+    last = np.r_[k[1:] != k[:-1], True]
+    tops = position[order][last]
+    far = np.any(np.abs(tops[:, :2] - exclude_center[:2]) > exclude_half[:2] + 2 * spacing,
+                 axis=1)
+    return float(tops[far, 2].mean() + 0.5 * spacing) if far.any() else float("nan")
+
+
+def hydrostatic_level(position: np.ndarray, pressure: np.ndarray, spacing: float,
+                      exclude_center: np.ndarray, exclude_half: np.ndarray, *,
+                      rho0: float = 1000.0, g: float = 9.81) -> float:
+    """Water line (m) where the far-field hydrostatic pressure vanishes: median of z + p/(rho0 g).
+
+    Over the fluid away from the body (as :func:`water_level`) and away from the bed and the free
+    surface (two spacings), where WCSPH's pressure is hydrostatic. This is the level the body's
+    buoyancy refers to: a body of density ratio r in equilibrium has p = r rho0 g H at its bottom
+    face, so its bottom lies r H below this line when the coupling transmits the pressure right.
+    The top-particle level of :func:`water_level` sits lower by the sag of the free-surface layer
+    (its particles miss neighbours, so they sink into the layer below until their density is rho0).
+    """
+    far = np.any(np.abs(position[:, :2] - exclude_center[:2]) > exclude_half[:2] + 2 * spacing,
+                 axis=1)
+    top = position[far, 2].max() if far.any() else 0.0
+    band = far & (position[:, 2] > 2 * spacing) & (position[:, 2] < top - 2 * spacing)
+    if not band.any():
+        return float("nan")
+    return float(np.median(position[band, 2] + pressure[band] / (rho0 * g)))
+
+
+def immersed_fraction(level: float, body_z: float, height: float) -> float:
+    """Share of a box of ``height`` (m, axis-aligned, centre ``body_z``) below ``level``."""
+    return float(np.clip((level - (body_z - 0.5 * height)) / height, 0.0, 1.0))
+
+
+def tank_with_solid(solid: dict, *, spacing: float = 0.01, width: float = 0.2,
+                    depth: float = 0.1, height: float = 0.25, duration: float = 1.5,
+                    sample_every: float = 0.01, sound_speed: float | None = None,
+                    viscosity: float = 0.05, beta: float = 0.5, gravity=(0.0, 0.0, -9.81),
+                    fluid_box: tuple | None = None, hook_options: dict | None = None,
+                    kernel: str = "cubic", boundary: str = "penalty", on_sample=None) -> tuple[TankRun, RigidHook, FluidState]:
+    """Run a tank of water (``width`` x ``width`` floor, ``depth`` deep) with one solid.
+
+    Fluid particles overlapping the solid's bounding sphere-ish footprint (closer than one
+    spacing to any of its particles) are removed before the start, so a body may start immersed.
+
+    Parameters
+    ----------
+    solid : dict
+        One scene entry (contract "Scene"), world metres.
+    spacing : float
+        Particle spacing 2R, m.
+    fluid_box : ((3,), (3,)), optional
+        Box the water fills instead of the full floor up to ``depth``.
+    kernel, boundary : str
+        The fluid's kernel set and box wall model. The defaults (cubic, penalty) are the
+        combination that keeps a tank at rest at rest with the SPH core of this commit: with the
+        Müller 2003 set a resting tank gains energy (median speed 1.5 m/s after 0.2 s), and the
+        Akinci box walls, with psi from the wall particles alone, make the fluid at a wall 4.5 %
+        too dense (600 m/s^2 spurious acceleration); both measured, reported to the SPH side.
+    on_sample : callable(time, hook, fluid), optional
+        Called at every sample.
+    """
+    lo = np.zeros(3)
+    hi = np.array([width, width, height])
+    flo, fhi = fluid_box if fluid_box is not None else ([0, 0, 0], [width, width, depth])
+    pos = lattice_block(flo, fhi, spacing)
+    specs = parse_scene({"solids": [solid]})
+    smoothing = 2.0
+    hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=smoothing * spacing,
+                     domain_min=lo, domain_max=hi, beta=beta, gravity=gravity, kernel=kernel,
+                     **(hook_options or {}))
+    bpos = hook.solids[0].body.particle_positions()
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(bpos).query(pos)
+    pos = pos[d > spacing * 0.999]
+    if sound_speed is None:
+        vmax = max(np.sqrt(2 * 9.81 * max(depth, fhi[2] - flo[2])),
+                   float(np.linalg.norm(specs[0].velocity)),
+                   np.sqrt(2 * 9.81 * max(specs[0].center[2] - depth, 0.0)))
+        sound_speed = 10.0 * vmax
+    params = SolverParams(spacing=spacing, smoothing=smoothing, sound_speed=sound_speed,
+                          viscosity=viscosity, gravity=tuple(gravity), kernel=kernel,
+                          boundary=boundary)
+    solver = WCSPHSolver(lo, hi, params)
+    fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
+    run = TankRun()
+    b = hook.solids[0]
+    size = b.spec.size if b.spec.size is not None else np.full(3, 2 * (b.spec.radius or 0.0))
+    t = 0.0
+    n = int(round(duration / sample_every))
+    for k in range(n + 1):
+        if k > 0:
+            solver.advance(fluid, sample_every, hook, time=t)
+            t += sample_every
+        body = b.body
+        surf = water_level(fluid.position, spacing, body.position, 0.5 * size)
+        if k == 0:
+            level = surf   # no pressure field before the first step
+        else:
+            level = hydrostatic_level(fluid.position, fluid.pressure, spacing, body.position,
+                                      0.5 * size, g=float(np.linalg.norm(gravity)) or 9.81)
+        run.time.append(t)
+        run.body_z.append(float(body.position[2]))
+        run.body_vz.append(float(body.velocity[2]))
+        run.level.append(level)
+        run.surface.append(surf)
+        run.fraction.append(immersed_fraction(level, body.position[2], float(size[2])))
+        run.fraction_surface.append(immersed_fraction(surf, body.position[2], float(size[2])))
+        run.max_density_ratio.append(float(fluid.density.max() / 1000.0) if k else 1.0)
+        if on_sample is not None:
+            on_sample(t, hook, fluid)
+    return run, hook, fluid
