@@ -77,7 +77,7 @@ def immersed_fraction(level: float, body_z: float, height: float) -> float:
     return float(np.clip((level - (body_z - 0.5 * height)) / height, 0.0, 1.0))
 
 
-def tank_with_solid(solid: dict, *, spacing: float = 0.01, width: float = 0.2,
+def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
                     depth: float = 0.1, height: float = 0.25, duration: float = 1.5,
                     sample_every: float = 0.01, sound_speed: float | None = None,
                     viscosity: float = 0.05, beta: float = 0.5, gravity=(0.0, 0.0, -9.81),
@@ -105,9 +105,10 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width: float = 0.2,
     on_sample : callable(time, hook, fluid), optional
         Called at every sample.
     """
+    wx, wy = (width, width) if np.isscalar(width) else width
     lo = np.zeros(3)
-    hi = np.array([width, width, height])
-    flo, fhi = fluid_box if fluid_box is not None else ([0, 0, 0], [width, width, depth])
+    hi = np.array([wx, wy, height])
+    flo, fhi = fluid_box if fluid_box is not None else ([0, 0, 0], [wx, wy, depth])
     pos = lattice_block(flo, fhi, spacing)
     specs = parse_scene({"solids": [solid]})
     smoothing = 2.0

@@ -1,0 +1,155 @@
+"""Rigid coupling: its cost per sub-step as a share of the fluid step, and the Archimedes plot.
+
+Run: ``.venv/bin/python -m benchmarks.bench_rigid [--quick] [--no-archimedes]``. Writes the
+``rigid`` section of docs/performance.md and docs/rigid_archimedes.png.
+
+Timing: a tank of N fluid particles with one box whose particles are 5 % of N (volume-sampled;
+the fluid sees only its shell), stepped with and without the box, interleaved, median of repeats.
+The coupling cost is (t_with - t_without) / t_without: the hook's apply (force sums, direct
+forcing, integration, contacts) plus the SPH solver's extra work on the moving boundary particles.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from benchmarks._common import DOCS, machine, write_section
+from vidfluid_cli.rigid.hook import RigidHook
+from vidfluid_cli.rigid.scene import parse_scene
+from vidfluid_cli.rigid.validation import tank_with_solid
+from vidfluid_cli.sph.scenes import lattice_block
+from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver
+from vidfluid_cli.sph.state import FluidState
+
+KERNEL, BOUNDARY = "cubic", "penalty"
+
+
+def _setup(n_side: int, spacing: float = 0.01):
+    w = n_side * spacing
+    depth = 0.5 * w
+    pos = lattice_block([0, 0, 0], [w, w, depth], spacing)
+    n = len(pos)
+    # a cube with 5 % of the fluid's particle count, floating half immersed in the middle
+    side = max(2, int(round((0.05 * n) ** (1 / 3)))) * spacing
+    solid = dict(name="box", shape="box", size=[side] * 3, center=[w / 2, w / 2, depth],
+                 density=500)
+    hi = np.array([w, w, 2 * depth])
+    params = SolverParams(spacing=spacing, kernel=KERNEL, boundary=BOUNDARY, sound_speed=10.0)
+    hook = RigidHook(parse_scene({"solids": [solid]}), particle_radius=spacing / 2,
+                     smoothing_length=params.h, domain_min=np.zeros(3), domain_max=hi,
+                     kernel=KERNEL)
+    from scipy.spatial import cKDTree
+    d, _ = cKDTree(hook.solids[0].body.particle_positions()).query(pos)
+    pos = pos[d > spacing * 0.999]
+    solver = WCSPHSolver(np.zeros(3), hi, params)
+    fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
+    return solver, fluid, hook
+
+
+def time_coupling(n_side: int, repeats: int, steps: int) -> dict:
+    solver, fluid, hook = _setup(n_side)
+    plain = fluid.copy()
+    coupled = fluid.copy()
+    dt = 2e-4
+    for _ in range(2):   # compile and warm
+        solver.step(plain, dt)
+        solver.step(coupled, dt, hook)
+    t_plain, t_coupled, t_apply = [], [], []
+    orig_apply = hook.apply
+
+    def timed_apply(f, force, h_dt):
+        t0 = time.perf_counter()
+        orig_apply(f, force, h_dt)
+        t_apply[-1] += time.perf_counter() - t0
+
+    hook.apply = timed_apply
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            solver.step(plain, dt)
+        t_plain.append((time.perf_counter() - t0) / steps)
+        t_apply.append(0.0)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            solver.step(coupled, dt, hook)
+        t_coupled.append((time.perf_counter() - t0) / steps)
+        t_apply[-1] /= steps
+    k_all = len(hook.solids[0].body.offsets)
+    med = statistics.median
+    ratios = [(c - p) / p for c, p in zip(t_coupled, t_plain)]
+    return dict(n=fluid.n, k=k_all, k_shell=len(hook._psi), plain=med(t_plain),
+                coupled=med(t_coupled), apply=med(t_apply), ratio=med(ratios),
+                apply_ratio=med([a / p for a, p in zip(t_apply, t_plain)]))
+
+
+def archimedes(quick: bool) -> list[dict]:
+    out = []
+    for ratio in (0.3, 0.5, 0.7):
+        h = 0.12
+        solid = dict(name="box", shape="box", size=[0.15, 0.06, h], density=1000 * ratio,
+                     center=[0.15, 0.04, 0.16 + (0.5 - (ratio - 0.15)) * h])
+        run, _, _ = tank_with_solid(solid, width=(0.3, 0.08), depth=0.16, height=0.3,
+                                    duration=0.6 if quick else 1.2, sample_every=0.02,
+                                    hook_options=dict(friction=0.0))
+        out.append(dict(ratio=ratio, run=run))
+    return out
+
+
+def plot(results, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 3.8))
+    for r in results:
+        line, = ax.plot(r["run"].time, r["run"].fraction_surface,
+                        label=f"density ratio {r['ratio']}")
+        ax.axhline(r["ratio"], color=line.get_color(), ls=":", lw=1)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("immersed fraction of the box height")
+    ax.set_title("Archimedes: boxes released in a tank at rest (dotted: rho/rho0)")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--no-archimedes", action="store_true")
+    a = ap.parse_args(argv)
+    rows = []
+    for n_side in ((20,) if a.quick else (20, 40)):
+        r = time_coupling(n_side, repeats=3 if a.quick else 5, steps=5 if a.quick else 10)
+        rows.append(r)
+        print(r)
+    md = [f"Machine: {machine()}.", "",
+          "Command: `.venv/bin/python -m benchmarks.bench_rigid" + (" --quick" if a.quick else "")
+          + "`. One box whose particles are 5 % of the fluid's (the fluid sees its shell), "
+          "kernel `cubic`, penalty walls, fixed dt 0.2 ms; median over interleaved repeats of "
+          "the per-sub-step time with and without the box.", "",
+          "| fluid N | body particles (shell) | fluid step ms | coupled step ms | hook.apply ms "
+          "| coupling cost / fluid step | of which hook.apply |",
+          "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        md.append(f"| {r['n']} | {r['k']} ({r['k_shell']}) | {r['plain'] * 1e3:.2f} | "
+                  f"{r['coupled'] * 1e3:.2f} | {r['apply'] * 1e3:.2f} | {r['ratio'] * 100:.1f} % "
+                  f"| {r['apply_ratio'] * 100:.1f} % |")
+    if not a.no_archimedes:
+        res = archimedes(a.quick)
+        plot(res, DOCS / "rigid_archimedes.png")
+        md += ["", "Archimedes (docs/rigid_archimedes.png): immersed fraction of the box height "
+               "against the free surface (top fluid particles + R away from the box), mean over "
+               "the last third of the run:", "", "| density ratio | immersed fraction |",
+               "| ---: | ---: |"]
+        for r in res:
+            f = np.asarray(r["run"].fraction_surface)
+            md.append(f"| {r['ratio']} | {f[-max(1, len(f) // 3):].mean():.3f} |")
+    write_section("rigid", "\n".join(md))
+    print("\n".join(md))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,124 @@
+"""Rigid bodies coupled to the SPH fluid: momentum, Archimedes, sinking, surfacing, stability.
+
+Small scenes (1-4k fluid particles, spacing 1 cm) so the module runs in about two minutes on two
+cores. Kernel ``cubic`` with penalty box walls: the combination with which the SPH core keeps a
+tank at rest at rest (see vidfluid_cli/rigid/validation.py).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vidfluid_cli.rigid import load_scene
+from vidfluid_cli.rigid.validation import tank_with_solid
+from vidfluid_cli.sph.hooks import StepHook
+
+
+def test_hook_satisfies_the_step_hook_protocol_and_round_trips_state(tmp_path):
+    scene = {"solids": [dict(name="crate", shape="box", size=[0.06, 0.04, 0.04],
+                             center=[0.1, 0.1, 0.1], density=500, velocity=[0.1, 0, 0],
+                             angular_velocity=[0, 0, 1.0]),
+                        dict(name="ball", shape="sphere", radius=0.03, center=[0.2, 0.1, 0.1],
+                             density=300)]}
+    hook = load_scene(scene, particle_radius=0.005, smoothing_length=0.02,
+                      domain_min=np.zeros(3), domain_max=np.full(3, 0.3), kernel="cubic")
+    assert isinstance(hook, StepHook)
+    pos, vel, psi = hook.boundary_particles()
+    assert pos.shape == vel.shape and len(psi) == len(pos) and np.all(psi > 0)
+    assert hook.max_speed() >= 0.1
+    st = hook.state()["solids"]
+    assert set(st) == {"crate", "ball"}
+    assert st["crate"]["shape"] == "box" and np.allclose(st["crate"]["size"], [0.06, 0.04, 0.04])
+    assert np.isclose(st["crate"]["mass"], 500 * 0.06 * 0.04 * 0.04)
+    assert np.isclose(st["ball"]["radius"], 0.03)
+    assert st["crate"]["body_particles"].shape[1] == 3
+    snapshot = {k: {kk: np.copy(vv) for kk, vv in v.items()} for k, v in st.items()}
+    from vidfluid_cli.sph.state import FluidState
+    fluid = FluidState(np.zeros((0, 3)), np.zeros((0, 3)), 1.0)
+    for _ in range(5):
+        hook.apply(fluid, np.zeros_like(pos), 1e-3)
+    assert not np.allclose(hook.body("crate").position, snapshot["crate"]["position"])
+    hook.restore({"solids": snapshot})
+    assert np.allclose(hook.body("crate").position, snapshot["crate"]["position"])
+    assert np.allclose(hook.body("crate").angular_velocity, [0, 0, 1.0])
+    assert load_scene({}, particle_radius=0.005, smoothing_length=0.02,
+                      domain_min=np.zeros(3), domain_max=np.ones(3)) is None
+
+
+def test_momentum_is_conserved_over_a_collision_with_gravity_off():
+    """A sphere flies into a blob of water in a closed box, gravity off: fluid + body momentum."""
+    samples = []
+
+    def record(t, hook, fluid):
+        samples.append((fluid.momentum() + hook.momentum(), hook.momentum()))
+
+    solid = dict(name="ball", shape="sphere", radius=0.03, center=[0.09, 0.2, 0.2],
+                 velocity=[1.0, 0, 0], density=800)
+    tank_with_solid(solid, width=0.4, height=0.4, gravity=(0, 0, 0), viscosity=0.01,
+                    fluid_box=([0.15, 0.15, 0.15], [0.25, 0.25, 0.25]), duration=0.1,
+                    sample_every=0.01, on_sample=record)
+    p0 = samples[0][0]
+    body = np.array([s[1][0] for s in samples])
+    assert body[-1] < 0.7 * body[0]           # a real collision: the body gave momentum away
+    for total, _ in samples:
+        assert np.linalg.norm(total - p0) <= 0.01 * np.linalg.norm(p0)
+
+
+def _late_mean(run, attr, start):
+    t = np.asarray(run.time)
+    return float(np.mean(np.asarray(getattr(run, attr))[t >= start]))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ratio", [0.5, 0.7])
+def test_archimedes_box_floats_with_immersed_fraction_equal_to_density_ratio(ratio):
+    """A box 12 particles tall released 0.1 of its height above its Archimedes draft settles
+    with the immersed fraction of its height within 0.05 of its density ratio."""
+    h, depth = 0.12, 0.16
+    solid = dict(name="box", shape="box", size=[0.15, 0.06, h], density=1000 * ratio,
+                 center=[0.12, 0.04, depth + (0.5 - (ratio - 0.1)) * h])
+    run, hook, fluid = tank_with_solid(solid, width=(0.24, 0.08), depth=depth, height=0.3,
+                                       duration=0.7, sample_every=0.02,
+                                       hook_options=dict(friction=0.0))
+    frac = _late_mean(run, "fraction_surface", 0.4)
+    assert abs(frac - ratio) < 0.05, (ratio, frac, run.fraction_surface)
+    # it settled: no drift of the body against the water line at the end
+    assert abs(run.body_vz[-1]) < 0.05
+    assert max(run.max_density_ratio) < 1.1
+
+
+@pytest.mark.slow
+def test_heavy_body_dropped_into_shallow_water_is_stable_and_rests_on_the_bed():
+    """Density 2500 dropped from 6 cm above 4 cm of water: no blow-up, it sinks and stays."""
+    size = np.array([0.06, 0.06, 0.04])
+    solid = dict(name="rock", shape="box", size=size.tolist(), density=2500,
+                 center=[0.1, 0.1, 0.04 + 0.06 + 0.02])
+    run, hook, fluid = tank_with_solid(solid, width=0.2, depth=0.04, height=0.2,
+                                       duration=0.6, sample_every=0.02)
+    assert np.all(np.isfinite(fluid.position)) and np.all(np.isfinite(fluid.velocity))
+    assert max(run.max_density_ratio) < 1.3
+    body = hook.body("rock")
+    # on the bed, at rest: the bottom face within one particle spacing of z = 0 (the sandwiched
+    # fluid layer is squeezed from 1 cm to ~7 mm; penalty walls give no density, so one layer of
+    # particles can stay trapped under a flat face)
+    assert -1e-9 < body.position[2] - size[2] / 2 < 0.01
+    assert np.linalg.norm(body.velocity) < 0.02
+    late = np.asarray(run.body_z)[np.asarray(run.time) >= 0.4]
+    assert np.ptp(late) < 0.002
+    assert fluid.position[:, 2].max() < 0.2      # nothing thrown out of the box
+
+
+@pytest.mark.slow
+def test_light_sphere_pushed_under_surfaces():
+    """A sphere of density 300 released 5 cm under the surface rises to float at it."""
+    r, depth = 0.03, 0.12
+    solid = dict(name="ball", shape="sphere", radius=r, density=300,
+                 center=[0.08, 0.08, depth - 0.05])
+    run, hook, fluid = tank_with_solid(solid, width=0.16, depth=depth, height=0.24,
+                                       duration=0.5, sample_every=0.02)
+    z = np.asarray(run.body_z)
+    assert run.body_vz[3] > 0.05                 # pushed up by the pressure field
+    assert z[-1] > z[0] + 0.03
+    level = run.surface[-1]
+    assert level - r < z[-1] < level + r         # floating at the surface, partly emerged
+    assert max(run.max_density_ratio) < 1.2
