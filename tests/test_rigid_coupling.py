@@ -122,3 +122,47 @@ def test_light_sphere_pushed_under_surfaces():
     level = run.surface[-1]
     assert level - r < z[-1] < level + r         # floating at the surface, partly emerged
     assert max(run.max_density_ratio) < 1.2
+
+
+def test_solids_recorded_in_sim_h5_and_listed_by_info(tmp_path, invoke):
+    from vidfluid_cli.rigid.record import create_solids, read_solids_frame, write_solids_frame
+    from vidfluid_cli.sph.state import FluidState
+    from vidfluid_cli.store import StageWriter
+
+    scene = {"solids": [dict(name="crate", shape="box", size=[0.06, 0.04, 0.04],
+                             center=[0.1, 0.1, 0.2], density=500),
+                        dict(name="ball", shape="sphere", radius=0.02, center=[0.2, 0.1, 0.2],
+                             density=300, velocity=[0.5, 0, 0])]}
+    hook = load_scene(scene, particle_radius=0.005, smoothing_length=0.02,
+                      domain_min=np.zeros(3), domain_max=np.full(3, 0.3), kernel="cubic")
+    fluid = FluidState(np.zeros((0, 3)), np.zeros((0, 3)), 1.0)
+    path = tmp_path / "SIM.h5"
+    states = []
+    with StageWriter(path, "simulate", params={}, inputs={}, fps=10.0, meters_per_pixel=0.01,
+                     rows=30, cols=30) as w:
+        for name, shape, dtype in (("frame_offsets", (4,), "i8"), ("position", (0, 3), "f4"),
+                                   ("velocity", (0, 3), "f4"), ("origin", (0,), "u1"),
+                                   ("time", (3,), "f8")):
+            w.create_dataset(name, shape, dtype)
+        create_solids(w.file, hook.state(), 3)
+        for k in range(3):
+            states.append(hook.state())
+            write_solids_frame(w.file, states[-1], k)
+            for _ in range(10):
+                hook.apply(fluid, np.zeros((len(hook.boundary_particles()[0]), 3)), 0.01)
+        w.file["time"][:] = [0.0, 0.1, 0.2]
+        w.attrs.update(frames_done=3, substeps=30, dt_min=0.01, dt_max=0.01)
+    import h5py
+    with h5py.File(path) as f:
+        g = f["solids/crate"]
+        assert g["position"].shape == (3, 3) and g["orientation"].shape == (3, 4)
+        assert g.attrs["shape"] == "box" and np.allclose(g.attrs["size"], [0.06, 0.04, 0.04])
+        assert np.isclose(f["solids/ball"].attrs["radius"], 0.02)
+        # falling under gravity between frames
+        assert g["position"][2, 2] < g["position"][0, 2]
+        back = read_solids_frame(f, 1)
+    assert np.allclose(back["solids"]["ball"]["position"], states[1]["solids"]["ball"]["position"])
+    res = invoke("info", path)
+    assert res.exit_code == 0, res.output
+    assert "solids" in res.output and "crate" in res.output and "ball" in res.output
+    assert "shape=box" in res.output and "radius=0.02" in res.output
