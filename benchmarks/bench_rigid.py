@@ -125,9 +125,15 @@ def main(argv=None):
         r = time_coupling(n_side, repeats=3 if a.quick else 5, steps=5 if a.quick else 10)
         rows.append(r)
         print(r)
-    md = [f"Machine: {machine()}.", "",
-          "Command: `.venv/bin/python -m benchmarks.bench_rigid" + (" --quick" if a.quick else "")
-          + "`. One box whose particles are 5 % of the fluid's (the fluid sees its shell), "
+    import os
+
+    import numba
+    env = (f"NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']} "
+           if "NUMBA_NUM_THREADS" in os.environ else "")
+    md = [f"Machine: {machine()}; numba threads: {numba.get_num_threads()} (on the shared "
+          "2-core machine one thread ran 3-5x faster than two).", "",
+          f"Command: `{env}.venv/bin/python -m benchmarks.bench_rigid"
+          + (" --quick" if a.quick else "") + "`. One box whose particles are 5 % of the fluid's (the fluid sees its shell), "
           "kernel `cubic`, penalty walls, fixed dt 0.2 ms; median over interleaved repeats of "
           "the per-sub-step time with and without the box.", "",
           "| fluid N | body particles (shell) | fluid step ms | coupled step ms | hook.apply ms "
