@@ -166,3 +166,72 @@ def test_solids_recorded_in_sim_h5_and_listed_by_info(tmp_path, invoke):
     assert res.exit_code == 0, res.output
     assert "solids" in res.output and "crate" in res.output and "ball" in res.output
     assert "shape=box" in res.output and "radius=0.02" in res.output
+
+
+def test_mesh_solid_through_load_scene(tmp_path):
+    import trimesh
+    mesh = trimesh.creation.box(extents=[4.0, 2.0, 2.0])   # file units: cm
+    mesh.apply_translation([10.0, 0, 0])
+    mesh.export(tmp_path / "brick.stl")
+    scene_file = tmp_path / "scene.yaml"
+    scene_file.write_text("solids:\n  - {name: brick, shape: mesh, file: brick.stl, scale: 0.01,"
+                          " center: [0.1, 0.1, 0.1], density: 2000}\n")
+    hook = load_scene(scene_file, particle_radius=0.0025, smoothing_length=0.01,
+                      domain_min=np.zeros(3), domain_max=np.full(3, 0.3), kernel="cubic")
+    st = hook.state()["solids"]["brick"]
+    assert np.isclose(st["mass"], 2000 * 0.04 * 0.02 * 0.02)
+    assert np.allclose(st["mesh_center_of_mass"], [0.1, 0, 0])
+    assert st["file"].endswith("brick.stl") and st["scale"] == 0.01
+    # sampled inside at spacing 2R: 8 x 4 x 4 lattice points, centred on the centre of mass
+    assert len(st["body_particles"]) == 128
+    assert np.allclose(st["body_particles"].mean(axis=0), 0, atol=1e-12)
+    # and the inertia is the box's
+    from vidfluid_cli.rigid.body import box_inertia
+    assert np.allclose(hook.body("brick").inertia_body, box_inertia(st["mass"], [0.04, 0.02, 0.02]))
+
+
+@pytest.mark.slow
+def test_two_bodies_stack_in_water_without_tunnelling():
+    """A dense sphere dropped onto a dense box resting in shallow water: solid-solid contact."""
+    solids = [dict(name="base", shape="box", size=[0.08, 0.08, 0.04], density=2000,
+                   center=[0.08, 0.08, 0.025]),
+              dict(name="ball", shape="sphere", radius=0.03, density=2000,
+                   center=[0.08, 0.08, 0.13], velocity=[0, 0, -0.5])]
+    run, hook, fluid = tank_with_solid(solids, width=0.16, depth=0.03, height=0.2,
+                                       duration=0.4, sample_every=0.02)
+    base, ball = hook.body("base"), hook.body("ball")
+    pa, pb = base.particle_positions(), ball.particle_positions()
+    d = np.linalg.norm(pa[:, None] - pb[None], axis=2)
+    assert d.min() > 0.9 * 0.01                  # touching, not overlapping (spacing 1 cm)
+    # the ball rests on the box's top face (z = base top + ball radius, within a spacing)
+    top = base.position[2] + 0.02
+    assert abs(ball.position[2] - (top + 0.03)) < 0.01
+    assert np.linalg.norm(ball.velocity) < 0.05 and np.linalg.norm(base.velocity) < 0.05
+    assert np.all(np.isfinite(fluid.position))
+
+
+def test_hook_from_config_reads_simulate_scene_and_scene_file(tmp_path):
+    from vidfluid_cli.config import load_config
+    from vidfluid_cli.errors import ConfigError
+    from vidfluid_cli.rigid import hook_from_config, scene_params
+
+    cfg_file = tmp_path / "config.yaml"
+    cfg_file.write_text("simulate:\n  beta: 0.25\n  kernel: cubic\n  scene:\n    solids:\n"
+                        "      - {name: a, shape: sphere, radius: 0.02, center: [0.1, 0.1, 0.1],"
+                        " density: 400}\n")
+    cfg = load_config(cfg_file)
+    hook = hook_from_config(cfg, particle_radius=0.005, domain_min=np.zeros(3),
+                            domain_max=np.full(3, 0.3))
+    assert hook.beta == 0.25 and np.isclose(hook.h, 0.02)     # smoothing_length 2 spacings
+    assert [s.spec.name for s in hook.solids] == ["a"]
+    assert scene_params(cfg)[0]["radius"] == 0.02
+    other = tmp_path / "scene.yaml"
+    other.write_text("solids:\n  - {name: b, shape: box, size: [0.02, 0.02, 0.02],"
+                     " center: [0.1, 0.1, 0.1], density: 400}\n")
+    hook = hook_from_config(cfg, particle_radius=0.005, domain_min=np.zeros(3),
+                            domain_max=np.full(3, 0.3), scene_path=other)
+    assert [s.spec.name for s in hook.solids] == ["b"]
+    other.write_text("solids:\n  - {name: b, shape: box, center: [0, 0, 0], density: 1}\n")
+    with pytest.raises(ConfigError, match="scene.yaml.*size is required"):
+        hook_from_config(cfg, particle_radius=0.005, domain_min=np.zeros(3),
+                         domain_max=np.ones(3), scene_path=other)

@@ -13,7 +13,8 @@ import numpy as np
 
 from .scene import SolidSpec, parse_scene, read_scene_file
 
-__all__ = ["load_scene", "parse_scene", "read_scene_file", "SolidSpec"]
+__all__ = ["load_scene", "hook_from_config", "scene_params", "parse_scene", "read_scene_file",
+           "SolidSpec"]
 
 
 def load_scene(scene: Any, *, particle_radius: float, smoothing_length: float,
@@ -61,3 +62,46 @@ def load_scene(scene: Any, *, particle_radius: float, smoothing_length: float,
     return RigidHook(specs, particle_radius=particle_radius, smoothing_length=smoothing_length,
                      domain_min=domain_min, domain_max=domain_max, rho0=rho0, beta=beta,
                      kernel=kernel, **hook_options)
+
+
+def hook_from_config(cfg, *, particle_radius: float, domain_min: np.ndarray,
+                     domain_max: np.ndarray, scene_path: str | Path | None = None,
+                     rho0: float = 1000.0, **hook_options):
+    """The simulate stage's one call: the rigid hook of ``--scene`` or ``simulate.scene``.
+
+    Parameters
+    ----------
+    cfg : vidfluid_cli.config.Config
+        Uses ``simulate.scene`` (relative mesh paths against the config file's folder),
+        ``simulate.beta``, ``simulate.kernel`` and ``simulate.smoothing_length`` (in particle
+        spacings 2R).
+    particle_radius : float
+        R, m (VOLUME.h5 ``particle_radius``).
+    domain_min, domain_max : (3,) arrays
+        VOLUME.h5 ``domain_min`` / ``domain_max``, m.
+    scene_path : path, optional
+        ``--scene SCENE.yaml``; overrides ``simulate.scene``.
+
+    Returns
+    -------
+    RigidHook or None
+        None when the scene has no solids.
+    """
+    sim = cfg.simulate
+    common = dict(particle_radius=particle_radius,
+                  smoothing_length=sim.smoothing_length * 2.0 * particle_radius,
+                  domain_min=domain_min, domain_max=domain_max, rho0=rho0, beta=sim.beta,
+                  kernel=sim.kernel, **hook_options)
+    if scene_path is not None:
+        return load_scene(Path(scene_path), **common)
+    return load_scene(sim.scene, base_dir=cfg.base_dir, source="config: simulate.scene",
+                      **common)
+
+
+def scene_params(cfg, scene_path: str | Path | None = None) -> list[dict]:
+    """The validated solids as plain data, for the simulate stage's ``params`` (skip logic)."""
+    if scene_path is not None:
+        data, base = read_scene_file(scene_path)
+        return [s.as_params() for s in parse_scene(data, source=str(scene_path), base_dir=base)]
+    return [s.as_params() for s in parse_scene(cfg.simulate.scene, base_dir=cfg.base_dir,
+                                               source="config: simulate.scene")]

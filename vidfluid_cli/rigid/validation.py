@@ -90,8 +90,8 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
 
     Parameters
     ----------
-    solid : dict
-        One scene entry (contract "Scene"), world metres.
+    solid : dict or list of dict
+        Scene entries (contract "Scene"), world metres; the time series follow the first.
     spacing : float
         Particle spacing 2R, m.
     fluid_box : ((3,), (3,)), optional
@@ -110,12 +110,12 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
     hi = np.array([wx, wy, height])
     flo, fhi = fluid_box if fluid_box is not None else ([0, 0, 0], [wx, wy, depth])
     pos = lattice_block(flo, fhi, spacing)
-    specs = parse_scene({"solids": [solid]})
+    specs = parse_scene({"solids": solid if isinstance(solid, list) else [solid]})
     smoothing = 2.0
     hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=smoothing * spacing,
                      domain_min=lo, domain_max=hi, beta=beta, gravity=gravity, kernel=kernel,
                      **(hook_options or {}))
-    bpos = hook.solids[0].body.particle_positions()
+    bpos = np.concatenate([s.body.particle_positions() for s in hook.solids])
     from scipy.spatial import cKDTree
     d, _ = cKDTree(bpos).query(pos)
     pos = pos[d > spacing * 0.999]
