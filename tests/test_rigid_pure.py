@@ -129,7 +129,7 @@ def test_particle_inertia_of_a_lattice_box_is_exact():
     cell = size / np.round(size / s)
     got = rb.particle_inertia(pts, mass / len(pts), cell)
     assert np.allclose(got, rb.box_inertia(mass, size), rtol=1e-10, atol=1e-15)
-    # the paper's scalar I = m_s Σ qᵀq is the trace... of 2x... not the tensor
+    # the paper's scalar I = m_s Σ qᵀq (half the trace of the tensor) is not its diagonal
     scalar = mass / len(pts) * (pts ** 2).sum()
     assert not np.allclose(np.diag(got), scalar, rtol=0.05)
 
@@ -146,9 +146,6 @@ def test_particle_inertia_of_sphere_and_mesh_mass_properties():
     rot = trimesh.transformations.rotation_matrix(0.7, [1, 2, 3])
     rot[:3, 3] = [1.0, -2.0, 0.5]
     mesh = trimesh.creation.box(extents=size, transform=rot)
-    from vidfluid_cli.rigid.scene import SolidSpec
-    spec = SolidSpec(name="m", shape="mesh", density=800, center=np.zeros(3))
-    spec.file = None
     mesh.density = 1.0
     inertia = mesh.moment_inertia * 800
     r3 = rot[:3, :3]
@@ -240,7 +237,7 @@ def test_single_contact_cancels_normal_keeps_beta_tangential(beta):
         r = xc - bd["pos"][0]
         vc = bd["vel"][0] + np.cross(bd["omega"][0], r)
         va = vc + rng.normal(size=3)
-        va -= (abs(va - vc) @ n + 0.1) * n * 0 + max((va - vc) @ n, 0) * n + 0.2 * n  # approach
+        va -= (max((va - vc) @ n, 0.0) + 0.2) * n          # make the pair approach
         vr = va - vc
         assert vr @ n < 0
         fv = va[None].copy()

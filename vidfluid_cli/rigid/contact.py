@@ -218,7 +218,7 @@ def resolve_pair(a, b, pa, pb, radius, *, friction=0.4, restitution=0.0,
     # pair just touches (the shift a pair of normal n needs is depth / (n . mean_n)); a few
     # passes, since the contact set changes as they separate.
     ca, cb = a.position.copy(), b.position.copy()
-    p_a, p_b, d_pts, d_n, d_depth = pa, pb, pts, n, depth
+    d_n, d_depth = n, depth
     for _ in range(4):
         mean_n = d_n.sum(axis=0)
         norm = np.linalg.norm(mean_n)
