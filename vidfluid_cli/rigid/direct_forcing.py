@@ -10,8 +10,9 @@ and the impulse J = K⁻¹ v_t with the contact's inverse effective mass
 
     K = (1/m_A + 1/M) E − [r]× I⁻¹ [r]×,     r = x_c − x_o,  I⁻¹ the world inverse inertia TENSOR
 
-(the paper writes a scalar I, which is a bug for anything but a sphere). +J goes to the fluid
-particle, −J to the body (force −J/Δt, torque r × (−J)/Δt), so linear momentum balances exactly.
+(the paper writes a scalar I = m_s Σ qᵀq: half the trace, 1.5x the moment even of a sphere).
++J goes to the fluid particle, −J to the body (force −J/Δt, torque r × (−J)/Δt), so linear
+momentum balances exactly.
 
 Two choices that the paper leaves open, made here and tested:
 
