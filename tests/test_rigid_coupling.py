@@ -235,3 +235,35 @@ def test_hook_from_config_reads_simulate_scene_and_scene_file(tmp_path):
     with pytest.raises(ConfigError, match="scene.yaml.*size is required"):
         hook_from_config(cfg, particle_radius=0.005, domain_min=np.zeros(3),
                          domain_max=np.ones(3), scene_path=other)
+
+
+def test_fast_body_shrinks_the_step_and_a_too_large_fixed_step_stops_with_a_message():
+    from vidfluid_cli.sph.solver import BlowUp, SolverParams, WCSPHSolver
+    from vidfluid_cli.sph.scenes import lattice_block
+    from vidfluid_cli.sph.state import FluidState
+
+    s = 0.01
+    params = SolverParams(spacing=s, kernel="cubic", boundary="penalty", sound_speed=10.0)
+    lo, hi = np.zeros(3), np.array([0.1, 0.1, 0.2])
+    pos = lattice_block([0, 0, 0], [0.1, 0.1, 0.04], s)
+
+    def first_dt(speed):
+        scene = {"solids": [dict(name="b", shape="sphere", radius=0.02, density=2000,
+                                 center=[0.05, 0.05, 0.15], velocity=[0, 0, -speed])]}
+        hook = load_scene(scene, particle_radius=s / 2, smoothing_length=params.h,
+                          domain_min=lo, domain_max=hi, kernel="cubic")
+        solver = WCSPHSolver(lo, hi, params)
+        fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
+        return solver.step(fluid, 1.0, hook)[0]
+
+    slow, fast = first_dt(0.0), first_dt(8.0)
+    assert fast < 0.8 * slow          # the body's speed enters the CFL condition
+    # a heavy ball at 6 m/s into 4 cm of water with the paper's fixed 1 ms step: the solver
+    # stops with its message instead of writing garbage
+    solid = dict(name="b", shape="sphere", radius=0.02, density=5000,
+                 center=[0.05, 0.05, 0.07], velocity=[0, 0, -6.0])
+    with pytest.raises(BlowUp) as e:
+        tank_with_solid(solid, width=0.1, depth=0.04, height=0.2, duration=0.1,
+                        sample_every=0.05, sound_speed=10.0,
+                        solver_options=dict(adaptive=False, dt_max=2e-3))
+    assert "density" in str(e.value) or "speed" in str(e.value) or "NaN" in str(e.value)

@@ -82,7 +82,8 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
                     sample_every: float = 0.01, sound_speed: float | None = None,
                     viscosity: float = 0.05, beta: float = 0.5, gravity=(0.0, 0.0, -9.81),
                     fluid_box: tuple | None = None, hook_options: dict | None = None,
-                    kernel: str = "cubic", boundary: str = "penalty", on_sample=None) -> tuple[TankRun, RigidHook, FluidState]:
+                    kernel: str = "cubic", boundary: str = "penalty", on_sample=None,
+                    solver_options: dict | None = None) -> tuple[TankRun, RigidHook, FluidState]:
     """Run a tank of water (``width`` x ``width`` floor, ``depth`` deep) with one solid.
 
     Fluid particles overlapping the solid's bounding sphere-ish footprint (closer than one
@@ -104,6 +105,8 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
         too dense (600 m/s^2 spurious acceleration); both measured, reported to the SPH side.
     on_sample : callable(time, hook, fluid), optional
         Called at every sample.
+    solver_options : dict, optional
+        Further :class:`~vidfluid_cli.sph.solver.SolverParams` fields (e.g. ``adaptive``).
     """
     wx, wy = (width, width) if np.isscalar(width) else width
     lo = np.zeros(3)
@@ -126,7 +129,7 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
         sound_speed = 10.0 * vmax
     params = SolverParams(spacing=spacing, smoothing=smoothing, sound_speed=sound_speed,
                           viscosity=viscosity, gravity=tuple(gravity), kernel=kernel,
-                          boundary=boundary)
+                          boundary=boundary, **(solver_options or {}))
     solver = WCSPHSolver(lo, hi, params)
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     run = TankRun()
