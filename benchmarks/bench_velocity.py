@@ -1,6 +1,7 @@
 """Velocity accuracy and speed: momentum (default) vs the paper's continuity energy vs OpenCV flow.
 
-Run: ``.venv/bin/python -m benchmarks.bench_velocity`` (writes the ``velocity`` section of
+Run: ``.venv/bin/python -m benchmarks.bench_velocity`` (``--threads``: only print interleaved
+1- vs 2-thread timings of velocity and volumize at 352x288) (writes the ``velocity`` section of
 docs/performance.md and docs/velocity_error_vs_time.png). Inputs are the synthetic truth heights
 (isolating this stage from SFS error); with ``vidfluid_cli.stages.reconstruct`` present it also
 runs end to end on reconstructed heights.
@@ -182,5 +183,47 @@ def main(quick: bool = False) -> None:
     print("\n".join(lines))
 
 
+def thread_comparison(repeats: int = 3) -> None:
+    """Interleaved 1- vs 2-thread timings of the default velocity and of volumize (printed)."""
+    import statistics
+
+    import numba
+
+    from vidfluid_cli.synthetic.scenes import default_waves
+    from vidfluid_cli.synthetic.waves import LinearWaves
+    from vidfluid_cli.volume.lattice import volume_particles
+    from vidfluid_cli.volume.smoothing import smooth_velocities
+    rows, cols, T = 288, 352, 50
+    m = LinearWaves(default_waves(rows, cols), depth_px=10.0, g_px=981.0)
+    x, y = m.grid(rows, cols)
+    eta = np.stack([m.height(k / 25.0, x, y) for k in range(T)])
+    u0, v0 = m.velocity(0.0, x, y)
+    common = dict(fps=25.0, depth_px=10.0, g_px=981.0)
+    momentum_velocity(eta[:3], **common)
+    vel: dict[int, list[float]] = {1: [], 2: []}
+    vol: dict[int, list[float]] = {1: [], 2: []}
+    for _ in range(repeats):
+        for n in (1, 2):
+            numba.set_num_threads(n)
+            t0 = time.perf_counter()
+            momentum_velocity(eta, **common)
+            vel[n].append(1000 * (time.perf_counter() - t0) / T)
+            t0 = time.perf_counter()
+            for _ in range(5):
+                p = volume_particles(eta[0], 0 * eta[0], u0, v0, radius_px=1.5,
+                                     meters_per_pixel=0.01, bed_depth_m=0.1)
+                smooth_velocities(p["position"], p["velocity"], p["offsets"], p["columns"],
+                                  radius_m=0.015, support_m=0.06)
+            vol[n].append(1000 * (time.perf_counter() - t0) / 5)
+    for n in (1, 2):
+        print(f"{n} thread(s): velocity {statistics.median(vel[n]):.1f} ms/frame "
+              f"(runs {', '.join(f'{t:.1f}' for t in vel[n])}), volumize "
+              f"{statistics.median(vol[n]):.1f} ms/frame "
+              f"(runs {', '.join(f'{t:.1f}' for t in vol[n])})")
+
+
 if __name__ == "__main__":
-    main(quick="--quick" in sys.argv)
+    if "--threads" in sys.argv:
+        thread_comparison()
+    else:
+        main(quick="--quick" in sys.argv)
