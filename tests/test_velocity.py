@@ -124,6 +124,16 @@ def test_momentum_default_recovers_the_water_velocity(wave_clip, wave_recon, tmp
     assert err_c > 5 * err
 
 
+def test_momentum_on_the_nonlinear_hump(tmp_path):
+    """The nonlinear shallow-water scene (truth from the finite-volume solver)."""
+    clip = make_clip(tmp_path / "hump", "hump", rows=48, cols=56, frames=16,
+                     meters_per_pixel=0.01, bed_depth_m=0.1)
+    t = read_truth(clip)
+    u, v = _estimate(recon_from_truth(clip, tmp_path / "R.h5"), tmp_path / "V.h5")
+    err = relative_rms(u, v, t["u"], t["v"], margin=4)
+    assert err <= 0.35, err  # measured 0.14 (the paper's energy: 0.40)
+
+
 def test_still_water_gives_zero_velocity(tmp_path):
     clip = make_clip(tmp_path / "still", "waves", rows=16, cols=20, frames=3,
                      waves=[Wave(0.0, 20.0, 0.0)])
