@@ -200,12 +200,24 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
 
     # cells of one lattice spacing 2R: the nearest video particle is almost always within the
     # 27 cells around a query
-    video_grid = build_grid(pair_video, 2.0 * r)
-    merged: MergeResult = merge_particles(
-        pos, vel, video_grid, vvel, match_dist=match_dist, drop_dist=drop_dist,
-        acceleration=acc, video_acceleration=video_acceleration, sph_protected=sph_prot,
-        video_protected=vid_prot, position_rule=cfg.merge_position, video_position=vpos,
-        transform=transform, splash_allowed=splash_allowed)
+    def merge(pair_video, transform) -> MergeResult:
+        return merge_particles(
+            pos, vel, build_grid(pair_video, 2.0 * r), vvel, match_dist=match_dist,
+            drop_dist=drop_dist, acceleration=acc, video_acceleration=video_acceleration,
+            sph_protected=sph_prot, video_protected=vid_prot, position_rule=cfg.merge_position,
+            video_position=vpos, transform=transform, splash_allowed=splash_allowed)
+
+    merged = merge(pair_video, transform)
+    if transform is not None and merged.matched_fraction < cfg.min_matched_fraction:
+        # The surfaces align under the transform but the volumes' lattices do not: a shift of
+        # about one radius (a lagging wave crest) puts every interior pair more than
+        # match_radius apart. Pair the untransformed sets instead, if that pairs more.
+        plain = merge(vpos, None)
+        if plain.matched_fraction > merged.matched_fraction:
+            reasons.append(f"ICP transform pairs only {merged.matched_fraction:.1%} of the "
+                           f"video particles; not applied")
+            stats["transform_applied"] = False
+            merged = plain
     stats["matched_fraction"] = merged.matched_fraction
     if merged.matched_fraction < cfg.min_matched_fraction:
         reasons.append(f"only {merged.matched_fraction:.1%} of the video particles matched "
