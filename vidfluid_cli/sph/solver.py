@@ -12,7 +12,7 @@ from typing import Callable
 import numpy as np
 
 from . import wcsph
-from .boundary_akinci2012 import boundary_volumes, sample_box
+from .boundary_akinci2012 import sample_box
 from .boundary_penalty import penalty_acceleration
 from .hooks import StepHook
 from .kernels import KERNEL_IDS, lattice_mass
@@ -41,6 +41,19 @@ def expected_speed(position: np.ndarray, velocity: np.ndarray, bed_z: float) -> 
     height = float(position[:, 2].max() - bed_z) if len(position) else 0.0
     v0 = float(np.sqrt((velocity ** 2).sum(axis=1)).max()) if len(velocity) else 0.0
     return max(math.sqrt(2 * 9.81 * max(height, 0.0)), v0, 1e-3)
+
+
+def effective_viscosity(viscosity: float, alpha: float, sound_speed: float, h: float,
+                        rho0: float = RHO0) -> float:
+    """Dynamic viscosity (Pa s) for the Müller term: physical mu plus Monaghan's artificial part.
+
+    Monaghan's (1992) artificial viscosity alpha acts like a kinematic viscosity
+    nu = alpha c h_s / 10 in 3D (h_s = h/2, Monaghan's smoothing length for support h), so
+    mu_art = alpha rho0 c (h/2) / 10. Without it WCSPH at these resolutions keeps the acoustic
+    waves of its start-up and of every impact, and they grow until the run blows up (measured:
+    a still tank reached 6 m/s within 0.2 s at mu = 0.01 Pa s, alpha = 0).
+    """
+    return viscosity + alpha * rho0 * sound_speed * 0.5 * h / 10.0
 
 
 @dataclass
@@ -93,8 +106,12 @@ class WCSPHSolver:
         margin = (self.layers + 1) * params.spacing + self.h
         self.grid = Grid.covering(self.lo - margin, self.hi + margin, self.h)
         if params.boundary == "akinci2012":
-            b = sample_box(self.lo, self.hi, params.spacing, self.layers)
-            psi = boundary_volumes(b, self.h, self.kernel)
+            b, cell = sample_box(self.lo, self.hi, params.spacing, self.layers)
+            # The box sampling continues the fluid lattice through the walls, so each boundary
+            # particle stands for one lattice cell: psi = cell volume x (m / rho0) / spacing^3,
+            # what Akinci's 1 / sum W gives inside an unbounded lattice. Evaluating that sum on
+            # the finite wall would inflate psi at the outer layer, edges and corners.
+            psi = np.full(len(b), np.prod(cell) / params.spacing ** 3 * self.mass / params.rho0)
         else:
             b = np.zeros((0, 3))
             psi = np.zeros(0)
