@@ -267,3 +267,27 @@ def test_fast_body_shrinks_the_step_and_a_too_large_fixed_step_stops_with_a_mess
                         sample_every=0.05, sound_speed=10.0,
                         solver_options=dict(adaptive=False, dt_max=2e-3))
     assert "density" in str(e.value) or "speed" in str(e.value) or "NaN" in str(e.value)
+
+
+def test_vidfluid_simulate_with_a_scene_writes_solids(tmp_path, invoke):
+    """End to end: `vidfluid simulate --scene` on a hand-written tank; SIM.h5 solids and info."""
+    import h5py
+    from vidfluid_cli.sph.scenes import hydrostatic_tank
+
+    vol = hydrostatic_tank(tmp_path / "VOLUME.h5", depth=0.04, width=0.06, spacing=0.01,
+                           headroom=1.5, fps=20.0)
+    scene = tmp_path / "scene.yaml"
+    scene.write_text("solids:\n  - {name: crate, shape: box, size: [0.02, 0.02, 0.02], "
+                     "center: [0.03, 0.03, 0.08], density: 500}\n")
+    out = tmp_path / "SIM.h5"
+    r = invoke("simulate", vol, "-o", out, "--frames", 2, "--no-correction", "--scene", scene)
+    assert r.exit_code == 0, r.output
+    with h5py.File(out) as f:
+        g = f["solids/crate"]
+        assert g["position"].shape == (3, 3) and g["orientation"].shape == (3, 4)
+        assert g["position"][2, 2] < g["position"][0, 2]          # falling
+        assert g.attrs["shape"] == "box" and np.allclose(g.attrs["size"], 0.02)
+        assert np.isclose(g.attrs["mass"], 500 * 0.02 ** 3)
+        assert g["body_particles"].shape == (8, 3)
+    info = invoke("info", out)
+    assert "crate" in info.output and "shape=box" in info.output

@@ -98,7 +98,8 @@ def _scene_solids(cfg: Config, scene_path: Path | None) -> dict:
     return data
 
 
-def _load_hook(scene: dict, scene_src: str, solver: WCSPHSolver, info: dict, beta: float):
+def _load_hook(scene: dict, scene_src: str, solver: WCSPHSolver, info: dict, beta: float,
+               base_dir: Path | None = None):
     if not scene.get("solids"):
         return None
     try:
@@ -109,7 +110,8 @@ def _load_hook(scene: dict, scene_src: str, solver: WCSPHSolver, info: dict, bet
                          f"version with it") from None
     return load_scene(scene, particle_radius=info["particle_radius"],
                       smoothing_length=solver.h, domain_min=info["domain_min"],
-                      domain_max=info["domain_max"], rho0=RHO0, beta=beta)
+                      domain_max=info["domain_max"], rho0=RHO0, beta=beta,
+                      kernel=solver.p.kernel, base_dir=base_dir, source=scene_src)
 
 
 # --------------------------------------------------------------------------- HDF5 helpers
@@ -213,7 +215,9 @@ def _write_frame(f: h5py.File, k: int, t: float, state: FluidState, hook, cstats
             if "body_particles" not in g and "body_particles" in s:
                 g.create_dataset("body_particles",
                                  data=np.asarray(s["body_particles"], dtype=np.float32))
-            for key in ("mass", "density", "shape"):
+            # size (box) / radius (sphere) / file + scale (mesh): exact primitives for the mesher
+            for key in ("mass", "density", "shape", "volume", "size", "radius", "file", "scale",
+                        "mesh_center_of_mass"):
                 if key in s:
                     g.attrs[key] = s[key]
 
@@ -305,7 +309,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     solver = WCSPHSolver(info["domain_min"], info["domain_max"], params)
     if hook is None:
         hook = _load_hook(scene, str(scene_path or "config: simulate.scene"), solver, info,
-                          sc.beta)
+                          sc.beta, scene_path.parent if scene_path is not None else cfg.base_dir)
 
     stage_attrs = dict(frames_done=np.int64(0), substeps=np.int64(0), dt_min=np.nan,
                        dt_max=np.nan, particle_radius=info["particle_radius"],
