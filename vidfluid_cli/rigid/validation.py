@@ -98,11 +98,9 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
     fluid_box : ((3,), (3,)), optional
         Box the water fills instead of the full floor up to ``depth``.
     kernel, boundary : str
-        The fluid's kernel set and box wall model. The defaults (cubic, penalty) are the
-        combination that keeps a tank at rest at rest with the SPH core of this commit: with the
-        Müller 2003 set a resting tank gains energy (median speed 1.5 m/s after 0.2 s), and the
-        Akinci box walls, with psi from the wall particles alone, make the fluid at a wall 4.5 %
-        too dense (600 m/s^2 spurious acceleration); both measured, reported to the SPH side.
+        The fluid's kernel set and box wall model. The defaults (cubic, penalty) are what the
+        rigid acceptance runs were tuned with: they were the stable combination of the first SPH
+        core (4fea503), before it had artificial viscosity (docs/rigid.md, "Known limits").
     on_sample : callable(time, hook, fluid), optional
         Called at every sample.
     solver_options : dict, optional
