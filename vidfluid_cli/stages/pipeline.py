@@ -116,7 +116,7 @@ def summary_table(results: list[tuple[str, StageResult]]) -> str:
     rows = [("stage", "status", "seconds", "output", "")]
     for name, r in results:
         rows.append((name, "skipped" if r.skipped else "done", f"{r.seconds:.1f}", str(r.output),
-                     r.summary))
+                     "" if r.skipped else r.summary))
     widths = [max(len(row[i]) for row in rows) for i in range(4)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row[:4], widths)) + ("  " + row[4] if row[4]
                                                                       else "")

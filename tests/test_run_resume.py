@@ -1,0 +1,73 @@
+"""A `vidfluid run` killed during simulate and run again equals an uninterrupted run."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from vidfluid_cli.synthetic import make_clip
+
+CONFIG = """\
+input: {{path: {clip}}}
+workdir: {work}
+scene: {{meters_per_pixel: 0.01, bed_depth_m: 0.05, light_tilt_deg: 30.0, light_slant_deg: 45.0}}
+volumize: {{radius_px: 1.0}}
+mesh: {{render: false}}
+"""
+
+
+def frames_done(path):
+    """frames_done of a SIM.h5 that another process may be writing (None while unreadable)."""
+    try:
+        with h5py.File(path, "r", locking=False) as f:
+            return int(f.attrs["frames_done"]), bool(f.attrs["complete"])
+    except (OSError, KeyError):
+        return None
+
+
+def vidfluid(*args, **kw):
+    return subprocess.Popen([sys.executable, "-m", "vidfluid_cli.cli", *map(str, args)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, **kw)
+
+
+@pytest.mark.slow
+def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
+    clip = make_clip(tmp_path / "clip", "waves", rows=40, cols=48, frames=10, bed_depth_m=0.05)
+    runs = {}
+    for name in ("whole", "killed"):
+        (tmp_path / f"{name}.yaml").write_text(
+            CONFIG.format(clip=clip / "clip.mkv", work=tmp_path / name))
+    whole = vidfluid("run", tmp_path / "whole.yaml")
+    out, err = whole.communicate(timeout=600)
+    assert whole.returncode == 0, err.decode()[-2000:]
+
+    sim = tmp_path / "killed" / "SIM.h5"
+    proc = vidfluid("run", tmp_path / "killed.yaml")
+    deadline = time.monotonic() + 600
+    state = None
+    while time.monotonic() < deadline and proc.poll() is None:
+        state = frames_done(sim) if sim.exists() else None
+        if state is not None and state[0] >= 3:
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    state = frames_done(sim)
+    assert state is not None and not state[1] and 3 <= state[0] < 10, state  # really mid-way
+
+    again = vidfluid("run", tmp_path / "killed.yaml")
+    out, err = again.communicate(timeout=600)
+    assert again.returncode == 0, err.decode()[-2000:]
+    assert b"resum" in err.lower() or b"frames_done" in err, err.decode()[-2000:]
+    with h5py.File(tmp_path / "whole" / "SIM.h5") as a, h5py.File(sim) as b:
+        assert a.attrs["complete"] and b.attrs["complete"]
+        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
+            np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
+    assert (tmp_path / "killed" / "mesh" / "fluid_00009.ply").exists()
