@@ -26,8 +26,13 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/vidfluid synth $(DEMO)/clip --kind waves --preset demo
-	$(BIN)/vidfluid run $(DEMO)/clip/config.yaml --workdir $(DEMO)/work
-	@echo "demo outputs:"; ls -1 $(DEMO)/clip $(DEMO)/work
+	$(BIN)/vidfluid run configs/demo.yaml --input $(DEMO)/clip/clip.mkv --workdir $(DEMO)/work
+	@echo; echo "demo outputs:"
+	@echo "  clip and its truth:   $(DEMO)/clip/clip.mkv, $(DEMO)/clip/truth.h5"
+	@echo "  stage files:          $(DEMO)/work/RECON.h5 VELOCITY.h5 VOLUME.h5 SIM.h5"
+	@echo "  meshes (PLY):         $(DEMO)/work/mesh/fluid_*.ply, crate_*.ply"
+	@echo "  rendered video:       $(DEMO)/work/mesh/render.mp4"
+	@echo "  input | height | render: $(DEMO)/work/mesh/side_by_side.mp4"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

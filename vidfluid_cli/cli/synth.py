@@ -12,7 +12,7 @@ log = logging.getLogger(__name__)
 
 PRESETS = {
     "paper": dict(rows=288, cols=352, frames=50),   # the paper's CIF video size
-    "demo": dict(rows=72, cols=96, frames=12),      # sized for `make demo` on 2 cores
+    "demo": dict(rows=72, cols=96, frames=40),      # sized for `make demo` on 2 cores
     "tiny": dict(rows=32, cols=40, frames=4),       # tests
 }
 
@@ -23,7 +23,7 @@ PRESETS = {
               help="waves: linear shallow-water plane waves (exact); hump: a released hump "
                    "(nonlinear shallow-water solver).")
 @click.option("--preset", type=click.Choice(list(PRESETS)), default="paper", show_default=True,
-              help="Frame size and count: paper 352x288x50, demo 96x72x12, tiny 40x32x4.")
+              help="Frame size and count: paper 352x288x50, demo 96x72x40, tiny 40x32x4.")
 @click.option("--rows", type=click.IntRange(8, 4096), default=None, help="Frame height, px.")
 @click.option("--cols", type=click.IntRange(8, 4096), default=None, help="Frame width, px.")
 @click.option("--frames", type=click.IntRange(1, 100000), default=None, help="Frame count.")

@@ -21,12 +21,14 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .grid import build_grid, column_tops, nearest
 from .icp import ICPResult, point_to_plane_icp, rigid_apply
@@ -74,6 +76,34 @@ def _near_solids(points: np.ndarray, solid_grid, dist: float) -> np.ndarray:
         return np.zeros(points.shape[0], bool)
     j, _ = nearest(solid_grid, points, dist)
     return j >= 0
+
+
+def _drop_overlaps(merged: MergeResult, *, min_distance: float) -> tuple[MergeResult, int]:
+    """Remove particles placed at video positions closer than ``min_distance`` to a kept one.
+
+    Kept particles (splash, and fluid protected near a solid: origin 2) stay where SPH put them,
+    while matched and added particles take the video's lattice positions; where the two sets
+    meet (the edge of the protected zone) a video position can land a fraction of a radius from
+    a kept particle, and such a pair is a density spike of tens of percent that the next SPH
+    step turns into a blow-up. The kept particle wins: it carries what the solid did.
+    """
+    kept = merged.origin == ORIGIN_SPLASH
+    if not kept.any() or kept.all():
+        return merged, 0
+    d, _ = cKDTree(merged.position[kept]).query(merged.position[~kept],
+                                                distance_upper_bound=min_distance)
+    clash = np.zeros(len(merged.origin), bool)
+    clash[np.flatnonzero(~kept)[np.isfinite(d)]] = True
+    n = int(clash.sum())
+    if n == 0:
+        return merged, 0
+    keep = ~clash
+    removed_added = int(np.count_nonzero(clash & (merged.origin == ORIGIN_VIDEO)))
+    return dataclasses.replace(
+        merged, position=merged.position[keep], velocity=merged.velocity[keep],
+        origin=merged.origin[keep],
+        acceleration=None if merged.acceleration is None else merged.acceleration[keep],
+        added=merged.added - removed_added, matched=merged.matched - (n - removed_added)), n
 
 
 def correct_toward_video(position, velocity, video_position, video_velocity, video_normal,
@@ -224,9 +254,10 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
                        f"(< {cfg.min_matched_fraction:.0%}); frame skipped")
         return unchanged("; ".join(reasons))
     if reasons:
-        log.info("correction damped: %s", "; ".join(reasons))
+        log.debug("correction damped: %s", "; ".join(reasons))
+    merged, overlaps = _drop_overlaps(merged, min_distance=match_dist)
     stats.update(matched=merged.matched, dropped=merged.dropped, dropped_far=merged.dropped_far,
-                 added=merged.added,
+                 added=merged.added, overlaps_removed=overlaps,
                  splash=merged.splash, protected=merged.protected, reason="; ".join(reasons),
                  seconds=time.perf_counter() - t0)
     return CorrectionResult(merged.position, merged.velocity, merged.origin, merged.acceleration,
