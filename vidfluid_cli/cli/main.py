@@ -18,15 +18,15 @@ log = logging.getLogger("vidfluid_cli")
 
 #: command name -> module in vidfluid_cli.cli defining a click command of that name
 COMMANDS = {
-    "run": "run",
-    "batch": "batch",
-    "info": "info",
-    "synth": "synth",
     "reconstruct": "reconstruct",
-    "mesh": "mesh",
     "velocity": "velocity",
     "volumize": "volumize",
     "simulate": "simulate",
+    "mesh": "mesh",
+    "run": "run",
+    "batch": "batch",
+    "synth": "synth",
+    "info": "info",
 }
 
 
