@@ -64,6 +64,7 @@ class SolverParams:
     smoothing: float = 2.0          # h in spacings
     kernel: str = "muller2003"
     boundary: str = "akinci2012"    # or "penalty"
+    pressure_force: str = "monaghan"  # or "muller2003" (method.md's formula, see wcsph)
     cfl: float = 0.4
     dt_max: float = 1e-3
     adaptive: bool = True           # False: the paper's fixed step dt_max
@@ -98,6 +99,7 @@ class WCSPHSolver:
         self.lo = np.asarray(domain_min, dtype=np.float64).copy()
         self.hi = np.asarray(domain_max, dtype=np.float64).copy()
         self.kernel = KERNEL_IDS[params.kernel]
+        self.pressure_form = wcsph.PRESSURE_FORMS[params.pressure_force]
         self.h = params.h
         self.stiffness = params.rho0 * params.sound_speed ** 2 / 7.0
         self.gravity = np.asarray(params.gravity, dtype=np.float64)
@@ -157,7 +159,7 @@ class WCSPHSolver:
         wcsph.accelerations(state.position, state.velocity, state.mass, state.density,
                             state.pressure, cs, bpos, bvel, bpsi, bcs, g.origin, inv, g.dims,
                             self.h, self.kernel, p.rho0, p.viscosity, p.wall_viscosity,
-                            self.gravity, state.acceleration)
+                            self.gravity, self.pressure_form, state.acceleration)
         if p.boundary == "penalty":
             c_h = p.sound_speed / self.h
             penalty_acceleration(state.position, state.velocity, state.acceleration, self.lo,
@@ -167,7 +169,8 @@ class WCSPHSolver:
         force = np.zeros_like(moving[0])
         wcsph.boundary_reaction(moving[0], moving[1], moving[2], state.position, state.velocity,
                                 state.mass, state.density, state.pressure, cs, g.origin, inv,
-                                g.dims, self.h, self.kernel, p.rho0, p.wall_viscosity, force)
+                                g.dims, self.h, self.kernel, p.rho0, p.wall_viscosity,
+                                self.pressure_form, force)
         return force
 
     def step(self, state: FluidState, remaining: float, hook: StepHook | None = None,

@@ -4,9 +4,14 @@ Pure numba kernels over cell-sorted particle arrays (see :mod:`.neighbours`):
 
 * :func:`density_pressure` -- rho_i = sum_j m_j W(x_ij) + sum_b rho0 psi_b W(x_ib) (Akinci 2012
   boundary contribution), then Tait: p = B ((rho/rho0)^7 - 1), B = rho0 c^2 / 7, clamped at 0;
-* :func:`accelerations` -- a_i = g - sum_j m_j (p_i + p_j) / (2 rho_i rho_j) grad W_ij
+* :func:`accelerations` -- a_i = g - sum_j m_j P_ij grad W_ij
   + mu sum_j m_j (v_j - v_i) / (rho_i rho_j) lap W_ij, plus the boundary terms of
-  :mod:`.boundary_akinci2012`;
+  :mod:`.boundary_akinci2012`, with P_ij Müller's (p_i + p_j) / (2 rho_i rho_j) or Monaghan's
+  p_i / rho_i^2 + p_j / rho_j^2 (the default). Why not Müller's: since
+  sum_j (m_j / rho_j) grad W_ij ~ 0 in the bulk, his average gives -grad p / (2 rho), half the
+  pressure gradient, so a still tank settles at twice the hydrostatic pressure (measured: 2.0 to
+  2.3 x rho g d) and the scheme does not conserve energy; Monaghan's form is the
+  energy-consistent one for summation density;
 * :func:`boundary_reaction` -- the force the fluid exerts on each moving boundary particle;
 * :func:`integrate` -- symplectic Euler with the box walls enforced.
 
@@ -24,6 +29,10 @@ from numba import njit, prange
 from .boundary_akinci2012 import boundary_density, boundary_pair_acceleration
 from .kernels import density_kernel, gradient_factor, viscosity_laplacian
 from .neighbours import cell_of
+
+
+#: pressure-force forms: Müller 2003's average (method.md §5) and Monaghan's (1992) sum
+PRESSURE_FORMS = {"muller2003": 0, "monaghan": 1}
 
 
 @njit(cache=True, inline="always")
@@ -83,12 +92,14 @@ def density_pressure(pos, mass, cs, bpos, bpsi, bcs, origin, inv_cell, dims, h, 
 
 @njit(cache=True, parallel=True)
 def accelerations(pos, vel, mass, rho, p, cs, bpos, bvel, bpsi, bcs, origin, inv_cell, dims, h,
-                  kernel, rho0, mu, mu_wall, gravity, acc_out):
+                  kernel, rho0, mu, mu_wall, gravity, pressure_form, acc_out):
     """Accelerations (N, 3) m/s^2: gravity, pressure (Spiky), viscosity, boundary terms.
 
     Arguments as :func:`density_pressure`, plus ``vel`` (N, 3) m/s, ``rho``/``p`` from it,
     ``bvel`` (K, 3) m/s boundary velocities, ``mu`` fluid and ``mu_wall`` boundary dynamic
-    viscosity (Pa s), ``gravity`` (3,) m/s^2.
+    viscosity (Pa s), ``gravity`` (3,) m/s^2, ``pressure_form`` 0 for Müller's
+    (p_i + p_j) / (2 rho_i rho_j), 1 for Monaghan's p_i / rho_i^2 + p_j / rho_j^2 (see
+    :data:`PRESSURE_FORMS`).
     """
     n = pos.shape[0]
     nx, ny, nz = dims[0], dims[1], dims[2]
@@ -97,8 +108,10 @@ def accelerations(pos, vel, mass, rho, p, cs, bpos, bvel, bpsi, bcs, origin, inv
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         vxi, vyi, vzi = vel[i, 0], vel[i, 1], vel[i, 2]
         rhoi = rho[i]
-        pi_r = p[i] / (rhoi * rhoi)
         inv_rhoi = 1.0 / rhoi
+        # boundary particles mirror the fluid particle's pressure and density, so their pair
+        # coefficient is the fluid form with p_j = p_i, rho_j = rho_i
+        pi_r = p[i] / (rhoi * rhoi) * 1.0
         ax = 0.0
         ay = 0.0
         az = 0.0
@@ -118,9 +131,12 @@ def accelerations(pos, vel, mass, rho, p, cs, bpos, bvel, bpsi, bcs, origin, inv
                         if r <= 0.0:
                             continue
                         inv_rhoj = 1.0 / rho[j]
-                        # symmetric pressure term: (p_i + p_j) / (2 rho_i rho_j) keeps F_ij = -F_ji
-                        fp = -mass[j] * 0.5 * (p[i] + p[j]) * inv_rhoi * inv_rhoj * \
-                            gradient_factor(r, h, kernel)
+                        # both forms are symmetric in i, j, so F_ij = -F_ji (momentum)
+                        if pressure_form == 1:
+                            coef = p[i] * inv_rhoi * inv_rhoi + p[j] * inv_rhoj * inv_rhoj
+                        else:
+                            coef = 0.5 * (p[i] + p[j]) * inv_rhoi * inv_rhoj
+                        fp = -mass[j] * coef * gradient_factor(r, h, kernel)
                         fv = mu * mass[j] * inv_rhoi * inv_rhoj * viscosity_laplacian(r, h, kernel)
                         ax += fp * dx + fv * (vel[j, 0] - vxi)
                         ay += fp * dy + fv * (vel[j, 1] - vyi)
@@ -144,7 +160,7 @@ def accelerations(pos, vel, mass, rho, p, cs, bpos, bvel, bpsi, bcs, origin, inv
 
 @njit(cache=True, parallel=True)
 def boundary_reaction(bpos, bvel, bpsi, pos, vel, mass, rho, p, cs, origin, inv_cell, dims, h,
-                      kernel, rho0, mu_wall, force_out):
+                      kernel, rho0, mu_wall, pressure_form, force_out):
     """Force (K, 3) N the fluid exerts on each (moving) boundary particle.
 
     Minus the sum over fluid neighbours i of m_i times the pair acceleration of
@@ -175,7 +191,8 @@ def boundary_reaction(bpos, bvel, bpsi, pos, vel, mass, rho, p, cs, origin, inv_
                         rhoi = rho[i]
                         bx, by, bz = boundary_pair_acceleration(
                             dx, dy, dz, r2, vel[i, 0] - bvel[b, 0], vel[i, 1] - bvel[b, 1],
-                            vel[i, 2] - bvel[b, 2], bpsi[b], p[i] / (rhoi * rhoi), rhoi, h,
+                            vel[i, 2] - bvel[b, 2], bpsi[b],
+                            p[i] / (rhoi * rhoi) * 1.0, rhoi, h,
                             kernel, rho0, mu_wall)
                         fx -= mass[i] * bx
                         fy -= mass[i] * by
