@@ -50,6 +50,17 @@ def test_cli_simulates_hand_written_volume(column, tmp_path, invoke):
     # other parameters: refused without --overwrite
     r = invoke("simulate", column, "-o", out, "--frames", 2, "--no-correction")
     assert_one_line_error(r, str(out), "--overwrite")
+    # --resume extends a finished run to more frames
+    r = invoke("simulate", column, "-o", out, "--frames", 5, "--no-correction", "--resume")
+    assert r.exit_code == 0, r.output
+    with open_stage(out, "simulate") as s:
+        assert s.attrs["frames_done"] == 6 and s.n_frames == 6
+    # --resume with other parameters is refused
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("simulate:\n  cfl: 0.3\n")
+    r = invoke("simulate", column, "-o", out, "--frames", 6, "--no-correction", "--resume",
+               "--config", cfg)
+    assert_one_line_error(r, str(out), "params")
 
 
 def test_resume_is_bit_identical(column, tmp_path):

@@ -347,7 +347,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             cstats: dict = {}
             if correct_on and k + 1 < info["n_frames"]:
                 cstats = _correct(state, corrector, _video_frame(input_path, k + 1), info, sc,
-                                  hook)
+                                  hook, solver.mass)
             substeps += stats.substeps
             dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
             dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
@@ -417,15 +417,16 @@ def _open_for_resume(path: Path, record: dict, inputs: dict) -> h5py.File:
     return f
 
 
-def _correct(state: FluidState, corrector: Callable, video: dict, info: dict, sc, hook) -> dict:
+def _correct(state: FluidState, corrector: Callable, video: dict, info: dict, sc, hook,
+             mass: float) -> dict:
+    """Apply the corrector's result to ``state`` (particles matched, dropped, added)."""
     solid_positions = hook.boundary_particles()[0] if hook is not None else None
     res = corrector(state.position, state.velocity, video["position"], video["velocity"],
                     video["normal"], video["surface"], particle_radius=info["particle_radius"],
                     cfg=sc.correct, solid_positions=solid_positions,
                     acceleration=state.acceleration, video_acceleration=None)
     n = len(res.position)
-    old_mass = state.mass[0] if state.n else 0.0
-    new = FluidState(res.position, res.velocity, np.full(n, old_mass), origin=res.origin)
+    new = FluidState(res.position, res.velocity, np.full(n, mass), origin=res.origin)
     if getattr(res, "acceleration", None) is not None:
         new.acceleration = np.ascontiguousarray(res.acceleration, dtype=np.float64)
     for field in STATE_FIELDS:
