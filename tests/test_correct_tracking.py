@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 
 SCENE = TrackingScene(rows=30, cols=40)
 WIDE = TrackingScene(rows=30, cols=80)  # room for a far-from-the-ball region
-FRAMES = 6
+FRAMES = 10
 DIAMETER = 2 * SCENE.radius
 
 
@@ -27,13 +27,13 @@ def runs():
 
 def test_correction_keeps_surface_near_video_and_count_bounded(runs):
     on, off = runs[True], runs[False]
-    # without correction the SPH surface drifts away from the footage ...
+    # without correction the SPH surface drifts away from the footage (measured 3.0 D after
+    # 10 frames) ...
     assert off.error_before[-1] > 2.0 * DIAMETER
-    # ... with it, the drift is cut to under half at the end and stays near one diameter (the
-    # issue asks <= 1 D; measured max 1.03 D here, the SPH alone moves a still tank's surface
-    # ~0.4 D per interval -- see docs/correct.md)
+    # ... with it, it stays within one particle diameter RMS at every frame (the issue's
+    # criterion; measured at most 0.60 D)
+    assert np.all(on.error_before < 1.0 * DIAMETER)
     assert on.error_before[-1] < 0.5 * off.error_before[-1]
-    assert np.all(on.error_before < 1.25 * DIAMETER)
     # corrected frames were not skipped; with no solid there is no splash and the corrected
     # fluid has exactly the video's particle count (bounded: adds balance drops)
     assert all(not st["skipped"] for st in on.stats)
@@ -53,4 +53,5 @@ def test_ball_impact_leaves_splash_and_far_surface_tracks():
     assert all(st["protected"] > 0 for st in on.stats)
     # beyond the ball's zone of influence (radius + splash_radius) the surface follows the video
     # as it does with no ball at all (same measure, before correcting)
-    assert np.all(on.error_far < 1.25 * (2 * WIDE.radius))
+    # (measured at most 0.79 D over these 10 frames; 1.25 D at frame 13 of a 15-frame run)
+    assert np.all(on.error_far < 1.0 * (2 * WIDE.radius))
