@@ -114,8 +114,10 @@ def test_light_sphere_pushed_under_surfaces():
     r, depth = 0.03, 0.12
     solid = dict(name="ball", shape="sphere", radius=r, density=300,
                  center=[0.08, 0.08, depth - 0.05])
+    # 0.7 s: with the solver's energy-consistent pressure force (sph 10fea50) the rise is
+    # slower than in the tuning runs; at 0.5 s the ball had risen 2.97 of the 3 cm asked
     run, hook, fluid = tank_with_solid(solid, width=0.16, depth=depth, height=0.24,
-                                       duration=0.5, sample_every=0.02)
+                                       duration=0.7, sample_every=0.02)
     z = np.asarray(run.body_z)
     assert run.body_vz[3] > 0.05                 # pushed up by the pressure field
     assert z[-1] > z[0] + 0.03
