@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import os
 import sys
 
 import click
@@ -64,6 +65,10 @@ class VidfluidGroup(click.Group):
             raise
         except KeyboardInterrupt:
             raise CliError("interrupted", 130) from None
+        except BrokenPipeError:  # `vidfluid info F | head`: the reader left; so do we, quietly
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+            raise click.exceptions.Exit(141) from None
         except Exception as e:  # a bug: say so in one line unless debugging
             if ctx.obj and ctx.obj.get("debug"):
                 raise

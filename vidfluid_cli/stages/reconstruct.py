@@ -287,11 +287,11 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             raise InputError(f"{input_path}: only {done} of {T} frames could be decoded "
                              f"(truncated video?)")
     seconds = time.perf_counter() - t_start
-    summary = (f"{output_path}: {T} frames {W}x{H}, method {cfg.reconstruct.method}, light tilt "
+    summary = (f"{T} frames {W}x{H}, method {cfg.reconstruct.method}, light tilt "
                f"{light.tilt_deg:.1f} slant {light.slant_deg:.1f} deg"
                f"{' (estimated)' if light.estimated else ''}, albedo {light.albedo:.3f}, "
                f"outliers {n_outliers / max(T * H * W, 1):.2%}, {seconds:.1f} s")
-    log.info("%s", summary)
+    log.info("%s: %s", output_path, summary)
     return StageResult(output_path, seconds=seconds, summary=summary,
                        extra={"timings": {k: v / max(T, 1) for k, v in totals.items()},
                               "light": light, "frames": T})

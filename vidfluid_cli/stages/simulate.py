@@ -371,8 +371,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         f.close()
     secs = time.perf_counter() - t_start
     return StageResult(output_path, seconds=secs,
-                       summary=f"{n_intervals} frames, {state.n} particles, {substeps} sub-steps, "
-                               f"dt {dt_lo:.2e}..{dt_hi:.2e} s",
+                       summary=f"{n_intervals + 1} frames ({n_intervals} intervals), {state.n} "
+                               f"particles, {substeps} sub-steps, dt {dt_lo:.2e}..{dt_hi:.2e} s",
                        extra=dict(frames=n_intervals, particles=state.n, substeps=substeps,
                                   dt_min=dt_lo, dt_max=dt_hi))
 
