@@ -386,9 +386,12 @@ def load_config(path: str | Path | None, overrides: Mapping[str, Any] | None = N
         if not isinstance(data, dict):
             raise ConfigError(f"{p}: top level must be a mapping of sections")
         base = p.resolve().parent
-    for dotted, value in (overrides or {}).items():
-        if value is None:
-            continue
+    given = {k: v for k, v in (overrides or {}).items() if v is not None}
+    if not given:
+        return from_dict(data, source=src, base_dir=base)
+    from_dict(data, source=src, base_dir=base)  # the file's own errors name the file
+    src = "command line" if path is None else f"command line (over {src})"
+    for dotted, value in given.items():
         node = data
         *parents, leaf = dotted.split(".")
         for part in parents:
