@@ -60,8 +60,8 @@ def main(argv=None):
         f"Machine: {machine()}. Command: `.venv/bin/python -m benchmarks.bench_correct_tracking "
         f"--frames {args.frames}`. Scene: exact linear waves, {scene.cols}x{scene.rows} px, "
         f"s = {scene.meters_per_pixel} m/px, depth {d} m, R = {scene.radius * 1e3:.0f} mm "
-        f"(~{n:,} particles), {scene.fps:g} fps; SPH = `vidfluid_cli.sph` WCSPH (sph branch "
-        "4fea503); surface error = highest particle per video lattice column vs the video's "
+        f"(~{n:,} particles), {scene.fps:g} fps; SPH = `vidfluid_cli.sph` WCSPH at its defaults; "
+        "surface error = highest particle per video lattice column vs the video's "
         "surface, RMS, after each SPH interval and before correcting. Chart: "
         "`docs/correct_tracking.png`.",
         "",
@@ -82,11 +82,9 @@ def main(argv=None):
         f"(origin 2) within 3 ball radii after impact; far = beyond ball radius + splash_radius "
         f"({cfg.splash_radius:g} R) horizontally.",
         "",
-        "The SPH alone moves a still tank's surface by ~0.4 D RMS per 1/30 s interval on this "
-        "commit (it is not at rest from a lattice start), which is most of the error with "
-        "correction: the correction resets the surface to the video every frame (after "
-        "correcting the error is 0 with no solid) and the SPH's own drift over one interval "
-        "remains.",
+        "With correction the surface is reset to the video every frame, so the error left is "
+        "what one interval of SPH moves it away again (waves that the SPH propagates slightly "
+        "differently from the footage); without correction those differences accumulate.",
     ]
     write_section("correct-tracking", "\n".join(lines))
     print("\n".join(lines))
