@@ -60,7 +60,9 @@ simulate:
   dt_max: 0.001    # [s] upper bound of the adaptive time step (paper: fixed 1 ms)
   sound_speed: null    # [m/s] speed of sound; default: 10 x the largest expected speed
   viscosity: 0.01    # [Pa s] dynamic viscosity mu
-  artificial_viscosity: 0.1    # Monaghan alpha: adds alpha rho0 c (h/2) / 10 to the viscosity (numerical damping WCSPH needs)
+  artificial_viscosity: 1.0    # Monaghan alpha of the artificial viscosity, on approaching pairs only and against the box walls' normal (the numerical damping WCSPH needs)
+  wall_pressure: hydrostatic    # pressure of the boundary particles: the fluid particle's, extrapolated hydrostatically (default), mirrored, or Akinci 2012's published one-sided term
+  gradient_correction: true    # divide the pressure force by the rest lattice's kernel-gradient normalisation (0.947 for the Müller kernels), so a still tank settles at rho g d
   wall_viscosity: 0.0    # [Pa s] friction of the box walls and solids' boundary particles (0: free slip)
   adaptive_dt: true    # CFL-adaptive step capped at dt_max; false: the paper's fixed step dt_max
   max_density_ratio: 1.5    # blow-up detection: stop when a density exceeds this many rho0

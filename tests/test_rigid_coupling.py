@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.rigid import load_scene
 from vidfluid_cli.rigid.validation import tank_with_solid
 from vidfluid_cli.sph.hooks import StepHook
@@ -77,9 +78,16 @@ def test_archimedes_box_floats_with_immersed_fraction_equal_to_density_ratio(rat
     h, depth = 0.12, 0.16
     solid = dict(name="box", shape="box", size=[0.15, 0.06, h], density=1000 * ratio,
                  center=[0.12, 0.04, depth + (0.5 - (ratio - 0.1)) * h])
+    # the fluid at the simulate stage's defaults (kernel, walls, viscosity, artificial viscosity)
+    sc = SimulateConfig()
     run, hook, fluid = tank_with_solid(solid, width=(0.24, 0.08), depth=depth, height=0.3,
                                        duration=0.7, sample_every=0.02,
-                                       hook_options=dict(friction=0.0))
+                                       hook_options=dict(friction=0.0), kernel=sc.kernel,
+                                       boundary=sc.boundary, viscosity=sc.viscosity,
+                                       solver_options=dict(
+                                           artificial_viscosity=sc.artificial_viscosity,
+                                           wall_pressure=sc.wall_pressure,
+                                           gradient_correction=sc.gradient_correction))
     frac = _late_mean(run, "fraction_surface", 0.4)
     assert abs(frac - ratio) < 0.05, (ratio, frac, run.fraction_surface)
     # it settled: no drift of the body against the water line at the end

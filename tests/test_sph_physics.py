@@ -1,4 +1,5 @@
-"""SPH physics: dam break against Martin & Moyce (1952), momentum conservation, wall safety."""
+"""SPH physics: dam break against Martin & Moyce (1952), a hydrostatic tank at rest, momentum
+conservation, wall safety. All at the solver's defaults (those of the simulate stage)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,7 +8,8 @@ import numpy as np
 import pytest
 
 from vidfluid_cli.sph.scenes import lattice_block
-from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver, effective_viscosity, expected_speed
+from vidfluid_cli.config import SimulateConfig
+from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver, expected_speed
 from vidfluid_cli.sph.state import FluidState
 
 DATA = Path(__file__).parent / "data"
@@ -21,15 +23,18 @@ def martin_moyce_n2_2() -> np.ndarray:
 
 
 def run_dam_break(*, a=0.05715, resolution=20, depth_layers=4, t_end_T=3.1, step_T=0.1,
-                  alpha=0.1, kernel="muller2003", smoothing=2.0, adaptive=True, dt_max=1e-3):
+                  alpha=None, kernel="muller2003", smoothing=2.0, adaptive=True, dt_max=1e-3):
     """Front Z(T) of an n^2 = 2 dam break in a frictionless slab; returns (T, Z) arrays."""
     dx = a / resolution
     pos = lattice_block([0, 0, 0], [a, depth_layers * dx, 2 * a], dx)
     c = 10 * expected_speed(pos, np.zeros_like(pos), 0.0)
     h = smoothing * dx
+    sc = SimulateConfig()
+    alpha = sc.artificial_viscosity if alpha is None else alpha
     params = SolverParams(spacing=dx, smoothing=smoothing, kernel=kernel, sound_speed=c,
-                          viscosity=effective_viscosity(1e-3, alpha, c, h), adaptive=adaptive,
-                          dt_max=dt_max)
+                          viscosity=1e-3, artificial_viscosity=alpha, adaptive=adaptive,
+                          dt_max=dt_max, wall_pressure=sc.wall_pressure,
+                          gradient_correction=sc.gradient_correction)
     solver = WCSPHSolver([0, 0, 0], [6 * a, depth_layers * dx, 2.5 * a], params)
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     tscale = np.sqrt(2 * G / a)
@@ -54,6 +59,67 @@ def test_dam_break_front_matches_martin_moyce():
     err = front_error(T, Z, martin_moyce_n2_2())
     assert err < 0.10, f"mean relative front error {err:.3f}"
     assert np.all(np.diff(Z) >= -1e-9)  # the front never retreats before the far wall
+
+
+def stage_params(pos, spacing, **over):
+    """SolverParams as the simulate stage builds them from SimulateConfig's defaults."""
+    sc = SimulateConfig()
+    c = sc.sound_speed or 10.0 * expected_speed(pos, np.zeros_like(pos), 0.0)
+    kw = dict(spacing=spacing, smoothing=sc.smoothing_length, kernel=sc.kernel,
+              boundary=sc.boundary, cfl=sc.cfl, dt_max=sc.dt_max, adaptive=sc.adaptive_dt,
+              sound_speed=c, viscosity=sc.viscosity, artificial_viscosity=sc.artificial_viscosity,
+              wall_pressure=sc.wall_pressure, gradient_correction=sc.gradient_correction,
+              wall_viscosity=sc.wall_viscosity, max_density_ratio=sc.max_density_ratio)
+    kw.update(over)
+    return SolverParams(**kw)
+
+
+def test_hydrostatic_tank_at_rest():
+    """Still water 0.1 m deep (8 x 8 x 10 particles) at the stage's defaults, from the lattice
+    start (no damping phase): after 1 s of settling, over the next second (sampled every 20 ms)
+    the mean height drifts < 2 % (from the settled state and from the start), the top speed stays
+    < 0.05 sqrt(g H), and the pressure at depth is within 5 % of rho g d.
+
+    Pressure: the time mean over the window of the particles' pressure in horizontal slabs one
+    kernel support h (two layers) thick, away from the side walls (columns more than h from
+    them), for the slabs deeper than 2 h under the surface; d is measured from the surface
+    H = 2 x the particles' mean height (a uniform column). Per layer the pressure alternates by
+    up to +-10 % (a static odd-even mode of the layered lattice), which the two-layer slab
+    averages out, as any kernel-scale measurement does.
+    """
+    depth, width, s = 0.1, 0.08, 0.01
+    pos = lattice_block([0, 0, 0], [width, width, depth], s)
+    params = stage_params(pos, s)
+    solver = WCSPHSolver([0, 0, 0], [width, width, 1.3 * depth], params)
+    state = FluidState(pos, np.zeros_like(pos), solver.mass)
+    z_start = pos[:, 2].mean()
+    h = solver.h
+    solver.advance(state, 1.0)
+    z_settled = state.position[:, 2].mean()
+    nslab = int(depth // h) + 1
+    psum = np.zeros(nslab)
+    zsum = np.zeros(nslab)
+    count = np.zeros(nslab)
+    zmeans, vmax = [], 0.0
+    for _ in range(50):
+        solver.advance(state, 0.02)
+        p = state.position
+        zmeans.append(p[:, 2].mean())
+        vmax = max(vmax, float(np.sqrt((state.velocity ** 2).sum(axis=1)).max()))
+        inner = np.all((p[:, :2] > h) & (p[:, :2] < width - h), axis=1)
+        k = np.minimum((p[inner, 2] // h).astype(int), nslab - 1)
+        psum += np.bincount(k, state.pressure[inner], nslab)
+        zsum += np.bincount(k, p[inner, 2], nslab)
+        count += np.bincount(k, minlength=nslab)
+    height = 2.0 * np.mean(zmeans)
+    assert abs(zmeans[-1] / z_settled - 1) < 0.02
+    assert abs(zmeans[-1] / z_start - 1) < 0.02
+    assert vmax < 0.05 * np.sqrt(G * height), vmax
+    zc = zsum / np.maximum(count, 1)
+    deep = (count > 0) & (height - zc > 2 * h)
+    assert deep.sum() >= 2
+    ratio = psum[deep] / count[deep] / (params.rho0 * G * (height - zc[deep]))
+    assert np.all(np.abs(ratio - 1) < 0.05), ratio
 
 
 def test_momentum_conserved_without_gravity():
@@ -117,8 +183,7 @@ def test_no_particle_leaves_the_box(boundary):
     vel = np.zeros_like(pos)
     vel[:, 0] = 1.5  # thrown at the far wall
     c = 10 * expected_speed(pos, vel, 0.0)
-    params = SolverParams(spacing=dx, sound_speed=c, boundary=boundary,
-                          viscosity=effective_viscosity(1e-3, 0.1, c, 2 * dx))
+    params = stage_params(pos, dx, sound_speed=c, boundary=boundary, viscosity=1e-3)
     solver = WCSPHSolver([0, 0, 0], [0.2, 0.04, 0.2], params)
     state = FluidState(pos, vel, solver.mass)
     solver.advance(state, 0.15)

@@ -185,9 +185,18 @@ class SimulateConfig:
                                     help="speed of sound; default: 10 x the largest "
                                          "expected speed")
     viscosity: float = opt(0.01, unit="Pa s", lo=0, hi=1e3, help="dynamic viscosity mu")
-    artificial_viscosity: float = opt(0.1, lo=0, hi=10,
-                                      help="Monaghan alpha: adds alpha rho0 c (h/2) / 10 to the "
-                                           "viscosity (numerical damping WCSPH needs)")
+    artificial_viscosity: float = opt(1.0, lo=0, hi=10,
+                                      help="Monaghan alpha of the artificial viscosity, on "
+                                           "approaching pairs only and against the box walls' "
+                                           "normal (the numerical damping WCSPH needs)")
+    wall_pressure: str = opt("hydrostatic", choices=("hydrostatic", "mirror", "akinci2012"),
+                             help="pressure of the boundary particles: the fluid particle's, "
+                                  "extrapolated hydrostatically (default), mirrored, or "
+                                  "Akinci 2012's published one-sided term")
+    gradient_correction: bool = opt(True, help="divide the pressure force by the rest lattice's "
+                                               "kernel-gradient normalisation (0.947 for the "
+                                               "Müller kernels), so a still tank settles at "
+                                               "rho g d")
     wall_viscosity: float = opt(0.0, unit="Pa s", lo=0, hi=1e3,
                                 help="friction of the box walls and solids' boundary particles "
                                      "(0: free slip)")

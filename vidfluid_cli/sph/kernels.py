@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from numba import njit
 
 KERNEL_IDS = {"muller2003": 0, "cubic": 1, "wendland": 2}
@@ -138,3 +140,19 @@ def lattice_mass(spacing: float, h: float, kernel: int, rho0: float = 1000.0) ->
     r = np.sqrt(gx ** 2 + gy ** 2 + gz ** 2)
     total = float(density_kernel_array(r.ravel(), h, kernel).sum())
     return rho0 / total
+
+
+def gradient_normalisation(spacing: float, h: float, kernel: int) -> float:
+    """gamma = -(1/3) sum_j V_j r_ij . grad W(r_ij) over a cubic lattice at rest (V_j = m / rho0).
+
+    1 for an exact gradient; the discrete SPH gradient of a linear field (the hydrostatic
+    pressure) is gamma times the true one, so a still tank settles at p = rho g d / gamma
+    (Müller's set at h = 2 spacings: gamma = 0.947). Dividing the pressure force by gamma is the
+    constant (rest-lattice) form of the kernel-gradient correction.
+    """
+    n = int(math.ceil(h / spacing))
+    g = np.arange(-n, n + 1) * spacing
+    x = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    x = x[np.any(x != 0.0, axis=1)]
+    vol = lattice_mass(spacing, h, kernel, 1.0)
+    return float(-(vol * (x * gradient_array(x, h, kernel)).sum()) / 3.0)

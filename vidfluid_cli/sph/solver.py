@@ -12,10 +12,10 @@ from typing import Callable
 import numpy as np
 
 from . import wcsph
-from .boundary_akinci2012 import sample_box
+from .boundary_akinci2012 import WALL_PRESSURE, box_normals, sample_box
 from .boundary_penalty import penalty_acceleration
 from .hooks import StepHook
-from .kernels import KERNEL_IDS, lattice_mass
+from .kernels import KERNEL_IDS, gradient_normalisation, lattice_mass
 from .neighbours import Grid, sort_by_cell
 from .state import FluidState
 from .timestep import cfl_timestep, split_remaining
@@ -71,6 +71,14 @@ class SolverParams:
     sound_speed: float = 20.0
     viscosity: float = 0.01         # Pa s
     wall_viscosity: float = 0.0     # Pa s, boundary friction (0: free slip)
+    # The four below default to the first SPH core's scheme (no artificial viscosity, Akinci's
+    # published wall term), which vidfluid_cli.correct.tracking and the rigid tests build on; the
+    # simulate stage passes SimulateConfig's (Monaghan alpha 1, hydrostatic walls, corrected
+    # gradient), see docs/simulate.md.
+    artificial_viscosity: float = 0.0  # Monaghan alpha, approaching pairs only (wcsph)
+    wall_artificial_viscosity: bool = True  # the same alpha against the box walls (normal part)
+    wall_pressure: str = "akinci2012"  # or "mirror", "hydrostatic" (boundary_akinci2012)
+    gradient_correction: bool = False  # divide grad p by the rest lattice's normalisation
     max_density_ratio: float = 1.5  # blow-up when rho / rho0 exceeds this
     rho0: float = RHO0
     gravity: tuple = GRAVITY
@@ -100,8 +108,17 @@ class WCSPHSolver:
         self.hi = np.asarray(domain_max, dtype=np.float64).copy()
         self.kernel = KERNEL_IDS[params.kernel]
         self.pressure_form = wcsph.PRESSURE_FORMS[params.pressure_force]
+        self.wall_mode = WALL_PRESSURE[params.wall_pressure]
         self.h = params.h
         self.stiffness = params.rho0 * params.sound_speed ** 2 / 7.0
+        # alpha c h_s, h_s = h / 2 the smoothing length of Monaghan's kernels for support h
+        self.av = params.artificial_viscosity * params.sound_speed * 0.5 * params.h
+        gamma = (gradient_normalisation(params.spacing, self.h, self.kernel)
+                 if params.gradient_correction else 1.0)
+        # gamma = 0 when no lattice neighbour lies inside the support (h <= spacing, the
+        # paper's setting): nothing to correct
+        self.gscale = 1.0 / gamma if gamma > 1e-6 else 1.0
+        self.av_wall = self.av if params.wall_artificial_viscosity else 0.0
         self.gravity = np.asarray(params.gravity, dtype=np.float64)
         self.mass = lattice_mass(params.spacing, self.h, self.kernel, params.rho0)
         self.layers = max(1, math.ceil(self.h / params.spacing))
@@ -114,13 +131,16 @@ class WCSPHSolver:
             # what Akinci's 1 / sum W gives inside an unbounded lattice. Evaluating that sum on
             # the finite wall would inflate psi at the outer layer, edges and corners.
             psi = np.full(len(b), np.prod(cell) / params.spacing ** 3 * self.mass / params.rho0)
+            nrm = box_normals(b, self.lo, self.hi)
         else:
             b = np.zeros((0, 3))
             psi = np.zeros(0)
+            nrm = np.zeros((0, 3))
         order, self._static_cs = sort_by_cell(b, self.grid)
         self.static_pos = np.ascontiguousarray(b[order])
         self.static_psi = np.ascontiguousarray(psi[order])
         self.static_vel = np.zeros_like(self.static_pos)
+        self.static_nrm = np.ascontiguousarray(nrm[order])
         self._gravity_off = not np.any(self.gravity)
         # the safety net sits a hair inside the walls so clamped particles stay in the grid box
         eps = 1e-6 * params.spacing
@@ -130,8 +150,8 @@ class WCSPHSolver:
     # ------------------------------------------------------------------ one sub-step pieces
     def _boundary(self, hook: StepHook | None):
         if hook is None:
-            return (self.static_pos, self.static_vel, self.static_psi, self._static_cs,
-                    None)
+            return (self.static_pos, self.static_vel, self.static_psi, self.static_nrm,
+                    self._static_cs, None)
         mpos, mvel, mpsi = hook.boundary_particles()
         mpos = np.ascontiguousarray(mpos, dtype=np.float64).reshape(-1, 3)
         mvel = np.ascontiguousarray(mvel, dtype=np.float64).reshape(-1, 3)
@@ -140,7 +160,9 @@ class WCSPHSolver:
         order, cs = sort_by_cell(allpos, self.grid)
         return (np.ascontiguousarray(allpos[order]),
                 np.ascontiguousarray(np.concatenate([self.static_vel, mvel])[order]),
-                np.ascontiguousarray(np.concatenate([self.static_psi, mpsi])[order]), cs,
+                np.ascontiguousarray(np.concatenate([self.static_psi, mpsi])[order]),
+                np.ascontiguousarray(np.concatenate([self.static_nrm,
+                                                     np.zeros_like(mpos)])[order]), cs,
                 (mpos, mvel, mpsi))
 
     def compute_forces(self, state: FluidState, hook: StepHook | None = None):
@@ -151,15 +173,16 @@ class WCSPHSolver:
         p, g = self.p, self.grid
         order, cs = sort_by_cell(state.position, g)
         state.permute(order)
-        bpos, bvel, bpsi, bcs, moving = self._boundary(hook)
+        bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook)
         inv = 1.0 / g.cell
         wcsph.density_pressure(state.position, state.mass, cs, bpos, bpsi, bcs, g.origin, inv,
                                g.dims, self.h, self.kernel, p.rho0, self.stiffness,
                                state.density, state.pressure)
         wcsph.accelerations(state.position, state.velocity, state.mass, state.density,
-                            state.pressure, cs, bpos, bvel, bpsi, bcs, g.origin, inv, g.dims,
+                            state.pressure, cs, bpos, bvel, bpsi, bnrm, bcs, g.origin, inv, g.dims,
                             self.h, self.kernel, p.rho0, p.viscosity, p.wall_viscosity,
-                            self.gravity, self.pressure_form, state.acceleration)
+                            self.gravity, self.pressure_form, self.av, self.av_wall, self.wall_mode,
+                            self.gscale,                             state.acceleration)
         if p.boundary == "penalty":
             c_h = p.sound_speed / self.h
             penalty_acceleration(state.position, state.velocity, state.acceleration, self.lo,
@@ -167,10 +190,13 @@ class WCSPHSolver:
         if moving is None:
             return None
         force = np.zeros_like(moving[0])
-        wcsph.boundary_reaction(moving[0], moving[1], moving[2], state.position, state.velocity,
+        wcsph.boundary_reaction(moving[0], moving[1], moving[2], np.zeros_like(moving[0]),
+                                state.position, state.velocity,
                                 state.mass, state.density, state.pressure, cs, g.origin, inv,
                                 g.dims, self.h, self.kernel, p.rho0, p.wall_viscosity,
-                                self.pressure_form, force)
+                                self.pressure_form, self.av_wall, self.wall_mode, self.gravity,
+                                self.gscale,
+                                force)
         return force
 
     def step(self, state: FluidState, remaining: float, hook: StepHook | None = None,

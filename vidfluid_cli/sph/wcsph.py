@@ -44,6 +44,20 @@ def tait_pressure(rho: float, rho0: float, stiffness: float) -> float:
     return p if p > 0.0 else 0.0
 
 
+@njit(cache=True, inline="always")
+def artificial_viscosity(vr, r2, av, eps, rho_i, rho_j):
+    """Monaghan's (1992) Pi_ij (m^5 / (kg s^2)), the term added to the pressure coefficient.
+
+    Pi_ij = -av mu_ij / rho_bar with mu_ij = v_ij . r_ij / (r^2 + eps), av = alpha c h_s, only
+    for approaching pairs (v_ij . r_ij < 0), 0 otherwise. It acts along r_ij like the pressure,
+    so it conserves linear and angular momentum, and it damps compression (the acoustic waves
+    WCSPH keeps) without a shear viscosity on receding pairs or on rigid motions.
+    """
+    if vr >= 0.0:
+        return 0.0
+    return -av * vr / (r2 + eps) * 2.0 / (rho_i + rho_j)
+
+
 @njit(cache=True, parallel=True)
 def density_pressure(pos, mass, cs, bpos, bpsi, bcs, origin, inv_cell, dims, h, kernel, rho0,
                      stiffness, rho_out, p_out):
@@ -91,27 +105,27 @@ def density_pressure(pos, mass, cs, bpos, bpsi, bcs, origin, inv_cell, dims, h, 
 
 
 @njit(cache=True, parallel=True)
-def accelerations(pos, vel, mass, rho, p, cs, bpos, bvel, bpsi, bcs, origin, inv_cell, dims, h,
-                  kernel, rho0, mu, mu_wall, gravity, pressure_form, acc_out):
+def accelerations(pos, vel, mass, rho, p, cs, bpos, bvel, bpsi, bnrm, bcs, origin, inv_cell, dims, h,
+                  kernel, rho0, mu, mu_wall, gravity, pressure_form, av, av_wall, wall_mode, gscale, acc_out):
     """Accelerations (N, 3) m/s^2: gravity, pressure (Spiky), viscosity, boundary terms.
 
     Arguments as :func:`density_pressure`, plus ``vel`` (N, 3) m/s, ``rho``/``p`` from it,
     ``bvel`` (K, 3) m/s boundary velocities, ``mu`` fluid and ``mu_wall`` boundary dynamic
     viscosity (Pa s), ``gravity`` (3,) m/s^2, ``pressure_form`` 0 for Müller's
     (p_i + p_j) / (2 rho_i rho_j), 1 for Monaghan's p_i / rho_i^2 + p_j / rho_j^2 (see
-    :data:`PRESSURE_FORMS`).
+    :data:`PRESSURE_FORMS`), ``av`` = alpha c h_s (m^2/s) of Monaghan's artificial viscosity
+    (:func:`artificial_viscosity`; 0 turns it off).
     """
     n = pos.shape[0]
     nx, ny, nz = dims[0], dims[1], dims[2]
     h2 = h * h
+    eps_av = 0.01 * (0.5 * h) ** 2
     for i in prange(n):
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         vxi, vyi, vzi = vel[i, 0], vel[i, 1], vel[i, 2]
         rhoi = rho[i]
         inv_rhoi = 1.0 / rhoi
-        # boundary particles mirror the fluid particle's pressure and density, so their pair
-        # coefficient is the fluid form with p_j = p_i, rho_j = rho_i
-        pi_r = p[i] / (rhoi * rhoi) * 1.0
+        gx, gy, gz = gravity[0], gravity[1], gravity[2]
         ax = 0.0
         ay = 0.0
         az = 0.0
@@ -136,11 +150,18 @@ def accelerations(pos, vel, mass, rho, p, cs, bpos, bvel, bpsi, bcs, origin, inv
                             coef = p[i] * inv_rhoi * inv_rhoi + p[j] * inv_rhoj * inv_rhoj
                         else:
                             coef = 0.5 * (p[i] + p[j]) * inv_rhoi * inv_rhoj
+                        coef *= gscale
+                        dvx = vxi - vel[j, 0]
+                        dvy = vyi - vel[j, 1]
+                        dvz = vzi - vel[j, 2]
+                        if av > 0.0:
+                            coef += artificial_viscosity(dvx * dx + dvy * dy + dvz * dz, r2,
+                                                         av, eps_av, rhoi, rho[j])
                         fp = -mass[j] * coef * gradient_factor(r, h, kernel)
                         fv = mu * mass[j] * inv_rhoi * inv_rhoj * viscosity_laplacian(r, h, kernel)
-                        ax += fp * dx + fv * (vel[j, 0] - vxi)
-                        ay += fp * dy + fv * (vel[j, 1] - vyi)
-                        az += fp * dz + fv * (vel[j, 2] - vzi)
+                        ax += fp * dx - fv * dvx
+                        ay += fp * dy - fv * dvy
+                        az += fp * dz - fv * dvz
                 for b in range(bcs[row + x0], bcs[row + x1 + 1]):
                     dx = xi - bpos[b, 0]
                     dy = yi - bpos[b, 1]
@@ -149,7 +170,8 @@ def accelerations(pos, vel, mass, rho, p, cs, bpos, bvel, bpsi, bcs, origin, inv
                     if r2 < h2:
                         bx, by, bz = boundary_pair_acceleration(
                             dx, dy, dz, r2, vxi - bvel[b, 0], vyi - bvel[b, 1], vzi - bvel[b, 2],
-                            bpsi[b], pi_r, rhoi, h, kernel, rho0, mu_wall)
+                            bpsi[b], p[i], rhoi, h, kernel, rho0, mu_wall, av_wall,
+                            bnrm[b, 0], bnrm[b, 1], bnrm[b, 2], wall_mode, gx, gy, gz, gscale)
                         ax += bx
                         ay += by
                         az += bz
@@ -159,8 +181,9 @@ def accelerations(pos, vel, mass, rho, p, cs, bpos, bvel, bpsi, bcs, origin, inv
 
 
 @njit(cache=True, parallel=True)
-def boundary_reaction(bpos, bvel, bpsi, pos, vel, mass, rho, p, cs, origin, inv_cell, dims, h,
-                      kernel, rho0, mu_wall, pressure_form, force_out):
+def boundary_reaction(bpos, bvel, bpsi, bnrm, pos, vel, mass, rho, p, cs, origin, inv_cell, dims, h,
+                      kernel, rho0, mu_wall, pressure_form, av_wall, wall_mode, gravity, gscale,
+                      force_out):
     """Force (K, 3) N the fluid exerts on each (moving) boundary particle.
 
     Minus the sum over fluid neighbours i of m_i times the pair acceleration of
@@ -192,8 +215,8 @@ def boundary_reaction(bpos, bvel, bpsi, pos, vel, mass, rho, p, cs, origin, inv_
                         bx, by, bz = boundary_pair_acceleration(
                             dx, dy, dz, r2, vel[i, 0] - bvel[b, 0], vel[i, 1] - bvel[b, 1],
                             vel[i, 2] - bvel[b, 2], bpsi[b],
-                            p[i] / (rhoi * rhoi) * 1.0, rhoi, h,
-                            kernel, rho0, mu_wall)
+                            p[i], rhoi, h, kernel, rho0, mu_wall, av_wall, bnrm[b, 0], bnrm[b, 1],
+                            bnrm[b, 2], wall_mode, gravity[0], gravity[1], gravity[2], gscale)
                         fx -= mass[i] * bx
                         fy -= mass[i] * by
                         fz -= mass[i] * bz

@@ -27,7 +27,7 @@ from tqdm import tqdm
 
 from ..config import Config, to_dict
 from ..errors import InputError, OutputExistsError, RunFailure
-from ..sph.solver import (RHO0, BlowUp, SolverParams, WCSPHSolver, effective_viscosity,
+from ..sph.solver import (RHO0, BlowUp, SolverParams, WCSPHSolver,
                           expected_speed)
 from ..sph.state import FluidState
 from ..store import (canonical_json, create_dataset, describe_inputs, is_current, open_stage,
@@ -297,8 +297,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     params = SolverParams(spacing=spacing, smoothing=sc.smoothing_length, kernel=sc.kernel,
                           boundary=sc.boundary, cfl=sc.cfl, dt_max=sc.dt_max,
                           adaptive=sc.adaptive_dt, sound_speed=c,
-                          viscosity=effective_viscosity(sc.viscosity, sc.artificial_viscosity, c,
-                                                        sc.smoothing_length * spacing),
+                          viscosity=sc.viscosity, artificial_viscosity=sc.artificial_viscosity,
+                          wall_pressure=sc.wall_pressure,
+                          gradient_correction=sc.gradient_correction,
                           wall_viscosity=sc.wall_viscosity,
                           max_density_ratio=sc.max_density_ratio)
     scene = _scene_solids(cfg, scene_path)
