@@ -68,7 +68,7 @@ def boundary_pair_acceleration(dx, dy, dz, r2, dvx, dvy, dvz, psi, p_i, rho, h, 
     # error 24 % instead of 3 %)
     vr = (dvx * nx + dvy * ny + dvz * nz) * (dx * nx + dy * ny + dz * nz)
     if av > 0.0 and vr < 0.0:
-        coef += -av * vr / (r2 + 0.01 * (0.5 * h) ** 2) / rho
+        coef -= av * vr / ((r2 + 0.0025 * h * h) * rho)
     fp = -mb * coef * gradient_factor(r, h, kernel)
     fv = -mu_wall * mb / (rho * rho) * viscosity_laplacian(r, h, kernel)
     return fp * dx + fv * dvx, fp * dy + fv * dvy, fp * dz + fv * dvz

@@ -55,7 +55,7 @@ def artificial_viscosity(vr, r2, av, eps, rho_i, rho_j):
     """
     if vr >= 0.0:
         return 0.0
-    return -av * vr / (r2 + eps) * 2.0 / (rho_i + rho_j)
+    return -2.0 * av * vr / ((r2 + eps) * (rho_i + rho_j))
 
 
 @njit(cache=True, parallel=True)
