@@ -1,8 +1,9 @@
 """Rigid bodies coupled to the SPH fluid: momentum, Archimedes, sinking, surfacing, stability.
 
 Small scenes (1-4k fluid particles, spacing 1 cm) so the module runs in about two minutes on two
-cores. Kernel ``cubic`` with penalty box walls: the combination with which the SPH core keeps a
-tank at rest at rest (see vidfluid_cli/rigid/validation.py).
+cores. Kernel ``cubic`` with penalty box walls (the ``tank_with_solid`` defaults, the first SPH
+core's stable combination, see vidfluid_cli/rigid/validation.py), except Archimedes, which runs
+at the simulate stage's defaults (Müller kernels, Akinci walls, Monaghan alpha 1; docs/rigid.md).
 """
 from __future__ import annotations
 

@@ -2,12 +2,21 @@
 
 A wall is sampled with particles b of volume psi_b = 1 / sum_k W(x_b - x_k) (k over boundary
 particles), which corrects for uneven sampling. A boundary particle acts on fluid particle i as a
-fluid particle of mass rho0 psi_b whose pressure and density are the fluid particle's own
-(pressure mirroring):
+fluid particle of mass rho0 psi_b whose density is the fluid particle's own:
 
     rho_i  += rho0 psi_b W(x_ib)
-    a_i    += -rho0 psi_b (p_i / rho_i^2) grad W(x_ib)
+    a_i    += -rho0 psi_b (P_ib / gamma + Pi_ib) grad W(x_ib)
               + mu_wall rho0 psi_b (v_b - v_i) / rho_i^2 lap W(x_ib)
+
+with P_ib Akinci's published p_i / rho_i^2, the mirrored pair 2 p_i / rho_i^2, or (the simulate
+stage's default) (p_i + p_b) / rho_i^2 with p_b extrapolated hydrostatically from the fluid
+particle (see :func:`boundary_pair_acceleration`). Why not the published term: it carries half
+the force of a fluid pair at the same pressure, so the fluid sinks into the wall layer until it
+is compressed enough (a still tank lost 4-7 % of its mean height); the mirrored pair fixes that
+but misses the vertical pressure gradient beside a side wall (a tank settled at 1.2 rho g d at
+3/4 depth), which the extrapolated p_b restores. Pi_ib is Monaghan's artificial viscosity on
+the wall-normal parts of v_ib and x_ib only, so it damps the fluid's oscillation against a wall
+without a drag along it.
 
 The static box is sampled with ``layers`` lattice layers of the fluid spacing outside each face,
 offset by half a spacing, so a fluid particle resting half a spacing from the wall sees the

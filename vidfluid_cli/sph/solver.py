@@ -45,7 +45,10 @@ def expected_speed(position: np.ndarray, velocity: np.ndarray, bed_z: float) -> 
 
 def effective_viscosity(viscosity: float, alpha: float, sound_speed: float, h: float,
                         rho0: float = RHO0) -> float:
-    """Dynamic viscosity (Pa s) for the Müller term: physical mu plus Monaghan's artificial part.
+    """Dynamic viscosity (Pa s) for the Müller term: physical mu plus a Laplacian stand-in for
+    Monaghan's artificial viscosity (the first core's scheme, kept for the benchmarks that build
+    their own parameters; the simulate stage now uses the pairwise Monaghan term,
+    ``SolverParams.artificial_viscosity``).
 
     Monaghan's (1992) artificial viscosity alpha acts like a kinematic viscosity
     nu = alpha c h_s / 10 in 3D (h_s = h/2, Monaghan's smoothing length for support h), so

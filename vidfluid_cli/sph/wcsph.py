@@ -4,10 +4,12 @@ Pure numba kernels over cell-sorted particle arrays (see :mod:`.neighbours`):
 
 * :func:`density_pressure` -- rho_i = sum_j m_j W(x_ij) + sum_b rho0 psi_b W(x_ib) (Akinci 2012
   boundary contribution), then Tait: p = B ((rho/rho0)^7 - 1), B = rho0 c^2 / 7, clamped at 0;
-* :func:`accelerations` -- a_i = g - sum_j m_j P_ij grad W_ij
+* :func:`accelerations` -- a_i = g - sum_j m_j (P_ij / gamma + Pi_ij) grad W_ij
   + mu sum_j m_j (v_j - v_i) / (rho_i rho_j) lap W_ij, plus the boundary terms of
   :mod:`.boundary_akinci2012`, with P_ij Müller's (p_i + p_j) / (2 rho_i rho_j) or Monaghan's
-  p_i / rho_i^2 + p_j / rho_j^2 (the default). Why not Müller's: since
+  p_i / rho_i^2 + p_j / rho_j^2 (the default), gamma the rest lattice's gradient normalisation
+  (:func:`.kernels.gradient_normalisation`, 1 when the correction is off) and Pi_ij Monaghan's
+  artificial viscosity (:func:`artificial_viscosity`). Why not Müller's: since
   sum_j (m_j / rho_j) grad W_ij ~ 0 in the bulk, his average gives -grad p / (2 rho), half the
   pressure gradient, so a still tank settles at twice the hydrostatic pressure (measured: 2.0 to
   2.3 x rho g d) and the scheme does not conserve energy; Monaghan's form is the
