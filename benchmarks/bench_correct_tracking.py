@@ -60,7 +60,8 @@ def main(argv=None):
         f"Machine: {machine()}. Command: `.venv/bin/python -m benchmarks.bench_correct_tracking "
         f"--frames {args.frames}`. Scene: exact linear waves, {scene.cols}x{scene.rows} px, "
         f"s = {scene.meters_per_pixel} m/px, depth {d} m, R = {scene.radius * 1e3:.0f} mm "
-        f"(~{n:,} particles), {scene.fps:g} fps; SPH = `vidfluid_cli.sph` WCSPH at its defaults; "
+        f"(~{n:,} particles), {scene.fps:g} fps; SPH = `vidfluid_cli.sph` WCSPH with "
+        "`SolverParams` defaults; "
         "surface error = highest particle per video lattice column vs the video's "
         "surface, RMS, after each SPH interval and before correcting. Chart: "
         "`docs/correct_tracking.png`.",
