@@ -23,7 +23,8 @@ import numpy as np
 from benchmarks._common import DOCS, ROOT, machine, write_section
 from vidfluid_cli.sph.neighbours import count_neighbours, sort_by_cell
 from vidfluid_cli.sph.scenes import lattice_block
-from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver, effective_viscosity
+from vidfluid_cli.config import SimulateConfig
+from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver
 from vidfluid_cli.sph.state import FluidState
 
 
@@ -32,8 +33,12 @@ def block(n_target: int, dx: float = 0.01):
     side = max(int(round(n_target ** (1 / 3))), 4)
     pos = lattice_block([0, 0, 0], [side * dx] * 3, dx)
     c = 10 * np.sqrt(2 * 9.81 * side * dx)
-    params = SolverParams(spacing=dx, sound_speed=c,
-                          viscosity=effective_viscosity(1e-3, 0.1, c, 2 * dx))
+    sc = SimulateConfig()  # the simulate stage's defaults, as a user runs them
+    params = SolverParams(spacing=dx, sound_speed=c, viscosity=sc.viscosity,
+                          artificial_viscosity=sc.artificial_viscosity,
+                          wall_pressure=sc.wall_pressure,
+                          gradient_correction=sc.gradient_correction,
+                          wall_viscosity=sc.wall_viscosity)
     solver = WCSPHSolver([0, 0, 0], [side * dx, side * dx, 1.5 * side * dx], params)
     return solver, FluidState(pos, np.zeros_like(pos), solver.mass)
 
@@ -98,8 +103,14 @@ def main() -> None:
                          bpp=state_bytes(state, solver),
                          rss_bpp=max(rss1 - rss0, 0) * 1024 / state.n, sps=sps))
         print(rows[-1], flush=True)
-    lines = [f"Measured on: {machine()} (shared with other jobs; medians of 3 repeats).",
-             "Command: `.venv/bin/python -m benchmarks.bench_sph`" + (" --quick" if quick else ""),
+    lines = [f"Measured on: {machine()} (medians of 3 repeats; both solvers in the same run, "
+             "one after the other at each size).",
+             "Command: `SPLISHSPLASH_PYTHON=<venv with pysplishsplash>/bin/python .venv/bin/python "
+             "-m benchmarks.bench_sph`" + (" --quick" if quick else ""),
+             "vidfluid at the simulate stage's defaults (Müller 2003 kernels, h = 2 spacings, "
+             "Monaghan pressure and artificial viscosity, Akinci walls with hydrostatic wall "
+             "pressure, gradient correction); SPlisHSPlasH 2.19 WCSPH, float32, same neighbour "
+             "count, block of water falling in a box.",
              "",
              "| particles | neighbours | ms / step | M particle-steps/s | SPlisHSPlasH WCSPH M/s |"
              " ratio | bytes / particle (arrays) | peak RSS growth / particle |",
