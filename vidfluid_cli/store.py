@@ -485,7 +485,13 @@ def should_write(path: str | os.PathLike, stage: str, *, params: Mapping[str, An
     path = Path(path)
     if not path.exists():
         return True
-    reason = _staleness(path, stage, params, inputs)
+    return decide_existing(path, _staleness(path, stage, params, inputs), overwrite=overwrite)
+
+
+def decide_existing(path: Path, reason: str | None, *, overwrite: bool) -> bool:
+    """Skip (False) an existing output that is current (``reason`` None), replace it (True) with
+    ``overwrite``, refuse otherwise: the rule every stage's output follows (files and folders).
+    """
     if reason is None:
         log.warning("%s is complete and was made from the same inputs and parameters: skipping",
                     path)

@@ -33,8 +33,8 @@ from .. import __version__
 from ..config import Config, to_dict
 from ..errors import ConfigError, OutputExistsError, StageFileError
 from ..io.video import VideoWriter
-from ..store import SCHEMA_VERSION, canonical_json, describe_inputs, file_digest, open_stage, \
-    require_finite
+from ..store import (SCHEMA_VERSION, canonical_json, decide_existing, describe_inputs,
+                     file_digest, open_stage, require_finite)
 from ..surface.field import zhu_bridson_field
 from ..surface.marching import marching_cubes
 from ..surface.render import SOLID, WATER, Camera, SceneMesh, Shading, paper_camera, render, \
@@ -76,16 +76,8 @@ def _must_write(outdir: Path, params: dict, inputs: dict, overwrite: bool) -> bo
                                 f"replace it")
     if not any(outdir.iterdir()):
         return True
-    reason = _manifest_staleness(outdir, params, inputs)
-    if reason is None:
-        log.warning("%s is complete and was made from the same inputs and parameters: skipping",
-                    outdir)
-        return False
-    if overwrite:
-        log.info("overwriting %s (%s)", outdir, reason)
-        return True
-    raise OutputExistsError(f"{outdir}: already exists ({reason}); pass --overwrite to "
-                            f"replace it")
+    return decide_existing(outdir, _manifest_staleness(outdir, params, inputs),
+                           overwrite=overwrite)
 
 
 def _replace_dir(tmp: Path, outdir: Path) -> None:
