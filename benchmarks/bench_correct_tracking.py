@@ -61,7 +61,7 @@ def main(argv=None):
         f"--frames {args.frames}`. Scene: exact linear waves, {scene.cols}x{scene.rows} px, "
         f"s = {scene.meters_per_pixel} m/px, depth {d} m, R = {scene.radius * 1e3:.0f} mm "
         f"(~{n:,} particles), {scene.fps:g} fps; SPH = `vidfluid_cli.sph` WCSPH with "
-        "`SolverParams` defaults; "
+        "the simulate stage's default settings; "
         "surface error = highest particle per video lattice column vs the video's "
         "surface, RMS, after each SPH interval and before correcting. Chart: "
         "`docs/correct_tracking.png`.",

@@ -27,13 +27,13 @@ def runs():
 
 def test_correction_keeps_surface_near_video_and_count_bounded(runs):
     on, off = runs[True], runs[False]
-    # without correction the SPH surface drifts away from the footage (measured 3.0 D after
-    # 10 frames) ...
-    assert off.error_before[-1] > 2.0 * DIAMETER
+    # without correction the SPH surface drifts out of the one-diameter band (measured: from
+    # 0.36 D to 1.31 D over 10 frames at the simulate stage's solver settings) ...
+    assert off.error_before.max() > 1.0 * DIAMETER
     # ... with it, it stays within one particle diameter RMS at every frame (the issue's
-    # criterion; measured at most 0.60 D)
+    # criterion; measured at most 0.41 D) and well under the uncorrected error
     assert np.all(on.error_before < 1.0 * DIAMETER)
-    assert on.error_before[-1] < 0.5 * off.error_before[-1]
+    assert on.error_before.max() < 0.5 * off.error_before.max()
     # corrected frames were not skipped; with no solid there is no splash and the corrected
     # fluid has exactly the video's particle count (bounded: adds balance drops)
     assert all(not st["skipped"] for st in on.stats)
@@ -53,5 +53,5 @@ def test_ball_impact_leaves_splash_and_far_surface_tracks():
     assert all(st["protected"] > 0 for st in on.stats)
     # beyond the ball's zone of influence (radius + splash_radius) the surface follows the video
     # as it does with no ball at all (same measure, before correcting)
-    # (measured at most 0.79 D over these 10 frames; 1.25 D at frame 13 of a 15-frame run)
+    # (measured at most 0.43 D over 15 frames)
     assert np.all(on.error_far < 1.0 * (2 * WIDE.radius))

@@ -164,15 +164,18 @@ def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
     + ``cfg.splash_radius`` R) of it horizontally.
     """
     from ..sph.kernels import KERNEL_IDS
-    from ..sph.solver import SolverParams, WCSPHSolver, expected_speed
+    from ..config import SimulateConfig
+    from ..sph.solver import WCSPHSolver, expected_speed
     from ..sph.state import FluidState
+    from ..stages.simulate import solver_params
 
     cfg = cfg or CorrectionConfig()
     r = scene.radius
     f0 = scene.frame(0)
     lo, hi = scene.domain()
     c = sound_speed or 10 * expected_speed(f0.position, f0.velocity, 0.0)
-    params = SolverParams(spacing=2 * r, sound_speed=c)
+    # the simulate stage's own solver settings, so the experiment measures what users run
+    params = solver_params(SimulateConfig(), spacing=2 * r, sound_speed=c)
     solver = WCSPHSolver(lo, hi, params)
     hook = None
     if ball is not None:

@@ -244,6 +244,27 @@ def _read_slot(f: h5py.File, k: int) -> tuple[FluidState, dict | None, dict]:
 
 
 # --------------------------------------------------------------------------- the stage
+def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
+    """The solver's parameters from the ``simulate`` config section.
+
+    Parameters
+    ----------
+    sc : SimulateConfig
+    spacing : float
+        Particle spacing 2R, m.
+    sound_speed : float
+        m/s.
+    """
+    return SolverParams(spacing=spacing, smoothing=sc.smoothing_length, kernel=sc.kernel,
+                        boundary=sc.boundary, cfl=sc.cfl, dt_max=sc.dt_max,
+                        adaptive=sc.adaptive_dt, sound_speed=sound_speed,
+                        viscosity=sc.viscosity, artificial_viscosity=sc.artificial_viscosity,
+                        wall_pressure=sc.wall_pressure,
+                        gradient_correction=sc.gradient_correction,
+                        wall_viscosity=sc.wall_viscosity,
+                        max_density_ratio=sc.max_density_ratio)
+
+
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
         resume: bool = False, frames: int | None = None, correction: bool | None = None,
         scene_path: Path | None = None, corrector: Callable | None = None, hook=None,
@@ -294,14 +315,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     spacing = 2.0 * info["particle_radius"]
     bed_z = float(info["domain_min"][2])
     c = sc.sound_speed or 10.0 * expected_speed(pos0, vel0, bed_z)
-    params = SolverParams(spacing=spacing, smoothing=sc.smoothing_length, kernel=sc.kernel,
-                          boundary=sc.boundary, cfl=sc.cfl, dt_max=sc.dt_max,
-                          adaptive=sc.adaptive_dt, sound_speed=c,
-                          viscosity=sc.viscosity, artificial_viscosity=sc.artificial_viscosity,
-                          wall_pressure=sc.wall_pressure,
-                          gradient_correction=sc.gradient_correction,
-                          wall_viscosity=sc.wall_viscosity,
-                          max_density_ratio=sc.max_density_ratio)
+    params = solver_params(sc, spacing=spacing, sound_speed=c)
     scene = _scene_solids(cfg, scene_path)
     record = to_dict(sc)
     record.update(frames=int(n_intervals), correction=bool(correct_on), scene=scene,
