@@ -149,7 +149,7 @@ def _project(verts, basis, focal, cx, cy, near, screen):
 
 
 @njit(cache=True)
-def _bin_faces(verts, screen, faces, eye, height, band_rows):
+def _bin_faces(verts, screen, faces, face_normal, eye, height, band_rows):
     """Bucket the faces that may be drawn into the row bands they overlap (CSR layout).
 
     A face is dropped when a vertex is behind the near plane (the camera stands outside the
@@ -168,15 +168,9 @@ def _bin_faces(verts, screen, faces, eye, height, band_rows):
         c = faces[f, 2]
         if screen[a, 2] <= 0.0 or screen[b, 2] <= 0.0 or screen[c, 2] <= 0.0:
             continue
-        e1x = verts[b, 0] - verts[a, 0]
-        e1y = verts[b, 1] - verts[a, 1]
-        e1z = verts[b, 2] - verts[a, 2]
-        e2x = verts[c, 0] - verts[a, 0]
-        e2y = verts[c, 1] - verts[a, 1]
-        e2z = verts[c, 2] - verts[a, 2]
-        nx = e1y * e2z - e1z * e2y
-        ny = e1z * e2x - e1x * e2z
-        nz = e1x * e2y - e1y * e2x
+        nx = face_normal[f, 0]
+        ny = face_normal[f, 1]
+        nz = face_normal[f, 2]
         if nx * (eye[0] - verts[a, 0]) + ny * (eye[1] - verts[a, 1]) + \
                 nz * (eye[2] - verts[a, 2]) <= 0.0:
             continue
@@ -263,8 +257,8 @@ def _put(image, j, i, ch, value):
 
 
 @njit(cache=True, parallel=True)
-def _shade(verts, normals, faces, face_mat, face_flat, face_id, bary, eye, light, colours,
-           ambient, image):
+def _shade(verts, normals, faces, face_normal, face_mat, face_flat, face_id, bary, eye, light,
+           colours, ambient, image):
     """Shade every pixel once (deferred): water, solid or sky, into ``image`` (H, W, 3) uint8 BGR."""
     height, width = face_id.shape
     for j in prange(height):
@@ -285,15 +279,9 @@ def _shade(verts, normals, faces, face_mat, face_flat, face_id, bary, eye, light
             py = l0 * verts[a, 1] + l1 * verts[b, 1] + l2 * verts[c, 1]
             pz = l0 * verts[a, 2] + l1 * verts[b, 2] + l2 * verts[c, 2]
             if face_flat[f]:
-                e1x = verts[b, 0] - verts[a, 0]
-                e1y = verts[b, 1] - verts[a, 1]
-                e1z = verts[b, 2] - verts[a, 2]
-                e2x = verts[c, 0] - verts[a, 0]
-                e2y = verts[c, 1] - verts[a, 1]
-                e2z = verts[c, 2] - verts[a, 2]
-                nx = e1y * e2z - e1z * e2y
-                ny = e1z * e2x - e1x * e2z
-                nz = e1x * e2y - e1y * e2x
+                nx = face_normal[f, 0]
+                ny = face_normal[f, 1]
+                nz = face_normal[f, 2]
             else:
                 nx = l0 * normals[a, 0] + l1 * normals[b, 0] + l2 * normals[c, 0]
                 ny = l0 * normals[a, 1] + l1 * normals[b, 1] + l2 * normals[c, 1]
@@ -376,15 +364,19 @@ def render(meshes: list[SceneMesh], camera: Camera, shading: Shading = Shading()
     face_id = np.full((h, w), -1, np.int64)
     bary = np.zeros((h, w, 3))
     eye = basis[0].copy()
-    band_start, band_faces = _bin_faces(verts, screen, faces, eye, h, band_rows)
+    # unnormalised face normals (V_b - V_a) x (V_c - V_a), once per face: culling and flat
+    # shading both use them
+    face_normal = np.ascontiguousarray(np.cross(verts[faces[:, 1]] - verts[faces[:, 0]],
+                                                verts[faces[:, 2]] - verts[faces[:, 0]]))
+    band_start, band_faces = _bin_faces(verts, screen, faces, face_normal, eye, h, band_rows)
     _rasterise(screen, faces, band_start, band_faces, band_rows, inv_depth, face_id, bary)
     light = np.asarray(shading.light, dtype=np.float64)
     light /= np.linalg.norm(light)
     colours = np.array([shading.water, shading.solid, shading.sky_top, shading.sky_horizon],
                        dtype=np.float64)
     image = np.empty((h, w, 3), np.uint8)
-    _shade(verts, normals, faces, face_mat, face_flat, face_id, bary, eye, light, colours,
-           float(shading.ambient), image)
+    _shade(verts, normals, faces, face_normal, face_mat, face_flat, face_id, bary, eye, light,
+           colours, float(shading.ambient), image)
     return image
 
 
