@@ -155,3 +155,34 @@ def test_precompressed_chunks_read_back_as_written(tmp_path):
         for name, a in arrays.items():
             np.testing.assert_array_equal(f[name][()], a)
             assert f[name].compression == "gzip" and f[name].shuffle
+
+
+def test_nonfinite_sfs_heights_are_repaired_counted_and_reported(small_waves, tmp_path,
+                                                                 monkeypatch):
+    """A diverging method (NaN on a patch of every frame) is repaired, counted per frame in
+    RECON.h5 and named in the summary — not zeroed behind the user's back."""
+    from vidfluid_cli.stages import reconstruct as stage
+
+    real = stage.SFS_METHODS["fourier"]
+
+    def diverging(shape, ps, qs, cfg):
+        solve = real(shape, ps, qs, cfg)
+
+        def run_frame(E):
+            Z = np.array(solve(E), dtype=np.float64)
+            Z[:3, :4] = np.nan
+            Z[5, 5] = np.inf
+            return Z
+        return run_frame
+
+    monkeypatch.setitem(stage.SFS_METHODS, "fourier", diverging)
+    cfg = load_config(small_waves / "config.yaml", {"scene.albedo": 0.7})
+    out = tmp_path / "recon.h5"
+    res = run(small_waves / "clip.mkv", out, cfg)
+    with open_stage(out, "reconstruct") as r:
+        counts = r["nonfinite_pixels"][()]
+        assert np.all(np.isfinite(r["height"][()]))
+        T = r.n_frames
+    assert counts.tolist() == [13] * T
+    assert res.extra["nonfinite_pixels"] == 13 * T
+    assert f"{13 * T} non-finite SFS heights repaired" in res.summary

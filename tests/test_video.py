@@ -82,3 +82,16 @@ def test_writer_leaves_nothing_on_failure(tmp_path):
             w.write(np.zeros((8, 16, 3), np.uint8))
             w.write(np.zeros((9, 16, 3), np.uint8))
     assert list(tmp_path.iterdir()) == []
+
+
+def test_frame_folder_is_read_in_natural_order(tmp_path):
+    """Unpadded numbering (f1 … f12) decodes in frame order, not lexicographic (f1, f10, f11…)."""
+    import cv2
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for k in range(1, 13):
+        img = np.full((8, 16), 10 * k, dtype=np.uint8)  # the grey level encodes the frame number
+        cv2.imwrite(str(folder / f"f{k}.png"), img)
+    frames = list(iter_frames(folder, 0, 12))
+    levels = [int(round(float(f.grey.mean()) * 255)) for f in frames]
+    assert levels == [10 * k for k in range(1, 13)]

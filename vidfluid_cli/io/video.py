@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -59,8 +60,19 @@ class Frame:
     bgr: np.ndarray
 
 
+def natural_key(name: str) -> tuple:
+    """Sort key that orders the digit runs of a file name by value: ``f2.png`` before ``f10.png``.
+
+    Frame folders written by most tools number their files without zero padding; a plain
+    lexicographic sort would put frame 10 between frames 1 and 2.
+    """
+    return tuple(int(part) if part.isdigit() else part.lower()
+                 for part in re.split(r"(\d+)", name))
+
+
 def _folder_files(path: Path) -> list[Path]:
-    return sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+    files = [p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
+    return sorted(files, key=lambda p: natural_key(p.name))
 
 
 def _to_bgr8(img: np.ndarray) -> np.ndarray:

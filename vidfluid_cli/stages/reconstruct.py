@@ -108,6 +108,9 @@ class FrameResult:
     remap: np.ndarray
     ambient: float
     timings: dict[str, float]
+    #: pixels whose SFS height was NaN/inf and was repaired (set to 0 before clean-up, which then
+    #: treats them like any other pixel); counted per frame into RECON.h5 ``nonfinite_pixels``
+    nonfinite: int = 0
 
 
 def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, cfg: Config
@@ -128,9 +131,12 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
             E = fill_holes(E, glints, window=rc.fill_window)
     t1 = time.perf_counter()
     Z = solver(E)
-    if not np.all(np.isfinite(Z)):
-        log.warning("shape from shading gave NaN/inf on a frame: those pixels set to 0")
-        Z = np.nan_to_num(Z, nan=0.0, posinf=0.0, neginf=0.0)
+    bad = ~np.isfinite(Z)
+    nonfinite = int(bad.sum())
+    if nonfinite:
+        # a diverging solver (Tsai-Shah on a dark frame): repair, count, and report in the
+        # file and the summary rather than let NaN reach the velocity solve
+        Z = np.where(bad, 0.0, Z)
     h_raw = remove_mean(Z - Z.min())
     t2 = time.perf_counter()
     t["sfs"] = t2 - t1
@@ -152,7 +158,7 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
     remap = colour_remap(height, bgr, grey)
     t["remap"] = time.perf_counter() - t5
     return FrameResult(_finite32(E), _finite32(h_raw), mask, _finite32(height), remap,
-                       float(ambient), t)
+                       float(ambient), t, nonfinite)
 
 
 def _finite32(a: np.ndarray) -> np.ndarray:
@@ -230,6 +236,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     solver = SFS_METHODS[cfg.reconstruct.method]((H, W), ps, qs, cfg.reconstruct)
     totals: dict[str, float] = {}
     n_outliers = 0
+    n_nonfinite = 0
     with StageWriter(output_path, "reconstruct", params=params, inputs=inputs, fps=info.fps,
                      meters_per_pixel=cfg.scene.meters_per_pixel, rows=H, cols=W) as w:
         ds = {name: w.create_dataset(name, (T, H, W), dt) for name, dt in
@@ -237,6 +244,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                ("height", "f4"))}
         ds["remap"] = w.create_dataset("remap", (T, H, W, 3), "u1")
         ambient = w.create_dataset("ambient", (T,), "f4")
+        nonfinite = w.create_dataset("nonfinite_pixels", (T,), "i8")
         w.attrs["method"] = cfg.reconstruct.method
         w.attrs["light_tilt_deg"] = light.tilt_deg
         w.attrs["light_slant_deg"] = light.slant_deg
@@ -253,7 +261,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         pending: deque = deque()
 
         def write_one() -> None:
-            nonlocal done, n_outliers
+            nonlocal done, n_outliers, n_nonfinite
             k, fut = pending.popleft()
             r, chunks = fut.result()
             for name in _DATASETS:
@@ -263,6 +271,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                 else:
                     ds[name][k] = getattr(r, name)
             ambient[k] = r.ambient
+            nonfinite[k] = r.nonfinite
+            n_nonfinite += r.nonfinite
             n_outliers += int(r.outlier_mask.sum())
             for key, v in r.timings.items():
                 totals[key] = totals.get(key, 0.0) + v
@@ -283,6 +293,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             while pending:
                 write_one()
         bar.close()
+        nonfinite_per_frame = nonfinite[()]
         if done != T:
             raise InputError(f"{input_path}: only {done} of {T} frames could be decoded "
                              f"(truncated video?)")
@@ -291,7 +302,13 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                f"{light.tilt_deg:.1f} slant {light.slant_deg:.1f} deg"
                f"{' (estimated)' if light.estimated else ''}, albedo {light.albedo:.3f}, "
                f"outliers {n_outliers / max(T * H * W, 1):.2%}, {seconds:.1f} s")
+    if n_nonfinite:
+        summary += (f"; {n_nonfinite} non-finite SFS heights repaired (set to 0) in "
+                    f"{int(np.count_nonzero(nonfinite_per_frame))} frames, see nonfinite_pixels")
+        log.warning("%s: shape from shading gave NaN/inf at %d pixels; repaired and counted in "
+                    "nonfinite_pixels", output_path, n_nonfinite)
     log.info("%s: %s", output_path, summary)
     return StageResult(output_path, seconds=seconds, summary=summary,
                        extra={"timings": {k: v / max(T, 1) for k, v in totals.items()},
-                              "light": light, "frames": T})
+                              "light": light, "frames": T,
+                              "nonfinite_pixels": n_nonfinite})
