@@ -17,8 +17,8 @@ import time
 import numpy as np
 
 from benchmarks._common import DOCS, machine, write_section
+from vidfluid_cli.config_scene import parse_scene
 from vidfluid_cli.rigid.hook import RigidHook
-from vidfluid_cli.rigid.scene import parse_scene
 from vidfluid_cli.rigid.validation import tank_with_solid
 from vidfluid_cli.sph.scenes import lattice_block
 from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver

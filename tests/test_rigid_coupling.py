@@ -11,9 +11,17 @@ import numpy as np
 import pytest
 
 from vidfluid_cli.config import SimulateConfig
-from vidfluid_cli.rigid import load_scene
+from vidfluid_cli.config_scene import load_scene_file, parse_scene, scene_solids
+from vidfluid_cli.rigid import load_scene as hook_of_solids
 from vidfluid_cli.rigid.validation import tank_with_solid
 from vidfluid_cli.sph.hooks import StepHook
+
+
+def load_scene(scene, **kw):
+    """The hook of a scene mapping or scene file, validated as the simulate stage does."""
+    from pathlib import Path
+    solids = load_scene_file(scene) if isinstance(scene, Path) else parse_scene(scene)
+    return hook_of_solids(solids, **kw)
 
 
 def test_hook_satisfies_the_step_hook_protocol_and_round_trips_state(tmp_path):
@@ -136,7 +144,7 @@ def test_light_sphere_pushed_under_surfaces():
 
 
 def test_solids_recorded_in_sim_h5_and_listed_by_info(tmp_path, invoke):
-    from vidfluid_cli.rigid.record import create_solids, read_solids_frame, write_solids_frame
+    from vidfluid_cli.store.simfile import append_solids_frame, read_solids, read_solids_frame
     from vidfluid_cli.sph.state import FluidState
     from vidfluid_cli.store import StageWriter
 
@@ -155,10 +163,9 @@ def test_solids_recorded_in_sim_h5_and_listed_by_info(tmp_path, invoke):
                                    ("velocity", (0, 3), "f4"), ("origin", (0,), "u1"),
                                    ("time", (3,), "f8")):
             w.create_dataset(name, shape, dtype)
-        create_solids(w.file, hook.state(), 3)
         for k in range(3):
             states.append(hook.state())
-            write_solids_frame(w.file, states[-1], k)
+            append_solids_frame(w.file, states[-1])
             for _ in range(10):
                 hook.apply(fluid, np.zeros((len(hook.boundary_particles()[0]), 3)), 0.01)
         w.file["time"][:] = [0.0, 0.1, 0.2]
@@ -172,6 +179,9 @@ def test_solids_recorded_in_sim_h5_and_listed_by_info(tmp_path, invoke):
         # falling under gravity between frames
         assert g["position"][2, 2] < g["position"][0, 2]
         back = read_solids_frame(f, 1)
+        solids = {r["name"]: r for r in read_solids(f, path, 3)}
+        assert solids["crate"]["body_particles"].shape == g["body_particles"].shape
+        assert np.allclose(solids["ball"]["position"][2], states[2]["solids"]["ball"]["position"])
     assert np.allclose(back["solids"]["ball"]["position"], states[1]["solids"]["ball"]["position"])
     res = invoke("info", path)
     assert res.exit_code == 0, res.output
@@ -221,31 +231,29 @@ def test_two_bodies_stack_in_water_without_tunnelling():
     assert np.all(np.isfinite(fluid.position))
 
 
-def test_hook_from_config_reads_simulate_scene_and_scene_file(tmp_path):
+def test_scene_of_simulate_scene_and_of_a_scene_file(tmp_path):
     from vidfluid_cli.config import load_config
     from vidfluid_cli.errors import ConfigError
-    from vidfluid_cli.rigid import hook_from_config, scene_params
 
     cfg_file = tmp_path / "config.yaml"
     cfg_file.write_text("simulate:\n  beta: 0.25\n  kernel: cubic\n  scene:\n    solids:\n"
                         "      - {name: a, shape: sphere, radius: 0.02, center: [0.1, 0.1, 0.1],"
                         " density: 400}\n")
     cfg = load_config(cfg_file)
-    hook = hook_from_config(cfg, particle_radius=0.005, domain_min=np.zeros(3),
-                            domain_max=np.full(3, 0.3))
-    assert hook.beta == 0.25 and np.isclose(hook.h, 0.02)     # smoothing_length 2 spacings
-    assert [s.spec.name for s in hook.solids] == ["a"]
-    assert scene_params(cfg)[0]["radius"] == 0.02
+    solids, _ = scene_solids(cfg)
+    hook = hook_of_solids(solids, particle_radius=0.005, smoothing_length=0.02,
+                          domain_min=np.zeros(3), domain_max=np.full(3, 0.3), beta=0.25)
+    assert hook.beta == 0.25 and np.isclose(hook.h, 0.02)
+    assert [s.spec.name for s in hook.solids] == ["a"] and solids[0].as_params()["radius"] == 0.02
     other = tmp_path / "scene.yaml"
     other.write_text("solids:\n  - {name: b, shape: box, size: [0.02, 0.02, 0.02],"
                      " center: [0.1, 0.1, 0.1], density: 400}\n")
-    hook = hook_from_config(cfg, particle_radius=0.005, domain_min=np.zeros(3),
-                            domain_max=np.full(3, 0.3), scene_path=other)
-    assert [s.spec.name for s in hook.solids] == ["b"]
+    assert [s.name for s in scene_solids(cfg, other)[0]] == ["b"]
+    # a whole CONFIG.yaml as the scene file: its simulate.scene
+    assert [s.name for s in scene_solids(cfg, cfg_file)[0]] == ["a"]
     other.write_text("solids:\n  - {name: b, shape: box, center: [0, 0, 0], density: 1}\n")
     with pytest.raises(ConfigError, match="scene.yaml.*size is required"):
-        hook_from_config(cfg, particle_radius=0.005, domain_min=np.zeros(3),
-                         domain_max=np.ones(3), scene_path=other)
+        scene_solids(cfg, other)
 
 
 def test_fast_body_shrinks_the_step_and_a_too_large_fixed_step_stops_with_a_message():

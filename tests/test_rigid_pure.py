@@ -6,9 +6,10 @@ import pytest
 import trimesh
 
 from vidfluid_cli.errors import ConfigError
-from vidfluid_cli.rigid import parse_scene, read_scene_file
+from vidfluid_cli.config_scene import load_scene_file, parse_scene
 from vidfluid_cli.rigid import body as rb
 from vidfluid_cli.rigid import contact, sampling
+from vidfluid_cli.store import load_mesh
 from vidfluid_cli.rigid.direct_forcing import direct_forcing
 
 
@@ -67,12 +68,11 @@ def test_scene_rejects_duplicates_missing_and_foreign(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("solids: [\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
-        read_scene_file(bad)
+        load_scene_file(bad)
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text("simulate:\n  scene:\n    solids:\n      - {name: a, shape: sphere, radius: 1,"
                    " center: [0, 0, 0], density: 10}\n")
-    data, base = read_scene_file(cfg)
-    assert parse_scene(data)[0].name == "a" and base == tmp_path
+    assert load_scene_file(cfg)[0].name == "a"
 
 
 # ---------------------------------------------------------------------------------- sampling
@@ -107,10 +107,10 @@ def test_mesh_not_watertight_is_a_clear_error(tmp_path):
     band = np.abs(m.triangles_center[:, 2]) < 0.3    # a band cut out: two large holes
     trimesh.Trimesh(m.vertices, m.faces[~band]).export(tmp_path / "open.stl")
     with pytest.raises(ConfigError, match="not watertight"):
-        sampling.load_mesh(tmp_path / "open.stl", 1.0, where="solid lid")
+        load_mesh(tmp_path / "open.stl", 1.0, where="solid lid")
     (tmp_path / "junk.stl").write_bytes(b"\x00garbage" * 3)
     with pytest.raises(ConfigError, match="junk.stl"):
-        sampling.load_mesh(tmp_path / "junk.stl", 1.0)
+        load_mesh(tmp_path / "junk.stl", 1.0)
 
 
 def test_shell_mask_marks_the_outer_layers():

@@ -359,6 +359,9 @@ def _cross_checks(cfg: Config, src: str) -> None:
         if getattr(cfg.reconstruct, key) % 2 == 0:
             raise ConfigError(f"{src}: reconstruct.{key} = {getattr(cfg.reconstruct, key)} "
                               f"must be odd")
+    # the scene is validated with the rest of the config (before any stage runs)
+    from .config_scene import parse_scene  # it builds rigid.SolidSpec objects
+    parse_scene(cfg.simulate.scene, source=f"{src}: simulate.scene", base_dir=cfg.base_dir)
     corr = cfg.simulate.correct
     if corr.drop_radius < corr.match_radius:
         raise ConfigError(f"{src}: simulate.correct.drop_radius = {corr.drop_radius} must be >= "

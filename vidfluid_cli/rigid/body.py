@@ -112,7 +112,8 @@ def sample_solid(spec: SolidSpec, spacing: float) -> ShapeSample:
         volume = 4.0 / 3.0 * np.pi * spec.radius ** 3
         mass = spec.density * volume
         return ShapeSample(offsets, mass, volume, sphere_inertia(mass, spec.radius))
-    mesh = sampling.load_mesh(spec.file, spec.scale, where=f"solid {spec.name}")
+    mesh = sampling.mesh_from_arrays(spec.mesh_vertices, spec.mesh_faces,
+                                     where=f"solid {spec.name}")
     points = sampling.sample_mesh(mesh, spacing)
     com = np.asarray(mesh.center_mass, dtype=np.float64)
     volume = float(mesh.volume)

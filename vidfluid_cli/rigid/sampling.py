@@ -1,14 +1,12 @@
 """Particles inside a solid's shape at spacing 2R (method.md §6), in the shape's own frame.
 
-Boxes and spheres are sampled on a lattice in closed form; meshes (any format trimesh reads) on
-the lattice of their bounding box, keeping the points inside the mesh, after a watertightness
-check (a mesh with holes has no inside). The outer shell of the sampled particles (those within
+Boxes and spheres are sampled on a lattice in closed form; meshes (loaded and checked watertight
+by :func:`vidfluid_cli.store.load_mesh`) on the lattice of their bounding box, keeping the points
+inside the mesh. The outer shell of the sampled particles (those within
 the kernel support of the outside) is marked: only these can ever meet a fluid particle, so only
 they are handed to the fluid solver.
 """
 from __future__ import annotations
-
-from pathlib import Path
 
 import numpy as np
 from numba import njit, prange
@@ -67,33 +65,24 @@ def sample_sphere(radius: float, spacing: float) -> np.ndarray:
     return pts[keep]
 
 
-def load_mesh(path: Path, scale: float, *, where: str = "mesh"):
-    """Load a mesh with trimesh, scaled to metres, and check that it is watertight.
+def mesh_from_arrays(vertices: np.ndarray, faces: np.ndarray, *, where: str = "mesh"):
+    """A trimesh mesh of already-loaded, watertight, outward ``vertices`` (V, 3) m and ``faces``.
+
+    The file is read (and checked) by :func:`vidfluid_cli.store.load_mesh` when the scene is
+    validated; this only builds the object whose volume, centre of mass and inertia are used.
 
     Raises
     ------
     ConfigError
-        When trimesh cannot read the file, it holds no triangles, or the mesh is not watertight
-        (it then has no well-defined inside to sample or volume to weigh).
+        No vertices or faces (the solid was built without its mesh).
     """
     import trimesh
 
-    try:
-        mesh = trimesh.load(str(path), force="mesh", process=True)
-    except Exception as e:  # trimesh raises many types for foreign files
-        raise ConfigError(f"{path}: {where}: trimesh cannot read this mesh ({e})") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise ConfigError(f"{path}: {where}: no triangles in the file")
-    if not mesh.is_watertight:
-        trimesh.repair.fill_holes(mesh)
-    if not mesh.is_watertight:
-        raise ConfigError(f"{path}: {where}: the mesh is not watertight ({len(mesh.faces)} "
-                          f"faces, open edges remain after hole filling); a solid needs a "
-                          f"closed surface")
-    mesh.apply_scale(scale)
-    if mesh.volume < 0:
-        mesh.invert()
-    return mesh
+    if vertices is None or faces is None or len(faces) == 0:
+        raise ConfigError(f"{where}: no mesh triangles (a mesh solid needs mesh_vertices and "
+                          f"mesh_faces, loaded when the scene is validated)")
+    return trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces),
+                           process=False)
 
 
 def sample_mesh(mesh, spacing: float) -> np.ndarray:

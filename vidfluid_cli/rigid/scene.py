@@ -1,38 +1,16 @@
-"""The scene YAML (docs/contract.md "Scene"): parse and validate the solids of a simulation.
+"""The solids of a simulation as plain data (docs/contract.md "Scene").
 
-A scene is a mapping with one key, ``solids``, a list of solids::
-
-    solids:
-      - name: crate              # used in SIM.h5 and file names
-        shape: box               # box | sphere | mesh
-        size: [0.3, 0.3, 0.2]    # box: full extents, m
-        center: [1.7, 1.4, 0.8]  # m, world frame (the centre of mass)
-        density: 500             # kg/m^3
-        velocity: [0, 0, 0]      # m/s, optional
-        angular_velocity: [0, 0, 0]   # rad/s, world frame, optional (an addition)
-        orientation: [1, 0, 0, 0]     # unit quaternion (w, x, y, z), optional (an addition)
-
-Spheres take ``radius`` (m); meshes take ``file`` (any format trimesh reads, relative to the scene
-file's folder) and ``scale`` (default 1; the file's units times scale are metres). Every error is a
-:class:`~vidfluid_cli.errors.ConfigError` naming the source, the solid and the field.
+:class:`SolidSpec` is what the rigid-body code works from. It is built and validated from the
+scene YAML by :func:`vidfluid_cli.config_scene.parse_scene` (config is the only validator of
+user input; this package reads no files), or directly by code that knows its values.
 """
 from __future__ import annotations
 
-import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
-import yaml
-
-from ..errors import ConfigError
-
-SHAPES = ("box", "sphere", "mesh")
-_COMMON = {"name", "shape", "center", "density", "velocity", "angular_velocity", "orientation"}
-_PER_SHAPE = {"box": {"size"}, "sphere": {"radius"}, "mesh": {"file", "scale"}}
-_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 
 
 @dataclass
@@ -40,8 +18,8 @@ class SolidSpec:
     """One validated solid of the scene (SI units, world frame)."""
 
     name: str
-    shape: str
-    density: float
+    shape: str                              # box | sphere | mesh
+    density: float                          # kg/m^3
     center: np.ndarray                      # (3,) m
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))           # (3,) m/s
     angular_velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))   # (3,) rad/s
@@ -51,6 +29,12 @@ class SolidSpec:
     file: Path | None = None                # mesh file (resolved)
     file_text: str | None = None            # mesh file as written in the scene
     scale: float = 1.0                      # mesh scale
+    mesh_vertices: np.ndarray | None = None  # (V, 3) m, the mesh file's frame, scaled
+    mesh_faces: np.ndarray | None = None     # (F, 3) int, outward
+    fixed: bool = False                     # never moves
+    motion_times: np.ndarray | None = None         # (K,) s, strictly increasing
+    motion_positions: np.ndarray | None = None     # (K, 3) m, centre of mass
+    motion_orientations: np.ndarray | None = None  # (K, 4) unit (w, x, y, z); None: orientation
 
     def as_params(self) -> dict[str, Any]:
         """Plain data for the stage's ``params`` (so that skip logic sees scene changes)."""
@@ -65,125 +49,12 @@ class SolidSpec:
         else:
             out["file"] = self.file_text
             out["scale"] = self.scale
+        if self.fixed:
+            out["fixed"] = True
+        if self.motion_times is not None:
+            out["motion"] = dict(
+                time=np.asarray(self.motion_times).tolist(),
+                position=np.asarray(self.motion_positions).tolist(),
+                orientation=(None if self.motion_orientations is None
+                             else np.asarray(self.motion_orientations).tolist()))
         return out
-
-
-def _number(value: Any, where: str, *, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{where} = {value!r} must be a finite number")
-    if positive and value <= 0:
-        raise ConfigError(f"{where} = {value!r} must be > 0")
-    return float(value)
-
-
-def _vector(value: Any, where: str, n: int, *, positive: bool = False) -> np.ndarray:
-    if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise ConfigError(f"{where} = {value!r} must be a list of {n} numbers")
-    return np.array([_number(v, where, positive=positive) for v in value], dtype=np.float64)
-
-
-def parse_scene(data: Any, *, source: str = "scene", base_dir: Path | None = None
-                ) -> list[SolidSpec]:
-    """Validate a parsed scene mapping and return its solids.
-
-    Parameters
-    ----------
-    data : mapping or None
-        The parsed YAML (``{"solids": [...]}``); None or ``{}`` is a scene without solids.
-    source : str
-        Name used in error messages (the file, or ``config.yaml: simulate.scene``).
-    base_dir : Path, optional
-        Folder that relative mesh paths are relative to.
-
-    Returns
-    -------
-    list of SolidSpec
-    """
-    if data is None or data == {}:
-        return []
-    if not isinstance(data, Mapping):
-        raise ConfigError(f"{source}: must be a mapping with a 'solids' list")
-    unknown = sorted(set(data) - {"solids"})
-    if unknown:
-        raise ConfigError(f"{source}: unknown key '{unknown[0]}' (known: solids)")
-    solids = data.get("solids") or []
-    if not isinstance(solids, list):
-        raise ConfigError(f"{source}: solids must be a list")
-    out: list[SolidSpec] = []
-    names: set[str] = set()
-    for i, item in enumerate(solids):
-        where = f"{source}: solids[{i}]"
-        if not isinstance(item, Mapping):
-            raise ConfigError(f"{where} must be a mapping")
-        name = item.get("name")
-        if not isinstance(name, str) or not _NAME.match(name):
-            raise ConfigError(f"{where}.name = {name!r} must be a name of letters, digits, "
-                              f"'_' or '-' (it names an HDF5 group and files)")
-        if name in names:
-            raise ConfigError(f"{where}.name = {name!r} is used by two solids")
-        names.add(name)
-        where = f"{source}: solids[{i}] ({name})"
-        shape = item.get("shape")
-        if shape not in SHAPES:
-            raise ConfigError(f"{where}.shape = {shape!r} must be one of {', '.join(SHAPES)}")
-        known = _COMMON | _PER_SHAPE[shape]
-        extra = sorted(set(item) - known)
-        if extra:
-            raise ConfigError(f"{where}: unknown key '{extra[0]}' for a {shape} "
-                              f"(known: {', '.join(sorted(known))})")
-        for key in ("center", "density") + {"box": ("size",), "sphere": ("radius",),
-                                           "mesh": ("file",)}[shape]:
-            if key not in item:
-                raise ConfigError(f"{where}.{key} is required for a {shape}")
-        spec = SolidSpec(name=name, shape=shape,
-                         density=_number(item["density"], f"{where}.density", positive=True),
-                         center=_vector(item["center"], f"{where}.center", 3))
-        if item.get("velocity") is not None:
-            spec.velocity = _vector(item["velocity"], f"{where}.velocity", 3)
-        if item.get("angular_velocity") is not None:
-            spec.angular_velocity = _vector(item["angular_velocity"],
-                                            f"{where}.angular_velocity", 3)
-        if item.get("orientation") is not None:
-            q = _vector(item["orientation"], f"{where}.orientation", 4)
-            norm = float(np.linalg.norm(q))
-            if norm < 1e-12:
-                raise ConfigError(f"{where}.orientation = {item['orientation']!r} must be a "
-                                  f"non-zero quaternion (w, x, y, z)")
-            spec.orientation = q / norm
-        if shape == "box":
-            spec.size = _vector(item["size"], f"{where}.size", 3, positive=True)
-        elif shape == "sphere":
-            spec.radius = _number(item["radius"], f"{where}.radius", positive=True)
-        else:
-            f = item["file"]
-            if not isinstance(f, str) or not f:
-                raise ConfigError(f"{where}.file = {f!r} must be a path to a mesh file")
-            p = Path(f).expanduser()
-            if not p.is_absolute() and base_dir is not None:
-                p = Path(base_dir) / p
-            if not p.is_file():
-                raise ConfigError(f"{where}.file = {f!r}: no such file ({p})")
-            spec.file, spec.file_text = p, f
-            spec.scale = _number(item.get("scale", 1.0), f"{where}.scale", positive=True)
-        out.append(spec)
-    return out
-
-
-def read_scene_file(path: str | Path) -> tuple[Any, Path]:
-    """Read a scene YAML file; returns (parsed data, folder for relative mesh paths)."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot read the scene file ({e.strerror or e})") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as e:
-        mark = getattr(e, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{p}: not valid YAML{at}") from None
-    # A scene file may also be a whole CONFIG.yaml: take its simulate.scene section then.
-    if isinstance(data, Mapping) and "solids" not in data and isinstance(
-            data.get("simulate"), Mapping) and "scene" in data["simulate"]:
-        data = data["simulate"]["scene"]
-    return data, p.resolve().parent

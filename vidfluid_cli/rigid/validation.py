@@ -16,7 +16,15 @@ from ..sph.scenes import lattice_block
 from ..sph.solver import SolverParams, WCSPHSolver
 from ..sph.state import FluidState
 from .hook import RigidHook
-from .scene import parse_scene
+from .scene import SolidSpec
+
+
+def _spec(d: dict) -> SolidSpec:
+    """A box or sphere of a validation scene (trusted values, the scene's keys) as a SolidSpec."""
+    arrays = {k: np.asarray(v, dtype=np.float64) for k, v in d.items()
+              if k in ("center", "velocity", "angular_velocity", "orientation", "size")}
+    rest = {k: v for k, v in d.items() if k not in arrays}
+    return SolidSpec(**rest, **arrays)
 
 
 @dataclass
@@ -111,7 +119,7 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
     hi = np.array([wx, wy, height])
     flo, fhi = fluid_box if fluid_box is not None else ([0, 0, 0], [wx, wy, depth])
     pos = lattice_block(flo, fhi, spacing)
-    specs = parse_scene({"solids": solid if isinstance(solid, list) else [solid]})
+    specs = [_spec(d) for d in (solid if isinstance(solid, list) else [solid])]
     smoothing = 2.0
     hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=smoothing * spacing,
                      domain_min=lo, domain_max=hi, beta=beta, gravity=gravity, kernel=kernel,

@@ -5,36 +5,33 @@ OUTDIR holds ``fluid_%05d.ply`` and ``<solid>_%05d.ply`` per frame, with renderi
 provenance also ``side_by_side.mp4`` (input frame | remapped height | render), and
 ``manifest.json``, written last.
 
-Atomic output: the folder is built under a temporary name beside OUTDIR (``.OUTDIR.<pid>.tmp``) and
-renamed into place when complete, so a killed or failed run leaves no OUTDIR (only, at worst, a
-hidden temporary folder, removed on failure). Skip-or-refuse: an OUTDIR whose manifest says
-complete and records the same inputs (digests) and parameters is skipped; any other existing,
-non-empty OUTDIR is refused unless ``overwrite``.
+The folder's format, its atomic replacement and the skip-or-replace-or-refuse rule live in
+:mod:`vidfluid_cli.store.meshdir`: an OUTDIR whose manifest says complete and records the same
+inputs (digests) and parameters is skipped unless ``overwrite``; any other existing, non-empty
+OUTDIR is refused unless ``overwrite`` (or ``replace_stale``).
 """
 from __future__ import annotations
 
-import json
 import logging
-import os
 import shutil
 import time
 from pathlib import Path
 from typing import Any
 
 import cv2
-import h5py
 import numpy as np
 import trimesh
 from scipy.ndimage import gaussian_filter
 from scipy.spatial import cKDTree
 from tqdm import tqdm
 
-from .. import __version__
 from ..config import Config, to_dict
-from ..errors import ConfigError, OutputExistsError, StageFileError
+from ..errors import ConfigError, StageFileError
 from ..io.video import VideoWriter
-from ..store import (SCHEMA_VERSION, canonical_json, decide_existing, describe_inputs,
-                     file_digest, open_stage, require_finite)
+from ..store import (describe_inputs, find_upstream, open_stage, remove_dead_temporaries,
+                     require_finite, upstream_attr)
+from ..store.meshdir import replace_dir, should_write_dir, temp_dir, write_manifest
+from ..store.simfile import read_solids
 from ..surface.field import zhu_bridson_field
 from ..surface.marching import marching_cubes
 from ..surface.render import SOLID, WATER, Camera, SceneMesh, Shading, paper_camera, render, \
@@ -44,109 +41,13 @@ from . import StageResult
 
 log = logging.getLogger(__name__)
 
-MANIFEST = "manifest.json"
-STAGE = "mesh"
-
-
-# --------------------------------------------------------------------------- output folder
-def _manifest_staleness(outdir: Path, params: dict, inputs: dict) -> str | None:
-    """None when OUTDIR is a complete mesh output of these inputs and params, else why not."""
-    try:
-        m = json.loads((outdir / MANIFEST).read_text())
-    except (OSError, ValueError):
-        return "it has no readable manifest.json"
-    if m.get("vidfluid_stage") != STAGE or not m.get("complete"):
-        return "its manifest.json is not a complete mesh output"
-    if m.get("params") != json.loads(canonical_json(params)):
-        return "it was made with other parameters"
-    old = m.get("inputs") or {}
-    if set(old) != set(inputs) or any(old[k].get("digest") != inputs[k]["digest"]
-                                      for k in inputs):
-        return "it was made from other inputs"
-    return None
-
-
-def _must_write(outdir: Path, params: dict, inputs: dict, overwrite: bool) -> bool:
-    if not outdir.exists():
-        return True
-    if not outdir.is_dir():
-        if overwrite:
-            return True
-        raise OutputExistsError(f"{outdir}: exists and is not a folder; pass --overwrite to "
-                                f"replace it")
-    if not any(outdir.iterdir()):
-        return True
-    return decide_existing(outdir, _manifest_staleness(outdir, params, inputs),
-                           overwrite=overwrite)
-
-
-def _replace_dir(tmp: Path, outdir: Path) -> None:
-    """Move the finished ``tmp`` folder to ``outdir``, replacing what is there."""
-    old = None
-    if outdir.exists() or outdir.is_symlink():
-        old = outdir.with_name(f".{outdir.name}.{os.getpid()}.old")
-        os.replace(outdir, old)
-    os.replace(tmp, outdir)
-    if old is not None:
-        if old.is_dir() and not old.is_symlink():
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            old.unlink(missing_ok=True)
-
-
-# --------------------------------------------------------------------------- provenance chain
-def find_upstream(path: Path, stage: str, *, max_hops: int = 6) -> Path | None:
-    """The ``stage`` file that ``path`` was made from, following the ``inputs`` attributes.
-
-    Each hop must still exist and have the recorded content digest (a file that changed since
-    is not what the output was made from). Returns None when the chain breaks.
-    """
-    frontier = [path]
-    seen: set[Path] = set()
-    for _ in range(max_hops):
-        nxt = []
-        for p in frontier:
-            try:
-                with h5py.File(p, "r") as f:
-                    inputs = json.loads(f.attrs.get("inputs", "{}"))
-            except (OSError, ValueError, TypeError):
-                continue
-            for role, rec in (inputs or {}).items():
-                q = Path(str(rec.get("path", "")))
-                if q in seen or not q.is_file():
-                    continue
-                seen.add(q)
-                if rec.get("digest") and file_digest(q) != rec["digest"]:
-                    log.info("%s (%s of %s) changed since; not following it", q, role, p)
-                    continue
-                try:
-                    with h5py.File(q, "r") as f:
-                        found = f.attrs.get("vidfluid_stage")
-                except OSError:
-                    continue
-                found = found.decode() if isinstance(found, bytes) else found
-                if found == stage:
-                    return q
-                nxt.append(q)
-        frontier = nxt
-        if not frontier:
-            break
-    return None
-
-
-def _upstream_attr(path: Path, stage: str, name: str) -> Any:
-    up = find_upstream(path, stage)
-    if up is None:
-        return None
-    with h5py.File(up, "r") as f:
-        return f.attrs.get(name)
 
 
 # --------------------------------------------------------------------------- helpers
 def _particle_radius(sim, path: Path) -> tuple[float, str]:
     if "particle_radius" in sim.attrs:
         return float(sim.attrs["particle_radius"]), "SIM.h5 particle_radius"
-    r = _upstream_attr(path, "volumize", "particle_radius")
+    r = upstream_attr(path, "volumize", "particle_radius")
     if r is not None:
         return float(r), "VOLUME.h5 particle_radius"
     pos = np.asarray(sim["position"][sim.frame_slice(0)], dtype=np.float64)
@@ -162,7 +63,7 @@ def _surface_z(sim, path: Path) -> float:
     """World Z of the mean water surface (= bed depth d), for the default camera."""
     if "bed_depth_m" in sim.attrs:
         return float(sim.attrs["bed_depth_m"])
-    d = _upstream_attr(path, "volumize", "bed_depth_m")
+    d = upstream_attr(path, "volumize", "bed_depth_m")
     if d is not None:
         return float(d)
     z = np.asarray(sim["position"][sim.frame_slice(0), 2], dtype=np.float64)
@@ -186,35 +87,14 @@ def _write_ply(path: Path, verts: np.ndarray, faces: np.ndarray, normals: np.nda
 def _read_solids(sim, radius: float, cell: float, kernel: float, base_dir: Path
                  ) -> list[dict[str, Any]]:
     solids = []
-    if "solids" not in sim.file:
-        return solids
-    n_frames = sim.n_frames
-    for name, g in sim.file["solids"].items():
-        if not isinstance(g, h5py.Group):
-            continue
-        for ds in ("position", "orientation"):
-            if ds not in g:
-                raise StageFileError(f"{sim.path}: dataset 'solids/{name}/{ds}' missing")
-        pos = np.asarray(g["position"][()], dtype=np.float64)
-        rot = np.asarray(g["orientation"][()], dtype=np.float64)
-        if pos.shape != (n_frames, 3) or rot.shape != (n_frames, 4):
-            raise StageFileError(f"{sim.path}: solids/{name}: position {pos.shape} and "
-                                 f"orientation {rot.shape} must be ({n_frames}, 3) and "
-                                 f"({n_frames}, 4)")
-        require_finite(pos, sim.path, f"solids/{name}/position")
-        require_finite(rot, sim.path, f"solids/{name}/orientation")
-        if np.any(np.linalg.norm(rot, axis=1) < 1e-9):
-            raise StageFileError(f"{sim.path}: dataset 'solids/{name}/orientation' holds a zero "
-                                 f"quaternion, expected unit (w, x, y, z)")
-        attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in g.attrs.items()}
-        body = np.asarray(g["body_particles"][()], dtype=np.float64) \
-            if "body_particles" in g else None
+    for rec in read_solids(sim.file, sim.path, sim.n_frames):
         try:
-            mesh, source = body_mesh(attrs, body, radius, cell=cell, kernel_radius=kernel,
-                                     base_dir=base_dir)
+            mesh, source = body_mesh(rec["attrs"], rec["body_particles"], radius, cell=cell,
+                                     kernel_radius=kernel, base_dir=base_dir)
         except ValueError as e:
-            raise StageFileError(f"{sim.path}: solids/{name}: {e}") from None
-        solids.append(dict(name=name, mesh=mesh, position=pos, orientation=rot, source=source,
+            raise StageFileError(f"{sim.path}: solids/{rec['name']}: {e}") from None
+        solids.append(dict(name=rec["name"], mesh=mesh, position=rec["position"],
+                           orientation=rec["orientation"], source=source,
                            volume=float(mesh.volume)))
     return solids
 
@@ -233,7 +113,7 @@ def _camera(cfg_mesh, sim, path: Path) -> Camera:
 
 # --------------------------------------------------------------------------- the stage
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
-        render_frames: bool | None = None) -> StageResult:
+        render_frames: bool | None = None, replace_stale: bool = False) -> StageResult:
     """Mesh every frame of SIM.h5 into OUTDIR (and render it).
 
     Parameters
@@ -245,9 +125,11 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     cfg : Config
         Reads the ``mesh`` section.
     overwrite : bool
-        Replace an existing OUTDIR that is not current.
+        Mesh again whatever OUTDIR holds (``--overwrite``).
     render_frames : bool, optional
         Overrides ``mesh.render`` (``--render/--no-render``).
+    replace_stale : bool
+        Replace an OUTDIR that is not current instead of refusing (``vidfluid run``).
     """
     t_start = time.perf_counter()
     input_path, output_path = Path(input_path), Path(output_path)
@@ -260,20 +142,16 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     sim = open_stage(input_path, "simulate")
     try:
         inputs = describe_inputs({"simulation": input_path})
-        if not _must_write(output_path, params, inputs, overwrite):
+        if not should_write_dir(output_path, params=params, inputs=inputs, overwrite=overwrite,
+                                replace_stale=replace_stale):
             return StageResult(output_path, skipped=True, seconds=time.perf_counter() - t_start,
                                summary=f"{output_path} is current: skipped")
-        tmp = output_path.with_name(f".{output_path.name}.{os.getpid()}.tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
+        remove_dead_temporaries(output_path)
+        tmp = temp_dir(output_path)
         try:
-            manifest = _mesh_all(sim, input_path, tmp, mcfg, shading)
-            manifest.update(vidfluid_stage=STAGE, schema_version=SCHEMA_VERSION,
-                            vidfluid_version=__version__, params=json.loads(canonical_json(
-                                params)), inputs=inputs)
-            manifest["complete"] = True
-            (tmp / MANIFEST).write_text(json.dumps(manifest, indent=1, sort_keys=True))
-            _replace_dir(tmp, output_path)
+            manifest = write_manifest(tmp, _mesh_all(sim, input_path, tmp, mcfg, shading),
+                                      params=params, inputs=inputs)
+            replace_dir(tmp, output_path)
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise

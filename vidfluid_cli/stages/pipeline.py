@@ -1,8 +1,9 @@
 """``vidfluid run``: every stage in order inside one work folder, skipping what is current.
 
-Each stage's own skip-or-refuse logic (``store.should_write``) decides whether it has work to do:
-an output that is complete and was made from the same inputs and parameters is skipped, anything
-else in the work folder (which ``run`` owns) is replaced, and an interrupted ``simulate`` resumes.
+Each stage's own skip-or-refuse logic (``store.decide``, with ``replace_stale``) decides whether it
+has work to do: an output that is complete and was made from the same inputs and parameters is
+skipped, an interrupted ``simulate`` resumes, and anything else in the work folder (which ``run``
+owns) is replaced.
 ``start``/``stop`` (``--from``/``--to``) rerun a part of the chain: the stages from ``start`` on
 are forced to run again, the ones before it must already be in the work folder.
 """
@@ -101,8 +102,10 @@ def run_pipeline(cfg: Config, *, workdir: Path | None = None, input_path: Path |
             shutil.rmtree(out) if out.is_dir() else out.unlink()
         log.info("stage %s: %s -> %s", step.name, previous, out)
         t0 = time.perf_counter()
-        result = _call(stage_fn(step.name), previous, out, cfg, overwrite=True,
-                       resume=not forced)
+        # run owns the work folder: a stale output is replaced (never --overwrite, which would
+        # recompute current outputs and restart an interrupted simulate from frame 0)
+        result = _call(stage_fn(step.name), previous, out, cfg, overwrite=False,
+                       replace_stale=True, resume=not forced)
         result.seconds = result.seconds or (time.perf_counter() - t0)
         results.append((step.name, result))
         if on_stage is not None:

@@ -193,7 +193,7 @@ def _process(grey, bgr, solver, light, cfg) -> tuple[FrameResult, dict[str, byte
 
 
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
-        progress: bool | None = None) -> StageResult:
+        progress: bool | None = None, replace_stale: bool = False) -> StageResult:
     """Reconstruct a height field per frame of a video (or frame folder) into RECON.h5.
 
     Parameters
@@ -205,7 +205,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     cfg : Config
         Uses ``reconstruct``, ``scene`` (light, albedo, fps, scale) and ``input.frames``.
     overwrite : bool
-        Replace an existing output that is not current.
+        Compute it again whatever is there (``--overwrite``).
+    replace_stale : bool
+        Replace an existing output that is not current instead of refusing (``vidfluid run``).
     progress : bool or None
         Progress bar on stderr (None: only on a terminal).
     """
@@ -223,7 +225,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     params = stage_params(cfg, light, start, stop)
     inputs = describe_inputs({"video": input_path})
     if not should_write(output_path, "reconstruct", params=params, inputs=inputs,
-                        overwrite=overwrite):
+                        overwrite=overwrite, replace_stale=replace_stale):
         return StageResult(output_path, skipped=True, summary=f"{output_path} is current")
     ps, qs = light_gradient(light.tilt_deg, light.slant_deg)
     H, W, T = info.rows, info.cols, stop - start

@@ -45,7 +45,7 @@ def check_depth(height: np.ndarray, depth_px: float, path: Path, bed_depth_m: fl
 
 
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
-        meters_per_pixel: float | None = None) -> StageResult:
+        meters_per_pixel: float | None = None, replace_stale: bool = False) -> StageResult:
     """Estimate the velocity of every frame of RECON.h5 and write VELOCITY.h5.
 
     Parameters
@@ -57,7 +57,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     cfg : Config
         Uses ``cfg.velocity`` and ``cfg.scene.bed_depth_m``.
     overwrite : bool
-        Replace an existing, non-current output.
+        Compute it again whatever is there (``--overwrite``).
+    replace_stale : bool
+        Replace an existing output that is not current instead of refusing (``vidfluid run``).
     meters_per_pixel : float, optional
         Scene scale s (m/px) overriding the input file's (``--meters-per-pixel``).
     """
@@ -70,7 +72,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         params = dict(to_dict(vc), bed_depth_m=d, meters_per_pixel=s)
         inputs = describe_inputs({"recon": input_path})
         if not should_write(output_path, "velocity", params=params, inputs=inputs,
-                            overwrite=overwrite):
+                            overwrite=overwrite, replace_stale=replace_stale):
             return StageResult(output_path, skipped=True, summary="already current")
         height = r["height"][()].astype(np.float32, copy=False)
         for k in range(height.shape[0]):

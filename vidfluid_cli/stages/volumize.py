@@ -43,8 +43,8 @@ def default_radius(height: np.ndarray, *, meters_per_pixel: float, bed_depth_m: 
     return r
 
 
-def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False
-        ) -> StageResult:
+def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
+        replace_stale: bool = False) -> StageResult:
     """Fill every frame of VELOCITY.h5 with particles and write VOLUME.h5.
 
     Parameters
@@ -57,7 +57,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     cfg : Config
         Uses ``cfg.volumize``.
     overwrite : bool
-        Replace an existing, non-current output.
+        Compute it again whatever is there (``--overwrite``).
+    replace_stale : bool
+        Replace an existing output that is not current instead of refusing (``vidfluid run``).
     """
     t0 = time.perf_counter()
     input_path, output_path = Path(input_path), Path(output_path)
@@ -80,7 +82,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     params = dict(to_dict(vc), bed_depth_m=d, meters_per_pixel=s)
     inputs = describe_inputs({"velocity": input_path})
     if not should_write(output_path, "volumize", params=params, inputs=inputs,
-                        overwrite=overwrite):
+                        overwrite=overwrite, replace_stale=replace_stale):
         return StageResult(output_path, skipped=True, summary="already current")
     T = height.shape[0]
     radius_px = vc.radius_px if vc.radius_px is not None else default_radius(

@@ -19,6 +19,8 @@ import hashlib
 import json
 import logging
 import os
+import re
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -26,8 +28,8 @@ from typing import Any, Iterable, Mapping
 import h5py
 import numpy as np
 
-from . import __version__
-from .errors import OutputExistsError, StageFileError
+from .. import __version__
+from ..errors import StageFileError
 
 log = logging.getLogger(__name__)
 
@@ -213,11 +215,12 @@ class StageWriter:
         self.stage = stage
         self._root = dict(params=params, inputs=inputs, fps=fps,
                           meters_per_pixel=meters_per_pixel, rows=rows, cols=cols)
-        self.tmp_path = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp.h5")
+        self.tmp_path = temporary_path(self.path)
         self.file: h5py.File | None = None
 
     def __enter__(self) -> "StageWriter":
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        remove_dead_temporaries(self.path)
         self.file = h5py.File(self.tmp_path, "w", track_order=True)
         write_root_attrs(self.file, self.stage, **self._root)
         return self
@@ -250,6 +253,51 @@ class StageWriter:
         finally:
             if self.tmp_path.exists() and (exc_type is not None or self.path.exists()):
                 self.tmp_path.unlink(missing_ok=True)
+
+
+def temporary_path(path: str | os.PathLike) -> Path:
+    """Where ``path`` is written before it is renamed into place: ``.NAME.<pid>.tmp.h5``."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp.h5")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, another user's
+        return True
+    return True
+
+
+def remove_dead_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Remove temporaries of ``path`` left beside it by a killed run (whose pid is gone).
+
+    Matches ``.NAME.<pid>.tmp.h5`` files and ``.NAME.<pid>.tmp`` / ``.NAME.<pid>.old`` folders
+    (the mesh stage's); those of running processes, this one included, are left alone.
+
+    Returns
+    -------
+    list of Path
+        What was removed.
+    """
+    path = Path(path)
+    if not path.parent.is_dir():
+        return []
+    pattern = re.compile(rf"^\.{re.escape(path.name)}\.(\d+)\.(tmp\.h5|tmp|old)$")
+    removed = []
+    for p in path.parent.iterdir():
+        m = pattern.match(p.name)
+        if m is None or int(m.group(1)) == os.getpid() or _pid_alive(int(m.group(1))):
+            continue
+        log.info("removing %s, left by a run (pid %s) that no longer exists", p, m.group(1))
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+        removed.append(p)
+    return removed
 
 
 # --------------------------------------------------------------------------- reading
@@ -397,9 +445,14 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
         if a not in attrs and a not in STAGE_OPTIONAL_ATTRS.get(stage, ()):
             raise _fail(path, f"{stage} attribute '{a}' missing")
     for key in ("fps", "meters_per_pixel"):
-        val = float(_decode(attrs[key]))
+        val = _number_attr(path, attrs, key)
         if not np.isfinite(val) or val <= 0:
             raise _fail(path, f"root attribute '{key}' is {val}, expected a positive number")
+    for key in ("rows", "cols"):
+        val = _number_attr(path, attrs, key)
+        if not val.is_integer() or val < 1:
+            raise _fail(path, f"root attribute '{key}' is {val:g}, expected a positive integer "
+                              f"(px)")
 
     shapes: dict[str, tuple[int, ...]] = {}
     optional = STAGE_OPTIONAL_DATASETS.get(stage, ())
@@ -445,14 +498,28 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
                               f"{len(off) - 1} frames")
         if stage == "volumize":
             for a in ("domain_min", "domain_max"):
-                v = np.asarray(attrs[a], dtype=float)
+                try:
+                    v = np.asarray(attrs[a], dtype=float)
+                except (TypeError, ValueError):
+                    raise _fail(path, f"attribute '{a}' is {_decode(attrs[a])!r}, expected 3 "
+                                      f"numbers (m)") from None
                 if v.shape != (3,) or not np.all(np.isfinite(v)):
                     raise _fail(path, f"attribute '{a}' must be 3 finite numbers (m)")
             if np.any(np.asarray(attrs["domain_max"]) <= np.asarray(attrs["domain_min"])):
                 raise _fail(path, "attribute 'domain_max' must exceed 'domain_min' on every axis")
-            r = float(_decode(attrs["particle_radius"]))
+            r = _number_attr(path, attrs, "particle_radius")
             if not np.isfinite(r) or r <= 0:
                 raise _fail(path, f"attribute 'particle_radius' is {r}, expected > 0 (m)")
+
+
+def _number_attr(path: Path, attrs: h5py.AttributeManager, key: str) -> float:
+    """A root attribute as a float; a string or array where a number belongs is a StageFileError."""
+    raw = _decode(attrs[key])
+    if isinstance(raw, bool) or not isinstance(raw, (int, float, np.integer, np.floating)):
+        if isinstance(raw, np.ndarray) and raw.size == 1 and raw.dtype.kind in "iuf":
+            return float(raw.reshape(()))
+        raise _fail(path, f"root attribute '{key}' is {raw!r}, expected a number")
+    return float(raw)
 
 
 def require_finite(array: np.ndarray, path: str | os.PathLike, name: str,
@@ -463,69 +530,52 @@ def require_finite(array: np.ndarray, path: str | os.PathLike, name: str,
         raise StageFileError(f"{path}: dataset '{name}' holds NaN or inf{where}")
 
 
-# --------------------------------------------------------------------------- skip or refuse
-def _same_inputs(old: Mapping[str, Any], new: Mapping[str, Any]) -> bool:
-    if set(old) != set(new):
-        return False
-    return all(old[k].get("digest") == new[k].get("digest") for k in new)
+# --------------------------------------------------------------------------- provenance chain
+def find_upstream(path: str | os.PathLike, stage: str, *, max_hops: int = 6) -> Path | None:
+    """The ``stage`` file that ``path`` was made from, following the ``inputs`` attributes.
 
-
-def should_write(path: str | os.PathLike, stage: str, *, params: Mapping[str, Any],
-                 inputs: Mapping[str, Any], overwrite: bool) -> bool:
-    """Decide whether a stage must write ``path``.
-
-    Returns False (and logs that the work is skipped) when ``path`` is a complete ``stage`` file
-    made from the same inputs and parameters; True when the path is free or ``overwrite`` is set.
-
-    Raises
-    ------
-    OutputExistsError
-        ``path`` exists, is not current, and ``overwrite`` is false.
+    Each hop must still exist and have the recorded content digest (a file that changed since
+    is not what the output was made from). Returns None when the chain breaks.
     """
-    path = Path(path)
-    if not path.exists():
-        return True
-    return decide_existing(path, _staleness(path, stage, params, inputs), overwrite=overwrite)
-
-
-def decide_existing(path: Path, reason: str | None, *, overwrite: bool) -> bool:
-    """Skip (False) an existing output that is current (``reason`` None), replace it (True) with
-    ``overwrite``, refuse otherwise: the rule every stage's output follows (files and folders).
-    """
-    if reason is None:
-        log.warning("%s is complete and was made from the same inputs and parameters: skipping",
-                    path)
-        return False
-    if overwrite:
-        log.info("overwriting %s (%s)", path, reason)
-        return True
-    raise OutputExistsError(f"{path}: already exists ({reason}); pass --overwrite to replace it")
-
-
-def is_current(path: str | os.PathLike, stage: str, *, params: Mapping[str, Any],
-               inputs: Mapping[str, Any]) -> bool:
-    """True when ``path`` is a complete ``stage`` file made from these inputs and parameters."""
-    return Path(path).exists() and _staleness(Path(path), stage, params, inputs) is None
-
-
-def _staleness(path: Path, stage: str, params: Mapping[str, Any],
-               inputs: Mapping[str, Any]) -> str | None:
-    if path.is_dir():
-        return "it is a folder"
-    try:
-        with h5py.File(path, "r") as f:
-            a = {k: _decode(v) for k, v in f.attrs.items()}
-    except OSError:
-        return "not a readable HDF5 file"
-    if a.get("vidfluid_stage") != stage:
-        return f"it is not a {stage} file"
-    if not a.get("complete", False):
-        return "it is incomplete"
-    if _load_json_attr(a.get("params")) != json.loads(canonical_json(params)):
-        return "it was made with other parameters"
-    if not _same_inputs(_load_json_attr(a.get("inputs")), json.loads(canonical_json(inputs))):
-        return "it was made from other inputs"
+    frontier = [Path(path)]
+    seen: set[Path] = set()
+    for _ in range(max_hops):
+        nxt = []
+        for p in frontier:
+            try:
+                with h5py.File(p, "r") as f:
+                    inputs = json.loads(f.attrs.get("inputs", "{}"))
+            except (OSError, ValueError, TypeError):
+                continue
+            for role, rec in (inputs or {}).items():
+                q = Path(str((rec or {}).get("path", "")))
+                if q in seen or not q.is_file():
+                    continue
+                seen.add(q)
+                if rec.get("digest") and file_digest(q) != rec["digest"]:
+                    log.info("%s (%s of %s) changed since; not following it", q, role, p)
+                    continue
+                try:
+                    with h5py.File(q, "r") as f:
+                        found = _decode(f.attrs.get("vidfluid_stage"))
+                except OSError:
+                    continue
+                if found == stage:
+                    return q
+                nxt.append(q)
+        frontier = nxt
+        if not frontier:
+            break
     return None
+
+
+def upstream_attr(path: str | os.PathLike, stage: str, name: str) -> Any:
+    """Root attribute ``name`` of the ``stage`` file ``path`` was made from (None if unknown)."""
+    up = find_upstream(path, stage)
+    if up is None:
+        return None
+    with h5py.File(up, "r") as f:
+        return _decode(f.attrs.get(name))
 
 
 def summarize(path: str | os.PathLike) -> dict[str, Any]:

@@ -1,0 +1,345 @@
+"""SIM.h5 (docs/contract.md "SIM.h5"): creation, per-frame appending, resume slots, solids.
+
+The simulate stage appends one output frame at a time, in this order: frame data
+(``position``/``velocity``/``origin`` rows, ``frame_offsets``, ``time``, ``solids/<name>/…``,
+``correction/…`` statistics), then that frame's full-precision solver state into resume slot
+``resume/slot<k % 2>``, then ``frames_done`` and a flush (:func:`append_frame`,
+:func:`write_slot`, :func:`end_frame`). A kill at any point leaves the previous frame's slot
+intact; :func:`open_for_resume` first trims any rows beyond ``frames_done``.
+
+The solids record (``solids/<name>/{position,orientation,velocity,angular_velocity}`` (F, ·)
+float64, ``body_particles`` and the shape attributes) is written by :func:`append_solids_frame`
+from :meth:`RigidHook.state` snapshots and read back by :func:`read_solids` (for the mesher) and
+:func:`read_solids_frame` (one frame's state).
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any, Mapping
+
+import h5py
+import numpy as np
+
+from ..errors import InputError, StageFileError
+from .stagefile import _decode, canonical_json, create_dataset, require_finite, write_root_attrs
+from .existing import same_inputs
+
+#: Solver state fields of a resume slot (those of ``sph.state.FluidState``).
+STATE_FIELDS = ("position", "velocity", "mass", "density", "pressure", "acceleration", "origin",
+                "active")
+#: Per-frame correction statistics under ``correction/`` (NaN where a frame had none).
+CORRECTION_STATS = ("iterations", "residual", "matched", "dropped", "added", "splash",
+                    "converged", "skipped")
+#: Per-frame (F, ·) float64 series of a solid.
+SOLID_SERIES = ("position", "orientation", "velocity", "angular_velocity")
+#: Attributes of a solid's group (those its shape has): exact primitives for the mesher.
+SOLID_ATTRS = ("mass", "density", "shape", "volume", "size", "radius", "file", "scale",
+               "mesh_center_of_mass", "fixed")
+
+
+# --------------------------------------------------------------------------- creating
+def create(path: str | os.PathLike, root: Mapping[str, Any], stage_attrs: Mapping[str, Any]
+           ) -> h5py.File:
+    """Create an empty SIM.h5 (``complete`` false, no frames) and return it open for appending.
+
+    Parameters
+    ----------
+    path : path-like
+        SIM.h5; an existing file is replaced.
+    root : mapping
+        Keyword arguments of :func:`~vidfluid_cli.store.stagefile.write_root_attrs`.
+    stage_attrs : mapping
+        The simulate stage's own root attributes (``frames_done``, ``substeps``, …).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    f = h5py.File(path, "w", track_order=True)
+    write_root_attrs(f, "simulate", **root)
+    for k, v in stage_attrs.items():
+        f.attrs[k] = v
+    create_dataset(f, "frame_offsets", (1,), "i8", maxshape=(None,), chunks=(4096,))
+    f["frame_offsets"][0] = 0
+    for name in ("position", "velocity"):
+        create_dataset(f, name, (0, 3), "f4", maxshape=(None, 3), chunks=(65536, 3))
+    create_dataset(f, "origin", (0,), "u1", maxshape=(None,), chunks=(65536,))
+    create_dataset(f, "time", (0,), "f8", maxshape=(None,), chunks=(4096,))
+    g = f.require_group("correction")
+    for name in CORRECTION_STATS:
+        create_dataset(g, name, (0,), "f8", maxshape=(None,), chunks=(4096,))
+    f.require_group("resume")
+    return f
+
+
+def _append(ds: h5py.Dataset, data: np.ndarray) -> None:
+    n = ds.shape[0]
+    ds.resize(n + len(data), axis=0)
+    ds[n:] = data
+
+
+# --------------------------------------------------------------------------- one frame
+def append_frame(f: h5py.File, t: float, position: np.ndarray, velocity: np.ndarray,
+                 origin: np.ndarray, solids: Mapping[str, Any] | None,
+                 correction: Mapping[str, Any]) -> None:
+    """Append one output frame.
+
+    Parameters
+    ----------
+    f : h5py.File
+        SIM.h5 open for writing.
+    t : float
+        Simulated time of the frame, s.
+    position, velocity : (N, 3) arrays
+        m and m/s (stored float32).
+    origin : (N,) uint8
+        0 simulated, 1 added from the video.
+    solids : mapping or None
+        :meth:`RigidHook.state` snapshot (``{"solids": {name: {...}}}``), None without solids.
+    correction : mapping
+        Correction statistics of the frame (names in :data:`CORRECTION_STATS`; missing = NaN).
+    """
+    _append(f["position"], np.asarray(position, dtype=np.float32))
+    _append(f["velocity"], np.asarray(velocity, dtype=np.float32))
+    _append(f["origin"], np.asarray(origin))
+    _append(f["frame_offsets"], np.array([f["position"].shape[0]], dtype=np.int64))
+    _append(f["time"], np.array([t], dtype=np.float64))
+    for name in CORRECTION_STATS:
+        v = correction.get(name, np.nan)
+        _append(f["correction"][name], np.array([float(v) if v is not None else np.nan]))
+    if solids is not None:
+        append_solids_frame(f, solids)
+
+
+def append_solids_frame(f: h5py.File | h5py.Group, state: Mapping[str, Any]) -> None:
+    """Append one frame of every solid from a :meth:`RigidHook.state` snapshot.
+
+    Creates ``solids/<name>`` with its (0, ·) series, ``body_particles`` (float32, body frame,
+    m) and attributes on the first call.
+    """
+    for name, s in state.get("solids", {}).items():
+        g = f.require_group(f"solids/{name}")
+        for key in SOLID_SERIES:
+            v = np.asarray(s[key], dtype=np.float64).reshape(1, -1)
+            if key not in g:
+                create_dataset(g, key, (0, v.shape[1]), "f8", maxshape=(None, v.shape[1]),
+                               chunks=(1024, v.shape[1]))
+            _append(g[key], v)
+        if "body_particles" not in g and "body_particles" in s:
+            g.create_dataset("body_particles",
+                             data=np.asarray(s["body_particles"], dtype=np.float32))
+        for key in SOLID_ATTRS:
+            if key in s:
+                g.attrs[key] = s[key]
+
+
+def end_frame(f: h5py.File, frames_done: int, substeps: int, dt_min: float, dt_max: float
+              ) -> None:
+    """Record that ``frames_done`` frames are complete (after their slot) and flush."""
+    f.attrs["substeps"] = np.int64(substeps)
+    f.attrs["dt_min"] = float(dt_min)
+    f.attrs["dt_max"] = float(dt_max)
+    f.attrs["frames_done"] = np.int64(frames_done)
+    f.flush()
+
+
+def finish(f: h5py.File) -> None:
+    """Mark SIM.h5 complete (the very last write) and flush."""
+    f.attrs["complete"] = True
+    f.flush()
+
+
+# --------------------------------------------------------------------------- resume slots
+def _write_tree(group: h5py.Group, tree: Mapping[str, Any]) -> None:
+    """A nested dict of arrays/scalars/strings as datasets (numbers) and attributes (strings)."""
+    for key, value in tree.items():
+        if isinstance(value, Mapping):
+            _write_tree(group.require_group(key), value)
+        elif isinstance(value, str):
+            group.attrs[key] = value
+        else:
+            if key in group:
+                del group[key]
+            group.create_dataset(key, data=np.asarray(value))
+
+
+def _read_tree(group: h5py.Group) -> dict[str, Any]:
+    out: dict[str, Any] = {k: (v.decode() if isinstance(v, bytes) else v)
+                           for k, v in group.attrs.items()}
+    for key, obj in group.items():
+        if isinstance(obj, h5py.Group):
+            out[key] = _read_tree(obj)
+        else:
+            v = obj[()]
+            out[key] = v.item() if np.ndim(v) == 0 else v
+    return out
+
+
+def write_slot(f: h5py.File, k: int, state: Mapping[str, np.ndarray] | Any,
+               hook_state: Mapping[str, Any] | None) -> None:
+    """Store the full-precision solver state of frame ``k`` in ``resume/slot<k % 2>``.
+
+    ``state`` is anything with the :data:`STATE_FIELDS` as attributes (a ``FluidState``).
+    The ``frame`` attribute is written last: a slot without it (killed mid-write) is never
+    trusted.
+    """
+    name = f"resume/slot{k % 2}"
+    if name in f:
+        del f[name]
+    g = f.require_group(name)
+    for field in STATE_FIELDS:
+        g.create_dataset(field, data=getattr(state, field))
+    if hook_state is not None:
+        _write_tree(g.require_group("hook"), hook_state)
+    g.attrs["frame"] = k
+
+
+def read_slot(f: h5py.File, k: int) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:
+    """The solver state fields and the hook state (None without solids) of frame ``k``."""
+    g = f[f"resume/slot{k % 2}"]
+    fields = {field: g[field][()] for field in STATE_FIELDS}
+    return fields, (_read_tree(g["hook"]) if "hook" in g else None)
+
+
+# --------------------------------------------------------------------------- resume
+def resume_problem(path: str | os.PathLike, params: Mapping[str, Any],
+                   inputs: Mapping[str, Any]) -> str | None:
+    """None when the SIM.h5 at ``path`` can be continued into a run of ``params``, else why not.
+
+    It can when it is a simulate file of the same inputs (by digest) and the same parameters
+    except ``frames``, at least one frame is done, no more frames are done than the new run
+    has (``frames`` + 1: a shorter ``--frames`` than what is done is refused, never truncated),
+    and the resume slot of its last frame is intact.
+    """
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            a = {k: _decode(v) for k, v in f.attrs.items()}
+            if a.get("vidfluid_stage") != "simulate" or "frames_done" not in a:
+                return "vidfluid_stage: not a simulate file"
+            try:
+                old = json.loads(a.get("params", "{}"))
+                old_inputs = json.loads(a.get("inputs", "{}"))
+                done = int(a["frames_done"])
+            except (TypeError, ValueError):
+                return "params/inputs/frames_done: unreadable"
+            new = json.loads(canonical_json(params))
+            old.pop("frames", None)
+            frames_new = new.pop("frames", None)
+            if old != new:
+                return "params: made with other parameters"
+            if not same_inputs(old_inputs, json.loads(canonical_json(inputs))):
+                return "inputs: made from other inputs"
+            if done < 1:
+                return "frames_done: 0, nothing to resume"
+            if frames_new is not None and done > int(frames_new) + 1:
+                return (f"frames_done: {done} frames are done, more than the {int(frames_new)} "
+                        f"intervals (+1) asked for")
+            off = f.get("frame_offsets")
+            if off is None or off.shape[0] < done + 1:
+                return f"frame_offsets: fewer entries than frames_done {done} + 1"
+            slot = f.get(f"resume/slot{(done - 1) % 2}")
+            if slot is None or int(slot.attrs.get("frame", -1)) != done - 1:
+                return f"resume: no solver state for frame {done - 1}"
+    except OSError as e:
+        return f"not a readable HDF5 file ({e})"
+    return None
+
+
+def open_for_resume(path: str | os.PathLike, params: Mapping[str, Any]) -> tuple[h5py.File, int]:
+    """Open a resumable SIM.h5 (:func:`resume_problem` None) to continue it.
+
+    Records the new ``params`` (the frame count may have grown), marks it incomplete and drops
+    rows written after the last complete frame (a kill mid-frame).
+
+    Returns
+    -------
+    (h5py.File, int)
+        The open file and ``frames_done``.
+    """
+    f = h5py.File(path, "r+")
+    try:
+        f.attrs["params"] = canonical_json(params)
+        f.attrs["complete"] = False
+        done = trim_to_frames_done(f)
+    except BaseException:
+        f.close()
+        raise
+    return f, done
+
+
+def trim_to_frames_done(f: h5py.File) -> int:
+    """Drop rows written after the last complete frame; returns ``frames_done``."""
+    done = int(f.attrs["frames_done"])
+    if done < 1:
+        raise InputError(f"{f.filename}: frames_done: 0, nothing to resume; rerun with "
+                         f"--overwrite")
+    off = f["frame_offsets"]
+    if off.shape[0] < done + 1:
+        raise InputError(f"{f.filename}: frame_offsets: {off.shape[0]} entries for "
+                         f"frames_done {done}; the file is damaged, rerun with --overwrite")
+    off.resize(done + 1, axis=0)
+    n = int(off[done])
+    for name in ("position", "velocity", "origin"):
+        f[name].resize(n, axis=0)
+    f["time"].resize(done, axis=0)
+    for name in CORRECTION_STATS:
+        f["correction"][name].resize(done, axis=0)
+    if "solids" in f:
+        for g in f["solids"].values():
+            for s in SOLID_SERIES:
+                if s in g:
+                    g[s].resize(done, axis=0)
+    return done
+
+
+# --------------------------------------------------------------------------- reading solids
+def read_solids_frame(f: h5py.File | h5py.Group, k: int) -> dict[str, Any]:
+    """The recorded state of every solid at output frame ``k``: ``{"solids": {name: {...}}}``."""
+    out: dict[str, Any] = {}
+    for name, g in (f["solids"].items() if "solids" in f else ()):
+        out[name] = {key: np.asarray(g[key][k]) for key in SOLID_SERIES if key in g}
+    return {"solids": out}
+
+
+def read_solids(f: h5py.File, path: str | os.PathLike, n_frames: int) -> list[dict[str, Any]]:
+    """Every solid of a SIM.h5, validated, for the mesher.
+
+    Returns
+    -------
+    list of dict
+        ``name``; ``position`` (F, 3) m; ``orientation`` (F, 4) unit quaternions (w, x, y, z);
+        ``attrs`` (the group's attributes, strings decoded); ``body_particles`` (K, 3) m in the
+        body frame or None.
+
+    Raises
+    ------
+    StageFileError
+        A series is missing, of the wrong shape, not finite, or holds a zero quaternion.
+    """
+    out: list[dict[str, Any]] = []
+    if "solids" not in f:
+        return out
+    for name, g in f["solids"].items():
+        if not isinstance(g, h5py.Group):
+            continue
+        for ds in ("position", "orientation"):
+            if ds not in g:
+                raise StageFileError(f"{path}: dataset 'solids/{name}/{ds}' missing")
+        pos = np.asarray(g["position"][()], dtype=np.float64)
+        rot = np.asarray(g["orientation"][()], dtype=np.float64)
+        if pos.shape != (n_frames, 3) or rot.shape != (n_frames, 4):
+            raise StageFileError(f"{path}: solids/{name}: position {pos.shape} and "
+                                 f"orientation {rot.shape} must be ({n_frames}, 3) and "
+                                 f"({n_frames}, 4)")
+        require_finite(pos, path, f"solids/{name}/position")
+        require_finite(rot, path, f"solids/{name}/orientation")
+        if np.any(np.linalg.norm(rot, axis=1) < 1e-9):
+            raise StageFileError(f"{path}: dataset 'solids/{name}/orientation' holds a zero "
+                                 f"quaternion, expected unit (w, x, y, z)")
+        attrs = {k: _decode(v) for k, v in g.attrs.items()}
+        body = (np.asarray(g["body_particles"][()], dtype=np.float64)
+                if "body_particles" in g else None)
+        out.append(dict(name=name, position=pos, orientation=rot, attrs=attrs,
+                        body_particles=body))
+    return out
