@@ -65,9 +65,14 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     again = vidfluid("run", tmp_path / "killed.yaml")
     out, err = again.communicate(timeout=600)
     assert again.returncode == 0, err.decode()[-2000:]
-    assert b"resum" in err.lower() or b"frames_done" in err, err.decode()[-2000:]
+    # the second run continued the killed one: it simulated only the intervals not yet done
+    done = state[0]
+    table = out.decode()
+    assert f"resumed at frames_done {done}: simulated {9 - (done - 1)} of 9 intervals" in table, \
+        table
     with h5py.File(tmp_path / "whole" / "SIM.h5") as a, h5py.File(sim) as b:
         assert a.attrs["complete"] and b.attrs["complete"]
         for name in ("frame_offsets", "position", "velocity", "origin", "time"):
             np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
+        assert a.attrs["substeps"] == b.attrs["substeps"]
     assert (tmp_path / "killed" / "mesh" / "fluid_00009.ply").exists()

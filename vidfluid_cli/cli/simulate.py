@@ -14,7 +14,8 @@ from .options import config_option, input_argument, output_option, overwrite_opt
 @output_option("SIM.h5 to write (appended frame by frame; see --resume).")
 @config_option
 @click.option("--scene", "scene_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, help="Solids YAML (default: the config's simulate.scene).")
+              default=None, help="Solids YAML, or a CONFIG.yaml whose simulate.scene is used "
+                                 "(default: the config's simulate.scene).")
 @click.option("--frames", type=click.IntRange(1, 10_000_000), default=None,
               help="Video-frame intervals to simulate (default: all volume frames).")
 @click.option("--no-correction", "no_correction", is_flag=True, default=False,

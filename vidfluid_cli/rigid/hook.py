@@ -64,7 +64,7 @@ class RigidHook:
     Parameters
     ----------
     solids : list of SolidSpec
-        Validated scene solids (:func:`~vidfluid_cli.rigid.scene.parse_scene`).
+        Validated scene solids (:func:`vidfluid_cli.config_scene.parse_scene`).
     particle_radius : float
         R, m: solids are sampled at spacing 2R, contacts at 2R.
     smoothing_length : float

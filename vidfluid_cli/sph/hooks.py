@@ -18,11 +18,11 @@ Order of one sub-step of :class:`~vidfluid_cli.sph.solver.WCSPHSolver` with a ho
 
 The scene loader the simulate stage calls is expected in ``vidfluid_cli.rigid`` as::
 
-    load_scene(scene: dict, *, particle_radius: float, smoothing_length: float,
+    load_scene(solids: list[SolidSpec], *, particle_radius: float, smoothing_length: float,
                domain_min: np.ndarray, domain_max: np.ndarray, rho0: float,
                beta: float) -> StepHook
 
-(``scene`` is the contract's "Scene" mapping with its ``solids`` list).
+(``solids`` validated from the contract's "Scene" by ``vidfluid_cli.config_scene``).
 
 ``state()`` returns what SIM.h5 records per frame and what ``restore`` needs for ``--resume``::
 
