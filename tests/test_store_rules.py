@@ -130,12 +130,12 @@ def _sphere(**kw):
     ({"solids": [_sphere(motion=[{"time": 0, "position": [0, 0, 0], "speed": 1}])]},
      "unknown key 'speed'"),
     ({"solids": [_sphere(fixed=True, motion=[{"time": 0, "position": [0, 0, 0]}])]},
-     "both fixed and have a motion"),
+     "fixed: true and motion exclude each other"),
     ({"solids": [_sphere(fixed="yes")]}, "fixed"),
     ({"solids": [_sphere(motion=[{"time": 0, "position": [0, 0, 0]},
-                                 {"time": 0, "position": [0, 0, 1]}])]}, "strictly increasing"),
+                                 {"time": 0, "position": [0, 0, 1]}])]}, "times strictly increase"),
     ({"solids": [_sphere(motion=[{"time": 0, "position": [0, 0, 0], "orientation": [1, 0, 0, 0]},
-                                 {"time": 1, "position": [0, 0, 1]}])]}, "all of them or in none"),
+                                 {"time": 1, "position": [0, 0, 1]}])]}, "on every keyframe or on none"),
     ({"solids": [_sphere(motion=[{"time": 0, "position": [0, 0]}])]}, "motion[0].position"),
 ])
 def test_scene_errors_name_the_key_and_the_file(scene, needle, tmp_path, column, invoke):

@@ -17,10 +17,16 @@ A scene is a mapping with one key, ``solids``, a list of solids::
         velocity: [0, 0, 0]      # m/s, optional
         angular_velocity: [0, 0, 0]   # rad/s, world frame, optional (an addition)
         orientation: [1, 0, 0, 0]     # unit quaternion (w, x, y, z), optional (an addition)
-        fixed: false                  # never moves (an addition)
-        motion:                       # prescribed path (an addition), not with fixed
+        fixed: false             # true: a static obstacle (pier, rock, weir), never moves
+        motion:                  # scripted: keyframes the solid follows exactly (a paddle)
           - {time: 0.0, position: [1.7, 1.4, 0.8], orientation: [1, 0, 0, 0]}
-          - {time: 1.0, position: [1.9, 1.4, 0.8]}   # orientation: all keyframes or none
+          - {time: 1.0, position: [1.9, 1.4, 0.8], orientation: [1, 0, 0, 0]}
+
+A fixed or scripted solid is kinematic (its physics is rigid/'s): ``density`` is optional for
+them (default 1000 kg/m^3; only the recorded mass uses it), ``velocity``/``angular_velocity`` are
+refused, a scripted solid's ``center`` is optional (default the first keyframe's position), and
+``orientation`` on a keyframe is optional but then required on every keyframe (without any the
+solid keeps ``orientation``). ``fixed`` and ``motion`` exclude each other.
 
 Spheres take ``radius`` (m); meshes take ``file`` (any format trimesh reads, relative to the scene
 file's folder) and ``scale`` (default 1; the file's units times scale are metres).
@@ -94,13 +100,21 @@ def _motion(value: Any, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray 
         positions.append(_vector(key["position"], f"{at}.position", 3))
         if key.get("orientation") is not None:
             orientations.append(_quaternion(key["orientation"], f"{at}.orientation"))
-    if orientations and len(orientations) != len(value):
-        raise ConfigError(f"{where}: orientation is given in {len(orientations)} of "
-                          f"{len(value)} keyframes; give it in all of them or in none")
     t = np.array(times)
     if np.any(np.diff(t) <= 0):
-        raise ConfigError(f"{where}: time = {times} must be strictly increasing (s)")
-    return t, np.array(positions), (np.array(orientations) if orientations else None)
+        k = int(np.flatnonzero(np.diff(t) <= 0)[0]) + 1
+        raise ConfigError(f"{where}[{k}].time = {times[k]!r} must be later than the keyframe "
+                          f"before it ({times[k - 1]!r}): times strictly increase")
+    if orientations and len(orientations) != len(value):
+        raise ConfigError(f"{where}: orientation is given on {len(orientations)} of "
+                          f"{len(value)} keyframes; give it on every keyframe or on none")
+    q = np.array(orientations) if orientations else None
+    if q is not None:
+        # slerp takes the short way between neighbours: flip signs so that neighbours agree
+        for k in range(1, len(q)):
+            if q[k] @ q[k - 1] < 0:
+                q[k] = -q[k]
+    return t, np.array(positions), q
 
 
 def parse_scene(data: Any, *, source: str = "scene", base_dir: Path | None = None
@@ -153,13 +167,37 @@ def parse_scene(data: Any, *, source: str = "scene", base_dir: Path | None = Non
         if shape not in SHAPES:
             raise ConfigError(f"{where}.shape = {shape!r} must be one of {', '.join(SHAPES)}")
         _unknown(item, _COMMON | _PER_SHAPE[shape], where, f"for a {shape}")
-        for key in ("center", "density") + {"box": ("size",), "sphere": ("radius",),
-                                           "mesh": ("file",)}[shape]:
+        fixed = item.get("fixed", False)
+        if not isinstance(fixed, bool):
+            raise ConfigError(f"{where}.fixed = {fixed!r} must be true or false")
+        motion = None
+        if item.get("motion") is not None:
+            if fixed:
+                raise ConfigError(f"{where}: fixed: true and motion exclude each other (a fixed "
+                                  f"solid never moves)")
+            motion = _motion(item["motion"], f"{where}.motion")
+        # a kinematic solid's density only weighs its recorded mass; a scripted one starts at
+        # its first keyframe
+        required = (("density",) if not (fixed or motion) else ()) + (
+            ("center",) if motion is None else ())
+        for key in required + {"box": ("size",), "sphere": ("radius",),
+                               "mesh": ("file",)}[shape]:
             if key not in item:
                 raise ConfigError(f"{where}.{key} is required for a {shape}")
+        center = (_vector(item["center"], f"{where}.center", 3) if "center" in item
+                  else motion[1][0].copy())
         spec = SolidSpec(name=name, shape=shape,
-                         density=_number(item["density"], f"{where}.density", positive=True),
-                         center=_vector(item["center"], f"{where}.center", 3))
+                         density=_number(item.get("density", 1000.0), f"{where}.density",
+                                         positive=True),
+                         center=center, fixed=fixed)
+        if fixed or motion is not None:
+            for key in ("velocity", "angular_velocity"):
+                if item.get(key) is not None:
+                    raise ConfigError(f"{where}.{key}: a {'fixed' if fixed else 'scripted'} "
+                                      f"solid's velocity is not free (fixed: zero; scripted: "
+                                      f"from its motion keyframes); remove it")
+        if motion is not None:
+            spec.motion_times, spec.motion_positions, spec.motion_orientations = motion
         if item.get("velocity") is not None:
             spec.velocity = _vector(item["velocity"], f"{where}.velocity", 3)
         if item.get("angular_velocity") is not None:
@@ -167,15 +205,8 @@ def parse_scene(data: Any, *, source: str = "scene", base_dir: Path | None = Non
                                             f"{where}.angular_velocity", 3)
         if item.get("orientation") is not None:
             spec.orientation = _quaternion(item["orientation"], f"{where}.orientation")
-        fixed = item.get("fixed", False)
-        if not isinstance(fixed, bool):
-            raise ConfigError(f"{where}.fixed = {fixed!r} must be true or false")
-        spec.fixed = fixed
-        if item.get("motion") is not None:
-            if fixed:
-                raise ConfigError(f"{where}: a solid cannot be both fixed and have a motion")
-            spec.motion_times, spec.motion_positions, spec.motion_orientations = _motion(
-                item["motion"], f"{where}.motion")
+        if spec.motion_orientations is not None:
+            spec.orientation = spec.motion_orientations[0].copy()
         if shape == "box":
             spec.size = _vector(item["size"], f"{where}.size", 3, positive=True)
         elif shape == "sphere":

@@ -31,10 +31,20 @@ class SolidSpec:
     scale: float = 1.0                      # mesh scale
     mesh_vertices: np.ndarray | None = None  # (V, 3) m, the mesh file's frame, scaled
     mesh_faces: np.ndarray | None = None     # (F, 3) int, outward
-    fixed: bool = False                     # never moves
-    motion_times: np.ndarray | None = None         # (K,) s, strictly increasing
-    motion_positions: np.ndarray | None = None     # (K, 3) m, centre of mass
-    motion_orientations: np.ndarray | None = None  # (K, 4) unit (w, x, y, z); None: orientation
+    fixed: bool = False                     # a static obstacle (kinematic, zero velocity)
+    motion_times: np.ndarray | None = None          # (K,) s, strictly increasing (scripted)
+    motion_positions: np.ndarray | None = None      # (K, 3) m, centre of mass at those times
+    motion_orientations: np.ndarray | None = None   # (K, 4) unit quaternions (w, x, y, z)
+
+    @property
+    def scripted(self) -> bool:
+        """The solid follows keyframes (``motion``)."""
+        return self.motion_times is not None
+
+    @property
+    def kinematic(self) -> bool:
+        """Fixed or scripted: nothing the fluid or other solids do moves it."""
+        return self.fixed or self.scripted
 
     def as_params(self) -> dict[str, Any]:
         """Plain data for the stage's ``params`` (so that skip logic sees scene changes)."""
@@ -51,10 +61,9 @@ class SolidSpec:
             out["scale"] = self.scale
         if self.fixed:
             out["fixed"] = True
-        if self.motion_times is not None:
-            out["motion"] = dict(
-                time=np.asarray(self.motion_times).tolist(),
-                position=np.asarray(self.motion_positions).tolist(),
-                orientation=(None if self.motion_orientations is None
-                             else np.asarray(self.motion_orientations).tolist()))
+        if self.scripted:
+            out["motion_times"] = self.motion_times.tolist()
+            out["motion_positions"] = self.motion_positions.tolist()
+            if self.motion_orientations is not None:
+                out["motion_orientations"] = self.motion_orientations.tolist()
         return out

@@ -201,6 +201,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                    disable=(None if progress else True), desc="simulate")
         for k in range(done - 1, n_intervals):
             t0 = k / fps
+            if hook is not None and hasattr(hook, "set_time"):
+                hook.set_time(t0)  # scripted solids exact at frame times; per-frame force mean
             try:
                 stats = solver.advance(state, 1.0 / fps, hook, time=t0)
             except BlowUp as e:

@@ -32,11 +32,11 @@ STATE_FIELDS = ("position", "velocity", "mass", "density", "pressure", "accelera
 #: Per-frame correction statistics under ``correction/`` (NaN where a frame had none).
 CORRECTION_STATS = ("iterations", "residual", "matched", "dropped", "added", "splash",
                     "converged", "skipped")
-#: Per-frame (F, ·) float64 series of a solid.
-SOLID_SERIES = ("position", "orientation", "velocity", "angular_velocity")
+#: Per-frame (F, ·) float64 series of a solid (``force``/``torque`` where the hook gives them).
+SOLID_SERIES = ("position", "orientation", "velocity", "angular_velocity", "force", "torque")
 #: Attributes of a solid's group (those its shape has): exact primitives for the mesher.
 SOLID_ATTRS = ("mass", "density", "shape", "volume", "size", "radius", "file", "scale",
-               "mesh_center_of_mass", "fixed")
+               "mesh_center_of_mass", "fixed", "scripted")
 
 
 # --------------------------------------------------------------------------- creating
@@ -120,6 +120,8 @@ def append_solids_frame(f: h5py.File | h5py.Group, state: Mapping[str, Any]) -> 
     for name, s in state.get("solids", {}).items():
         g = f.require_group(f"solids/{name}")
         for key in SOLID_SERIES:
+            if key not in s:
+                continue
             v = np.asarray(s[key], dtype=np.float64).reshape(1, -1)
             if key not in g:
                 create_dataset(g, key, (0, v.shape[1]), "f8", maxshape=(None, v.shape[1]),
