@@ -6,6 +6,7 @@ import pytest
 import trimesh
 from skimage.measure import marching_cubes as skimage_marching_cubes
 
+from vidfluid_cli.store import load_mesh
 from vidfluid_cli.surface.field import grid_around, zhu_bridson_field
 from vidfluid_cli.surface.marching import marching_cubes
 from vidfluid_cli.surface.solids import (body_mesh, box_mesh, particles_mesh, posed_vertices,
@@ -172,7 +173,7 @@ def test_mesh_file_solid(tmp_path):
     path = tmp_path / "rock.obj"
     box_mesh([1.0, 2.0, 3.0]).apply_translation([5, 5, 5]).export(path)
     mesh, source = body_mesh(dict(shape="mesh", file="rock.obj", scale=0.1), None, R, cell=R,
-                             kernel_radius=3 * R, base_dir=tmp_path)
+                             kernel_radius=3 * R, mesh_arrays=load_mesh(path, 0.1))
     assert source == "mesh file"
     assert mesh.volume == pytest.approx(0.006, rel=1e-6)
     np.testing.assert_allclose(mesh.center_mass, 0, atol=1e-9)  # body frame: centre of mass

@@ -20,7 +20,6 @@ from typing import Any
 
 import cv2
 import numpy as np
-import trimesh
 from scipy.ndimage import gaussian_filter
 from scipy.spatial import cKDTree
 from tqdm import tqdm
@@ -28,9 +27,9 @@ from tqdm import tqdm
 from ..config import Config, to_dict
 from ..errors import ConfigError, StageFileError
 from ..io.video import VideoWriter
-from ..store import (describe_inputs, find_upstream, open_stage, remove_dead_temporaries,
-                     require_finite, upstream_attr)
-from ..store.meshdir import replace_dir, should_write_dir, temp_dir, write_manifest
+from ..store import (describe_inputs, find_upstream, load_mesh, open_stage,
+                     remove_dead_temporaries, require_finite, upstream_attr)
+from ..store.meshdir import replace_dir, should_write_dir, temp_dir, write_manifest, write_ply
 from ..store.simfile import read_solids
 from ..surface.field import zhu_bridson_field
 from ..surface.marching import marching_cubes
@@ -76,27 +75,40 @@ def _check_colour(values: list[float], key: str) -> tuple[float, float, float]:
     return tuple(float(v) for v in values)  # type: ignore[return-value]
 
 
-def _write_ply(path: Path, verts: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> None:
-    """Binary PLY with vertex normals; a frame without water still gets its (empty) file."""
-    mesh = trimesh.Trimesh(verts, faces, vertex_normals=normals if len(verts) else None,
-                           process=False)
-    path.write_bytes(trimesh.exchange.ply.export_ply(mesh, encoding="binary",
-                                                    include_attributes=True))
-
-
 def _read_solids(sim, radius: float, cell: float, kernel: float, base_dir: Path
                  ) -> list[dict[str, Any]]:
     solids = []
     for rec in read_solids(sim.file, sim.path, sim.n_frames):
+        arrays = _solid_file(rec, base_dir)
         try:
             mesh, source = body_mesh(rec["attrs"], rec["body_particles"], radius, cell=cell,
-                                     kernel_radius=kernel, base_dir=base_dir)
+                                     kernel_radius=kernel, mesh_arrays=arrays)
         except ValueError as e:
             raise StageFileError(f"{sim.path}: solids/{rec['name']}: {e}") from None
         solids.append(dict(name=rec["name"], mesh=mesh, position=rec["position"],
                            orientation=rec["orientation"], source=source,
                            volume=float(mesh.volume)))
     return solids
+
+
+def _solid_file(rec: dict[str, Any], base_dir: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """A mesh solid's file (``file`` relative to SIM.h5's folder, ``scale``), if still readable."""
+    attrs = rec["attrs"]
+    if str(attrs.get("shape", "")) != "mesh" or "file" not in attrs:
+        return None
+    path = Path(str(attrs["file"]))
+    if not path.is_absolute():
+        path = base_dir / path
+    if not path.is_file():
+        log.warning("mesh file %s not found: meshing solid %s from its particles", path,
+                    rec["name"])
+        return None
+    try:
+        return load_mesh(path, float(np.asarray(attrs.get("scale", 1.0)).reshape(-1)[0]),
+                         where=f"solid {rec['name']}")
+    except ConfigError as e:
+        log.warning("%s: meshing solid %s from its particles", e, rec["name"])
+        return None
 
 
 def _camera(cfg_mesh, sim, path: Path) -> Camera:
@@ -220,11 +232,11 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[
                 verts = normals = np.zeros((0, 3), np.float32)
                 faces = np.zeros((0, 3), np.int32)
             t2 = time.perf_counter()
-            _write_ply(out / f"fluid_{k:05d}.ply", verts, faces, normals)
+            write_ply(out / f"fluid_{k:05d}.ply", verts, faces, normals)
             scene = [SceneMesh(verts, faces, normals, WATER)]
             for s in solids:
                 sv, sn = posed_vertices(s["mesh"], s["position"][k], s["orientation"][k])
-                _write_ply(out / f"{s['name']}_{k:05d}.ply", sv, s["mesh"].faces, sn)
+                write_ply(out / f"{s['name']}_{k:05d}.ply", sv, s["mesh"].faces, sn)
                 scene.append(SceneMesh(sv, np.asarray(s["mesh"].faces), sn, SOLID,
                                        flat=s["source"] == "box"))
             t3 = time.perf_counter()

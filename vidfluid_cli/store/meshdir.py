@@ -13,6 +13,8 @@ import shutil
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
+
 from .. import __version__
 from .existing import WRITE, decide, same_inputs
 from .stagefile import SCHEMA_VERSION, canonical_json
@@ -83,3 +85,25 @@ def replace_dir(tmp: Path, outdir: Path) -> None:
             shutil.rmtree(old, ignore_errors=True)
         else:
             old.unlink(missing_ok=True)
+
+
+def write_ply(path: Path, verts: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> None:
+    """Binary little-endian PLY with vertex normals (world m); an empty mesh still gets its file.
+
+    Parameters
+    ----------
+    path : Path
+        The ``.ply`` file.
+    verts : (V, 3) float
+        Vertices, m.
+    faces : (F, 3) int
+        Triangles, outward.
+    normals : (V, 3) float
+        Unit vertex normals.
+    """
+    import trimesh
+
+    mesh = trimesh.Trimesh(verts, faces, vertex_normals=normals if len(verts) else None,
+                           process=False)
+    Path(path).write_bytes(trimesh.exchange.ply.export_ply(mesh, encoding="binary",
+                                                          include_attributes=True))

@@ -524,7 +524,7 @@ def _number_attr(path: Path, attrs: h5py.AttributeManager, key: str) -> float:
 
 def require_finite(array: np.ndarray, path: str | os.PathLike, name: str,
                    frame: int | None = None) -> None:
-    """Raise :class:`StageFileError` when ``array`` (one frame of dataset ``name``) holds NaN/inf."""
+    """Raise :class:`StageFileError` when ``array`` (a frame of dataset ``name``) holds NaN/inf."""
     if not np.all(np.isfinite(array)):
         where = f" at frame {frame}" if frame is not None else ""
         raise StageFileError(f"{path}: dataset '{name}' holds NaN or inf{where}")

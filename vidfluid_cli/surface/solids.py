@@ -7,7 +7,6 @@ A body's mesh is built once in its body frame (origin at the centre of mass, the
 from __future__ import annotations
 
 import logging
-from pathlib import Path
 
 import numpy as np
 import trimesh
@@ -54,14 +53,15 @@ def sphere_mesh(radius: float, *, subdivisions: int = 4) -> trimesh.Trimesh:
     return mesh
 
 
-def file_mesh(path: str | Path, scale: float | np.ndarray = 1.0) -> trimesh.Trimesh:
-    """A mesh file (any format trimesh reads) scaled by ``scale`` and centred on its centre of mass.
+def file_mesh(vertices: np.ndarray, faces: np.ndarray) -> trimesh.Trimesh:
+    """A mesh file's triangles (loaded and scaled by :func:`vidfluid_cli.store.load_mesh`),
+    centred on their centre of mass.
 
     The scene places a mesh body by its centre of mass, so the body frame's origin is the
     mesh's centre of mass (of a watertight mesh; the bounding-box centre otherwise).
     """
-    mesh = trimesh.load(str(path), force="mesh", process=True)
-    mesh.apply_scale(scale)
+    mesh = trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces),
+                           process=False)
     centre = mesh.center_mass if mesh.is_watertight else mesh.bounds.mean(axis=0)
     mesh.apply_translation(-np.asarray(centre))
     return mesh
@@ -81,21 +81,23 @@ def particles_mesh(offsets: np.ndarray, radius: float, *, cell: float, kernel_ra
 
 
 def body_mesh(attrs: dict, body_particles: np.ndarray | None, radius: float, *, cell: float,
-              kernel_radius: float, base_dir: Path | None = None) -> tuple[trimesh.Trimesh, str]:
+              kernel_radius: float, mesh_arrays: tuple[np.ndarray, np.ndarray] | None = None
+              ) -> tuple[trimesh.Trimesh, str]:
     """The body-frame mesh of a solid from its ``solids/<name>`` attributes.
 
     Parameters
     ----------
     attrs : dict
-        Group attributes: ``shape`` (box | sphere | mesh) with ``size`` (box, full extents, m),
-        ``radius`` (sphere, m) or ``file`` and ``scale`` (mesh; a relative path is relative to
-        ``base_dir``).
+        Group attributes: ``shape`` (box | sphere | mesh) with ``size`` (box, full extents, m) or
+        ``radius`` (sphere, m).
     body_particles : (M, 3) float array or None
         Particle offsets in the body frame, m; meshed when the attributes do not say the shape.
     radius : float
         Particle radius R, m.
     cell, kernel_radius : float
         Grid spacing and kernel support for the particle fallback, m.
+    mesh_arrays : (vertices (V, 3) m, faces (F, 3)), optional
+        A mesh solid's file, read by the caller (:func:`vidfluid_cli.store.load_mesh`).
 
     Returns
     -------
@@ -110,13 +112,8 @@ def body_mesh(attrs: dict, body_particles: np.ndarray | None, radius: float, *, 
         return box_mesh(size), "box"
     if shape == "sphere" and "radius" in attrs:
         return sphere_mesh(float(np.asarray(attrs["radius"]).reshape(-1)[0])), "sphere"
-    if shape == "mesh" and "file" in attrs:
-        path = Path(str(attrs["file"]))
-        if not path.is_absolute() and base_dir is not None:
-            path = base_dir / path
-        if path.exists():
-            return file_mesh(path, attrs.get("scale", 1.0)), "mesh file"
-        log.warning("mesh file %s not found: meshing the solid from its particles", path)
+    if shape == "mesh" and mesh_arrays is not None:
+        return file_mesh(*mesh_arrays), "mesh file"
     if body_particles is None or len(body_particles) == 0:
         raise ValueError("the solid has neither a primitive's size nor body particles")
     return particles_mesh(body_particles, radius, cell=cell, kernel_radius=kernel_radius), \
