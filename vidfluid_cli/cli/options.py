@@ -10,7 +10,8 @@ config_option = click.option(
     help="YAML config (the one `vidfluid run` takes); this command reads its own section.")
 overwrite_option = click.option(
     "--overwrite", is_flag=True, default=False,
-    help="Replace an existing output (default: refuse, or skip when it is already current).")
+    help="Compute the output again, even when it is current (default: skip a current output, "
+         "refuse any other).")
 
 
 def output_option(help_text: str, *, file: bool = True):
