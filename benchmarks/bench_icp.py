@@ -27,7 +27,7 @@ import numpy as np
 from benchmarks._common import DOCS, machine, write_section
 from vidfluid_cli.config import CorrectionConfig
 from vidfluid_cli.correct import ORIGIN_SPLASH, correct_toward_video
-from vidfluid_cli.correct.grid import build_grid
+from vidfluid_cli.grid import BinnedPoints
 from vidfluid_cli.correct.icp import _rotation_from_vector, point_to_plane_icp
 from vidfluid_cli.synthetic import LinearWaves, Wave
 from vidfluid_cli.synthetic.lattice import wave_lattice, wave_surface_points
@@ -47,7 +47,7 @@ def errors(rot_est, t_est, rot, t):
 
 
 def run_vidfluid(src, tgt, nrm):
-    grid = build_grid(tgt, MAX_DIST / 2)
+    grid = BinnedPoints.build(tgt, MAX_DIST / 2)
     res = point_to_plane_icp(src, grid, nrm, max_distance=MAX_DIST, max_iterations=30,
                              tolerance=1e-6)
     return res.rotation, res.translation, res.iterations

@@ -1,11 +1,10 @@
-"""Point-to-plane ICP and its uniform-grid nearest-neighbour search (vidfluid_cli.correct)."""
+"""Point-to-plane ICP (vidfluid_cli.correct); its nearest-neighbour search is tested in test_grid_cellgrid."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from vidfluid_cli.correct.grid import build_grid, column_tops, nearest
 from vidfluid_cli.correct.icp import _rotation_from_vector, point_to_plane_icp
 from vidfluid_cli.synthetic.lattice import wave_surface_points
 
@@ -78,28 +77,3 @@ def test_icp_ignores_zero_normals_and_far_pairs():
     np.testing.assert_allclose(res.apply(target[:3]), target[:3] - [0, 0, 0.3], atol=1e-6)
 
 
-@pytest.mark.parametrize("cell", [0.05, 0.2, 1.0])
-def test_grid_nearest_matches_kdtree(cell):
-    rng = np.random.default_rng(3)
-    pts = rng.uniform(0, 1, (3000, 3)) * [2.0, 1.0, 0.3]
-    query = rng.uniform(-0.5, 1.5, (2000, 3)) * [2.0, 1.0, 0.3]  # some outside the grid box
-    grid = build_grid(pts, cell)
-    for max_dist in (0.03, 0.2, 5.0):
-        j, d = nearest(grid, query, max_dist)
-        dd, jj = cKDTree(pts).query(query, distance_upper_bound=max_dist)
-        hit = np.isfinite(dd)
-        np.testing.assert_array_equal(j >= 0, hit)
-        np.testing.assert_allclose(d[hit], dd[hit], rtol=0, atol=1e-12)
-        np.testing.assert_array_equal(j[~hit], -1)
-
-
-def test_column_tops_is_highest_per_column():
-    rng = np.random.default_rng(1)
-    pts = rng.uniform(0, 1, (5000, 3))
-    idx = column_tops(pts, 0.1)
-    cols = np.floor(pts[:, :2] / 0.1).astype(int)
-    key = cols[:, 0] * 1000 + cols[:, 1]
-    for k in np.unique(key)[:40]:
-        members = np.flatnonzero(key == k)
-        assert members[np.argmax(pts[members, 2])] in idx
-    assert len(idx) == len(np.unique(key))

@@ -9,7 +9,7 @@ import pytest
 from vidfluid_cli.config import CorrectionConfig
 from vidfluid_cli.correct import (ORIGIN_SIMULATED, ORIGIN_SPLASH, ORIGIN_VIDEO,
                                   correct_toward_video)
-from vidfluid_cli.correct.grid import build_grid
+from vidfluid_cli.grid import BinnedPoints
 from vidfluid_cli.correct.icp import _rotation_from_vector
 from vidfluid_cli.correct.merge import merge_particles
 from vidfluid_cli.synthetic import LinearWaves, Wave
@@ -42,7 +42,7 @@ def test_identical_sets_merge_one_to_one():
 
 def test_merge_pairs_average_velocity_and_take_video_position():
     f = frame(0.0)
-    grid = build_grid(f.position, 2 * R)
+    grid = BinnedPoints.build(f.position, 2 * R)
     rng = np.random.default_rng(0)
     pos = f.position + rng.uniform(-0.3, 0.3, f.position.shape) * R
     vel = rng.normal(size=pos.shape)
@@ -64,7 +64,7 @@ def test_merge_pairs_average_velocity_and_take_video_position():
 
 def test_unmatched_near_dropped_far_kept_video_added():
     f = frame(0.0)
-    grid = build_grid(f.position, 2 * R)
+    grid = BinnedPoints.build(f.position, 2 * R)
     top = f.position[f.surface]
     interior = f.position[~f.surface][:200]
     # between two lattice nodes (1 R from each, inside match radius of none after the winner):

@@ -198,3 +198,30 @@ def test_column_tops_is_highest_per_column():
             want[k] = i
     assert sorted(idx.tolist()) == sorted(want.values())
     assert len(column_tops(pts, 0.1, np.zeros(len(pts), bool))) == 0
+
+
+@pytest.mark.parametrize("cell", [0.05, 0.2, 1.0])
+def test_nearest_matches_kdtree_for_cells_and_radii(cell):
+    rng = np.random.default_rng(3)
+    pts = rng.uniform(0, 1, (3000, 3)) * [2.0, 1.0, 0.3]
+    query = rng.uniform(-0.5, 1.5, (2000, 3)) * [2.0, 1.0, 0.3]  # some outside the grid box
+    grid = BinnedPoints.build(pts, cell)
+    for max_dist in (0.03, 0.2, 5.0):
+        j, d = nearest(grid, query, max_dist)
+        dd, jj = cKDTree(pts).query(query, distance_upper_bound=max_dist)
+        hit = np.isfinite(dd)
+        np.testing.assert_array_equal(j >= 0, hit)
+        np.testing.assert_allclose(d[hit], dd[hit], rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(j[~hit], -1)
+
+
+def test_column_tops_keeps_every_column():
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(0, 1, (5000, 3))
+    idx = column_tops(pts, 0.1)
+    cols = np.floor(pts[:, :2] / 0.1).astype(int)
+    key = cols[:, 0] * 1000 + cols[:, 1]
+    for k in np.unique(key)[:40]:
+        members = np.flatnonzero(key == k)
+        assert members[np.argmax(pts[members, 2])] in idx
+    assert len(idx) == len(np.unique(key))

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .grid import build_grid, column_tops, nearest
+from ..grid import BinnedPoints, column_tops, nearest
 from .icp import ICPResult, point_to_plane_icp, rigid_apply
 from .merge import ORIGIN_SIMULATED, ORIGIN_SPLASH, ORIGIN_VIDEO, MergeResult, merge_particles
 
@@ -176,8 +176,8 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
 
     solid_grid = None
     if solid_positions is not None and len(solid_positions):
-        solid_grid = build_grid(np.asarray(solid_positions, np.float64).reshape(-1, 3),
-                                max(cfg.protect_radius, 2.0) * r)
+        solid_grid = BinnedPoints.build(np.asarray(solid_positions, np.float64).reshape(-1, 3),
+                                        max(cfg.protect_radius, 2.0) * r)
     protect_dist = cfg.protect_radius * r
     sph_prot = _near_solids(pos, solid_grid, protect_dist)
     vid_prot = _near_solids(vpos, solid_grid, protect_dist)
@@ -232,7 +232,7 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     # 27 cells around a query
     def merge(pair_video, transform) -> MergeResult:
         return merge_particles(
-            pos, vel, build_grid(pair_video, 2.0 * r), vvel, match_dist=match_dist,
+            pos, vel, BinnedPoints.build(pair_video, 2.0 * r), vvel, match_dist=match_dist,
             drop_dist=drop_dist, acceleration=acc, video_acceleration=video_acceleration,
             sph_protected=sph_prot, video_protected=vid_prot, position_rule=cfg.merge_position,
             video_position=vpos, transform=transform, splash_allowed=splash_allowed)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import get_num_threads, njit, prange
 
-from .grid import UniformGrid, build_grid, nearest_one
+from ..grid import BinnedPoints, nearest_one
 
 # 21 entries of the symmetric A^T A (upper triangle), 6 of A^T b, sum of b^2, pair count
 _N_ACC = 21 + 6 + 2
@@ -111,10 +111,12 @@ def rigid_apply(points: np.ndarray, rotation: np.ndarray,
 
 
 @njit(cache=True, parallel=True)
-def _accumulate(src, rot, trans, center, tgt, nrm, origin, cell, dims, start, order, max_dist,
+def _accumulate(src, rot, trans, center, tgt, nrm, spts, order, origin, cell, dims, cs, max_dist,
                 n_chunks):
     """Pair every transformed source point with its nearest target point and sum A^T A, A^T b.
 
+    ``tgt`` (M, 3) and ``nrm`` (M, 3) are the target points and normals in input order;
+    ``spts, order, origin, cell, dims, cs`` the binned target (:meth:`BinnedPoints.kernel_args`).
     Returns (n_chunks, 29) partial sums: per-chunk rows keep the reduction race-free and its
     result independent of the thread schedule (same chunks, same order of summation).
     """
@@ -127,7 +129,7 @@ def _accumulate(src, rot, trans, center, tgt, nrm, origin, cell, dims, start, or
             sx = rot[0, 0] * src[i, 0] + rot[0, 1] * src[i, 1] + rot[0, 2] * src[i, 2] + trans[0]
             sy = rot[1, 0] * src[i, 0] + rot[1, 1] * src[i, 1] + rot[1, 2] * src[i, 2] + trans[1]
             sz = rot[2, 0] * src[i, 0] + rot[2, 1] * src[i, 1] + rot[2, 2] * src[i, 2] + trans[2]
-            j, d2 = nearest_one(sx, sy, sz, tgt, origin, cell, dims, start, order, max_dist)
+            j, d2 = nearest_one(sx, sy, sz, spts, order, origin, cell, dims, cs, max_dist)
             if j < 0:
                 continue
             nx = nrm[j, 0]
@@ -187,7 +189,7 @@ def _solve(sums: np.ndarray) -> np.ndarray | None:
     return x if np.all(np.isfinite(x)) else None
 
 
-def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
+def point_to_plane_icp(source: np.ndarray, target: np.ndarray | BinnedPoints,
                        target_normal: np.ndarray, *, max_distance: float,
                        max_iterations: int = 30, tolerance: float = 1e-6,
                        length_scale: float = 1.0, cell: float | None = None,
@@ -199,7 +201,7 @@ def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
     ----------
     source : (N, 3) array
         Points to move (the SPH free surface in the pipeline), world metres or any unit.
-    target : (M, 3) array or UniformGrid
+    target : (M, 3) array or BinnedPoints
         Target points (the video's surface particles), same unit; a prebuilt grid is reused.
     target_normal : (M, 3) array
         Unit normals of the target points; rows of (near) zero length are ignored as targets of
@@ -228,7 +230,7 @@ def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
     ICPResult
     """
     src = np.ascontiguousarray(source, dtype=np.float64).reshape(-1, 3)
-    grid = target if isinstance(target, UniformGrid) else build_grid(
+    grid = target if isinstance(target, BinnedPoints) else BinnedPoints.build(
         target, cell if cell is not None else max_distance / 2)
     nrm = np.ascontiguousarray(target_normal, dtype=np.float64).reshape(-1, 3)
     if nrm.shape[0] != grid.points.shape[0]:
@@ -254,9 +256,8 @@ def point_to_plane_icp(source: np.ndarray, target: np.ndarray | UniformGrid,
     for it in range(1, max_iterations + 1):
         pts = coarse if stride > 1 else src
         kernel = _accumulate if pts.shape[0] >= _PARALLEL_MIN else _accumulate_serial
-        sums = kernel(pts, rot, trans, center, grid.points, nrm, grid.origin, grid.cell,
-                           grid.dims, grid.start, grid.order, float(max_distance),
-                           n_chunks).sum(axis=0)
+        sums = kernel(pts, rot, trans, center, grid.points, nrm, *grid.kernel_args(),
+                      float(max_distance), n_chunks).sum(axis=0)
         if sums[28] < 6:
             history.append(np.nan)
             pairs, residual = int(sums[28]), float("nan")

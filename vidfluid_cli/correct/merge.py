@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .grid import UniformGrid, nearest
+from ..grid import BinnedPoints, nearest
 
 ORIGIN_SIMULATED = 0  # simulated, or merged with a video particle
 ORIGIN_VIDEO = 1      # added from the video
@@ -151,7 +151,7 @@ _assemble_serial = njit(cache=True)(_assemble.py_func)
 _PARALLEL_MIN = 20_000  # below, the thread pool's wake-up costs more than the loop
 
 
-def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: UniformGrid,
+def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: BinnedPoints,
                     video_velocity: np.ndarray, *, match_dist: float, drop_dist: float,
                     acceleration: np.ndarray | None = None,
                     video_acceleration: np.ndarray | None = None,
@@ -167,9 +167,9 @@ def merge_particles(position: np.ndarray, velocity: np.ndarray, video_grid: Unif
     ----------
     position, velocity : (N, 3) array
         SPH fluid particles, world m and m/s.
-    video_grid : UniformGrid
-        The video particles binned by :func:`~.grid.build_grid`, in the frame the pairing is done
-        in (world m; with ``transform``, the video moved by its inverse).
+    video_grid : BinnedPoints
+        The video particles binned by :meth:`~vidfluid_cli.grid.BinnedPoints.build`, in the
+        frame the pairing is done in (world m; with ``transform``, the video moved by its inverse).
     video_velocity : (M, 3) array
         Video particle velocities, m/s.
     match_dist : float

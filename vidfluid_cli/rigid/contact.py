@@ -14,7 +14,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._grid import build_grid
+from ..grid import CellGrid, bin_points, cell_of, in_reach, row_run
+
+#: Cells per particle allowed in the contact grid over body b's particles (see direct_forcing).
+_CELLS_PER_SOLID = 64
 
 
 @njit(cache=True)
@@ -122,9 +125,12 @@ def wall_contacts(positions: np.ndarray, com: np.ndarray, domain_min: np.ndarray
 
 
 @njit(cache=True)
-def _pair_contacts(pa, pb, radius):
-    """Particle pairs (i in pa, j in pb) closer than 2R: midpoints, normals b→a, depths."""
-    lo, dims, start, order = build_grid(pb, 2.0 * radius)
+def _pair_contacts(pa, pb, radius, origin, inv_cell, dims, cs):
+    """Particle pairs (i in pa, j in pb) closer than 2R: midpoints, normals b→a, depths.
+
+    ``pb`` is sorted by cell of the grid (origin, inv_cell, dims; cell >= 2R), ``cs`` its cell
+    starts.
+    """
     two_r = 2.0 * radius
     cap = 64
     mid = np.empty((cap, 3))
@@ -132,34 +138,29 @@ def _pair_contacts(pa, pb, radius):
     dep = np.empty(cap)
     c = 0
     for i in range(pa.shape[0]):
-        ci = int(np.floor((pa[i, 0] - lo[0]) / two_r))
-        cj = int(np.floor((pa[i, 1] - lo[1]) / two_r))
-        ck = int(np.floor((pa[i, 2] - lo[2]) / two_r))
-        if ci < -1 or cj < -1 or ck < -1 or ci > dims[0] or cj > dims[1] or ck > dims[2]:
+        if not in_reach(pa[i, 0], pa[i, 1], pa[i, 2], origin, inv_cell, dims):
             continue
-        for di in range(max(ci - 1, 0), min(ci + 2, dims[0])):
-            for dj in range(max(cj - 1, 0), min(cj + 2, dims[1])):
-                for dk in range(max(ck - 1, 0), min(ck + 2, dims[2])):
-                    cell = (di * dims[1] + dj) * dims[2] + dk
-                    for s in range(start[cell], start[cell + 1]):
-                        j = order[s]
-                        d = pa[i] - pb[j]
-                        dist = np.sqrt(d @ d)
-                        if dist >= two_r or dist < 1e-12:
-                            continue
-                        if c == cap:
-                            cap *= 2
-                            mid2 = np.empty((cap, 3))
-                            nrm2 = np.empty((cap, 3))
-                            dep2 = np.empty(cap)
-                            mid2[:c] = mid[:c]
-                            nrm2[:c] = nrm[:c]
-                            dep2[:c] = dep[:c]
-                            mid, nrm, dep = mid2, nrm2, dep2
-                        mid[c] = 0.5 * (pa[i] + pb[j])
-                        nrm[c] = d / dist
-                        dep[c] = two_r - dist
-                        c += 1
+        cx, cy, cz = cell_of(pa[i, 0], pa[i, 1], pa[i, 2], origin, inv_cell, dims)
+        for r in range(9):
+            lo, hi = row_run(cs, cx, cy, cz, dims, r)
+            for j in range(lo, hi):
+                d = pa[i] - pb[j]
+                dist = np.sqrt(d @ d)
+                if dist >= two_r or dist < 1e-12:
+                    continue
+                if c == cap:
+                    cap *= 2
+                    mid2 = np.empty((cap, 3))
+                    nrm2 = np.empty((cap, 3))
+                    dep2 = np.empty(cap)
+                    mid2[:c] = mid[:c]
+                    nrm2[:c] = nrm[:c]
+                    dep2[:c] = dep[:c]
+                    mid, nrm, dep = mid2, nrm2, dep2
+                mid[c] = 0.5 * (pa[i] + pb[j])
+                nrm[c] = d / dist
+                dep[c] = two_r - dist
+                c += 1
     return mid[:c], nrm[:c], dep[:c]
 
 
@@ -174,8 +175,12 @@ def solid_contacts(pa: np.ndarray, pb: np.ndarray, radius: float):
     """
     if len(pa) == 0 or len(pb) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
+    pb = np.ascontiguousarray(pb, dtype=np.float64).reshape(-1, 3)
+    grid = CellGrid.around(pb, 2.0 * radius, grow=True, max_cells_per_point=_CELLS_PER_SOLID)
+    order, cs = bin_points(pb, grid)
     return _pair_contacts(np.ascontiguousarray(pa, dtype=np.float64),
-                          np.ascontiguousarray(pb, dtype=np.float64), float(radius))
+                          np.ascontiguousarray(pb[order]), float(radius), grid.origin,
+                          grid.inv_cell, grid.dims, cs)
 
 
 def resolve_wall(body, positions, domain_min, domain_max, radius, *, friction=0.4,

@@ -30,7 +30,11 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ._grid import build_grid
+from ..grid import CellGrid, bin_points, cell_of, in_reach, row_run
+
+#: Cells per solid particle allowed in the contact grid (a dense grid over the solids' bounding
+#: box; past it the cell grows, which stays exact but scans more particles).
+_CELLS_PER_SOLID = 64
 
 
 @njit(cache=True, inline="always")
@@ -52,8 +56,12 @@ def _solve3(k, b):
 
 @njit(cache=True)
 def _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
-              lo, dims, start, order, split, a0, a1, out_imp, out_ang, out_cnt, apply):
-    """Contacts of fluid particles a0..a1 (one chunk). With ``apply`` False only counts them."""
+              origin, inv_cell, dims, cs, split, a0, a1, out_imp, out_ang, out_cnt, apply):
+    """Contacts of fluid particles a0..a1 (one chunk). With ``apply`` False only counts them.
+
+    ``spos``, ``sbody`` are the solid particles sorted by cell of the grid (origin, inv_cell,
+    dims) with cell starts ``cs``; the cell is >= 2R.
+    """
     two_r = 2.0 * radius
     two_r2 = two_r * two_r
     k = np.empty((3, 3))
@@ -64,92 +72,87 @@ def _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, 
         xa = fpos[a, 0]
         ya = fpos[a, 1]
         za = fpos[a, 2]
-        ci = int(np.floor((xa - lo[0]) / two_r))
-        cj = int(np.floor((ya - lo[1]) / two_r))
-        ck = int(np.floor((za - lo[2]) / two_r))
-        if ci < -1 or cj < -1 or ck < -1 or ci > dims[0] or cj > dims[1] or ck > dims[2]:
+        # a fluid particle beyond the solids' box grown by one cell touches none of them
+        if not in_reach(xa, ya, za, origin, inv_cell, dims):
             continue
         ma = fmass[a] if fmass.shape[0] > 1 else fmass[0]
-        for di in range(max(ci - 1, 0), min(ci + 2, dims[0])):
-            for dj in range(max(cj - 1, 0), min(cj + 2, dims[1])):
-                for dk in range(max(ck - 1, 0), min(ck + 2, dims[2])):
-                    c = (di * dims[1] + dj) * dims[2] + dk
-                    for s in range(start[c], start[c + 1]):
-                        b = order[s]
-                        dx = xa - spos[b, 0]
-                        dy = ya - spos[b, 1]
-                        dz = za - spos[b, 2]
-                        d2 = dx * dx + dy * dy + dz * dz
-                        if d2 >= two_r2 or d2 < 1e-30:
-                            continue
-                        d = np.sqrt(d2)
-                        nx = dx / d
-                        ny = dy / d
-                        nz = dz / d
-                        o = sbody[b]
-                        # r = x_c - x_o with x_c = x_B + R n
-                        rx = spos[b, 0] + radius * nx - bpos[o, 0]
-                        ry = spos[b, 1] + radius * ny - bpos[o, 1]
-                        rz = spos[b, 2] + radius * nz - bpos[o, 2]
-                        wx, wy, wz = bomega[o, 0], bomega[o, 1], bomega[o, 2]
-                        vcx = bvel[o, 0] + wy * rz - wz * ry
-                        vcy = bvel[o, 1] + wz * rx - wx * rz
-                        vcz = bvel[o, 2] + wx * ry - wy * rx
-                        vrx = fvel[a, 0] - vcx
-                        vry = fvel[a, 1] - vcy
-                        vrz = fvel[a, 2] - vcz
-                        vn = vrx * nx + vry * ny + vrz * nz
-                        if vn >= 0.0:
-                            continue
-                        if not apply:
-                            out_cnt[o] += 1
-                            continue
-                        ns = split[o]
-                        # v_t = beta (v_r - vn n) - v_r
-                        vt[0] = beta * (vrx - vn * nx) - vrx
-                        vt[1] = beta * (vry - vn * ny) - vry
-                        vt[2] = beta * (vrz - vn * nz) - vrz
-                        # K = (1/mA + ns/M) E - ns [r]x Iinv [r]x
-                        inv_m = 1.0 / ma + ns / bmass[o]
-                        sk[0, 1] = -rz
-                        sk[0, 2] = ry
-                        sk[1, 0] = rz
-                        sk[1, 2] = -rx
-                        sk[2, 0] = -ry
-                        sk[2, 1] = rx
-                        for p in range(3):
-                            for q in range(3):
-                                acc = 0.0
-                                for m in range(3):
-                                    acc += sk[p, m] * biinv[o, m, q]
-                                tmp[p, q] = acc
-                        for p in range(3):
-                            for q in range(3):
-                                acc = 0.0
-                                for m in range(3):
-                                    acc += tmp[p, m] * sk[m, q]
-                                k[p, q] = -ns * acc
-                            k[p, p] += inv_m
-                        jx, jy, jz = _solve3(k, vt)
-                        fvel[a, 0] += jx / ma
-                        fvel[a, 1] += jy / ma
-                        fvel[a, 2] += jz / ma
-                        out_imp[o, 0] -= jx
-                        out_imp[o, 1] -= jy
-                        out_imp[o, 2] -= jz
-                        # r x (-J)
-                        out_ang[o, 0] -= ry * jz - rz * jy
-                        out_ang[o, 1] -= rz * jx - rx * jz
-                        out_ang[o, 2] -= rx * jy - ry * jx
-                        out_cnt[o] += 1
+        cx, cy, cz = cell_of(xa, ya, za, origin, inv_cell, dims)
+        for row in range(9):
+            lo, hi = row_run(cs, cx, cy, cz, dims, row)
+            for b in range(lo, hi):
+                dx = xa - spos[b, 0]
+                dy = ya - spos[b, 1]
+                dz = za - spos[b, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 >= two_r2 or d2 < 1e-30:
+                    continue
+                d = np.sqrt(d2)
+                nx = dx / d
+                ny = dy / d
+                nz = dz / d
+                o = sbody[b]
+                # r = x_c - x_o with x_c = x_B + R n
+                rx = spos[b, 0] + radius * nx - bpos[o, 0]
+                ry = spos[b, 1] + radius * ny - bpos[o, 1]
+                rz = spos[b, 2] + radius * nz - bpos[o, 2]
+                wx, wy, wz = bomega[o, 0], bomega[o, 1], bomega[o, 2]
+                vcx = bvel[o, 0] + wy * rz - wz * ry
+                vcy = bvel[o, 1] + wz * rx - wx * rz
+                vcz = bvel[o, 2] + wx * ry - wy * rx
+                vrx = fvel[a, 0] - vcx
+                vry = fvel[a, 1] - vcy
+                vrz = fvel[a, 2] - vcz
+                vn = vrx * nx + vry * ny + vrz * nz
+                if vn >= 0.0:
+                    continue
+                if not apply:
+                    out_cnt[o] += 1
+                    continue
+                ns = split[o]
+                # v_t = beta (v_r - vn n) - v_r
+                vt[0] = beta * (vrx - vn * nx) - vrx
+                vt[1] = beta * (vry - vn * ny) - vry
+                vt[2] = beta * (vrz - vn * nz) - vrz
+                # K = (1/mA + ns/M) E - ns [r]x Iinv [r]x
+                inv_m = 1.0 / ma + ns / bmass[o]
+                sk[0, 1] = -rz
+                sk[0, 2] = ry
+                sk[1, 0] = rz
+                sk[1, 2] = -rx
+                sk[2, 0] = -ry
+                sk[2, 1] = rx
+                for p in range(3):
+                    for q in range(3):
+                        acc = 0.0
+                        for m in range(3):
+                            acc += sk[p, m] * biinv[o, m, q]
+                        tmp[p, q] = acc
+                for p in range(3):
+                    for q in range(3):
+                        acc = 0.0
+                        for m in range(3):
+                            acc += tmp[p, m] * sk[m, q]
+                        k[p, q] = -ns * acc
+                    k[p, p] += inv_m
+                jx, jy, jz = _solve3(k, vt)
+                fvel[a, 0] += jx / ma
+                fvel[a, 1] += jy / ma
+                fvel[a, 2] += jz / ma
+                out_imp[o, 0] -= jx
+                out_imp[o, 1] -= jy
+                out_imp[o, 2] -= jz
+                # r x (-J)
+                out_ang[o, 0] -= ry * jz - rz * jy
+                out_ang[o, 1] -= rz * jx - rx * jz
+                out_ang[o, 2] -= rx * jy - ry * jx
+                out_cnt[o] += 1
 
 
 @njit(cache=True, parallel=True)
 def _direct_forcing(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius,
-                    beta, nchunk):
+                    beta, origin, inv_cell, dims, cs, nchunk):
     nb = bpos.shape[0]
     n = fpos.shape[0]
-    lo, dims, start, order = build_grid(spos, 2.0 * radius)
     imp = np.zeros((nchunk, nb, 3))
     ang = np.zeros((nchunk, nb, 3))
     cnt = np.zeros((nchunk, nb), np.int64)
@@ -158,13 +161,13 @@ def _direct_forcing(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, b
     # pass 1: count the approaching contacts per body (for the mass splitting)
     for t in prange(nchunk):
         _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
-                  lo, dims, start, order, ones, t * size, min(n, (t + 1) * size), imp[t], ang[t],
+                  origin, inv_cell, dims, cs, ones, t * size, min(n, (t + 1) * size), imp[t], ang[t],
                   cnt[t], False)
     split = np.maximum(cnt.sum(axis=0), 1).astype(np.float64)
     cnt[:] = 0
     for t in prange(nchunk):
         _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
-                  lo, dims, start, order, split, t * size, min(n, (t + 1) * size), imp[t], ang[t],
+                  origin, inv_cell, dims, cs, split, t * size, min(n, (t + 1) * size), imp[t], ang[t],
                   cnt[t], True)
     return imp.sum(axis=0), ang.sum(axis=0), cnt.sum(axis=0)
 
@@ -215,13 +218,17 @@ def direct_forcing(fluid_position, fluid_velocity, fluid_mass, solid_position, s
     if len(solid_position) == 0 or len(fluid_position) == 0:
         return np.zeros((nb, 3)), np.zeros((nb, 3)), np.zeros(nb, np.int64)
     nchunk = max(1, min(4 * numba.get_num_threads(), len(fluid_position) // 256 + 1))
+    spos = np.ascontiguousarray(solid_position, dtype=np.float64).reshape(-1, 3)
+    # the solids are few next to the fluid: a grid over their bounding box, cells of 2R
+    grid = CellGrid.around(spos, 2.0 * radius, grow=True, max_cells_per_point=_CELLS_PER_SOLID)
+    order, cs = bin_points(spos, grid)
     return _direct_forcing(np.ascontiguousarray(fluid_position, dtype=np.float64),
-                           fluid_velocity, fm,
-                           np.ascontiguousarray(solid_position, dtype=np.float64),
-                           np.ascontiguousarray(solid_body, dtype=np.int64),
+                           fluid_velocity, fm, np.ascontiguousarray(spos[order]),
+                           np.ascontiguousarray(np.asarray(solid_body, np.int64)[order]),
                            np.ascontiguousarray(body_position, dtype=np.float64),
                            np.ascontiguousarray(body_velocity, dtype=np.float64),
                            np.ascontiguousarray(body_omega, dtype=np.float64),
                            np.ascontiguousarray(body_mass, dtype=np.float64),
                            np.ascontiguousarray(body_inertia_inv, dtype=np.float64),
-                           float(radius), float(beta), nchunk)
+                           float(radius), float(beta), grid.origin, grid.inv_cell, grid.dims,
+                           cs, nchunk)
