@@ -27,8 +27,8 @@ import numpy as np
 from benchmarks._common import DOCS, machine, write_section
 from vidfluid_cli.config import CorrectionConfig
 from vidfluid_cli.correct import ORIGIN_SPLASH, correct_toward_video
-from vidfluid_cli.grid import BinnedPoints
 from vidfluid_cli.correct.icp import _rotation_from_vector, point_to_plane_icp
+from vidfluid_cli.grid import BinnedPoints
 from vidfluid_cli.synthetic import LinearWaves, Wave
 from vidfluid_cli.synthetic.lattice import wave_lattice, wave_surface_points
 

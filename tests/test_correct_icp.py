@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 from vidfluid_cli.correct.icp import _rotation_from_vector, point_to_plane_icp
 from vidfluid_cli.synthetic.lattice import wave_surface_points
