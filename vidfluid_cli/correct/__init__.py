@@ -28,7 +28,6 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..grid import BinnedPoints, column_tops, nearest
 from .icp import ICPResult, point_to_plane_icp, rigid_apply
@@ -90,8 +89,8 @@ def _drop_overlaps(merged: MergeResult, *, min_distance: float) -> tuple[MergeRe
     kept = merged.origin == ORIGIN_SPLASH
     if not kept.any() or kept.all():
         return merged, 0
-    d, _ = cKDTree(merged.position[kept]).query(merged.position[~kept],
-                                                distance_upper_bound=min_distance)
+    _, d = nearest(BinnedPoints.build(merged.position[kept], min_distance),
+                   merged.position[~kept], min_distance)
     clash = np.zeros(len(merged.origin), bool)
     clash[np.flatnonzero(~kept)[np.isfinite(d)]] = True
     n = int(clash.sum())
