@@ -7,7 +7,7 @@ over a jittered lattice of ``n`` particles, h = 2 spacings, cells of h, particle
 The two kernels differ only in how they walk the 27 cells: the nested z/y loops that sph/wcsph.py
 hand-wrote, and ``for r in range(9): lo, hi = row_run(...)``. Both visit the same particles in
 the same order, so their sums must agree bit for bit (checked). Also times the binning and the
-exact nearest query. Prints medians in ms; run serially for stable numbers.
+exact nearest query. Prints medians in ms (wall and process CPU time); run serially for stable numbers.
 """
 from __future__ import annotations
 
@@ -97,22 +97,25 @@ def main(argv=None):
     # interleave the two kernels so that machine load hits both alike
     density_hand(*args_k, a)
     density_row_run(*args_k, b)
-    t_hand, t_run = [], []
+    # wall and process CPU time: on a shared machine the CPU time is the steadier measure
+    t_hand, t_run, c_hand, c_run = [], [], [], []
     for _ in range(args.repeats):
-        for kernel, out, times in ((density_hand, a, t_hand), (density_row_run, b, t_run)):
-            t0 = time.perf_counter()
+        for kernel, out, times, cpu in ((density_hand, a, t_hand, c_hand),
+                                        (density_row_run, b, t_run, c_run)):
+            t0, c0 = time.perf_counter(), time.process_time()
             kernel(*args_k, out)
             times.append(1e3 * (time.perf_counter() - t0))
+            cpu.append(1e3 * (time.process_time() - c0))
     assert np.array_equal(a, b), "row_run and the hand loop must sum identically"
     t_bin = _median_ms(lambda: bin_points(pos, grid), args.repeats)
     binned = BinnedPoints.build(pos, h)
     q = pos[::4] + rng.uniform(-1, 1, (len(pos[::4]), 3)) * spacing
     t_nn = _median_ms(lambda: nearest(binned, q, 3 * spacing), args.repeats)
     print(f"{len(pos)} particles, {grid.n_cells} cells, h = 2 spacings")
-    print(f"density pass, hand-written 27-cell loop: {statistics.median(t_hand):8.2f} ms "
-          f"(min {min(t_hand):.2f})")
-    print(f"density pass, row_run loop:              {statistics.median(t_run):8.2f} ms "
-          f"(min {min(t_run):.2f})")
+    for name, t, c in (("hand-written 27-cell loop", t_hand, c_hand),
+                       ("row_run loop", t_run, c_run)):
+        print(f"density pass, {name:26s} wall median {statistics.median(t):8.2f} ms "
+              f"(min {min(t):.2f}), CPU median {statistics.median(c):8.2f} ms (min {min(c):.2f})")
     print(f"bin_points (counting sort):               {t_bin:8.2f} ms")
     print(f"nearest, {len(q)} queries, max_dist 3 spacings: {t_nn:8.2f} ms")
 

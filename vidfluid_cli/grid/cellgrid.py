@@ -171,11 +171,15 @@ def in_reach(x, y, z, origin, inv_cell, dims):
 def row_run(cell_start, cx, cy, cz, dims, r):
     """Sorted-point range [lo, hi) of the r-th of the 3 x 3 rows of cells around (cx, cy, cz).
 
-    ``r % 3`` gives the y offset (-1, 0, 1), ``r // 3`` the z offset; the row spans x from
-    ``cx - 1`` to ``cx + 1`` clamped into the grid. A row outside the grid gives (0, 0).
+    ``r % 3`` gives the y offset (-1, 0, 1), ``r // 3`` the z offset, r in 0..8; the row spans
+    x from ``cx - 1`` to ``cx + 1`` clamped into the grid. A row outside the grid gives (0, 0).
+    Rows come z-major (r = 0..8), the order of the nested z/y loops it replaces.
     """
-    yy = cy + r % 3 - 1
-    zz = cz + r // 3 - 1
+    # (r * 11) >> 5 is r // 3 for 0 <= r < 9: numba's signed // and % carry a sign fix-up that
+    # made the fused loops ~3 % slower than the hand-written z/y loops (benchmarks/bench_grid.py)
+    dz = (r * 11) >> 5
+    yy = cy + (r - 3 * dz) - 1
+    zz = cz + dz - 1
     if yy < 0 or yy >= dims[1] or zz < 0 or zz >= dims[2]:
         return 0, 0
     row = dims[0] * (yy + dims[1] * zz)
