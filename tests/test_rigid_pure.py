@@ -292,6 +292,42 @@ def test_many_contacts_conserve_momentum_and_do_not_overshoot():
     assert np.all(fv[:, 2] <= 1e-12)   # no fluid particle bounced back
 
 
+def test_forcing_finds_every_contact_of_a_brute_force_search():
+    # solids 5 R apart, so each fluid particle has at most one solid within 2R and the count of
+    # corrected contacts does not depend on the order the grid visits them in; fluid particles
+    # also far outside the solids' box (rejected before the 27-cell loop)
+    R = 0.01
+    rng = np.random.default_rng(7)
+    ax = np.arange(6) * 5 * R
+    xs = np.stack(np.meshgrid(ax, ax, ax[:3], indexing="ij"), -1).reshape(-1, 3)
+    xa = rng.uniform(-0.1, 0.35, (4000, 3))
+    fv = rng.normal(0, 1, xa.shape)
+    d = xa[:, None, :] - xs[None]
+    dist = np.linalg.norm(d, axis=-1)
+    touch = dist < 2 * R
+    approaching = touch & (np.einsum("abk,ak->ab", d, fv) < 0)
+    assert touch.sum(axis=1).max() == 1 and approaching.sum() > 20
+    imp, ang, cnt = direct_forcing(xa, fv.copy(), np.array([0.01]), xs,
+                                   np.zeros(len(xs), np.int64), np.full((1, 3), 0.1),
+                                   np.zeros((1, 3)), np.zeros((1, 3)), np.array([1e3]),
+                                   np.eye(3)[None], radius=R, beta=0.5)
+    assert cnt[0] == approaching.sum()
+
+
+def test_solid_contacts_equal_brute_force_pairs():
+    R = 0.01
+    rng = np.random.default_rng(8)
+    pa = rng.uniform(0, 0.2, (600, 3))
+    pb = rng.uniform(0.1, 0.3, (500, 3))
+    pts, n, depth = contact.solid_contacts(pa, pb, R)
+    dist = np.linalg.norm(pa[:, None] - pb[None], axis=-1)
+    i, j = np.nonzero(dist < 2 * R)
+    assert len(i) > 20 and len(pts) == len(i)
+    want = np.sort(np.round(0.5 * (pa[i] + pb[j]), 12), axis=0)
+    np.testing.assert_allclose(np.sort(pts, axis=0), want, atol=1e-12)
+    np.testing.assert_allclose(np.sort(depth), np.sort(2 * R - dist[i, j]), atol=1e-14)
+
+
 # ---------------------------------------------------------------------------------- walls, solids
 def test_wall_contact_stops_a_body_in_the_bed():
     pts = sampling.sample_box(np.array([0.1, 0.1, 0.1]), 0.02)
