@@ -7,7 +7,8 @@ over a jittered lattice of ``n`` particles, h = 2 spacings, cells of h, particle
 The two kernels differ only in how they walk the 27 cells: the nested z/y loops that sph/wcsph.py
 hand-wrote, and ``for r in range(9): lo, hi = row_run(...)``. Both visit the same particles in
 the same order, so their sums must agree bit for bit (checked). Also times the binning and the
-exact nearest query. Prints medians in ms (wall and process CPU time); run serially for stable numbers.
+exact nearest query. Prints medians in ms (wall and process CPU time) and writes the ``grid``
+section of docs/performance.md; run serially (NUMBA_NUM_THREADS=1) for stable numbers.
 """
 from __future__ import annotations
 
@@ -15,9 +16,11 @@ import argparse
 import statistics
 import time
 
+import numba
 import numpy as np
 from numba import njit, prange
 
+from benchmarks._common import machine, write_section
 from vidfluid_cli.grid import BinnedPoints, CellGrid, bin_points, cell_of, nearest, row_run
 
 
@@ -94,10 +97,10 @@ def main(argv=None):
     a = np.empty(len(pos))
     b = np.empty(len(pos))
     args_k = (spos, cs, grid.origin, grid.inv_cell, grid.dims, h)
-    # interleave the two kernels so that machine load hits both alike
-    density_hand(*args_k, a)
+    density_hand(*args_k, a)  # compile
     density_row_run(*args_k, b)
-    # wall and process CPU time: on a shared machine the CPU time is the steadier measure
+    # interleaved, so that machine load hits both alike; wall and process CPU time (on a
+    # shared machine the CPU time is the steadier measure)
     t_hand, t_run, c_hand, c_run = [], [], [], []
     for _ in range(args.repeats):
         for kernel, out, times, cpu in ((density_hand, a, t_hand, c_hand),
@@ -111,14 +114,28 @@ def main(argv=None):
     binned = BinnedPoints.build(pos, h)
     q = pos[::4] + rng.uniform(-1, 1, (len(pos[::4]), 3)) * spacing
     t_nn = _median_ms(lambda: nearest(binned, q, 3 * spacing), args.repeats)
-    print(f"{len(pos)} particles, {grid.n_cells} cells, h = 2 spacings")
-    for name, t, c in (("hand-written 27-cell loop", t_hand, c_hand),
-                       ("row_run loop", t_run, c_run)):
-        print(f"density pass, {name:26s} wall median {statistics.median(t):8.2f} ms "
-              f"(min {min(t):.2f}), CPU median {statistics.median(c):8.2f} ms (min {min(c):.2f})")
-    print(f"bin_points (counting sort):               {t_bin:8.2f} ms")
-    print(f"nearest, {len(q)} queries, max_dist 3 spacings: {t_nn:8.2f} ms")
-
+    med = statistics.median
+    rows = [f"| {name} | {med(c):.1f} | {min(c):.1f} | {med(t):.1f} |" for name, c, t in (
+        ("hand-written nested z/y loops (sph/ before the shared grid)", c_hand, t_hand),
+        ("`for r in range(9): lo, hi = row_run(...)`", c_run, t_run))]
+    text = "\n".join([
+        "## grid (`benchmarks/bench_grid.py`)",
+        "",
+        f"{machine()}; NUMBA_NUM_THREADS={numba.get_num_threads()}; {args.repeats} interleaved "
+        f"runs. One density pass over {len(pos)} jittered lattice particles (h = 2 spacings, "
+        f"cells of h, {grid.n_cells} cells); both loops visit the same particles in the same "
+        "order and give bit-identical sums. CPU time is the process's (steadier than wall time "
+        "on a shared machine).",
+        "",
+        "| 27-cell loop | CPU median ms | CPU min ms | wall median ms |",
+        "| --- | --- | --- | --- |",
+        *rows,
+        "",
+        f"bin_points (counting sort of {len(pos)} points): {t_bin:.1f} ms wall median; exact "
+        f"nearest of {len(q)} queries within 3 spacings: {t_nn:.1f} ms wall median.",
+    ])
+    print(text)
+    write_section("grid", text)
 
 if __name__ == "__main__":
     main()
