@@ -2,7 +2,7 @@
 
     .venv/bin/python -m benchmarks.bench_correct_tracking [--frames 15]
 
-Runs :func:`vidfluid_cli.correct.tracking.run_tracking` (SPH solver of the sph branch, exact
+Runs :func:`vidfluid_cli.scenarios.tracking.run_tracking` (SPH solver of the sph branch, exact
 linear-wave frames as the video) three times: correction on, off, and on with a kinematic ball
 lowered into the water; writes the ``correct-tracking`` section of docs/performance.md and
 docs/correct_tracking.png (surface error per frame).
@@ -14,8 +14,8 @@ import argparse
 import numpy as np
 
 from benchmarks._common import DOCS, machine, write_section
-from vidfluid_cli.config import CorrectionConfig
-from vidfluid_cli.correct.tracking import TrackingScene, run_tracking
+from vidfluid_cli.config import SimulateConfig
+from vidfluid_cli.scenarios.tracking import TrackingScene, run_tracking
 
 
 def main(argv=None):
@@ -23,16 +23,15 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=15)
     args = ap.parse_args(argv)
     scene = TrackingScene(rows=30, cols=80)
-    cfg = CorrectionConfig()
     d = scene.bed_depth_m
     r_ball = 4 * scene.radius
     lo, hi = scene.domain()
     ball = dict(centre=[lo[0] + 0.06, (lo[1] + hi[1]) / 2, d + r_ball + 0.01], radius=r_ball,
                 velocity=[0.0, 0.0, -0.3], stop_z=d)
     runs = {
-        "correction": run_tracking(scene, args.frames, correction=True, cfg=cfg),
-        "no correction": run_tracking(scene, args.frames, correction=False, cfg=cfg),
-        "correction, ball": run_tracking(scene, args.frames, correction=True, cfg=cfg, ball=ball),
+        "correction": run_tracking(scene, args.frames, correction=True),
+        "no correction": run_tracking(scene, args.frames, correction=False),
+        "correction, ball": run_tracking(scene, args.frames, correction=True, ball=ball),
     }
     dia = 2 * scene.radius
     t = np.arange(1, args.frames + 1) / scene.fps
@@ -81,7 +80,7 @@ def main(argv=None):
         "",
         f"With the ball: {int(rb.splash_near_solid[-1])} particles flagged splash/protected "
         f"(origin 2) within 3 ball radii after impact; far = beyond ball radius + splash_radius "
-        f"({cfg.splash_radius:g} R) horizontally.",
+        f"({SimulateConfig().correct.splash_radius:g} R) horizontally.",
         "",
         "With correction the surface is reset to the video every frame, so the error left is "
         "what one interval of SPH moves it away again (waves that the SPH propagates slightly "

@@ -25,11 +25,12 @@ import time
 import numpy as np
 
 from benchmarks._common import DOCS, machine, write_section
-from vidfluid_cli.config import CorrectionConfig
+from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.correct import ORIGIN_SPLASH, correct_toward_video
 from vidfluid_cli.correct.grid import build_grid
 from vidfluid_cli.correct.icp import _rotation_from_vector, point_to_plane_icp
 from vidfluid_cli.synthetic import LinearWaves, Wave
+from vidfluid_cli.stages.simulate import correction_params
 from vidfluid_cli.synthetic.lattice import wave_lattice, wave_surface_points
 
 MAX_DIST = 5.0
@@ -118,11 +119,11 @@ def bench_correction(repeats: int):
     r = 0.5 * s
     rng = np.random.default_rng(0)
     pos = f0.position + f0.velocity / 30 + rng.normal(0, 0.2 * r, f0.position.shape)
-    cfg = CorrectionConfig()
+    params = correction_params(SimulateConfig())
 
     def run():
         return correct_toward_video(pos, f0.velocity, f1.position, f1.velocity, f1.normal,
-                                    f1.surface, particle_radius=r, cfg=cfg)
+                                    f1.surface, particle_radius=r, params=params)
     run()
     times, icp_iters, res = [], [], None
     for _ in range(repeats):
@@ -170,9 +171,9 @@ def bench_apply():
     origin[len(drift):] = ORIGIN_SPLASH  # splash in flight since an earlier frame
     rows = []
     for apply in ("near", "all", "none"):
-        cfg = dataclasses.replace(CorrectionConfig(), icp_apply=apply)
+        params = dataclasses.replace(correction_params(SimulateConfig()), icp_apply=apply)
         res = correct_toward_video(pos, np.zeros_like(pos), f.position, f.velocity, f.normal,
-                                   f.surface, particle_radius=r, cfg=cfg, origin=origin)
+                                   f.surface, particle_radius=r, params=params, origin=origin)
         kept = res.position[res.origin == ORIGIN_SPLASH]
         if len(kept) and not res.stats["skipped"]:
             moved = np.min(np.linalg.norm(kept[:, None] - splash[None], axis=2), axis=0)

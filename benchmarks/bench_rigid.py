@@ -19,12 +19,15 @@ import numpy as np
 from benchmarks._common import DOCS, machine, write_section
 from vidfluid_cli.rigid.hook import RigidHook
 from vidfluid_cli.rigid.scene import parse_scene
-from vidfluid_cli.rigid.validation import tank_with_solid
-from vidfluid_cli.sph.scenes import lattice_block
-from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver
+from vidfluid_cli.scenarios.tank import first_core_simulate, tank_with_solid
+from vidfluid_cli.scenarios.volumes import lattice_block
+from vidfluid_cli.sph.solver import WCSPHSolver
 from vidfluid_cli.sph.state import FluidState
+from vidfluid_cli.stages.simulate import solver_params
 
-KERNEL, BOUNDARY = "cubic", "penalty"
+#: the tuned rigid runs' section (cubic kernel, penalty walls) at the solver's mu = 0.01 Pa s
+SIMULATE = first_core_simulate(viscosity=0.01)
+KERNEL = SIMULATE.kernel
 
 
 def _setup(n_side: int, spacing: float = 0.01):
@@ -37,7 +40,7 @@ def _setup(n_side: int, spacing: float = 0.01):
     solid = dict(name="box", shape="box", size=[side] * 3, center=[w / 2, w / 2, depth],
                  density=500)
     hi = np.array([w, w, 2 * depth])
-    params = SolverParams(spacing=spacing, kernel=KERNEL, boundary=BOUNDARY, sound_speed=10.0)
+    params = solver_params(SIMULATE, spacing=spacing, sound_speed=10.0)
     hook = RigidHook(parse_scene({"solids": [solid]}), particle_radius=spacing / 2,
                      smoothing_length=params.h, domain_min=np.zeros(3), domain_max=hi,
                      kernel=KERNEL)
@@ -91,7 +94,8 @@ def archimedes(quick: bool) -> list[dict]:
         h = 0.12
         solid = dict(name="box", shape="box", size=[0.15, 0.06, h], density=1000 * ratio,
                      center=[0.15, 0.04, 0.16 + (0.5 - (ratio - 0.15)) * h])
-        run, _, _ = tank_with_solid(solid, width=(0.3, 0.08), depth=0.16, height=0.3,
+        run, _, _ = tank_with_solid(solid, simulate=first_core_simulate(),
+                                    width=(0.3, 0.08), depth=0.16, height=0.3,
                                     duration=0.6 if quick else 1.2, sample_every=0.02,
                                     hook_options=dict(friction=0.0))
         out.append(dict(ratio=ratio, run=run))

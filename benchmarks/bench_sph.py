@@ -22,7 +22,7 @@ import numpy as np
 
 from benchmarks._common import DOCS, ROOT, machine, write_section
 from vidfluid_cli.sph.neighbours import count_neighbours, sort_by_cell
-from vidfluid_cli.sph.scenes import lattice_block
+from vidfluid_cli.scenarios.volumes import lattice_block
 from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver
 from vidfluid_cli.sph.state import FluidState

@@ -10,7 +10,7 @@ import numpy as np
 
 from benchmarks._common import DOCS, machine, write_section
 from tests.test_sph_physics import front_error, martin_moyce_n2_2
-from vidfluid_cli.sph.scenes import lattice_block
+from vidfluid_cli.scenarios.volumes import lattice_block
 from vidfluid_cli.sph.solver import (BlowUp, SolverParams, WCSPHSolver, effective_viscosity,
                                      expected_speed)
 from vidfluid_cli.sph.state import FluidState

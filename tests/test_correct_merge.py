@@ -6,15 +6,18 @@ import dataclasses
 import numpy as np
 import pytest
 
-from vidfluid_cli.config import CorrectionConfig
+from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.correct import (ORIGIN_SIMULATED, ORIGIN_SPLASH, ORIGIN_VIDEO,
                                   correct_toward_video)
 from vidfluid_cli.correct.grid import build_grid
 from vidfluid_cli.correct.icp import _rotation_from_vector
 from vidfluid_cli.correct.merge import merge_particles
+from vidfluid_cli.stages.simulate import correction_params
 from vidfluid_cli.synthetic import LinearWaves, Wave
 from vidfluid_cli.synthetic.lattice import wave_lattice
 
+#: the correction's parameters at the shipped defaults, built as the simulate stage builds them
+DEFAULTS = correction_params(SimulateConfig())
 S, D, R_PX = 0.01, 0.1, 1.5
 R = R_PX * S
 WAVES = LinearWaves([Wave(2.0, 60.0, 20.0), Wave(1.0, 40.0, 110.0)], depth_px=D / S, g_px=9.81 / S)
@@ -25,9 +28,9 @@ def frame(t: float, rows: int = 60, cols: int = 80):
                         radius_px=R_PX)
 
 
-def correct(pos, vel, f, cfg=None, **kw):
+def correct(pos, vel, f, params=None, **kw):
     return correct_toward_video(pos, vel, f.position, f.velocity, f.normal, f.surface,
-                                particle_radius=R, cfg=cfg or CorrectionConfig(), **kw)
+                                particle_radius=R, params=params or DEFAULTS, **kw)
 
 
 def test_identical_sets_merge_one_to_one():
@@ -115,7 +118,7 @@ def test_solid_protects_wake_and_splash():
     splash = centre + [0.0, 10 * R, 8 * R] + rng.normal(0, R, (30, 3))
     pos = np.concatenate([pos[~inside], splash])
     vel = np.zeros_like(pos)
-    cfg = CorrectionConfig()
+    cfg = DEFAULTS
     res = correct(pos, vel, f, cfg, solid_positions=ball)
     st = res.stats
     assert not st["skipped"]
@@ -149,7 +152,7 @@ def test_cut_in_video_skips_frame_and_reports(caplog):
 
 def test_icp_not_converged_is_damped_and_reported():
     f = frame(0.0)
-    cfg = dataclasses.replace(CorrectionConfig(), icp_max_iterations=1)
+    cfg = dataclasses.replace(DEFAULTS, icp_max_iterations=1)
     pos = f.position + [0.5 * R, 0.0, 0.5 * R]
     res = correct(pos, f.velocity, f, cfg)
     assert not res.stats["converged"] and not res.stats["transform_applied"]
@@ -168,7 +171,7 @@ def test_icp_transform_moves_near_fluid_not_splash(apply):
     pos = np.concatenate([drift, splash])
     origin = np.zeros(len(pos), np.uint8)
     origin[len(drift):] = ORIGIN_SPLASH  # in flight since an earlier frame
-    cfg = dataclasses.replace(CorrectionConfig(), icp_apply=apply)
+    cfg = dataclasses.replace(DEFAULTS, icp_apply=apply)
     res = correct(pos, np.zeros_like(pos), f, cfg, origin=origin)
     st = res.stats
     assert st["converged"] and st["transform_applied"] == (apply != "none")

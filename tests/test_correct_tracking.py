@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vidfluid_cli.correct.tracking import TrackingScene, run_tracking
+from vidfluid_cli.scenarios.tracking import TrackingScene, run_tracking
 
 pytestmark = pytest.mark.slow
 

@@ -1,18 +1,17 @@
 """Rigid bodies coupled to the SPH fluid: momentum, Archimedes, sinking, surfacing, stability.
 
 Small scenes (1-4k fluid particles, spacing 1 cm) so the module runs in about two minutes on two
-cores. Kernel ``cubic`` with penalty box walls (the ``tank_with_solid`` defaults, the first SPH
-core's stable combination, see vidfluid_cli/rigid/validation.py), except Archimedes, which runs
-at the simulate stage's defaults (Müller kernels, Akinci walls, Monaghan alpha 1; docs/rigid.md).
+cores. Kernel ``cubic`` with penalty box walls (``first_core_simulate``, the first SPH core's
+stable combination, see vidfluid_cli/scenarios/tank.py), except Archimedes, which runs at the
+simulate stage's defaults (Müller kernels, Akinci walls, Monaghan alpha 1; docs/rigid.md).
 """
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.rigid import load_scene
-from vidfluid_cli.rigid.validation import tank_with_solid
+from vidfluid_cli.scenarios.tank import first_core_simulate, tank_with_solid
 from vidfluid_cli.sph.hooks import StepHook
 
 
@@ -56,7 +55,8 @@ def test_momentum_is_conserved_over_a_collision_with_gravity_off():
 
     solid = dict(name="ball", shape="sphere", radius=0.03, center=[0.09, 0.2, 0.2],
                  velocity=[1.0, 0, 0], density=800)
-    tank_with_solid(solid, width=0.4, height=0.4, gravity=(0, 0, 0), viscosity=0.01,
+    tank_with_solid(solid, simulate=first_core_simulate(viscosity=0.01), width=0.4, height=0.4,
+                    gravity=(0, 0, 0),
                     fluid_box=([0.15, 0.15, 0.15], [0.25, 0.25, 0.25]), duration=0.1,
                     sample_every=0.01, on_sample=record)
     p0 = samples[0][0]
@@ -80,15 +80,9 @@ def test_archimedes_box_floats_with_immersed_fraction_equal_to_density_ratio(rat
     solid = dict(name="box", shape="box", size=[0.15, 0.06, h], density=1000 * ratio,
                  center=[0.12, 0.04, depth + (0.5 - (ratio - 0.1)) * h])
     # the fluid at the simulate stage's defaults (kernel, walls, viscosity, artificial viscosity)
-    sc = SimulateConfig()
     run, hook, fluid = tank_with_solid(solid, width=(0.24, 0.08), depth=depth, height=0.3,
                                        duration=0.7, sample_every=0.02,
-                                       hook_options=dict(friction=0.0), kernel=sc.kernel,
-                                       boundary=sc.boundary, viscosity=sc.viscosity,
-                                       solver_options=dict(
-                                           artificial_viscosity=sc.artificial_viscosity,
-                                           wall_pressure=sc.wall_pressure,
-                                           gradient_correction=sc.gradient_correction))
+                                       hook_options=dict(friction=0.0))
     frac = _late_mean(run, "fraction_surface", 0.4)
     assert abs(frac - ratio) < 0.05, (ratio, frac, run.fraction_surface)
     # it settled: no drift of the body against the water line at the end
@@ -102,7 +96,8 @@ def test_heavy_body_dropped_into_shallow_water_is_stable_and_rests_on_the_bed():
     size = np.array([0.06, 0.06, 0.04])
     solid = dict(name="rock", shape="box", size=size.tolist(), density=2500,
                  center=[0.1, 0.1, 0.04 + 0.06 + 0.02])
-    run, hook, fluid = tank_with_solid(solid, width=0.2, depth=0.04, height=0.2,
+    run, hook, fluid = tank_with_solid(solid, simulate=first_core_simulate(),
+                                       width=0.2, depth=0.04, height=0.2,
                                        duration=0.6, sample_every=0.02)
     assert np.all(np.isfinite(fluid.position)) and np.all(np.isfinite(fluid.velocity))
     assert max(run.max_density_ratio) < 1.3
@@ -125,7 +120,8 @@ def test_light_sphere_pushed_under_surfaces():
                  center=[0.08, 0.08, depth - 0.05])
     # 0.7 s: with the solver's energy-consistent pressure force (sph 10fea50) the rise is
     # slower than in the tuning runs; at 0.5 s the ball had risen 2.97 of the 3 cm asked
-    run, hook, fluid = tank_with_solid(solid, width=0.16, depth=depth, height=0.24,
+    run, hook, fluid = tank_with_solid(solid, simulate=first_core_simulate(),
+                                       width=0.16, depth=depth, height=0.24,
                                        duration=0.7, sample_every=0.02)
     z = np.asarray(run.body_z)
     assert run.body_vz[3] > 0.05                 # pushed up by the pressure field
@@ -208,7 +204,8 @@ def test_two_bodies_stack_in_water_without_tunnelling():
                    center=[0.08, 0.08, 0.025]),
               dict(name="ball", shape="sphere", radius=0.03, density=2000,
                    center=[0.08, 0.08, 0.13], velocity=[0, 0, -0.5])]
-    run, hook, fluid = tank_with_solid(solids, width=0.16, depth=0.03, height=0.2,
+    run, hook, fluid = tank_with_solid(solids, simulate=first_core_simulate(),
+                                       width=0.16, depth=0.03, height=0.2,
                                        duration=0.4, sample_every=0.02)
     base, ball = hook.body("base"), hook.body("ball")
     pa, pb = base.particle_positions(), ball.particle_positions()
@@ -249,12 +246,13 @@ def test_hook_from_config_reads_simulate_scene_and_scene_file(tmp_path):
 
 
 def test_fast_body_shrinks_the_step_and_a_too_large_fixed_step_stops_with_a_message():
-    from vidfluid_cli.sph.solver import BlowUp, SolverParams, WCSPHSolver
-    from vidfluid_cli.sph.scenes import lattice_block
+    from vidfluid_cli.scenarios.volumes import lattice_block
+    from vidfluid_cli.sph.solver import BlowUp, WCSPHSolver
     from vidfluid_cli.sph.state import FluidState
+    from vidfluid_cli.stages.simulate import solver_params
 
     s = 0.01
-    params = SolverParams(spacing=s, kernel="cubic", boundary="penalty", sound_speed=10.0)
+    params = solver_params(first_core_simulate(viscosity=0.01), spacing=s, sound_speed=10.0)
     lo, hi = np.zeros(3), np.array([0.1, 0.1, 0.2])
     pos = lattice_block([0, 0, 0], [0.1, 0.1, 0.04], s)
 
@@ -274,16 +272,16 @@ def test_fast_body_shrinks_the_step_and_a_too_large_fixed_step_stops_with_a_mess
     solid = dict(name="b", shape="sphere", radius=0.02, density=5000,
                  center=[0.05, 0.05, 0.07], velocity=[0, 0, -6.0])
     with pytest.raises(BlowUp) as e:
-        tank_with_solid(solid, width=0.1, depth=0.04, height=0.2, duration=0.1,
-                        sample_every=0.05, sound_speed=10.0,
-                        solver_options=dict(adaptive=False, dt_max=2e-3))
+        tank_with_solid(solid, simulate=first_core_simulate(adaptive_dt=False, dt_max=2e-3),
+                        width=0.1, depth=0.04, height=0.2, duration=0.1, sample_every=0.05,
+                        sound_speed=10.0)
     assert "density" in str(e.value) or "speed" in str(e.value) or "NaN" in str(e.value)
 
 
 def test_vidfluid_simulate_with_a_scene_writes_solids(tmp_path, invoke):
     """End to end: `vidfluid simulate --scene` on a hand-written tank; SIM.h5 solids and info."""
     import h5py
-    from vidfluid_cli.sph.scenes import hydrostatic_tank
+    from vidfluid_cli.scenarios.volumes import hydrostatic_tank
 
     vol = hydrostatic_tank(tmp_path / "VOLUME.h5", depth=0.04, width=0.06, spacing=0.01,
                            headroom=1.5, fps=20.0)

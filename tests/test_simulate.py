@@ -9,7 +9,7 @@ import pytest
 
 from tests.conftest import assert_one_line_error
 from vidfluid_cli.config import load_config
-from vidfluid_cli.sph.scenes import dam_break, write_volume
+from vidfluid_cli.scenarios.volumes import dam_break, write_volume
 from vidfluid_cli.stages import simulate as stage
 from vidfluid_cli.store import open_stage
 
@@ -156,8 +156,8 @@ def test_correction_call_site_with_injected_corrector(tmp_path):
     calls = []
 
     def fake(position, velocity, video_position, video_velocity, video_normal, video_surface,
-             *, particle_radius, cfg, solid_positions=None, acceleration=None,
-             video_acceleration=None):
+             *, particle_radius, params, solid_positions=None, acceleration=None,
+             video_acceleration=None, origin=None):
         calls.append(video_position.copy())
         keep = len(position) - 2
         pos = np.concatenate([position[:keep], video_position[:3]])

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vidfluid_cli.sph.scenes import lattice_block
+from vidfluid_cli.scenarios.volumes import lattice_block
 from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver, expected_speed
 from vidfluid_cli.sph.state import FluidState

@@ -25,7 +25,6 @@ import dataclasses
 import logging
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -33,14 +32,12 @@ from scipy.spatial import cKDTree
 from .grid import build_grid, column_tops, nearest
 from .icp import ICPResult, point_to_plane_icp, rigid_apply
 from .merge import ORIGIN_SIMULATED, ORIGIN_SPLASH, ORIGIN_VIDEO, MergeResult, merge_particles
-
-if TYPE_CHECKING:  # pragma: no cover
-    from ..config import CorrectionConfig
+from .params import CorrectionParams
 
 log = logging.getLogger(__name__)
 
-__all__ = ["CorrectionResult", "correct_toward_video", "point_to_plane_icp", "merge_particles",
-           "ORIGIN_SIMULATED", "ORIGIN_VIDEO", "ORIGIN_SPLASH"]
+__all__ = ["CorrectionParams", "CorrectionResult", "correct_toward_video", "point_to_plane_icp",
+           "merge_particles", "ORIGIN_SIMULATED", "ORIGIN_VIDEO", "ORIGIN_SPLASH"]
 
 
 @dataclass
@@ -107,7 +104,7 @@ def _drop_overlaps(merged: MergeResult, *, min_distance: float) -> tuple[MergeRe
 
 
 def correct_toward_video(position, velocity, video_position, video_velocity, video_normal,
-                         video_surface, *, particle_radius: float, cfg: "CorrectionConfig",
+                         video_surface, *, particle_radius: float, params: CorrectionParams,
                          solid_positions: np.ndarray | None = None,
                          acceleration: np.ndarray | None = None,
                          video_acceleration: np.ndarray | None = None,
@@ -123,16 +120,17 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     video_surface : (M,) bool
         Surface layer flags of the video particles.
     particle_radius : float
-        R, m; every threshold in ``cfg`` is in units of R.
-    cfg : CorrectionConfig
-        ``simulate.correct``.
+        R, m; every threshold in ``params`` is in units of R.
+    params : CorrectionParams
+        Thresholds and switches (the stage builds them from ``simulate.correct``).
     solid_positions : (K, 3) array, optional
         All solid (rigid-body) particles, m. They are never corrected; fluid near them is protected.
     acceleration, video_acceleration : (N, 3), (M, 3) array, optional
         Averaged for merged pairs (see :func:`.merge.merge_particles`).
     origin : (N,) uint8, optional
         The fluid's ``origin`` flags from the last correction: particles already splash (2)
-        stay splash while they are far from the video data, wherever they have flown.
+        stay splash while they are far from the video data, wherever they have flown. A
+        skipped frame returns these flags unchanged (zeros when not given).
 
     Returns
     -------
@@ -147,7 +145,7 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     vnrm = np.ascontiguousarray(video_normal, dtype=np.float64).reshape(-1, 3)
     vsurf = np.asarray(video_surface, bool).reshape(-1)
     acc = None if acceleration is None else np.asarray(acceleration, np.float64).reshape(-1, 3)
-    match_dist, drop_dist = cfg.match_radius * r, cfg.drop_radius * r
+    match_dist, drop_dist = params.match_radius * r, params.drop_radius * r
     stats = dict(iterations=0, residual=float("nan"), converged=False, matched=0, dropped=0,
                  dropped_far=0,
                  added=0, splash=0, protected=0, skipped=False, reason="",
@@ -155,11 +153,14 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
                  transform_applied=False, seconds=0.0)
 
     pos0, vel0, acc0 = pos, vel, acc
+    # a skipped frame keeps the flags: splash in flight stays splash through a bad video frame
+    origin0 = (np.zeros(pos.shape[0], np.uint8) if origin is None
+               else np.asarray(origin, np.uint8).reshape(-1))
 
     def unchanged(reason: str) -> CorrectionResult:
         log.warning("correction skipped: %s", reason)
         stats.update(skipped=True, reason=reason, seconds=time.perf_counter() - t0)
-        return CorrectionResult(pos0.copy(), vel0.copy(), np.zeros(pos0.shape[0], np.uint8),
+        return CorrectionResult(pos0.copy(), vel0.copy(), origin0.copy(),
                                 None if acc0 is None else acc0.copy(), stats)
 
     if vpos.shape[0] == 0:
@@ -177,12 +178,12 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     solid_grid = None
     if solid_positions is not None and len(solid_positions):
         solid_grid = build_grid(np.asarray(solid_positions, np.float64).reshape(-1, 3),
-                                max(cfg.protect_radius, 2.0) * r)
-    protect_dist = cfg.protect_radius * r
+                                max(params.protect_radius, 2.0) * r)
+    protect_dist = params.protect_radius * r
     sph_prot = _near_solids(pos, solid_grid, protect_dist)
     vid_prot = _near_solids(vpos, solid_grid, protect_dist)
-    splash_allowed = _near_solids(pos, solid_grid, cfg.splash_radius * r) if solid_grid is not None \
-        else np.zeros(pos.shape[0], bool)
+    splash_allowed = (_near_solids(pos, solid_grid, params.splash_radius * r)
+                      if solid_grid is not None else np.zeros(pos.shape[0], bool))
     if origin is not None:
         splash_allowed |= np.asarray(origin).reshape(-1) == ORIGIN_SPLASH
 
@@ -192,8 +193,8 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     if np.count_nonzero(target_mask) >= 6:
         source = pos[column_tops(pos, 2.0 * r, ~sph_prot)]
         icp = point_to_plane_icp(source, vpos[target_mask], vnrm[target_mask],
-                                 max_distance=drop_dist, max_iterations=cfg.icp_max_iterations,
-                                 tolerance=cfg.icp_tolerance, length_scale=r, cell=2.0 * r)
+                                 max_distance=drop_dist, max_iterations=params.icp_max_iterations,
+                                 tolerance=params.icp_tolerance, length_scale=r, cell=2.0 * r)
         stats.update(iterations=icp.iterations, residual=icp.residual, converged=icp.converged,
                      rotation_deg=icp.angle_deg,
                      translation_m=float(np.linalg.norm(icp.translation)))
@@ -205,7 +206,7 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     elif not icp.converged:
         reasons.append(f"ICP did not converge in {icp.iterations} iterations "
                        f"(residual {icp.residual:.3g} m); transform not applied")
-    elif cfg.icp_apply != "none":
+    elif params.icp_apply != "none":
         # the largest displacement of the transform over the fluid's extent
         lo, hi = pos.min(axis=0), pos.max(axis=0)
         corners = np.array(np.meshgrid(*zip(lo, hi))).T.reshape(-1, 3)
@@ -213,7 +214,7 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
         if shift > drop_dist:
             reasons.append(f"ICP transform moves the fluid by {shift:.3g} m > drop radius; "
                            f"not applied")
-        elif cfg.icp_apply == "all":
+        elif params.icp_apply == "all":
             # the paper: every fluid particle moves, splash and protected fluid included
             pos = icp.apply(pos)
             vel = rigid_apply(vel, icp.rotation)
@@ -234,11 +235,11 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
         return merge_particles(
             pos, vel, build_grid(pair_video, 2.0 * r), vvel, match_dist=match_dist,
             drop_dist=drop_dist, acceleration=acc, video_acceleration=video_acceleration,
-            sph_protected=sph_prot, video_protected=vid_prot, position_rule=cfg.merge_position,
+            sph_protected=sph_prot, video_protected=vid_prot, position_rule=params.merge_position,
             video_position=vpos, transform=transform, splash_allowed=splash_allowed)
 
     merged = merge(pair_video, transform)
-    if transform is not None and merged.matched_fraction < cfg.min_matched_fraction:
+    if transform is not None and merged.matched_fraction < params.min_matched_fraction:
         # The surfaces align under the transform but the volumes' lattices do not: a shift of
         # about one radius (a lagging wave crest) puts every interior pair more than
         # match_radius apart. Pair the untransformed sets instead, if that pairs more.
@@ -249,9 +250,9 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
             stats["transform_applied"] = False
             merged = plain
     stats["matched_fraction"] = merged.matched_fraction
-    if merged.matched_fraction < cfg.min_matched_fraction:
+    if merged.matched_fraction < params.min_matched_fraction:
         reasons.append(f"only {merged.matched_fraction:.1%} of the video particles matched "
-                       f"(< {cfg.min_matched_fraction:.0%}); frame skipped")
+                       f"(< {params.min_matched_fraction:.0%}); frame skipped")
         return unchanged("; ".join(reasons))
     if reasons:
         log.debug("correction damped: %s", "; ".join(reasons))

@@ -26,6 +26,7 @@ import yaml
 from tqdm import tqdm
 
 from ..config import Config, to_dict
+from ..correct import CorrectionParams
 from ..errors import InputError, OutputExistsError, RunFailure
 from ..sph.solver import (RHO0, BlowUp, SolverParams, WCSPHSolver,
                           expected_speed)
@@ -265,6 +266,22 @@ def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
                         max_density_ratio=sc.max_density_ratio)
 
 
+def correction_params(sc) -> CorrectionParams:
+    """The correction's parameters from the ``simulate`` config section (``sc.correct``).
+
+    Parameters
+    ----------
+    sc : SimulateConfig
+    """
+    c = sc.correct
+    return CorrectionParams(match_radius=c.match_radius, drop_radius=c.drop_radius,
+                            protect_radius=c.protect_radius, splash_radius=c.splash_radius,
+                            icp_max_iterations=c.icp_max_iterations,
+                            icp_tolerance=c.icp_tolerance, icp_apply=c.icp_apply,
+                            merge_position=c.merge_position,
+                            min_matched_fraction=c.min_matched_fraction)
+
+
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
         resume: bool = False, frames: int | None = None, correction: bool | None = None,
         scene_path: Path | None = None, corrector: Callable | None = None, hook=None,
@@ -442,8 +459,9 @@ def _correct(state: FluidState, corrector: Callable, video: dict, info: dict, sc
     solid_positions = hook.boundary_particles()[0] if hook is not None else None
     res = corrector(state.position, state.velocity, video["position"], video["velocity"],
                     video["normal"], video["surface"], particle_radius=info["particle_radius"],
-                    cfg=sc.correct, solid_positions=solid_positions,
-                    acceleration=state.acceleration, video_acceleration=None)
+                    params=correction_params(sc), solid_positions=solid_positions,
+                    acceleration=state.acceleration, video_acceleration=None,
+                    origin=state.origin)
     n = len(res.position)
     new = FluidState(res.position, res.velocity, np.full(n, mass), origin=res.origin)
     if getattr(res, "acceleration", None) is not None:

@@ -28,26 +28,56 @@ def write_volume(path: str | Path, position: np.ndarray, velocity: np.ndarray, *
                  particle_radius: float, domain_min, domain_max, fps: float,
                  bed_depth_m: float | None = None, params: dict | None = None) -> Path:
     """Write a one-frame VOLUME.h5 (contract: volumize) from particle arrays in world metres."""
-    path = Path(path)
     position = np.asarray(position, dtype=np.float32)
-    velocity = np.asarray(velocity, dtype=np.float32)
-    n = len(position)
+    return write_volume_frames(path, [dict(position=position, velocity=velocity)],
+                               particle_radius=particle_radius, domain_min=domain_min,
+                               domain_max=domain_max, fps=fps, bed_depth_m=bed_depth_m,
+                               params=params)
+
+
+def write_volume_frames(path: str | Path, frames: list[dict], *, particle_radius: float,
+                        domain_min, domain_max, fps: float, bed_depth_m: float | None = None,
+                        params: dict | None = None) -> Path:
+    """Write a VOLUME.h5 of several frames (contract: volumize), e.g. hand-made video frames.
+
+    Parameters
+    ----------
+    frames : list of dict
+        Per frame ``position`` (N_k, 3) m and ``velocity`` (N_k, 3) m/s, optionally ``surface``
+        (N_k,) bool and ``normal`` (N_k, 3) unit vectors (default: no surface layer).
+    particle_radius : float
+        R, m.
+    domain_min, domain_max : (3,) array
+        The box, m.
+    fps : float
+        Frame rate, 1/s.
+    bed_depth_m : float, optional
+        Default: the highest particle of frame 0 above ``domain_min[2]``.
+    """
+    path = Path(path)
+    pos = [np.asarray(f["position"], dtype=np.float32).reshape(-1, 3) for f in frames]
+    vel = [np.asarray(f["velocity"], dtype=np.float32).reshape(-1, 3) for f in frames]
+    surf = [np.asarray(f.get("surface", np.zeros(len(p), bool)), bool) for f, p in zip(frames, pos)]
+    nrm = [np.asarray(f.get("normal", np.zeros((len(p), 3))), np.float32).reshape(-1, 3)
+           for f, p in zip(frames, pos)]
+    offsets = np.cumsum([0] + [len(p) for p in pos]).astype(np.int64)
+    n = int(offsets[-1])
     spacing = 2.0 * particle_radius
     lo, hi = np.asarray(domain_min, float), np.asarray(domain_max, float)
     rows = max(int(round((hi[1] - lo[1]) / spacing)), 1)
     cols = max(int(round((hi[0] - lo[0]) / spacing)), 1)
     with StageWriter(path, "volumize", params=params or {"scene": "hand-written"}, inputs={},
                      fps=fps, meters_per_pixel=spacing, rows=rows, cols=cols) as w:
-        w.create_dataset("frame_offsets", (2,), "i8")[:] = [0, n]
-        w.create_dataset("position", (n, 3), "f4")[:] = position
-        w.create_dataset("velocity", (n, 3), "f4")[:] = velocity
-        w.create_dataset("surface", (n,), "bool")[:] = False
-        w.create_dataset("normal", (n, 3), "f4")[:] = 0.0
+        w.create_dataset("frame_offsets", (len(offsets),), "i8")[:] = offsets
+        w.create_dataset("position", (n, 3), "f4")[:] = np.concatenate(pos)
+        w.create_dataset("velocity", (n, 3), "f4")[:] = np.concatenate(vel)
+        w.create_dataset("surface", (n,), "bool")[:] = np.concatenate(surf)
+        w.create_dataset("normal", (n, 3), "f4")[:] = np.concatenate(nrm)
         w.attrs["particle_radius"] = float(particle_radius)
         w.attrs["domain_min"] = lo
         w.attrs["domain_max"] = hi
         w.attrs["bed_depth_m"] = float(bed_depth_m if bed_depth_m is not None
-                                       else position[:, 2].max() - lo[2])
+                                       else pos[0][:, 2].max() - lo[2])
     return path
 
 

@@ -1,5 +1,9 @@
 """Validation scenes for the rigid coupling, shared by the tests and benchmarks/bench_rigid.py.
 
+The fluid's settings come from a ``simulate`` config section through the stage's own
+:func:`~vidfluid_cli.stages.simulate.solver_params` (default: the shipped defaults);
+:func:`first_core_simulate` is the section the first rigid acceptance runs were tuned with.
+
 * :func:`tank_with_solid`: a tank of still water and one solid released in it (Archimedes: a body
   of density ratio ρ/ρ0 < 1 settles with the immersed fraction ρ/ρ0 of its volume under the
   water line; a denser one rests on the bed);
@@ -8,15 +12,31 @@
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from ..sph.scenes import lattice_block
-from ..sph.solver import SolverParams, WCSPHSolver
+from ..config import SimulateConfig
+from ..rigid.hook import RigidHook
+from ..rigid.scene import parse_scene
+from ..sph.solver import WCSPHSolver
 from ..sph.state import FluidState
-from .hook import RigidHook
-from .scene import parse_scene
+from ..stages.simulate import solver_params
+from .volumes import lattice_block
+
+
+def first_core_simulate(**changes) -> SimulateConfig:
+    """The ``simulate`` section the rigid acceptance runs were tuned with (docs/rigid.md).
+
+    Cubic kernel, penalty box walls, mu = 0.05 Pa s, no artificial viscosity, Akinci's
+    published wall pressure and no gradient correction: the stable combination of the first
+    SPH core (4fea503), before it had artificial viscosity. ``changes`` override fields.
+    """
+    base = dict(kernel="cubic", boundary="penalty", viscosity=0.05, artificial_viscosity=0.0,
+                wall_pressure="akinci2012", gradient_correction=False)
+    return dataclasses.replace(SimulateConfig(), **{**base, **changes})
 
 
 @dataclass
@@ -77,13 +97,12 @@ def immersed_fraction(level: float, body_z: float, height: float) -> float:
     return float(np.clip((level - (body_z - 0.5 * height)) / height, 0.0, 1.0))
 
 
-def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
-                    depth: float = 0.1, height: float = 0.25, duration: float = 1.5,
-                    sample_every: float = 0.01, sound_speed: float | None = None,
-                    viscosity: float = 0.05, beta: float = 0.5, gravity=(0.0, 0.0, -9.81),
+def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = None,
+                    spacing: float = 0.01, width=0.2, depth: float = 0.1, height: float = 0.25,
+                    duration: float = 1.5, sample_every: float = 0.01,
+                    sound_speed: float | None = None, gravity=None,
                     fluid_box: tuple | None = None, hook_options: dict | None = None,
-                    kernel: str = "cubic", boundary: str = "penalty", on_sample=None,
-                    solver_options: dict | None = None) -> tuple[TankRun, RigidHook, FluidState]:
+                    on_sample=None) -> tuple[TankRun, RigidHook, FluidState]:
     """Run a tank of water (``width`` x ``width`` floor, ``depth`` deep) with one solid.
 
     Fluid particles overlapping the solid's bounding sphere-ish footprint (closer than one
@@ -93,41 +112,50 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
     ----------
     solid : dict or list of dict
         Scene entries (contract "Scene"), world metres; the time series follow the first.
+    simulate : SimulateConfig, optional
+        The ``simulate`` section: kernel, walls, viscosities, time stepping and ``beta``, turned
+        into solver settings by the stage's :func:`~vidfluid_cli.stages.simulate.solver_params`.
+        Default: the shipped defaults.
     spacing : float
         Particle spacing 2R, m.
+    width : float or (2,)
+        Floor size, m.
+    depth, height : float
+        Water depth and box height, m.
+    duration, sample_every : float
+        Run length and sampling interval, s.
+    sound_speed : float, optional
+        m/s; default ten times the largest expected speed.
+    gravity : (3,), optional
+        m/s^2, for fluid and bodies; default the solver's.
     fluid_box : ((3,), (3,)), optional
         Box the water fills instead of the full floor up to ``depth``.
-    kernel, boundary : str
-        The fluid's kernel set and box wall model. The defaults (cubic, penalty) are what the
-        rigid acceptance runs were tuned with: they were the stable combination of the first SPH
-        core (4fea503), before it had artificial viscosity (docs/rigid.md, "Known limits").
+    hook_options : dict, optional
+        Further :class:`~vidfluid_cli.rigid.hook.RigidHook` options (friction, ...).
     on_sample : callable(time, hook, fluid), optional
         Called at every sample.
-    solver_options : dict, optional
-        Further :class:`~vidfluid_cli.sph.solver.SolverParams` fields (e.g. ``adaptive``).
     """
+    sim = simulate if simulate is not None else SimulateConfig()
     wx, wy = (width, width) if np.isscalar(width) else width
     lo = np.zeros(3)
     hi = np.array([wx, wy, height])
     flo, fhi = fluid_box if fluid_box is not None else ([0, 0, 0], [wx, wy, depth])
     pos = lattice_block(flo, fhi, spacing)
     specs = parse_scene({"solids": solid if isinstance(solid, list) else [solid]})
-    smoothing = 2.0
-    hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=smoothing * spacing,
-                     domain_min=lo, domain_max=hi, beta=beta, gravity=gravity, kernel=kernel,
-                     **(hook_options or {}))
-    bpos = np.concatenate([s.body.particle_positions() for s in hook.solids])
-    from scipy.spatial import cKDTree
-    d, _ = cKDTree(bpos).query(pos)
-    pos = pos[d > spacing * 0.999]
     if sound_speed is None:
         vmax = max(np.sqrt(2 * 9.81 * max(depth, fhi[2] - flo[2])),
                    float(np.linalg.norm(specs[0].velocity)),
                    np.sqrt(2 * 9.81 * max(specs[0].center[2] - depth, 0.0)))
         sound_speed = 10.0 * vmax
-    params = SolverParams(spacing=spacing, smoothing=smoothing, sound_speed=sound_speed,
-                          viscosity=viscosity, gravity=tuple(gravity), kernel=kernel,
-                          boundary=boundary, **(solver_options or {}))
+    params = solver_params(sim, spacing=spacing, sound_speed=sound_speed)
+    if gravity is not None:
+        params = dataclasses.replace(params, gravity=tuple(float(g) for g in gravity))
+    hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=params.h,
+                     domain_min=lo, domain_max=hi, beta=sim.beta, gravity=params.gravity,
+                     kernel=sim.kernel, **(hook_options or {}))
+    bpos = np.concatenate([s.body.particle_positions() for s in hook.solids])
+    d, _ = cKDTree(bpos).query(pos)
+    pos = pos[d > spacing * 0.999]
     solver = WCSPHSolver(lo, hi, params)
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     run = TankRun()
@@ -145,7 +173,8 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
             level = surf   # no pressure field before the first step
         else:
             level = hydrostatic_level(fluid.position, fluid.pressure, spacing, body.position,
-                                      0.5 * size, g=float(np.linalg.norm(gravity)) or 9.81)
+                                      0.5 * size,
+                                      g=float(np.linalg.norm(params.gravity)) or 9.81)
         run.time.append(t)
         run.body_z.append(float(body.position[2]))
         run.body_vz.append(float(body.velocity[2]))

@@ -1,11 +1,13 @@
 """Tracking experiment: SPH with and without correction against exact wave frames.
 
-The validation behind the issue's tracking acceptance, shared by ``tests/test_correct_tracking.py``
-and ``benchmarks/bench_correct.py``. It drives :class:`~vidfluid_cli.sph.solver.WCSPHSolver`
-directly (one video-frame interval, then :func:`correct_toward_video` toward the next frame),
-the way the simulate stage does, with video frames from :func:`~vidfluid_cli.synthetic.lattice.
+The validation behind the issue's tracking acceptance, shared by
+``tests/test_correct_tracking.py`` and ``benchmarks/bench_correct_tracking.py``. It drives
+:class:`~vidfluid_cli.sph.solver.WCSPHSolver` directly (one video-frame interval, then
+:func:`correct_toward_video` toward the next frame), the way the simulate stage does, with video frames from :func:`~vidfluid_cli.synthetic.lattice.
 wave_lattice` (exact linear waves, so the 'video' is the truth) and, optionally, a kinematic ball
-pushed through the surface as the solid. Not used by the pipeline.
+pushed through the surface as the solid. Solver and correction settings are the simulate
+stage's own (:func:`~vidfluid_cli.stages.simulate.solver_params` and
+:func:`~vidfluid_cli.stages.simulate.correction_params` of a :class:`SimulateConfig`).
 
 Surface measure: the highest fluid particle in each video lattice column (width 2R) against the
 video's surface particle of that column; RMS over the columns, m.
@@ -17,10 +19,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..config import CorrectionConfig
+from ..config import SimulateConfig
+from ..correct import correct_toward_video
+from ..sph.boundary_akinci2012 import boundary_volumes
+from ..sph.kernels import KERNEL_IDS
+from ..sph.solver import WCSPHSolver, expected_speed
+from ..sph.state import FluidState
+from ..stages.simulate import correction_params, solver_params
 from ..synthetic import LinearWaves, Wave
 from ..synthetic.lattice import LatticeFrame, wave_lattice
-from . import correct_toward_video
 
 
 @dataclass
@@ -41,7 +48,6 @@ class KinematicBall:
     @classmethod
     def make(cls, centre, radius: float, spacing: float, h: float, kernel: int,
              velocity, stop_z: float) -> "KinematicBall":
-        from ..sph.boundary_akinci2012 import boundary_volumes
         n = int(np.ceil(radius / spacing))
         g = np.mgrid[-n:n + 1, -n:n + 1, -n:n + 1].reshape(3, -1).T * spacing
         r = np.linalg.norm(g, axis=1)
@@ -155,27 +161,24 @@ class TrackingRun:
 
 
 def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
-                 cfg: CorrectionConfig | None = None, ball: dict | None = None,
+                 simulate: SimulateConfig | None = None, ball: dict | None = None,
                  sound_speed: float | None = None) -> TrackingRun:
     """Simulate ``frames`` video-frame intervals of ``scene`` from its frame 0.
 
-    ``ball``: ``dict(centre=(3,), radius=m, velocity=(3,), stop_z=m[, exclude=m])`` adds a
-    kinematic ball; ``error_far`` leaves out the columns within ``exclude`` (default: ball radius
-    + ``cfg.splash_radius`` R) of it horizontally.
+    ``simulate``: the ``simulate`` config section whose solver and correction settings are used
+    (default: the shipped defaults). ``ball``: ``dict(centre=(3,), radius=m, velocity=(3,),
+    stop_z=m[, exclude=m])`` adds a kinematic ball; ``error_far`` leaves out the columns within
+    ``exclude`` (default: ball radius + ``simulate.correct.splash_radius`` R) of it
+    horizontally.
     """
-    from ..sph.kernels import KERNEL_IDS
-    from ..config import SimulateConfig
-    from ..sph.solver import WCSPHSolver, expected_speed
-    from ..sph.state import FluidState
-    from ..stages.simulate import solver_params
-
-    cfg = cfg or CorrectionConfig()
+    sim = simulate or SimulateConfig()
+    corr = correction_params(sim)
     r = scene.radius
     f0 = scene.frame(0)
     lo, hi = scene.domain()
     c = sound_speed or 10 * expected_speed(f0.position, f0.velocity, 0.0)
     # the simulate stage's own solver settings, so the experiment measures what users run
-    params = solver_params(SimulateConfig(), spacing=2 * r, sound_speed=c)
+    params = solver_params(sim, spacing=2 * r, sound_speed=c)
     solver = WCSPHSolver(lo, hi, params)
     hook = None
     if ball is not None:
@@ -193,7 +196,7 @@ def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
         centre = hook.centre if hook is not None else None
         # the solid's zone of influence: its radius plus the splash radius, beyond which the
         # correction lets the video win (the far-from-the-solid measure)
-        excl = (ball.get("exclude", ball["radius"] + cfg.splash_radius * r)
+        excl = (ball.get("exclude", ball["radius"] + corr.splash_radius * r)
                 if ball is not None else 0.0)
         rec["eb"].append(surface_error(state.position, video, r)[0])
         rec["ef"].append(surface_error(state.position, video, r, centre, excl)[0])
@@ -204,7 +207,7 @@ def run_tracking(scene: TrackingScene, frames: int, *, correction: bool,
             t0 = time.perf_counter()
             res = correct_toward_video(state.position, state.velocity, video.position,
                                        video.velocity, video.normal, video.surface,
-                                       particle_radius=r, cfg=cfg, solid_positions=solid,
+                                       particle_radius=r, params=corr, solid_positions=solid,
                                        acceleration=state.acceleration, origin=state.origin)
             tc = time.perf_counter() - t0
             state = FluidState(res.position, res.velocity, solver.mass,
