@@ -179,3 +179,62 @@ def test_correction_call_site_with_injected_corrector(tmp_path):
         assert s["origin"][s.frame_slice(2)].sum() >= 3
         np.testing.assert_array_equal(s["correction/added"][()][1:], [3, 3])
         assert np.isnan(s["correction/added"][0])
+
+
+def test_splash_in_flight_stays_splash_through_the_stage(tmp_path):
+    """A clump thrown off a solid keeps flying after it leaves the solid's splash radius.
+
+    Still water beside a tall heavy box (the scene), and above the water a 2 x 2 x 2 clump
+    launched away from the box: at the first correction it is within ``splash_radius`` of the
+    box and far from the video data, so it becomes splash (origin 2); by the second it has flown
+    beyond the splash radius, and only its origin from the first correction says it is splash
+    in flight and not an artefact to drop. The video frames are the still water alone.
+    """
+    from vidfluid_cli.scenarios.volumes import lattice_block, write_volume_frames
+    import yaml
+
+    s, fps = 0.01, 10.0
+    lo, hi = np.zeros(3), np.array([0.40, 0.08, 0.25])
+    box_lo, box_hi = np.array([0.30, 0.02, 0.0]), np.array([0.34, 0.06, 0.16])
+    pool = lattice_block([0, 0, 0], [0.40, 0.08, 0.04], s)
+    pool = pool[~np.all((pool > box_lo - s) & (pool < box_hi + s), axis=1)]
+    top = np.isclose(pool[:, 2], pool[:, 2].max())
+    normal = np.where(top[:, None], [0.0, 0.0, 1.0], 0.0)
+    clump = lattice_block([0.25, 0.03, 0.075], [0.27, 0.05, 0.095], s)
+    # away from the box at 0.45 m/s, up at g * (2 intervals) / 2: back at its height at 0.2 s
+    launch = np.array([-0.45, 0.0, 9.81 / fps])
+    video = dict(position=pool, velocity=np.zeros_like(pool), surface=top, normal=normal)
+    frame0 = dict(position=np.concatenate([pool, clump]),
+                  velocity=np.concatenate([np.zeros_like(pool), np.tile(launch, (8, 1))]))
+    vol = write_volume_frames(tmp_path / "VOLUME.h5", [frame0, video, video],
+                              particle_radius=s / 2, domain_min=lo, domain_max=hi, fps=fps,
+                              bed_depth_m=0.04)
+    scene = {"solids": [dict(name="post", shape="box", size=(box_hi - box_lo).tolist(),
+                             center=((box_lo + box_hi) / 2).tolist(), density=3000)]}
+    cfg_file = tmp_path / "config.yaml"
+    cfg_file.write_text(yaml.safe_dump({"simulate": {"scene": scene}}))
+    cfg = load_config(cfg_file)
+    out = tmp_path / "SIM.h5"
+    stage.run(vol, out, cfg, progress=False)
+
+    splash_radius = cfg.simulate.correct.splash_radius * s / 2
+    with open_stage(out, "simulate") as f:
+        frames = [(f["position"][f.frame_slice(k)], f["origin"][f.frame_slice(k)])
+                  for k in range(3)]
+        post = f["solids/post/position"][()]
+    assert np.linalg.norm(post[-1] - post[0]) < s          # the box stood still
+    clump0 = frame0["position"][-8:].mean(axis=0)
+    for k in (1, 2):
+        pos, origin = frames[k]
+        # the clump: above the water and (frame 2) beyond the splash radius; the water the box
+        # pushed up stays within it
+        gap = box_lo[0] - pos[:, 0]
+        flying = (pos[:, 2] > 0.06) & (gap > (s if k == 1 else splash_radius))
+        assert flying.sum() == 8, (k, flying.sum())         # all of it, still there
+        assert np.all(origin[flying] == 2)
+        # where a ballistic clump is (measured: 1 mm off at frame 2)
+        t = k / fps
+        expect = clump0 + launch * t + [0.0, 0.0, -0.5 * 9.81 * t * t]
+        assert np.linalg.norm(pos[flying].mean(axis=0) - expect) < 0.5 * s, k
+    # frame 1 within the splash radius, frame 2 beyond: only the origin flags keep it
+    assert box_lo[0] - frames[1][0][frames[1][0][:, 2] > 0.1, 0].max() < splash_radius
