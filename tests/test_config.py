@@ -74,3 +74,29 @@ def test_example_config_is_current():
         for part in key.split("."):
             node = getattr(node, part)
         assert node == default, key
+
+
+@pytest.mark.parametrize("key, registry", [
+    ("reconstruct.method", "vidfluid_cli.vision.methods:SFS_METHODS"),
+    ("velocity.method", "vidfluid_cli.vision.methods:VELOCITY_METHODS"),
+    ("simulate.kernel", "vidfluid_cli.sph.kernels:KERNEL_IDS"),
+    ("simulate.boundary", "vidfluid_cli.sph.solver:BOUNDARY_MODELS"),
+    ("simulate.wall_pressure", "vidfluid_cli.sph.boundary_akinci2012:WALL_PRESSURE"),
+    ("simulate.correct.icp_apply", "vidfluid_cli.correct.params:ICP_APPLY"),
+    ("simulate.correct.merge_position", "vidfluid_cli.correct.params:MERGE_POSITIONS"),
+    ("mesh.mesher", "vidfluid_cli.surface.marching:MESHERS"),
+])
+def test_every_registered_method_is_selectable_and_nothing_else(key, registry):
+    """A new method is a module plus one registry line: config accepts it with no other edit."""
+    import importlib
+    module, name = registry.split(":")
+    names = list(getattr(importlib.import_module(module), name))
+    section, *rest = key.split(".")
+    for value in names:
+        cfg = load_config(None, {key: value})
+        node = getattr(cfg, section)
+        for part in rest:
+            node = getattr(node, part)
+        assert node == value
+    with pytest.raises(ConfigError, match=key.split(".")[-1] + ".*must be one of"):
+        load_config(None, {key: "no-such-method"})

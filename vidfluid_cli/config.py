@@ -21,7 +21,13 @@ from typing import Any, Mapping
 
 import yaml
 
+from .correct.params import ICP_APPLY, MERGE_POSITIONS
 from .errors import ConfigError
+from .sph.boundary_akinci2012 import WALL_PRESSURE
+from .sph.kernels import KERNEL_IDS
+from .sph.solver import BOUNDARY_MODELS
+from .surface.marching import MESHERS
+from .vision.methods import SFS_METHODS, VELOCITY_METHODS
 
 
 def opt(default: Any, *, unit: str = "", help: str = "", lo: float | None = None,
@@ -63,7 +69,7 @@ class SceneConfig:
 
 @dataclass
 class ReconstructConfig:
-    method: str = opt("fourier", choices=("fourier", "tsai-shah"),
+    method: str = opt("fourier", choices=tuple(SFS_METHODS),
                       help="shape-from-shading method: fourier (regularised least squares of the "
                            "linearised reflectance, accurate) or tsai-shah (the paper's)")
     iterations: int = opt(5, lo=1, hi=10000, help="tsai-shah: Newton iterations per frame")
@@ -98,7 +104,7 @@ class ReconstructConfig:
 
 @dataclass
 class VelocityConfig:
-    method: str = opt("momentum", choices=("momentum", "continuity"),
+    method: str = opt("momentum", choices=tuple(VELOCITY_METHODS),
                       help="continuity: the paper's energy (eq. 7); momentum: adds the "
                            "shallow-water momentum equation (docs/velocity.md)")
     alpha: float = opt(1.0, unit="px", lo=0, lo_open=True, hi=1e6,
@@ -151,7 +157,7 @@ class CorrectionConfig:
     min_matched_fraction: float = opt(0.3, lo=0, hi=1,
                                       help="skip a frame's correction when fewer of the video "
                                            "particles match")
-    merge_position: str = opt("video", choices=("video", "average"),
+    merge_position: str = opt("video", choices=MERGE_POSITIONS,
                               help="position of a merged pair: the video particle's (the "
                                    "surface follows the footage without lag) or the midpoint")
     protect_radius: float = opt(6.0, lo=0, hi=100,
@@ -164,7 +170,7 @@ class CorrectionConfig:
                                     "solid (or when already splash last frame), in radii R; "
                                     "elsewhere the video wins. 1e6 keeps every far particle, "
                                     "as the paper does")
-    icp_apply: str = opt("near", choices=("near", "all", "none"),
+    icp_apply: str = opt("near", choices=ICP_APPLY,
                          help="which fluid particles the ICP transform moves before pairing: "
                               "those within drop_radius of the video data and away from solids "
                               "(near), every fluid particle as in the paper (all), or none")
@@ -172,9 +178,9 @@ class CorrectionConfig:
 
 @dataclass
 class SimulateConfig:
-    kernel: str = opt("muller2003", choices=("muller2003", "cubic", "wendland"),
+    kernel: str = opt("muller2003", choices=tuple(KERNEL_IDS),
                       help="SPH kernel set")
-    boundary: str = opt("akinci2012", choices=("akinci2012", "penalty"),
+    boundary: str = opt("akinci2012", choices=BOUNDARY_MODELS,
                         help="box boundary: boundary particles, or the paper's spring-damper")
     smoothing_length: float = opt(2.0, lo=1.0, hi=4.0,
                                   help="kernel support h in particle spacings (paper: 1)")
@@ -189,7 +195,7 @@ class SimulateConfig:
                                       help="Monaghan alpha of the artificial viscosity, on "
                                            "approaching pairs only and against the box walls' "
                                            "normal (the numerical damping WCSPH needs)")
-    wall_pressure: str = opt("hydrostatic", choices=("hydrostatic", "mirror", "akinci2012"),
+    wall_pressure: str = opt("hydrostatic", choices=tuple(WALL_PRESSURE),
                              help="pressure of the boundary particles: the fluid particle's, "
                                   "extrapolated hydrostatically (default), mirrored, or "
                                   "Akinci 2012's published one-sided term")
@@ -222,7 +228,7 @@ class MeshConfig:
                               help="support h of the Zhu-Bridson averaging kernel, in particle "
                                    "radii (3 = 1.5 particle spacings; larger is smoother but "
                                    "shrinks corners)")
-    mesher: str = opt("numba", choices=("numba", "skimage"),
+    mesher: str = opt("numba", choices=tuple(MESHERS),
                       help="marching cubes: vidfluid's parallel numba mesher or scikit-image's "
                            "Lewiner (docs/mesh.md)")
     smoothing_cells: float = opt(0.0, lo=0, hi=10,

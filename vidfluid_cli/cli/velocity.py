@@ -6,6 +6,7 @@ from pathlib import Path
 import click
 
 from ..config import load_config
+from ..vision.methods import VELOCITY_METHODS
 from .options import config_option, input_argument, output_option, overwrite_option
 
 
@@ -13,7 +14,7 @@ from .options import config_option, input_argument, output_option, overwrite_opt
 @input_argument("recon")
 @output_option("VELOCITY.h5 to write.")
 @config_option
-@click.option("--method", type=click.Choice(["momentum", "continuity"]), default=None,
+@click.option("--method", type=click.Choice(list(VELOCITY_METHODS)), default=None,
               help="momentum (default): mass + momentum equations; continuity: the paper's "
                    "eq. 7.")
 @click.option("--alpha", type=float, default=None, help="Smoothness weight alpha, px.")

@@ -102,6 +102,11 @@ class IntervalStats:
     dts: list = field(default_factory=list)
 
 
+#: box wall models (``simulate.boundary``): boundary particles (:mod:`.boundary_akinci2012`)
+#: or the paper's spring-damper (:mod:`.boundary_penalty`)
+BOUNDARY_MODELS = ("akinci2012", "penalty")
+
+
 class WCSPHSolver:
     """WCSPH in the box [domain_min, domain_max] (m) with boundary particles or penalty walls."""
 

@@ -1,7 +1,8 @@
 """``velocity`` stage: RECON.h5 (heights) -> VELOCITY.h5 (depth-averaged velocity, acceleration).
 
 Reads the height field, checks it against the bed depth, calls one method of
-:data:`METHODS` (pure functions in ``vision/velocity_*.py``) and writes the contract's datasets.
+:data:`~vidfluid_cli.vision.methods.VELOCITY_METHODS` (pure functions in
+``vision/velocity_*.py``) and writes the contract's datasets.
 """
 from __future__ import annotations
 
@@ -15,21 +16,13 @@ from tqdm import tqdm
 from ..config import Config, to_dict
 from ..errors import InputError
 from ..store import StageWriter, describe_inputs, open_stage, require_finite, should_write
-from ..vision.velocity_continuity import continuity_velocity
-from ..vision.velocity_momentum import momentum_velocity
+from ..vision.methods import VELOCITY_METHODS
 from ..vision.velocity_operators import time_derivative
 from . import StageResult
 
 log = logging.getLogger(__name__)
 
 G = 9.81  # m/s^2
-
-#: method name (config ``velocity.method``) -> estimator
-METHODS = {
-    "momentum": momentum_velocity,
-    "continuity": continuity_velocity,
-}
-
 
 def check_depth(height: np.ndarray, depth_px: float, path: Path, bed_depth_m: float,
                 meters_per_pixel: float) -> None:
@@ -85,7 +78,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     passes = 1 + (vc.advection_passes if vc.method == "momentum" else 0)
     with tqdm(total=T * passes, desc="velocity", unit="frame", disable=None,
               leave=False) as bar:
-        u, v, info = METHODS[vc.method](
+        u, v, info = VELOCITY_METHODS[vc.method](
             height, fps=fps, depth_px=depth_px, g_px=g_px, alpha=vc.alpha, tol=vc.tol,
             maxiter=vc.maxiter, window=vc.window, rest_weight=vc.rest_weight,
             advection_passes=vc.advection_passes, progress=bar.update)

@@ -1,8 +1,10 @@
-"""Registry of shape-from-shading methods: one line per method (style.md, point 3).
+"""Registries of the vision methods: one line per method (style.md, point 3).
 
-A factory takes the frame shape, the light gradient (ps, qs) and the ``reconstruct`` config
+:data:`SFS_METHODS` (``reconstruct.method``): a factory takes the frame shape, the light gradient (ps, qs) and the ``reconstruct`` config
 section and returns a callable ``E (H, W) -> Z (H, W)`` (height in px, any offset) that is reused
 for every frame of a clip (so per-clip set-up, e.g. a Fourier filter, is paid once).
+:data:`VELOCITY_METHODS` (``velocity.method``): the velocity estimators of
+``vision/velocity_*.py``, called alike by the velocity stage.
 """
 from __future__ import annotations
 
@@ -12,6 +14,8 @@ import numpy as np
 
 from .sfs_fourier import FourierSFS
 from .sfs_tsai_shah import tsai_shah
+from .velocity_continuity import continuity_velocity
+from .velocity_momentum import momentum_velocity
 
 SfsSolver = Callable[[np.ndarray], np.ndarray]
 
@@ -29,4 +33,10 @@ def _tsai_shah(shape: tuple[int, int], ps: float, qs: float, cfg: Any) -> SfsSol
 SFS_METHODS: dict[str, Callable[[tuple[int, int], float, float, Any], SfsSolver]] = {
     "fourier": _fourier,
     "tsai-shah": _tsai_shah,
+}
+
+#: method name (``velocity.method``) -> estimator
+VELOCITY_METHODS: dict[str, Callable[..., Any]] = {
+    "momentum": momentum_velocity,
+    "continuity": continuity_velocity,
 }
