@@ -46,6 +46,8 @@ def test_file_and_overrides(tmp_path):
     ("input:\n  frames: '5:2'\n", "input.frames"),
     ("scene: [1, 2]\n", "scene must be a mapping"),
     ("a: [1\n", "not valid YAML"),
+    ("mesh:\n  water_color: [0.1, 2.0, 0.1]\n",
+     "mesh.water_color = [0.1, 2.0, 0.1] is out of range [0, 1]"),
 ])
 def test_validation_names_the_key(tmp_path, text, needle):
     p = write(tmp_path, text)

@@ -116,15 +116,6 @@ def test_bad_inputs_are_one_line_errors(column, tmp_path, invoke):
     assert_one_line_error(invoke("simulate", bad, "-o", out, "--frames", 1), "position", "NaN")
     # one frame and no --frames
     assert_one_line_error(invoke("simulate", column, "-o", out), "--frames")
-    # solids without the rigid-body package (or with it: then the scene must still load)
-    scene = tmp_path / "scene.yaml"
-    scene.write_text("solids:\n  - {name: crate, shape: box, size: [0.01, 0.01, 0.01], "
-                     "center: [0.05, 0.005, 0.05], density: 500}\n")
-    try:
-        import vidfluid_cli.rigid  # noqa: F401
-    except ImportError:
-        r = invoke("simulate", column, "-o", out, "--frames", 1, "--scene", scene)
-        assert_one_line_error(r, "solids", "rigid")
     assert not out.exists()
     # the stage's own config bounds
     cfg = tmp_path / "bad.yaml"

@@ -246,9 +246,9 @@ class MeshConfig:
     camera_target: list[float] | None = opt(None, unit="m", length=3,
                                             help="camera look-at point, world; default: the "
                                                  "paper's (176, 144, 0) px scaled to the scene")
-    water_color: list[float] = opt([0.05, 0.28, 0.45], length=3,
+    water_color: list[float] = opt([0.05, 0.28, 0.45], length=3, lo=0, hi=1,
                                    help="water base colour, linear RGB in [0, 1]")
-    solid_color: list[float] = opt([0.85, 0.45, 0.15], length=3,
+    solid_color: list[float] = opt([0.85, 0.45, 0.15], length=3, lo=0, hi=1,
                                    help="solid base colour, linear RGB in [0, 1]")
 
 
@@ -315,9 +315,13 @@ def _check_value(value: Any, tp: Any, meta: Mapping[str, Any], key: str, src: st
     if meta.get("choices") is not None and value not in meta["choices"]:
         raise ConfigError(f"{where} = {value!r} must be one of {', '.join(map(str, meta['choices']))}")
     lo, hi = meta.get("lo"), meta.get("hi")
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        bad_lo = lo is not None and (value <= lo if meta.get("lo_open") else value < lo)
-        bad_hi = hi is not None and (value >= hi if meta.get("hi_open") else value > hi)
+    # bounds hold for a number and for every entry of a list of numbers
+    numbers = value if isinstance(value, list) else [value]
+    for x in numbers:
+        if not isinstance(x, (int, float)) or isinstance(x, bool):
+            continue
+        bad_lo = lo is not None and (x <= lo if meta.get("lo_open") else x < lo)
+        bad_hi = hi is not None and (x >= hi if meta.get("hi_open") else x > hi)
         if bad_lo or bad_hi:
             left = "(" if meta.get("lo_open") else "["
             right = ")" if meta.get("hi_open") else "]"

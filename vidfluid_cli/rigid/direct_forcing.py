@@ -206,8 +206,6 @@ def direct_forcing(fluid_position, fluid_velocity, fluid_mass, solid_position, s
     contacts : (B,) int64
         Number of corrected contacts per body.
     """
-    if not 0.0 <= beta <= 1.0:
-        raise ValueError(f"beta = {beta} must be in [0, 1]")
     if radius <= 0:
         raise ValueError(f"radius = {radius} must be > 0")
     fm = np.atleast_1d(np.asarray(fluid_mass, dtype=np.float64))

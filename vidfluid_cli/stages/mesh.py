@@ -31,7 +31,7 @@ from tqdm import tqdm
 
 from .. import __version__
 from ..config import Config, to_dict
-from ..errors import ConfigError, OutputExistsError, StageFileError
+from ..errors import OutputExistsError, StageFileError
 from ..io.video import VideoWriter
 from ..store import (SCHEMA_VERSION, canonical_json, decide_existing, describe_inputs,
                      file_digest, open_stage, require_finite)
@@ -169,12 +169,6 @@ def _surface_z(sim, path: Path) -> float:
     return float(np.percentile(z, 99)) if len(z) else 0.0
 
 
-def _check_colour(values: list[float], key: str) -> tuple[float, float, float]:
-    if any(not 0.0 <= v <= 1.0 for v in values):
-        raise ConfigError(f"config: mesh.{key} = {values} must hold 3 numbers in [0, 1]")
-    return tuple(float(v) for v in values)  # type: ignore[return-value]
-
-
 def _write_ply(path: Path, verts: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> None:
     """Binary PLY with vertex normals; a frame without water still gets its (empty) file."""
     mesh = trimesh.Trimesh(verts, faces, vertex_normals=normals if len(verts) else None,
@@ -254,8 +248,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     mcfg = cfg.mesh
     if render_frames is not None:
         mcfg = type(mcfg)(**{**to_dict(mcfg), "render": bool(render_frames)})
-    shading = Shading(water=_check_colour(mcfg.water_color, "water_color"),
-                      solid=_check_colour(mcfg.solid_color, "solid_color"))
+    # the colours' bounds are config's (mesh.water_color, mesh.solid_color)
+    shading = Shading(water=tuple(mcfg.water_color), solid=tuple(mcfg.solid_color))
     params = to_dict(mcfg)
     sim = open_stage(input_path, "simulate")
     try:

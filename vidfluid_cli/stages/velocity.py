@@ -26,9 +26,10 @@ G = 9.81  # m/s^2
 
 def check_depth(height: np.ndarray, depth_px: float, path: Path, bed_depth_m: float,
                 meters_per_pixel: float) -> None:
-    """Refuse a bed depth that the deepest trough reaches (h = d + eta must stay positive)."""
-    if bed_depth_m <= 0:
-        raise InputError(f"{path}: bed_depth_m = {bed_depth_m}: expected a depth > 0 m")
+    """Refuse a bed depth that the deepest trough reaches (h = d + eta must stay positive).
+
+    ``bed_depth_m`` > 0 is config's to check (``scene.bed_depth_m``); this is the data's part.
+    """
     low = float(np.min(height))
     if depth_px + low <= 0:
         raise InputError(

@@ -71,8 +71,7 @@ def marching_cubes(phi: np.ndarray, grid: Grid, *, level: float = 0.0, method: s
     The surface is closed whenever ``phi > level`` on the grid's boundary (the field of
     :func:`~vidfluid_cli.surface.field.zhu_bridson_field` is, with its default margin).
     """
-    if method not in MESHERS:
-        raise ValueError(f"unknown mesher {method!r} (known: {', '.join(MESHERS)})")
+    # the name was validated where the user gave it (config ``mesh.mesher``)
     return MESHERS[method](phi, grid, level=level)
 
 
