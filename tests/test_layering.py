@@ -13,8 +13,6 @@ import ast
 import sys
 from pathlib import Path
 
-import pytest
-
 PACKAGE = Path(__file__).resolve().parents[1] / "vidfluid_cli"
 NUMERIC = ("vision", "volume", "sph", "rigid", "correct", "surface", "grid")
 #: third-party libraries a numeric package may use: array in, array out.
@@ -22,7 +20,18 @@ NUMERIC = ("vision", "volume", "sph", "rigid", "correct", "surface", "grid")
 NUMERIC_LIBRARIES = {"numpy", "numba", "scipy", "skimage"}
 #: arrows that are known and owned by another change, as (module, imported top-level name).
 #: Each entry must still be present (a stale entry fails, so the list only shrinks).
-KNOWN_VIOLATIONS: set[tuple[str, str]] = set()
+KNOWN_VIOLATIONS: set[tuple[str, str]] = {
+    # the scene YAML and mesh files are read in rigid/ today; the store change moves the reading
+    # into store/ (store/scenefile.py) and the input errors with it
+    ("vidfluid_cli.rigid.scene", "yaml"),
+    ("vidfluid_cli.rigid.scene", "vidfluid_cli.errors"),
+    ("vidfluid_cli.rigid.sampling", "trimesh"),
+    ("vidfluid_cli.rigid.sampling", "vidfluid_cli.errors"),
+    # SIM.h5 solids groups; the store change writes and reads them in store/simfile.py
+    ("vidfluid_cli.rigid.record", "h5py"),
+    # solids' meshes as trimesh objects (primitives, mesh files); to become arrays + store/
+    ("vidfluid_cli.surface.solids", "trimesh"),
+}
 
 
 def _numeric_modules() -> list[Path]:
@@ -102,8 +111,7 @@ def test_numeric_packages_import_only_numeric_libraries_and_each_other():
     assert not new, "layering broken:\n" + "\n".join(line for v in new.values() for line in v)
 
 
-@pytest.mark.parametrize("entry", sorted(KNOWN_VIOLATIONS) or [None])
-def test_known_violations_are_still_there(entry):
-    if entry is None:
-        return
-    assert entry in _violations(), f"{entry} is gone: remove it from KNOWN_VIOLATIONS"
+def test_known_violations_are_still_there():
+    """A known arrow that is gone must leave the list, so the list only ever shrinks."""
+    stale = sorted(KNOWN_VIOLATIONS - set(_violations()))
+    assert not stale, f"no longer imported, remove from KNOWN_VIOLATIONS: {stale}"

@@ -6,8 +6,9 @@ import math
 import numpy as np
 import pytest
 
+from vidfluid_cli.io.video import side_by_side
 from vidfluid_cli.surface.render import (SOLID, WATER, Camera, SceneMesh, Shading, paper_camera,
-                                         render, side_by_side)
+                                         render)
 from vidfluid_cli.surface.solids import box_mesh, sphere_mesh
 
 

@@ -2,6 +2,8 @@
 
 Frames are streamed: :func:`iter_frames` holds one decoded frame at a time, so a long clip never
 sits in memory. Grey is the Y of YUV (BT.601, as OpenCV's ``COLOR_BGR2YUV``), scaled to [0, 1].
+:func:`side_by_side` lays frames out for a comparison video (the mesh stage's
+``side_by_side.mp4``).
 """
 from __future__ import annotations
 
@@ -233,3 +235,26 @@ def write_video(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: floa
         for f in it:
             w.write(f)
     return Path(path)
+
+
+def side_by_side(panels: list[np.ndarray | None], height: int, *, missing_aspect: float
+                 ) -> np.ndarray:
+    """Panels (BGR or grey uint8, any size) scaled to ``height`` rows and put side by side.
+
+    A missing panel (None) is drawn as a dark-grey frame ``missing_aspect`` (width / height)
+    wide, so that every frame of a video has the same size.
+    """
+    out = []
+    aspect = missing_aspect
+    for p in panels:
+        if p is None:
+            out.append(np.full((height, int(round(height * aspect)), 3), 40, np.uint8))
+            continue
+        if p.ndim == 2:
+            p = cv2.cvtColor(p, cv2.COLOR_GRAY2BGR)
+        wid = max(1, int(round(p.shape[1] * height / p.shape[0])))
+        out.append(cv2.resize(p, (wid, height), interpolation=cv2.INTER_AREA
+                              if p.shape[0] > height else cv2.INTER_LINEAR))
+    img = np.concatenate(out, axis=1)
+    # even sizes: the MPEG-4 encoder wants them
+    return np.ascontiguousarray(img[:, : img.shape[1] // 2 * 2])

@@ -32,13 +32,12 @@ from tqdm import tqdm
 from .. import __version__
 from ..config import Config, to_dict
 from ..errors import OutputExistsError, StageFileError
-from ..io.video import VideoWriter
+from ..io.video import VideoWriter, side_by_side
 from ..store import (SCHEMA_VERSION, canonical_json, decide_existing, describe_inputs,
                      file_digest, open_stage, require_finite)
 from ..surface.field import zhu_bridson_field
 from ..surface.marching import marching_cubes
-from ..surface.render import SOLID, WATER, Camera, SceneMesh, Shading, paper_camera, render, \
-    side_by_side
+from ..surface.render import SOLID, WATER, Camera, SceneMesh, Shading, paper_camera, render
 from ..surface.solids import body_mesh, posed_vertices
 from . import StageResult
 

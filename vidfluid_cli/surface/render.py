@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from numba import njit, prange
 
@@ -378,26 +377,3 @@ def render(meshes: list[SceneMesh], camera: Camera, shading: Shading = Shading()
     _shade(verts, normals, faces, face_normal, face_mat, face_flat, face_id, bary, eye, light,
            colours, float(shading.ambient), image)
     return image
-
-
-def side_by_side(panels: list[np.ndarray | None], height: int, *, missing_aspect: float
-                 ) -> np.ndarray:
-    """Panels (BGR or grey uint8, any size) scaled to ``height`` rows and put side by side.
-
-    A missing panel (None) is drawn as a dark-grey frame ``missing_aspect`` (width / height)
-    wide, so that every frame of a video has the same size.
-    """
-    out = []
-    aspect = missing_aspect
-    for p in panels:
-        if p is None:
-            out.append(np.full((height, int(round(height * aspect)), 3), 40, np.uint8))
-            continue
-        if p.ndim == 2:
-            p = cv2.cvtColor(p, cv2.COLOR_GRAY2BGR)
-        wid = max(1, int(round(p.shape[1] * height / p.shape[0])))
-        out.append(cv2.resize(p, (wid, height), interpolation=cv2.INTER_AREA
-                              if p.shape[0] > height else cv2.INTER_LINEAR))
-    img = np.concatenate(out, axis=1)
-    # even sizes: the MPEG-4 encoder wants them
-    return np.ascontiguousarray(img[:, : img.shape[1] // 2 * 2])
