@@ -142,12 +142,16 @@ def test_solid_protects_wake_and_splash():
 def test_cut_in_video_skips_frame_and_reports(caplog):
     f = frame(0.0)
     pos = f.position + [0.0, 0.0, 40 * R]  # nothing near the video data
+    origin = np.zeros(len(pos), np.uint8)
+    origin[::5] = ORIGIN_SPLASH  # in flight since an earlier frame
     with caplog.at_level("WARNING", logger="vidfluid_cli.correct"):
-        res = correct(pos, f.velocity, f)
+        res = correct(pos, f.velocity, f, origin=origin)
     assert "correction skipped" in caplog.text
     assert res.stats["skipped"]
     assert "matched" in res.stats["reason"]
     np.testing.assert_array_equal(res.position, pos)
+    # a skipped frame changes nothing, the splash flags included
+    np.testing.assert_array_equal(res.origin, origin)
 
 
 def test_icp_not_converged_is_damped_and_reported():

@@ -9,7 +9,7 @@ import pytest
 
 from tests.conftest import assert_one_line_error
 from vidfluid_cli.config import load_config
-from vidfluid_cli.scenarios.volumes import dam_break, write_volume
+from vidfluid_cli.scenarios.volumes import dam_break, write_volume, write_volume_frames
 from vidfluid_cli.stages import simulate as stage
 from vidfluid_cli.store import open_stage
 
@@ -132,18 +132,10 @@ def test_correction_call_site_with_injected_corrector(tmp_path):
     base = np.column_stack([rng.uniform(0.01, 0.05, n), rng.uniform(0.01, 0.05, n),
                             rng.uniform(0.005, 0.02, n)])
     frames = [base, base + [0.001, 0, 0], base + [0.002, 0, 0]]
-    vol = tmp_path / "VOLUME.h5"
-    write_volume(vol, base, np.zeros_like(base), particle_radius=0.0025, domain_min=[0, 0, 0],
-                 domain_max=[0.06, 0.06, 0.04], fps=50)
-    with h5py.File(vol, "r+") as f:  # make it a 3-frame volume
-        allp = np.concatenate(frames).astype(np.float32)
-        for name, data in (("position", allp), ("velocity", np.zeros_like(allp)),
-                           ("normal", np.zeros_like(allp)),
-                           ("surface", np.zeros(len(allp), bool))):
-            del f[name]
-            f.create_dataset(name, data=data)
-        del f["frame_offsets"]
-        f.create_dataset("frame_offsets", data=np.array([0, n, 2 * n, 3 * n]))
+    vol = write_volume_frames(tmp_path / "VOLUME.h5",
+                              [dict(position=p, velocity=np.zeros_like(p)) for p in frames],
+                              particle_radius=0.0025, domain_min=[0, 0, 0],
+                              domain_max=[0.06, 0.06, 0.04], fps=50)
     calls = []
 
     def fake(position, velocity, video_position, video_velocity, video_normal, video_surface,
@@ -181,8 +173,9 @@ def test_splash_in_flight_stays_splash_through_the_stage(tmp_path):
     beyond the splash radius, and only its origin from the first correction says it is splash
     in flight and not an artefact to drop. The video frames are the still water alone.
     """
-    from vidfluid_cli.scenarios.volumes import lattice_block, write_volume_frames
     import yaml
+
+    from vidfluid_cli.scenarios.volumes import lattice_block
 
     s, fps = 0.01, 10.0
     lo, hi = np.zeros(3), np.array([0.40, 0.08, 0.25])
@@ -229,3 +222,27 @@ def test_splash_in_flight_stays_splash_through_the_stage(tmp_path):
         assert np.linalg.norm(pos[flying].mean(axis=0) - expect) < 0.5 * s, k
     # frame 1 within the splash radius, frame 2 beyond: only the origin flags keep it
     assert box_lo[0] - frames[1][0][frames[1][0][:, 2] > 0.1, 0].max() < splash_radius
+
+
+def test_correction_params_carry_every_correction_setting():
+    """Each ``simulate.correct`` key reaches correct/ through the stage's builder, unchanged."""
+    import dataclasses
+
+    from vidfluid_cli.config import CorrectionConfig
+    from vidfluid_cli.correct import CorrectionParams
+
+    names = [f.name for f in dataclasses.fields(CorrectionConfig)]
+    assert sorted(names) == sorted(f.name for f in dataclasses.fields(CorrectionParams))
+    # distinct non-default values, so a crossed wire shows
+    cfg = load_config(None, {"simulate.correct.match_radius": 1.5,
+                             "simulate.correct.drop_radius": 4.5,
+                             "simulate.correct.protect_radius": 7.0,
+                             "simulate.correct.splash_radius": 21.0,
+                             "simulate.correct.icp_max_iterations": 12,
+                             "simulate.correct.icp_tolerance": 2e-6,
+                             "simulate.correct.icp_apply": "all",
+                             "simulate.correct.merge_position": "average",
+                             "simulate.correct.min_matched_fraction": 0.25})
+    params = stage.correction_params(cfg.simulate)
+    for name in names:
+        assert getattr(params, name) == getattr(cfg.simulate.correct, name), name
