@@ -144,14 +144,16 @@ def test_cut_in_video_skips_frame_and_reports(caplog):
     pos = f.position + [0.0, 0.0, 40 * R]  # nothing near the video data
     origin = np.zeros(len(pos), np.uint8)
     origin[::5] = ORIGIN_SPLASH  # in flight since an earlier frame
+    origin[1::5] = ORIGIN_VIDEO  # added by the last correction
     with caplog.at_level("WARNING", logger="vidfluid_cli.correct"):
         res = correct(pos, f.velocity, f, origin=origin)
     assert "correction skipped" in caplog.text
     assert res.stats["skipped"]
     assert "matched" in res.stats["reason"]
     np.testing.assert_array_equal(res.position, pos)
-    # a skipped frame changes nothing, the splash flags included
-    np.testing.assert_array_equal(res.origin, origin)
+    # a skipped frame merged nothing: splash stays splash, the rest is simulated
+    np.testing.assert_array_equal(res.origin, np.where(origin == ORIGIN_SPLASH, ORIGIN_SPLASH,
+                                                       ORIGIN_SIMULATED))
 
 
 def test_icp_not_converged_is_damped_and_reported():

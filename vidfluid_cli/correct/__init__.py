@@ -130,7 +130,7 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     origin : (N,) uint8, optional
         The fluid's ``origin`` flags from the last correction: particles already splash (2)
         stay splash while they are far from the video data, wherever they have flown. A
-        skipped frame returns these flags unchanged (zeros when not given).
+        skipped frame keeps the splash flags and sets the others to 0 (simulated).
 
     Returns
     -------
@@ -153,9 +153,11 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
                  transform_applied=False, seconds=0.0)
 
     pos0, vel0, acc0 = pos, vel, acc
-    # a skipped frame keeps the flags: splash in flight stays splash through a bad video frame
-    origin0 = (np.zeros(pos.shape[0], np.uint8) if origin is None
-               else np.asarray(origin, np.uint8).reshape(-1))
+    # a skipped frame merged and added nothing, so everything is simulated (0) except the
+    # splash in flight, which stays splash (2) through a bad video frame
+    origin0 = np.zeros(pos.shape[0], np.uint8)
+    if origin is not None:
+        origin0[np.asarray(origin).reshape(-1) == ORIGIN_SPLASH] = ORIGIN_SPLASH
 
     def unchanged(reason: str) -> CorrectionResult:
         log.warning("correction skipped: %s", reason)
