@@ -134,8 +134,7 @@ def test_marching_cubes_of_an_empty_field(method):
     for value in (1.0, -1.0):
         v, f, n = marching_cubes(np.full(grid.shape, value, np.float32), grid, method=method)
         assert v.shape == (0, 3) and f.shape == (0, 3)
-    with pytest.raises(ValueError):
-        marching_cubes(np.ones(grid.shape, np.float32), grid, method="nope")
+    # an unknown mesher name is config's to refuse (tests/test_config.py, mesh.mesher)
 
 
 # --------------------------------------------------------------------------- solids
