@@ -9,7 +9,7 @@ import pytest
 
 from tests.conftest import assert_one_line_error
 from vidfluid_cli.config import load_config
-from vidfluid_cli.sph.scenes import dam_break, write_volume
+from vidfluid_cli.scenarios.volumes import dam_break, write_volume, write_volume_frames
 from vidfluid_cli.stages import simulate as stage
 from vidfluid_cli.store import open_stage
 
@@ -116,15 +116,6 @@ def test_bad_inputs_are_one_line_errors(column, tmp_path, invoke):
     assert_one_line_error(invoke("simulate", bad, "-o", out, "--frames", 1), "position", "NaN")
     # one frame and no --frames
     assert_one_line_error(invoke("simulate", column, "-o", out), "--frames")
-    # solids without the rigid-body package (or with it: then the scene must still load)
-    scene = tmp_path / "scene.yaml"
-    scene.write_text("solids:\n  - {name: crate, shape: box, size: [0.01, 0.01, 0.01], "
-                     "center: [0.05, 0.005, 0.05], density: 500}\n")
-    try:
-        import vidfluid_cli.rigid  # noqa: F401
-    except ImportError:
-        r = invoke("simulate", column, "-o", out, "--frames", 1, "--scene", scene)
-        assert_one_line_error(r, "solids", "rigid")
     assert not out.exists()
     # the stage's own config bounds
     cfg = tmp_path / "bad.yaml"
@@ -141,23 +132,15 @@ def test_correction_call_site_with_injected_corrector(tmp_path):
     base = np.column_stack([rng.uniform(0.01, 0.05, n), rng.uniform(0.01, 0.05, n),
                             rng.uniform(0.005, 0.02, n)])
     frames = [base, base + [0.001, 0, 0], base + [0.002, 0, 0]]
-    vol = tmp_path / "VOLUME.h5"
-    write_volume(vol, base, np.zeros_like(base), particle_radius=0.0025, domain_min=[0, 0, 0],
-                 domain_max=[0.06, 0.06, 0.04], fps=50)
-    with h5py.File(vol, "r+") as f:  # make it a 3-frame volume
-        allp = np.concatenate(frames).astype(np.float32)
-        for name, data in (("position", allp), ("velocity", np.zeros_like(allp)),
-                           ("normal", np.zeros_like(allp)),
-                           ("surface", np.zeros(len(allp), bool))):
-            del f[name]
-            f.create_dataset(name, data=data)
-        del f["frame_offsets"]
-        f.create_dataset("frame_offsets", data=np.array([0, n, 2 * n, 3 * n]))
+    vol = write_volume_frames(tmp_path / "VOLUME.h5",
+                              [dict(position=p, velocity=np.zeros_like(p)) for p in frames],
+                              particle_radius=0.0025, domain_min=[0, 0, 0],
+                              domain_max=[0.06, 0.06, 0.04], fps=50)
     calls = []
 
     def fake(position, velocity, video_position, video_velocity, video_normal, video_surface,
-             *, particle_radius, cfg, solid_positions=None, acceleration=None,
-             video_acceleration=None):
+             *, particle_radius, params, solid_positions=None, acceleration=None,
+             video_acceleration=None, origin=None):
         calls.append(video_position.copy())
         keep = len(position) - 2
         pos = np.concatenate([position[:keep], video_position[:3]])
@@ -179,3 +162,87 @@ def test_correction_call_site_with_injected_corrector(tmp_path):
         assert s["origin"][s.frame_slice(2)].sum() >= 3
         np.testing.assert_array_equal(s["correction/added"][()][1:], [3, 3])
         assert np.isnan(s["correction/added"][0])
+
+
+def test_splash_in_flight_stays_splash_through_the_stage(tmp_path):
+    """A clump thrown off a solid keeps flying after it leaves the solid's splash radius.
+
+    Still water beside a tall heavy box (the scene), and above the water a 2 x 2 x 2 clump
+    launched away from the box: at the first correction it is within ``splash_radius`` of the
+    box and far from the video data, so it becomes splash (origin 2); by the second it has flown
+    beyond the splash radius, and only its origin from the first correction says it is splash
+    in flight and not an artefact to drop. The video frames are the still water alone.
+    """
+    import yaml
+
+    from vidfluid_cli.scenarios.volumes import lattice_block
+
+    s, fps = 0.01, 10.0
+    lo, hi = np.zeros(3), np.array([0.40, 0.08, 0.25])
+    box_lo, box_hi = np.array([0.30, 0.02, 0.0]), np.array([0.34, 0.06, 0.16])
+    pool = lattice_block([0, 0, 0], [0.40, 0.08, 0.04], s)
+    pool = pool[~np.all((pool > box_lo - s) & (pool < box_hi + s), axis=1)]
+    top = np.isclose(pool[:, 2], pool[:, 2].max())
+    normal = np.where(top[:, None], [0.0, 0.0, 1.0], 0.0)
+    clump = lattice_block([0.25, 0.03, 0.075], [0.27, 0.05, 0.095], s)
+    # away from the box at 0.45 m/s, up at g * (2 intervals) / 2: back at its height at 0.2 s
+    launch = np.array([-0.45, 0.0, 9.81 / fps])
+    video = dict(position=pool, velocity=np.zeros_like(pool), surface=top, normal=normal)
+    frame0 = dict(position=np.concatenate([pool, clump]),
+                  velocity=np.concatenate([np.zeros_like(pool), np.tile(launch, (8, 1))]))
+    vol = write_volume_frames(tmp_path / "VOLUME.h5", [frame0, video, video],
+                              particle_radius=s / 2, domain_min=lo, domain_max=hi, fps=fps,
+                              bed_depth_m=0.04)
+    scene = {"solids": [dict(name="post", shape="box", size=(box_hi - box_lo).tolist(),
+                             center=((box_lo + box_hi) / 2).tolist(), density=3000)]}
+    cfg_file = tmp_path / "config.yaml"
+    cfg_file.write_text(yaml.safe_dump({"simulate": {"scene": scene}}))
+    cfg = load_config(cfg_file)
+    out = tmp_path / "SIM.h5"
+    stage.run(vol, out, cfg, progress=False)
+
+    splash_radius = cfg.simulate.correct.splash_radius * s / 2
+    with open_stage(out, "simulate") as f:
+        frames = [(f["position"][f.frame_slice(k)], f["origin"][f.frame_slice(k)])
+                  for k in range(3)]
+        post = f["solids/post/position"][()]
+    assert np.linalg.norm(post[-1] - post[0]) < s          # the box stood still
+    clump0 = frame0["position"][-8:].mean(axis=0)
+    for k in (1, 2):
+        pos, origin = frames[k]
+        # the clump: above the water and (frame 2) beyond the splash radius; the water the box
+        # pushed up stays within it
+        gap = box_lo[0] - pos[:, 0]
+        flying = (pos[:, 2] > 0.06) & (gap > (s if k == 1 else splash_radius))
+        assert flying.sum() == 8, (k, flying.sum())         # all of it, still there
+        assert np.all(origin[flying] == 2)
+        # where a ballistic clump is (measured: 1 mm off at frame 2)
+        t = k / fps
+        expect = clump0 + launch * t + [0.0, 0.0, -0.5 * 9.81 * t * t]
+        assert np.linalg.norm(pos[flying].mean(axis=0) - expect) < 0.5 * s, k
+    # frame 1 within the splash radius, frame 2 beyond: only the origin flags keep it
+    assert box_lo[0] - frames[1][0][frames[1][0][:, 2] > 0.1, 0].max() < splash_radius
+
+
+def test_correction_params_carry_every_correction_setting():
+    """Each ``simulate.correct`` key reaches correct/ through the stage's builder, unchanged."""
+    import dataclasses
+
+    from vidfluid_cli.config import CorrectionConfig
+    from vidfluid_cli.correct import CorrectionParams
+
+    names = [f.name for f in dataclasses.fields(CorrectionConfig)]
+    assert sorted(names) == sorted(f.name for f in dataclasses.fields(CorrectionParams))
+    # distinct non-default values, so a crossed wire shows
+    cfg = load_config(None, {"simulate.correct.match_radius": 1.5,
+                             "simulate.correct.drop_radius": 4.5,
+                             "simulate.correct.protect_radius": 7.0,
+                             "simulate.correct.splash_radius": 21.0,
+                             "simulate.correct.icp_max_iterations": 12,
+                             "simulate.correct.icp_tolerance": 2e-6,
+                             "simulate.correct.icp_apply": "all",
+                             "simulate.correct.merge_position": "average",
+                             "simulate.correct.min_matched_fraction": 0.25})
+    params = stage.correction_params(cfg.simulate)
+    for name in names:
+        assert getattr(params, name) == getattr(cfg.simulate.correct, name), name

@@ -26,15 +26,14 @@ from tqdm import tqdm
 
 from ..config import Config, to_dict
 from ..errors import ConfigError, StageFileError
-from ..io.video import VideoWriter
+from ..io.video import VideoWriter, side_by_side
 from ..store import (describe_inputs, find_upstream, load_mesh, open_stage,
                      remove_dead_temporaries, require_finite, upstream_attr)
 from ..store.meshdir import replace_dir, should_write_dir, temp_dir, write_manifest, write_ply
 from ..store.simfile import read_solids
 from ..surface.field import zhu_bridson_field
 from ..surface.marching import marching_cubes
-from ..surface.render import SOLID, WATER, Camera, SceneMesh, Shading, paper_camera, render, \
-    side_by_side
+from ..surface.render import SOLID, WATER, Camera, SceneMesh, Shading, paper_camera, render
 from ..surface.solids import body_mesh, posed_vertices
 from . import StageResult
 
@@ -69,10 +68,6 @@ def _surface_z(sim, path: Path) -> float:
     return float(np.percentile(z, 99)) if len(z) else 0.0
 
 
-def _check_colour(values: list[float], key: str) -> tuple[float, float, float]:
-    if any(not 0.0 <= v <= 1.0 for v in values):
-        raise ConfigError(f"config: mesh.{key} = {values} must hold 3 numbers in [0, 1]")
-    return tuple(float(v) for v in values)  # type: ignore[return-value]
 
 
 def _read_solids(sim, radius: float, cell: float, kernel: float, base_dir: Path
@@ -148,8 +143,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     mcfg = cfg.mesh
     if render_frames is not None:
         mcfg = type(mcfg)(**{**to_dict(mcfg), "render": bool(render_frames)})
-    shading = Shading(water=_check_colour(mcfg.water_color, "water_color"),
-                      solid=_check_colour(mcfg.solid_color, "solid_color"))
+    # the colours' bounds are config's (mesh.water_color, mesh.solid_color)
+    shading = Shading(water=tuple(mcfg.water_color), solid=tuple(mcfg.solid_color))
     params = to_dict(mcfg)
     sim = open_stage(input_path, "simulate")
     try:
