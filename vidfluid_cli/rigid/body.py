@@ -168,6 +168,20 @@ class RigidBody:
 
     # -- derived quantities --------------------------------------------------------------
     @property
+    def kinematic(self) -> bool:
+        """False: the body moves under forces (see :class:`.kinematic.KinematicBody`)."""
+        return False
+
+    @property
+    def inverse_mass(self) -> float:
+        """1/M in contacts, 1/kg (zero for a kinematic body)."""
+        return 1.0 / self.mass
+
+    def contact_inertia_inv(self) -> np.ndarray:
+        """World inverse inertia used in contacts, 1/(kg m²) (zero for a kinematic body)."""
+        return self.inertia_world_inv()
+
+    @property
     def rotation(self) -> np.ndarray:
         """(3, 3) body-to-world rotation."""
         return quat_to_matrix(self.orientation)

@@ -7,7 +7,9 @@ bodies' particles: a particle of radius R touches a wall when its centre is clos
 and two particles of different bodies touch when their centres are closer than 2R.
 
 The impulses act only on the bodies (walls are immovable; solid–solid impulses are equal and
-opposite, so two colliding bodies conserve their total linear momentum).
+opposite, so two colliding bodies conserve their total linear momentum). A fixed or scripted
+solid (:mod:`.kinematic`) enters a pair with zero inverse mass and inertia: the other body takes
+the whole impulse and the whole position correction.
 """
 from __future__ import annotations
 
@@ -210,10 +212,12 @@ def resolve_pair(a, b, pa, pb, radius, *, friction=0.4, restitution=0.0,
     projection that separates them along the mean contact normal, split by inverse mass.
     Returns the impulse on ``a``, N s.
     """
+    inv_a, inv_b = a.inverse_mass, b.inverse_mass
+    if inv_a + inv_b == 0.0:
+        return np.zeros(3)  # two fixed or scripted solids: neither gives way
     pts, n, depth = solid_contacts(pa, pb, radius)
     if len(pts) == 0:
         return np.zeros(3)
-    inv_a, inv_b = 1.0 / a.mass, 1.0 / b.mass
     # Position projection: move the bodies apart along the mean contact normal until every
     # pair just touches (the shift a pair of normal n needs is depth / (n . mean_n)); a few
     # passes, since the contact set changes as they separate.
@@ -238,9 +242,11 @@ def resolve_pair(a, b, pa, pb, radius, *, friction=0.4, restitution=0.0,
     vb, wb = b.velocity.copy(), b.angular_velocity.copy()
     imp = _pgs(iterations, np.ascontiguousarray(pts - a.position),
                np.ascontiguousarray(pts - b.position), np.ascontiguousarray(n), inv_a,
-               a.inertia_world_inv(), inv_b, b.inertia_world_inv(), va, wa, vb, wb,
+               a.contact_inertia_inv(), inv_b, b.contact_inertia_inv(), va, wa, vb, wb,
                float(friction), float(restitution))
-    a.velocity, b.velocity = va, vb
-    a.set_angular_velocity(wa)
-    b.set_angular_velocity(wb)
+    # a kinematic body (inverse mass and inertia zero) keeps its prescribed velocity
+    for body, v, w in ((a, va, wa), (b, vb, wb)):
+        if not body.kinematic:
+            body.velocity = v
+            body.set_angular_velocity(w)
     return imp

@@ -12,6 +12,12 @@ velocities and calls :meth:`RigidHook.apply`, which
    shapes (x_i = x_o + Rot q_i);
 4. resolves solid–wall contact with the domain box and solid–solid contact (:mod:`.contact`).
 
+Fixed and scripted solids (:mod:`.kinematic`) skip 1–3: they are put at their prescribed pose at
+the end of the sub-step (the hook keeps the simulation time, advanced by each dt and reset by the
+stage at every frame through :meth:`RigidHook.set_time`), take part in direct forcing and
+solid–solid contact with infinite mass, and have no wall contact. The fluid's force on every
+solid (pressure + viscosity + direct forcing) is averaged over each frame and recorded.
+
 The fluid positions are drifted by the solver after this call, with the velocities changed here.
 """
 from __future__ import annotations
@@ -23,6 +29,7 @@ import numpy as np
 from ..sph.kernels import KERNEL_IDS, lattice_mass
 from . import contact
 from .body import RigidBody, make_body
+from .kinematic import Keyframes, KinematicBody
 from .direct_forcing import direct_forcing
 from .sampling import shell_mask
 from .scene import SolidSpec
@@ -45,7 +52,8 @@ class Solid:
     def attrs(self) -> dict:
         """Group attributes of ``solids/<name>`` in SIM.h5 (so the mesher builds exact shapes)."""
         out = dict(mass=float(self.body.mass), density=float(self.density),
-                   shape=self.spec.shape, volume=float(self.volume))
+                   shape=self.spec.shape, volume=float(self.volume),
+                   fixed=bool(self.spec.fixed), scripted=bool(self.spec.scripted))
         if self.spec.shape == "box":
             out["size"] = np.asarray(self.spec.size, dtype=np.float64)
         elif self.spec.shape == "sphere":
@@ -117,6 +125,8 @@ class RigidHook:
         self.solids: list[Solid] = []
         for spec in solids:
             body, sample = make_body(spec, spacing)
+            if spec.kinematic:
+                body = _kinematic(spec, body)
             shell = np.flatnonzero(shell_mask(body.offsets, spacing, self.h))
             solid = Solid(spec=spec, body=body, density=spec.density, volume=sample.volume,
                           shell=shell, psi=np.full(len(shell), v0), center_of_mass=sample.center_of_mass)
@@ -126,6 +136,29 @@ class RigidHook:
         self._body_of = np.repeat(np.arange(len(self.solids)), counts).astype(np.int64)
         self._psi = (np.concatenate([s.psi for s in self.solids]) if self.solids
                      else np.zeros(0))
+        # the fluid's force and torque on each solid, summed over the sub-steps of a frame
+        self.time = 0.0
+        self._force_acc = np.zeros((len(self.solids), 3))
+        self._torque_acc = np.zeros((len(self.solids), 3))
+        self._acc_time = 0.0
+        self._last_force = np.zeros((len(self.solids), 3))
+        self._last_torque = np.zeros((len(self.solids), 3))
+        self._update_particles()
+
+    def set_time(self, t: float) -> None:
+        """Set the simulation time (s): scripted solids jump to their pose at ``t``.
+
+        The stage calls it at the start of every frame, so that round-off in the sum of the
+        sub-steps never accumulates and scripted poses at frame times are exact. It also starts a
+        new average of the fluid force (``state()['solids'][name]['force']``).
+        """
+        self.time = float(t)
+        for s in self.solids:
+            if s.body.kinematic:
+                s.body.set_time(self.time)
+        self._force_acc[:] = 0.0
+        self._torque_acc[:] = 0.0
+        self._acc_time = 0.0
         self._update_particles()
 
     # -- helpers -----------------------------------------------------------------------------
@@ -161,34 +194,52 @@ class RigidHook:
             return
         nb = len(self.solids)
         f = np.asarray(boundary_force, dtype=np.float64).reshape(-1, 3)
-        # 1. fluid pressure/viscosity + gravity
+        # 1. fluid pressure/viscosity + gravity (kinematic solids: recorded only)
         r = self._pos - np.array([s.body.position for s in self.solids])[self._body_of]
         torque_p = np.cross(r, f)
+        force = np.zeros((nb, 3))
+        torque = np.zeros((nb, 3))
         for i, s in enumerate(self.solids):
             sl = slice(self._slices[i], self._slices[i + 1])
             b = s.body
-            b.velocity += (f[sl].sum(axis=0) / b.mass + self.gravity) * dt
-            b.angular_momentum += torque_p[sl].sum(axis=0) * dt
-        # 2. direct forcing, with the bodies' kicked velocities
+            force[i] = f[sl].sum(axis=0)
+            torque[i] = torque_p[sl].sum(axis=0)
+            if not b.kinematic:
+                b.velocity += (force[i] / b.mass + self.gravity) * dt
+                b.angular_momentum += torque[i] * dt
+        # 2. direct forcing, with the bodies' kicked velocities; a kinematic solid has infinite
+        # mass (1/M = 0, I^-1 = 0): the fluid particle takes the whole correction
         bpos = np.array([s.body.position for s in self.solids])
         bvel = np.array([s.body.velocity for s in self.solids])
         bome = np.array([s.body.angular_velocity for s in self.solids])
-        bmass = np.array([s.body.mass for s in self.solids])
-        biinv = np.array([s.body.inertia_world_inv() for s in self.solids])
+        bmass = np.array([np.inf if s.body.kinematic else s.body.mass for s in self.solids])
+        biinv = np.array([s.body.contact_inertia_inv() for s in self.solids])
         if self.forcing:
             imp, ang, cnt = direct_forcing(fluid.position, fluid.velocity, fluid.mass,
                                            self._pos, self._body_of, bpos, bvel, bome, bmass,
                                            biinv, radius=self.radius, beta=self.beta)
             self.last_contacts = cnt
+            force += imp / dt
+            torque += ang / dt
             for i, s in enumerate(self.solids):
-                s.body.apply_impulse(imp[i], ang[i])
-        # 3. drift and restore the shapes
+                s.body.apply_impulse(imp[i], ang[i])  # a no-op on kinematic solids
+        self._last_force, self._last_torque = force, torque
+        self._force_acc += force * dt
+        self._torque_acc += torque * dt
+        self._acc_time += dt
+        # 3. drift and restore the shapes; kinematic solids go to their pose at t + dt
+        self.time += dt
         for s in self.solids:
+            if s.body.kinematic:
+                s.body.set_time(self.time)
+                continue
             s.body.position += s.body.velocity * dt
             s.body.rotate(dt)
         # 4. walls and solid–solid contact
         shells = [self._shell_positions(i) for i in range(nb)]
         for i, s in enumerate(self.solids):
+            if s.body.kinematic:
+                continue  # it goes where it is told, walls or not
             contact.resolve_wall(s.body, shells[i], self.domain_min, self.domain_max,
                                  self.radius, friction=self.friction,
                                  restitution=self.restitution, open_top=self.open_top)
@@ -203,13 +254,21 @@ class RigidHook:
 
     def state(self) -> dict:
         out = {}
-        for s in self.solids:
+        if self._acc_time > 0:
+            force, torque = self._force_acc / self._acc_time, self._torque_acc / self._acc_time
+        else:
+            force, torque = self._last_force, self._last_torque
+        for i, s in enumerate(self.solids):
             d = s.body.state()
             d["body_particles"] = s.body.offsets.copy()
             d["angular_momentum"] = s.body.angular_momentum.copy()
+            # mean fluid force (N) and torque about the centre of mass (N m) on the solid since
+            # the last set_time (the frame), pressure + viscosity + direct forcing
+            d["force"] = force[i].copy()
+            d["torque"] = torque[i].copy()
             d.update(s.attrs())
             out[s.spec.name] = d
-        return {"solids": out}
+        return {"solids": out, "time": float(self.time)}
 
     def restore(self, state: dict) -> None:
         solids = state.get("solids", state)
@@ -218,8 +277,10 @@ class RigidHook:
                 raise KeyError(f"solids/{s.spec.name}: missing from the resume state")
             d = solids[s.spec.name]
             s.body.restore(d)
-            if "angular_momentum" in d:
+            if "angular_momentum" in d and not s.body.kinematic:
                 s.body.angular_momentum = np.array(d["angular_momentum"], dtype=np.float64)
+        if "time" in state:
+            self.time = float(state["time"])
         self._update_particles()
 
     # -- diagnostics ---------------------------------------------------------------------------
@@ -236,3 +297,15 @@ class RigidHook:
                 return s.body
         raise KeyError(name)
 
+
+
+def _kinematic(spec: SolidSpec, body: RigidBody) -> KinematicBody:
+    """The fixed or scripted version of a sampled body (same particles and mass properties)."""
+    kb = KinematicBody(name=body.name, offsets=body.offsets, mass=body.mass,
+                       inertia_body=body.inertia_body, position=body.position,
+                       orientation=body.orientation, velocity=np.zeros(3))
+    if spec.scripted:
+        kb.keyframes = Keyframes(spec.motion_times, spec.motion_positions,
+                                 spec.motion_orientations, spec.orientation)
+        kb.set_time(0.0)
+    return kb

@@ -12,10 +12,10 @@ import numpy as np
 
 #: per-frame (F, n) float64 datasets of a solid
 FRAME_FIELDS = {"position": 3, "orientation": 4, "velocity": 3, "angular_velocity": 3,
-                "angular_momentum": 3}
+                "angular_momentum": 3, "force": 3, "torque": 3}
 #: group attributes (those a solid has)
 ATTR_FIELDS = ("mass", "density", "shape", "volume", "size", "radius", "file", "scale",
-               "mesh_center_of_mass")
+               "mesh_center_of_mass", "fixed", "scripted")
 
 
 def create_solids(f: h5py.File | h5py.Group, state: dict, n_frames: int) -> None:

@@ -40,7 +40,7 @@ STATE_FIELDS = ("position", "velocity", "mass", "density", "pressure", "accelera
                 "active")
 CORRECTION_STATS = ("iterations", "residual", "matched", "dropped", "added", "splash",
                     "converged", "skipped")
-SOLID_SERIES = ("position", "orientation", "velocity", "angular_velocity")
+SOLID_SERIES = ("position", "orientation", "velocity", "angular_velocity", "force", "torque")
 
 
 # --------------------------------------------------------------------------- inputs
@@ -207,6 +207,8 @@ def _write_frame(f: h5py.File, k: int, t: float, state: FluidState, hook, cstats
         for name, s in hook.state().get("solids", {}).items():
             g = f.require_group(f"solids/{name}")
             for key in SOLID_SERIES:
+                if key not in s:
+                    continue
                 v = np.asarray(s[key], dtype=np.float64).reshape(1, -1)
                 if key not in g:
                     create_dataset(g, key, (0, v.shape[1]), "f8", maxshape=(None, v.shape[1]),
@@ -217,7 +219,7 @@ def _write_frame(f: h5py.File, k: int, t: float, state: FluidState, hook, cstats
                                  data=np.asarray(s["body_particles"], dtype=np.float32))
             # size (box) / radius (sphere) / file + scale (mesh): exact primitives for the mesher
             for key in ("mass", "density", "shape", "volume", "size", "radius", "file", "scale",
-                        "mesh_center_of_mass"):
+                        "mesh_center_of_mass", "fixed", "scripted"):
                 if key in s:
                     g.attrs[key] = s[key]
 
@@ -356,6 +358,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                    disable=(None if progress else True), desc="simulate")
         for k in range(done - 1, n_intervals):
             t0 = k / fps
+            if hook is not None and hasattr(hook, "set_time"):
+                hook.set_time(t0)  # scripted solids exact at frame times; per-frame force mean
             try:
                 stats = solver.advance(state, 1.0 / fps, hook, time=t0)
             except BlowUp as e:
