@@ -154,6 +154,7 @@ def test_fixed_box_stays_exactly_in_place_and_the_water_flows_around_it(tmp_path
     assert beside.sum() > 5
 
 
+@pytest.mark.slow
 def test_scripted_paddle_follows_its_keyframes_exactly_and_pushes_the_water(tmp_path):
     """A paddle moves +x by 8 cm and turns 10 degrees about z in 0.3 s, then holds."""
     size = [0.04, 0.14, 0.14]
@@ -198,6 +199,15 @@ def test_scripted_paddle_follows_its_keyframes_exactly_and_pushes_the_water(tmp_
                         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
         local = (fr[k] - pos[k]) @ rot
         assert not np.all(np.abs(local) < np.array(size) / 2, axis=1).any()
+    # the mesher treats it like any solid: its box, posed at each frame
+    import trimesh
+    from vidfluid_cli.stages import mesh as mesh_stage
+    mesh_stage.run(out, tmp_path / "MESH", load_config(None, {}), render_frames=False)
+    for k in (0, k10, frames):
+        m = trimesh.load(tmp_path / "MESH" / f"paddle_{k:05d}.ply", force="mesh")
+        assert np.allclose(m.bounding_box.centroid if k == 0 else m.vertices.mean(axis=0),
+                           want_pos[k], atol=1e-6)
+        assert np.isclose(m.volume, np.prod(size), rtol=1e-6)
 
 
 def test_floating_body_collides_with_a_fixed_one_and_does_not_pass_through(tmp_path):
