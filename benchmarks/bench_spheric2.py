@@ -12,8 +12,12 @@ the water, x = 0.8245 m, 0.021 m above the floor, 0.176 m from the box's side ed
 
 How the signals are taken from SIM.h5 (which holds positions and velocities only):
 
-* water height H: the highest fluid particle whose horizontal distance to the probe's (x, y) is
-  below 2R (one particle spacing), plus R; 0 where none is;
+* water height H, two ways: (top) the highest fluid particle whose horizontal distance to the
+  probe's (x, y) is below 2R (one particle spacing), plus R, 0 where none is, which counts any
+  splash flying over the probe; (volume) the kernel-summed depth sum_j V0 W2(|x_j - probe|_xy)
+  with V0 = (2R)^3 and W2 the 2D Wendland C2 kernel of support 3 spacings (its lattice sum is
+  1 / spacing^2 within 0.5 %), the depth of unbroken water holding the fluid volume around the
+  probe (a splash adds only its own volume);
 * pressure P1: the density and pressure of every fluid particle are recomputed from the frame's
   positions with the simulate stage's own solver (``WCSPHSolver.compute_forces``, the same
   kernels, walls and fixed box as in the run), then Shepard-interpolated at the probe point:
@@ -83,6 +87,16 @@ def water_height(pos: np.ndarray, probe, radius: float) -> float:
     return float(pos[near, 2].max() + radius) if near.any() else 0.0
 
 
+def water_depth(pos: np.ndarray, probe, spacing: float) -> float:
+    """Kernel-summed water depth at ``probe`` (x, y): sum_j V0 W2(r_j), m (2D Wendland C2,
+    support 3 spacings, V0 = spacing^3)."""
+    h = 3.0 * spacing
+    q = np.sqrt((pos[:, 0] - probe[0]) ** 2 + (pos[:, 1] - probe[1]) ** 2) / h
+    q = q[q < 1.0]
+    w = 7.0 / (np.pi * h * h) * (1.0 - q) ** 4 * (1.0 + 4.0 * q)
+    return float(w.sum() * spacing ** 3)
+
+
 def probe_pressures(sim: Path, scene: Path, probe: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(time (F,), pressure at ``probe`` (F,) Pa) recomputed with the stage's solver."""
     from vidfluid_cli.config import SimulateConfig
@@ -143,17 +157,25 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--fps", type=float, default=50.0)
     ap.add_argument("--keep", type=Path, default=None, help="folder to keep the files in")
+    ap.add_argument("--analyse-only", action="store_true",
+                    help="analyse the SIM.h5 already in --keep (wall time from its run.json)")
     args = ap.parse_args()
     frames = int(round(args.seconds * args.fps))
     folder = args.keep or Path(tempfile.mkdtemp(prefix="spheric2_"))
     folder.mkdir(parents=True, exist_ok=True)
-    vol, scene = build(folder, args.spacing, args.fps)
     sim = folder / "SIM.h5"
-    cmd = [sys.executable, "-m", "vidfluid_cli.cli", "simulate", str(vol), "-o", str(sim),
-           "--scene", str(scene), "--no-correction", "--frames", str(frames), "--overwrite"]
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, cwd=ROOT)
-    wall = time.perf_counter() - t0
+    if args.analyse_only:
+        scene = folder / "scene.yaml"
+        wall = float(json.loads((folder / "run.json").read_text())["wall_s"])
+    else:
+        vol, scene = build(folder, args.spacing, args.fps)
+        cmd = [sys.executable, "-m", "vidfluid_cli.cli", "simulate", str(vol), "-o", str(sim),
+               "--scene", str(scene), "--no-correction", "--frames", str(frames),
+               "--overwrite"]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, cwd=ROOT)
+        wall = time.perf_counter() - t0
+        (folder / "run.json").write_text(json.dumps({"wall_s": wall, "command": cmd}))
     with h5py.File(sim, "r") as f:
         radius = float(f.attrs["particle_radius"])
         off = f["frame_offsets"][()]
@@ -165,6 +187,10 @@ def main() -> None:
                        for k in range(len(times))])
         h4 = np.array([water_height(f["position"][off[k]:off[k + 1]], H4, radius)
                        for k in range(len(times))])
+        h2v = np.array([water_depth(f["position"][off[k]:off[k + 1]], H2, 2 * radius)
+                        for k in range(len(times))])
+        h4v = np.array([water_depth(f["position"][off[k]:off[k + 1]], H4, 2 * radius)
+                        for k in range(len(times))])
         n_fluid = int(off[1] - off[0])
     _, p1 = probe_pressures(sim, scene, P1)
 
@@ -173,14 +199,16 @@ def main() -> None:
     width = 1.0 / args.fps
     ref = {name: frame_average(te, y, times, width) for name, y in
            (("H2", h2e), ("H4", h4e), ("P1", p1e))}
-    sim_sig = {"H2": h2, "H4": h4, "P1": p1}
-    units = {"H2": "m", "H4": "m", "P1": "Pa"}
+    sim_sig = {"H2": h2, "H4": h4, "P1": p1, "H2 volume": h2v, "H4 volume": h4v}
+    ref["H2 volume"], ref["H4 volume"] = ref["H2"], ref["H4"]
+    units = {"H2": "m", "H4": "m", "P1": "Pa", "H2 volume": "m", "H4 volume": "m"}
     rms = {}
     for name in sim_sig:
         m = np.isfinite(ref[name])
         err = sim_sig[name][m] - ref[name][m]
         rms[name] = (float(np.sqrt(np.mean(err ** 2))), float(np.sqrt(np.mean(ref[name][m] ** 2))))
     t_arr_sim, t_arr_exp = arrival(times, h2), arrival(te, h2e)
+    t_arr_vol = arrival(times, h2v)
     peak_sim, peak_exp = float(np.nanmax(p1)), float(np.nanmax(ref["P1"]))
     box_drift = float(np.abs(box_pos - box_pos[0]).max())
 
@@ -192,10 +220,15 @@ def main() -> None:
         raw = {"H2": h2e, "H4": h4e, "P1": p1e}[name]
         ax.plot(te, raw, color="0.7", lw=0.6, label="experiment (1 kHz)")
         ax.plot(times, ref[name], "k-", lw=1.2, label=f"experiment, {1000 * width:.0f} ms mean")
-        ax.plot(times, sim_sig[name], "C0-", lw=1.4, label="vidfluid simulate")
+        ax.plot(times, sim_sig[name], "C0-", lw=1.4,
+                label="vidfluid" + (": top particle" if name != "P1" else ""))
+        title = f"{name}: RMS error {rms[name][0]:.3g} {units[name]}"
+        if name != "P1":
+            ax.plot(times, sim_sig[name + " volume"], "C1-", lw=1.4,
+                    label="vidfluid: kernel-summed depth")
+            title += f" (top), {rms[name + ' volume'][0]:.3g} m (kernel depth)"
         ax.set_ylabel(ylabel)
-        ax.set_title(f"{name}: RMS error {rms[name][0]:.3g} {units[name]} "
-                     f"(experiment RMS {rms[name][1]:.3g})", fontsize=9)
+        ax.set_title(title + f"; experiment RMS {rms[name][1]:.3g} {units[name]}", fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("t (s)")
@@ -207,7 +240,7 @@ def main() -> None:
 
     result = dict(spacing=args.spacing, particles=n_fluid, frames=frames, fps=args.fps,
                   wall_s=wall, substeps=substeps, rms=rms, h2_arrival_sim=t_arr_sim,
-                  h2_arrival_exp=t_arr_exp, p1_peak_sim=peak_sim, p1_peak_exp_frame_mean=peak_exp,
+                  h2_arrival_exp=t_arr_exp, h2_arrival_volume=t_arr_vol, p1_peak_sim=peak_sim, p1_peak_exp_frame_mean=peak_exp,
                   box_drift_m=box_drift, box_force_peak_N=float(np.abs(box_force).max()))
     print(json.dumps(result, indent=1))
     lines = [f"Measured on: {machine()}, NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'all')}.",
@@ -219,9 +252,12 @@ def main() -> None:
              f"{n_fluid} fluid particles, box `fixed: true`: {wall:.0f} s wall "
              f"({substeps} sub-steps).", "",
              "| signal | RMS error | experiment RMS | note |", "| --- | --- | --- | --- |",
-             f"| H2 | {rms['H2'][0]:.3f} m | {rms['H2'][1]:.3f} m | front arrives "
-             f"{t_arr_sim:.2f} s (experiment {t_arr_exp:.2f} s), height > 2 cm |",
-             f"| H4 | {rms['H4'][0]:.3f} m | {rms['H4'][1]:.3f} m | |",
+             f"| H2 (top particle) | {rms['H2'][0]:.3f} m | {rms['H2'][1]:.3f} m | front "
+             f"arrives {t_arr_sim:.2f} s (experiment {t_arr_exp:.2f} s), height > 2 cm |",
+             f"| H2 (kernel-summed depth) | {rms['H2 volume'][0]:.3f} m | {rms['H2'][1]:.3f} m | "
+             f"front arrives {t_arr_vol:.2f} s |",
+             f"| H4 (top particle) | {rms['H4'][0]:.3f} m | {rms['H4'][1]:.3f} m | |",
+             f"| H4 (kernel-summed depth) | {rms['H4 volume'][0]:.3f} m | {rms['H4'][1]:.3f} m | |",
              f"| P1 | {rms['P1'][0]:.0f} Pa | {rms['P1'][1]:.0f} Pa | peak {peak_sim:.0f} Pa "
              f"(experiment, frame mean, {peak_exp:.0f} Pa) |",
              "", f"The fixed box moved by {box_drift:.1e} m (exactly zero expected)."]
