@@ -237,3 +237,37 @@ def test_floating_body_collides_with_a_fixed_one_and_does_not_pass_through(tmp_p
     assert gap.min() > -R, f"the sphere entered the pier by {-gap.min():.4f} m"
     assert ball[:, 0].max() > face - radius - S          # it did reach the pier
     assert ball_v[-1, 0] < 0.2                          # and stopped there
+
+
+def test_resume_with_a_scripted_and_a_fixed_solid_is_bit_identical(tmp_path):
+    """A run of 6 frames equals a run of 3 frames resumed to 6, solids series included."""
+    size = [0.04, 0.08, 0.06]
+    motion = [dict(time=0.0, position=[0.05, 0.05, 0.04]),
+              dict(time=0.1, position=[0.09, 0.05, 0.04])]
+    water = lattice_block([0, 0, 0], [0.3, 0.1, 0.06], S)
+    water = water[_outside_box(water, [0.05, 0.05, 0.04], size, R)]
+    water = water[_outside_box(water, [0.25, 0.05, 0.05], [0.04, 0.04, 0.1], R)]
+    scene = {"solids": [dict(name="paddle", shape="box", size=size, motion=motion),
+                        dict(name="post", shape="box", size=[0.04, 0.04, 0.1],
+                             center=[0.25, 0.05, 0.05], fixed=True)]}
+    runs = {}
+    for name, steps in (("once", [6]), ("resumed", [3, 6])):
+        folder = tmp_path / name
+        folder.mkdir()
+        vol = write_volume(folder / "VOLUME.h5", water, np.zeros_like(water),
+                           particle_radius=R, domain_min=np.zeros(3),
+                           domain_max=[0.3, 0.1, 0.2], fps=50.0)
+        scene_path = folder / "scene.yaml"
+        scene_path.write_text(yaml.safe_dump(scene, sort_keys=False))
+        for i, n in enumerate(steps):
+            stage.run(vol, folder / "SIM.h5", load_config(None, {}), frames=n,
+                      correction=False, scene_path=scene_path, progress=False, resume=i > 0)
+        with h5py.File(folder / "SIM.h5") as f:
+            runs[name] = {k: f[k][()] for k in ("position", "velocity", "frame_offsets")}
+            for s in ("paddle", "post"):
+                for key in ("position", "orientation", "velocity", "force"):
+                    runs[name][f"{s}/{key}"] = f[f"solids/{s}/{key}"][()]
+    assert runs["once"].keys() == runs["resumed"].keys()
+    for key, value in runs["once"].items():
+        assert np.array_equal(value, runs["resumed"][key]), key
+    assert runs["once"]["paddle/position"].shape == (7, 3)
