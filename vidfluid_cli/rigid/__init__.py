@@ -1,8 +1,9 @@
 """Rigid bodies two-way coupled to the SPH fluid by direct forcing (method.md §6).
 
 Modules: :mod:`.scene` (the scene YAML), :mod:`.sampling` (particles inside a shape),
-:mod:`.body` (mass properties, quaternion motion), :mod:`.direct_forcing` (fluid–solid contact
-impulses), :mod:`.contact` (solid–wall, solid–solid), :mod:`.hook` (the SPH step hook).
+:mod:`.body` (mass properties, quaternion motion), :mod:`.kinematic` (fixed and scripted
+solids), :mod:`.direct_forcing` (fluid–solid contact impulses), :mod:`.contact` (solid–wall,
+solid–solid), :mod:`.hook` (the SPH step hook).
 """
 from __future__ import annotations
 
