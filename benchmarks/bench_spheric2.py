@@ -209,6 +209,8 @@ def main() -> None:
         rms[name] = (float(np.sqrt(np.mean(err ** 2))), float(np.sqrt(np.mean(ref[name][m] ** 2))))
     t_arr_sim, t_arr_exp = arrival(times, h2), arrival(te, h2e)
     t_arr_vol = arrival(times, h2v)
+    # the impact on the box: P1 above 1 kPa (the experiment at 1 kHz)
+    p1_arr_sim, p1_arr_exp = arrival(times, p1, 1000.0), arrival(te, p1e, 1000.0)
     peak_sim, peak_exp = float(np.nanmax(p1)), float(np.nanmax(ref["P1"]))
     box_drift = float(np.abs(box_pos - box_pos[0]).max())
 
@@ -240,7 +242,8 @@ def main() -> None:
 
     result = dict(spacing=args.spacing, particles=n_fluid, frames=frames, fps=args.fps,
                   wall_s=wall, substeps=substeps, rms=rms, h2_arrival_sim=t_arr_sim,
-                  h2_arrival_exp=t_arr_exp, h2_arrival_volume=t_arr_vol, p1_peak_sim=peak_sim, p1_peak_exp_frame_mean=peak_exp,
+                  h2_arrival_exp=t_arr_exp, h2_arrival_volume=t_arr_vol,
+                  p1_arrival_sim=p1_arr_sim, p1_arrival_exp=p1_arr_exp, p1_peak_sim=peak_sim, p1_peak_exp_frame_mean=peak_exp,
                   box_drift_m=box_drift, box_force_peak_N=float(np.abs(box_force).max()))
     print(json.dumps(result, indent=1))
     lines = [f"Measured on: {machine()}, NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS', 'all')}.",
@@ -259,7 +262,8 @@ def main() -> None:
              f"| H4 (top particle) | {rms['H4'][0]:.3f} m | {rms['H4'][1]:.3f} m | |",
              f"| H4 (kernel-summed depth) | {rms['H4 volume'][0]:.3f} m | {rms['H4'][1]:.3f} m | |",
              f"| P1 | {rms['P1'][0]:.0f} Pa | {rms['P1'][1]:.0f} Pa | peak {peak_sim:.0f} Pa "
-             f"(experiment, frame mean, {peak_exp:.0f} Pa) |",
+             f"(experiment, frame mean, {peak_exp:.0f} Pa); > 1 kPa from {p1_arr_sim:.2f} s "
+             f"(experiment {p1_arr_exp:.2f} s) |",
              "", f"The fixed box moved by {box_drift:.1e} m (exactly zero expected)."]
     write_section("spheric2", "\n".join(lines))
     print("\n".join(lines))
