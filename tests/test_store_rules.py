@@ -14,7 +14,7 @@ from conftest import assert_one_line_error
 from vidfluid_cli.config import load_config
 from vidfluid_cli.config_scene import parse_scene
 from vidfluid_cli.errors import ConfigError
-from vidfluid_cli.sph.scenes import dam_break
+from vidfluid_cli.scenarios.volumes import dam_break
 from vidfluid_cli.stages.pipeline import run_pipeline
 from vidfluid_cli.store import open_stage
 from vidfluid_cli.synthetic import make_clip
