@@ -18,15 +18,6 @@ NUMERIC = ("vision", "volume", "sph", "rigid", "correct", "surface", "grid")
 #: third-party libraries a numeric package may use: array in, array out.
 #: scikit-image stands beside scipy: its marching cubes is the 'skimage' mesher.
 NUMERIC_LIBRARIES = {"numpy", "numba", "scipy", "skimage"}
-#: arrows that are known and owned by another change, as (module, imported top-level name).
-#: Each entry must still be present (a stale entry fails, so the list only shrinks).
-KNOWN_VIOLATIONS: set[tuple[str, str]] = {
-    # mesh solids' volume, centre of mass and inertia still come from a trimesh object
-    ("vidfluid_cli.rigid.sampling", "trimesh"),
-    ("vidfluid_cli.rigid.sampling", "vidfluid_cli.errors"),
-    # solids' meshes as trimesh objects (primitives, mesh files); to become arrays + store/
-    ("vidfluid_cli.surface.solids", "trimesh"),
-}
 
 
 def _numeric_modules() -> list[Path]:
@@ -102,11 +93,4 @@ def test_resolver_sees_relative_and_function_level_imports(tmp_path, monkeypatch
 
 def test_numeric_packages_import_only_numeric_libraries_and_each_other():
     found = _violations()
-    new = {k: v for k, v in found.items() if k not in KNOWN_VIOLATIONS}
-    assert not new, "layering broken:\n" + "\n".join(line for v in new.values() for line in v)
-
-
-def test_known_violations_are_still_there():
-    """A known arrow that is gone must leave the list, so the list only ever shrinks."""
-    stale = sorted(KNOWN_VIOLATIONS - set(_violations()))
-    assert not stale, f"no longer imported, remove from KNOWN_VIOLATIONS: {stale}"
+    assert not found, "layering broken:\n" + "\n".join(line for v in found.values() for line in v)

@@ -9,12 +9,19 @@ from skimage.measure import marching_cubes as skimage_marching_cubes
 from vidfluid_cli.store import load_mesh
 from vidfluid_cli.surface.field import grid_around, zhu_bridson_field
 from vidfluid_cli.surface.marching import marching_cubes
-from vidfluid_cli.surface.solids import (body_mesh, box_mesh, particles_mesh, posed_vertices,
-                                         quaternion_matrix, sphere_mesh)
+from vidfluid_cli.surface.solids import (SolidMesh, body_mesh, box_mesh, particles_mesh,
+                                         posed_vertices, quaternion_matrix, sphere_mesh,
+                                         vertex_normals)
 
 from _simfiles import lattice
 
 R = 0.01  # particle radius, m
+
+
+def _trimesh(mesh: SolidMesh) -> trimesh.Trimesh:
+    """The arrays as a trimesh object, to check them with trimesh's own properties."""
+    return trimesh.Trimesh(mesh.vertices, mesh.faces, vertex_normals=mesh.normals,
+                           process=False)
 
 
 def _mesh(points, *, cell_radii=0.5, kernel_radii=3.0, method="numba"):
@@ -157,7 +164,11 @@ def test_quaternion_matrix_is_a_rotation():
 def test_primitive_meshes_match_the_volume(attrs, volume):
     mesh, source = body_mesh(attrs, None, R, cell=0.5 * R, kernel_radius=3 * R)
     assert source == attrs["shape"]
-    assert mesh.is_watertight
+    assert isinstance(mesh, SolidMesh)
+    assert mesh.vertices.dtype == np.float64 and mesh.faces.dtype == np.int64
+    tm = _trimesh(mesh)
+    assert tm.is_watertight and tm.is_winding_consistent and tm.euler_number == 2
+    assert mesh.volume == pytest.approx(tm.volume, rel=1e-12)
     assert abs(mesh.volume / volume - 1) < 0.05
     assert abs(mesh.volume / volume - 1) < 1e-6  # in fact exact
     q = np.array([0.9, 0.1, -0.3, 0.2])
@@ -170,12 +181,47 @@ def test_primitive_meshes_match_the_volume(attrs, volume):
 
 def test_mesh_file_solid(tmp_path):
     path = tmp_path / "rock.obj"
-    box_mesh([1.0, 2.0, 3.0]).apply_translation([5, 5, 5]).export(path)
+    # a cone: its centre of mass (a quarter up) is not its bounding box's centre (half way)
+    cone = trimesh.creation.cone(radius=1.0, height=2.0)
+    cone.apply_translation([5, 5, 5])
+    cone.export(path)
     mesh, source = body_mesh(dict(shape="mesh", file="rock.obj", scale=0.1), None, R, cell=R,
                              kernel_radius=3 * R, mesh_arrays=load_mesh(path, 0.1))
     assert source == "mesh file"
-    assert mesh.volume == pytest.approx(0.006, rel=1e-6)
-    np.testing.assert_allclose(mesh.center_mass, 0, atol=1e-9)  # body frame: centre of mass
+    tm = _trimesh(mesh)
+    assert tm.is_watertight
+    assert mesh.volume == pytest.approx(cone.volume * 1e-3, rel=1e-6)  # OBJ keeps ~8 digits
+    np.testing.assert_allclose(tm.center_mass, 0, atol=1e-12)  # body frame: centre of mass
+    np.testing.assert_allclose(tm.bounds[:, 2], [-0.05, 0.15], atol=1e-7)
+    # angle-weighted vertex normals, as trimesh computes them
+    np.testing.assert_allclose(mesh.normals, tm.vertex_normals, atol=1e-12)
+
+
+def test_box_and_sphere_meshes_are_trimesh_s():
+    """The box is trimesh's (same vertex order, faces and normals); the icosphere has the same
+    vertices, and normals within its discretisation of the radial ones."""
+    box = box_mesh([0.3, 0.2, 0.1])
+    ref = trimesh.creation.box(extents=[0.3, 0.2, 0.1])
+    np.testing.assert_array_equal(box.vertices, ref.vertices)
+    np.testing.assert_array_equal(box.faces, ref.faces)
+    np.testing.assert_allclose(box.normals, ref.vertex_normals, atol=1e-12)
+    for n in (0, 1, 4):
+        sphere = sphere_mesh(0.2, subdivisions=n)
+        ico = trimesh.creation.icosphere(subdivisions=n)
+        assert sphere.vertices.shape == (10 * 4 ** n + 2, 3) and len(sphere.faces) == 20 * 4 ** n
+        ico.vertices *= (4 / 3 * np.pi / ico.volume) ** (1 / 3) * 0.2
+        order = np.lexsort(np.round(sphere.vertices, 9).T)
+        np.testing.assert_allclose(sphere.vertices[order],
+                                   ico.vertices[np.lexsort(np.round(ico.vertices, 9).T)],
+                                   atol=1e-12)
+        np.testing.assert_allclose(sphere.normals,
+                                   sphere.vertices / np.linalg.norm(sphere.vertices, axis=1,
+                                                                    keepdims=True), atol=1e-12)
+        tm = _trimesh(sphere)
+        assert tm.is_watertight and tm.is_winding_consistent and tm.euler_number == 2
+    # outward: the face-derived normals agree with the radial ones to within the facets
+    cos = np.sum(vertex_normals(sphere.vertices, sphere.faces) * sphere.normals, axis=1)
+    assert cos.min() > np.cos(0.01)
 
 
 @pytest.mark.parametrize("shape", ["box", "sphere"])
@@ -191,7 +237,7 @@ def test_particle_fallback_matches_the_primitive_volume(shape):
     mesh, source = body_mesh(dict(shape=shape), g[inside], R, cell=0.5 * R,
                              kernel_radius=3 * R)
     assert source == "particles"
-    assert mesh.is_watertight
+    assert _trimesh(mesh).is_watertight
     assert abs(mesh.volume / volume - 1) < 0.05
 
 
@@ -202,7 +248,8 @@ def test_sphere_mesh_volume_is_exact():
 def test_particles_mesh_rejects_nothing_to_mesh():
     with pytest.raises(ValueError):
         body_mesh(dict(shape="box"), None, R, cell=R, kernel_radius=3 * R)
-    assert particles_mesh(np.zeros((1, 3)), R, cell=0.5 * R, kernel_radius=3 * R).is_watertight
+    assert _trimesh(particles_mesh(np.zeros((1, 3)), R, cell=0.5 * R,
+                                   kernel_radius=3 * R)).is_watertight
 
 
 def test_field_matches_a_direct_evaluation():

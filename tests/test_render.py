@@ -14,7 +14,7 @@ from vidfluid_cli.surface.solids import box_mesh, sphere_mesh
 
 def _scene(mesh, material, offset=(0.0, 0.0, 0.0), flat=False):
     v = np.asarray(mesh.vertices, np.float32) + np.asarray(offset, np.float32)
-    return SceneMesh(v, np.asarray(mesh.faces), np.asarray(mesh.vertex_normals, np.float32),
+    return SceneMesh(v, np.asarray(mesh.faces), np.asarray(mesh.normals, np.float32),
                      material, flat=flat)
 
 

@@ -94,7 +94,7 @@ def test_sphere_and_mesh_sampling_volume():
     assert np.all(np.linalg.norm(pts, axis=1) < r)
     assert abs(len(pts) * s ** 3 / vol - 1) < 0.03
     mesh = trimesh.creation.icosphere(subdivisions=3, radius=r)
-    mpts = sampling.sample_mesh(mesh, s)
+    mpts = sampling.sample_mesh(mesh.vertices, mesh.faces, s)
     assert abs(len(mpts) * s ** 3 / mesh.volume - 1) < 0.05
     assert np.all(np.linalg.norm(mpts, axis=1) < r)
     w = sampling.winding_number(np.array([[0, 0, 0.0], [0.3, 0, 0], [0.19, 0, 0]]),

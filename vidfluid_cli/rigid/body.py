@@ -6,7 +6,7 @@ that torques change, so that a torque-free body conserves L exactly; the orienta
 by a midpoint rule (second order), which keeps the rotational energy drift small.
 
 The inertia tensor is the full 3×3 tensor. For boxes and spheres it is the closed form of the solid
-shape, for meshes trimesh's exact volume integral; :func:`particle_inertia` is method.md's particle
+shape, for meshes Eberly's polyhedral integral; :func:`particle_inertia` is method.md's particle
 sum ``m_s Σ (q_iᵀq_i E − q_i q_iᵀ)`` (plus each particle's own cell), which converges to it
 (tests/test_rigid_pure.py) — the paper's scalar ``m_s Σ q_iᵀq_i`` is only half its trace.
 """
@@ -18,6 +18,7 @@ import numpy as np
 
 from .scene import SolidSpec
 from . import sampling
+from .mass_properties import polyhedron_mass_properties
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,14 +113,11 @@ def sample_solid(spec: SolidSpec, spacing: float) -> ShapeSample:
         volume = 4.0 / 3.0 * np.pi * spec.radius ** 3
         mass = spec.density * volume
         return ShapeSample(offsets, mass, volume, sphere_inertia(mass, spec.radius))
-    mesh = sampling.mesh_from_arrays(spec.mesh_vertices, spec.mesh_faces,
-                                     where=f"solid {spec.name}")
-    points = sampling.sample_mesh(mesh, spacing)
-    com = np.asarray(mesh.center_mass, dtype=np.float64)
-    volume = float(mesh.volume)
+    volume, com, unit_inertia = polyhedron_mass_properties(spec.mesh_vertices, spec.mesh_faces)
+    points = sampling.sample_mesh(spec.mesh_vertices, spec.mesh_faces, spacing, centre=com)
     mass = spec.density * volume
-    # trimesh integrates the tensor at unit density about the centre of mass.
-    inertia = np.asarray(mesh.moment_inertia, dtype=np.float64) * (spec.density / mesh.density)
+    # the tensor is integrated at unit density about the centre of mass
+    inertia = unit_inertia * spec.density
     return ShapeSample(points - com, mass, volume, inertia, com)
 
 

@@ -12,7 +12,7 @@ import numpy as np
 from numba import njit, prange
 from scipy import ndimage
 
-from ..errors import ConfigError
+from .mass_properties import polyhedron_mass_properties
 
 
 def _centred_axis(extent: float, spacing: float) -> np.ndarray:
@@ -65,40 +65,43 @@ def sample_sphere(radius: float, spacing: float) -> np.ndarray:
     return pts[keep]
 
 
-def mesh_from_arrays(vertices: np.ndarray, faces: np.ndarray, *, where: str = "mesh"):
-    """A trimesh mesh of already-loaded, watertight, outward ``vertices`` (V, 3) m and ``faces``.
+def sample_mesh(vertices: np.ndarray, faces: np.ndarray, spacing: float, *,
+                centre: np.ndarray | None = None) -> np.ndarray:
+    """Lattice points (spacing 2R) inside a watertight, outward triangle mesh, in its frame.
 
-    The file is read (and checked) by :func:`vidfluid_cli.store.load_mesh` when the scene is
-    validated; this only builds the object whose volume, centre of mass and inertia are used.
+    The lattice is centred on the bounding box; meshes thinner than the spacing get one point,
+    their centre of mass.
 
-    Raises
-    ------
-    ConfigError
-        No vertices or faces (the solid was built without its mesh).
+    Parameters
+    ----------
+    vertices : (V, 3) float array
+        m (loaded and checked watertight by :func:`vidfluid_cli.store.load_mesh`).
+    faces : (F, 3) int array
+        Outward triangles.
+    spacing : float
+        2R, m.
+    centre : (3,) array, optional
+        The mesh's centre of mass, m, when the caller has it already (the thin-mesh fallback);
+        computed by :func:`~.mass_properties.polyhedron_mass_properties` otherwise.
+
+    Returns
+    -------
+    (K, 3) float64
+        m, in the vertices' frame.
     """
-    import trimesh
-
-    if vertices is None or faces is None or len(faces) == 0:
-        raise ConfigError(f"{where}: no mesh triangles (a mesh solid needs mesh_vertices and "
-                          f"mesh_faces, loaded when the scene is validated)")
-    return trimesh.Trimesh(np.asarray(vertices, dtype=np.float64), np.asarray(faces),
-                           process=False)
-
-
-def sample_mesh(mesh, spacing: float) -> np.ndarray:
-    """Lattice points (spacing 2R) inside a watertight trimesh mesh, in the mesh's frame, m.
-
-    The lattice is centred on the bounding box; at least the point nearest the centre of mass is
-    returned for meshes thinner than the spacing.
-    """
-    lo, hi = mesh.bounds
-    ext = hi - lo
-    axes = [_centred_axis(float(e), spacing) + 0.5 * (lo[i] + hi[i]) for i, e in enumerate(ext)]
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    tri = np.ascontiguousarray(v[f])                # (F, 3, 3); unused vertices do not count
+    lo, hi = tri.min(axis=(0, 1)), tri.max(axis=(0, 1))
+    axes = [_centred_axis(float(e), spacing) + 0.5 * (lo[i] + hi[i])
+            for i, e in enumerate(hi - lo)]
     g = np.meshgrid(*axes, indexing="ij")
     pts = np.stack([a.ravel() for a in g], axis=1)
-    inside = winding_number(pts, np.asarray(mesh.triangles, dtype=np.float64)) > 0.5
+    inside = winding_number(pts, tri) > 0.5
     if not inside.any():
-        return np.asarray(mesh.center_mass, dtype=np.float64)[None, :]
+        if centre is None:
+            centre = polyhedron_mass_properties(v, f)[1]
+        return np.asarray(centre, dtype=np.float64).reshape(1, 3)
     return pts[inside]
 
 
