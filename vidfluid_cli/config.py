@@ -22,6 +22,7 @@ from typing import Any, Mapping
 import yaml
 
 from .errors import ConfigError
+from .sph.viscosity import VISCOSITY_MODELS
 
 
 def opt(default: Any, *, unit: str = "", help: str = "", lo: float | None = None,
@@ -185,6 +186,9 @@ class SimulateConfig:
                                     help="speed of sound; default: 10 x the largest "
                                          "expected speed")
     viscosity: float = opt(0.01, unit="Pa s", lo=0, hi=1e3, help="dynamic viscosity mu")
+    viscosity_model: str = opt("muller2003", choices=tuple(VISCOSITY_MODELS),
+                               help="laminar viscosity term: Müller 2003's Laplacian, or Morris "
+                                    "1997's first-derivative form (docs/simulate.md)")
     artificial_viscosity: float = opt(1.0, lo=0, hi=10,
                                       help="Monaghan alpha of the artificial viscosity, on "
                                            "approaching pairs only and against the box walls' "

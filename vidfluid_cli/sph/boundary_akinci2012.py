@@ -29,57 +29,70 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .artificial_viscosity_monaghan1992 import artificial_viscosity
 from .kernels import density_kernel, gradient_factor, viscosity_laplacian
-from .neighbours import Grid, cell_of, sort_by_cell
+from .neighbours import Grid, cell_of, row_run, sort_by_cell
 
 
-#: wall pressure models of :func:`boundary_pair_acceleration`
+#: wall pressure models of :func:`wall_pressure_coefficient`
 WALL_PRESSURE = {"akinci2012": 0, "mirror": 1, "hydrostatic": 2}
 
 
 @njit(cache=True, inline="always")
 def boundary_density(r2, psi, h, kernel, rho0):
-    """Density contribution rho0 psi W of one boundary particle (kg/m^3)."""
+    """Density contribution rho0 psi W of one boundary particle (kg/m^3); ``r2`` m^2, ``psi``
+    m^3, ``h`` m."""
     return rho0 * psi * density_kernel(r2, h, kernel)
 
 
 @njit(cache=True, inline="always")
-def boundary_pair_acceleration(dx, dy, dz, r2, dvx, dvy, dvz, psi, p_i, rho, h, kernel,
-                               rho0, mu_wall, av, nx, ny, nz, mode, gx, gy, gz, gscale):
+def wall_pressure_coefficient(mode, p_i, rho, dx, dy, dz, gravity):
+    """P_ib (m^5 / (kg s^2)) of wall pressure model ``mode`` (:data:`WALL_PRESSURE`).
+
+    0 Akinci's published p_i / rho_i^2, 1 the mirrored pair 2 p_i / rho_i^2, 2 the pair with the
+    boundary particle's pressure extrapolated hydrostatically from the fluid particle,
+    p_b = max(p_i + rho_i g . (x_b - x_i), 0) (Adami et al. 2012's gravity term, per pair).
+    (dx, dy, dz) = x_i - x_b m, ``p_i`` Pa, ``rho`` the fluid particle's density kg/m^3,
+    ``gravity`` (3,) m/s^2.
+    """
+    inv_r2 = 1.0 / (rho * rho)
+    if mode == 0:
+        return p_i * inv_r2
+    if mode == 1:
+        return 2.0 * p_i * inv_r2
+    pb = p_i - rho * (gravity[0] * dx + gravity[1] * dy + gravity[2] * dz)
+    return (p_i + (pb if pb > 0.0 else 0.0)) * inv_r2
+
+
+@njit(cache=True, inline="always")
+def boundary_pair_acceleration(dx, dy, dz, r2, dvx, dvy, dvz, psi, nx, ny, nz, p_i, rho, phys):
     """Acceleration (m/s^2) of fluid particle i from boundary particle b.
 
-    (dx, dy, dz) = x_i - x_b (m), (dvx, dvy, dvz) = v_i - v_b (m/s), ``p_i`` (Pa) and ``rho``
-    (kg/m^3) the fluid particle's pressure and density; ``av`` alpha c h_s (m^2/s) of the
-    artificial viscosity, (nx, ny, nz) the wall's unit normal (0 for solids); ``mode`` the wall
-    pressure (:data:`WALL_PRESSURE`): 0 Akinci's published p_i / rho_i^2, 1 the mirrored pair
-    2 p_i / rho_i^2, 2 the pair with the boundary particle's pressure extrapolated
-    hydrostatically from the fluid particle, p_b = max(p_i + rho_i g . (x_b - x_i), 0) (Adami et
-    al. 2012's gravity term, per pair); (gx, gy, gz) gravity m/s^2; ``gscale`` the pressure
-    force's gradient correction (:func:`.kernels.gradient_normalisation`).
+    (dx, dy, dz) = x_i - x_b (m), ``r2`` its squared length, (dvx, dvy, dvz) = v_i - v_b (m/s),
+    ``psi`` the boundary volume m^3, (nx, ny, nz) the wall's outward unit normal (0 for solids),
+    ``p_i`` (Pa) and ``rho`` (kg/m^3) the fluid particle's pressure and density, ``phys`` the
+    :class:`~.bundles.Physics` bundle (its ``wall_mode``, ``av_wall``, ``mu_wall``, ``gscale``).
+    The wall friction is Akinci's own term with the kernel set's viscosity Laplacian,
+    whatever ``simulate.viscosity_model`` the fluid uses.
     """
     r = np.sqrt(r2)
     if r <= 0.0:
         return 0.0, 0.0, 0.0
-    mb = rho0 * psi
-    inv_r2 = 1.0 / (rho * rho)
-    if mode == 0:
-        coef = p_i * inv_r2
-    elif mode == 1:
-        coef = 2.0 * p_i * inv_r2
-    else:
-        pb = p_i - rho * (gx * dx + gy * dy + gz * dz)
-        coef = (p_i + (pb if pb > 0.0 else 0.0)) * inv_r2
-    coef *= gscale
+    h = phys.h
+    kernel = phys.kernel
+    mb = phys.rho0 * psi
+    coef = wall_pressure_coefficient(phys.wall_mode, p_i, rho, dx, dy, dz, phys.gravity)
+    coef *= phys.gscale
     # Monaghan's artificial viscosity against the wall (rho_b = rho_i, as the pressure), on the
     # wall-normal parts only (n_b the wall's outward unit normal, 0 for solids): it damps the
     # fluid's normal oscillation against the wall (the acoustic mode of a still tank) but puts no
     # drag on flow along the wall, which the full v_ib . r_ib would (measured: dam-break front
     # error 24 % instead of 3 %)
-    vr = (dvx * nx + dvy * ny + dvz * nz) * (dx * nx + dy * ny + dz * nz)
-    if av > 0.0 and vr < 0.0:
-        coef -= av * vr / ((r2 + 0.0025 * h * h) * rho)
+    if phys.av_wall > 0.0:
+        vr = (dvx * nx + dvy * ny + dvz * nz) * (dx * nx + dy * ny + dz * nz)
+        coef += artificial_viscosity(vr, r2, phys.av_wall, 0.0025 * h * h, rho, rho)
     fp = -mb * coef * gradient_factor(r, h, kernel)
-    fv = -mu_wall * mb / (rho * rho) * viscosity_laplacian(r, h, kernel)
+    fv = -phys.mu_wall * mb / (rho * rho) * viscosity_laplacian(r, h, kernel)
     return fp * dx + fv * dvx, fp * dy + fv * dvy, fp * dz + fv * dvz
 
 
@@ -117,21 +130,19 @@ def box_normals(bpos: np.ndarray, domain_min, domain_max) -> np.ndarray:
 
 @njit(cache=True, parallel=True)
 def _volumes(bpos, bcs, origin, inv_cell, dims, h, kernel, out):
-    nx, ny, nz = dims[0], dims[1], dims[2]
     h2 = h * h
     for b in prange(bpos.shape[0]):
         cx, cy, cz = cell_of(bpos[b, 0], bpos[b, 1], bpos[b, 2], origin, inv_cell, dims)
         s = 0.0
-        for zz in range(max(cz - 1, 0), min(cz + 2, nz)):
-            for yy in range(max(cy - 1, 0), min(cy + 2, ny)):
-                row = nx * (yy + ny * zz)
-                for k in range(bcs[row + max(cx - 1, 0)], bcs[row + min(cx + 1, nx - 1) + 1]):
-                    dx = bpos[b, 0] - bpos[k, 0]
-                    dy = bpos[b, 1] - bpos[k, 1]
-                    dz = bpos[b, 2] - bpos[k, 2]
-                    r2 = dx * dx + dy * dy + dz * dz
-                    if r2 < h2:
-                        s += density_kernel(r2, h, kernel)
+        for run in range(9):
+            lo, hi = row_run(bcs, cx, cy, cz, dims, run)
+            for k in range(lo, hi):
+                dx = bpos[b, 0] - bpos[k, 0]
+                dy = bpos[b, 1] - bpos[k, 1]
+                dz = bpos[b, 2] - bpos[k, 2]
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 < h2:
+                    s += density_kernel(r2, h, kernel)
         out[b] = 1.0 / s
 
 

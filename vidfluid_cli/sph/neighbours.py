@@ -103,6 +103,23 @@ def cell_of(x, y, z, origin, inv_cell, dims):
     return cx, cy, cz
 
 
+@njit(cache=True, inline="always")
+def row_run(cell_start, cx, cy, cz, dims, r):
+    """Index range [lo, hi) of the sorted points in the r-th row of cells around (cx, cy, cz).
+
+    The 27 cells around a cell are 9 rows (r = 0..8: y offset r % 3 - 1, z offset r // 3 - 1),
+    each spanning x from cx - 1 to cx + 1 clamped to the grid, and a row is one contiguous run
+    of the cell-sorted points (cells are numbered x-fastest). (0, 0) when the row lies outside
+    the grid.
+    """
+    yy = cy + r % 3 - 1
+    zz = cz + r // 3 - 1
+    if yy < 0 or yy >= dims[1] or zz < 0 or zz >= dims[2]:
+        return 0, 0
+    row = dims[0] * (yy + dims[1] * zz)
+    return cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]
+
+
 @njit(cache=True, parallel=True)
 def count_neighbours(pos, cell_start, origin, inv_cell, dims, h, qpos):
     """Number of particles of ``pos`` (sorted by cell) within ``h`` of each query point.

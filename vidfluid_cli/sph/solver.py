@@ -12,17 +12,19 @@ from typing import Callable
 import numpy as np
 
 from . import wcsph
+from .artificial_viscosity_monaghan1992 import av_coefficient
 from .boundary_akinci2012 import WALL_PRESSURE, box_normals, sample_box
+from .bundles import Boundary, GridView, Particles, Physics
+from .constants import G, GRAVITY, RHO0
+from .eos_tait import tait_stiffness
 from .boundary_penalty import penalty_acceleration
 from .hooks import StepHook
 from .kernels import KERNEL_IDS, gradient_normalisation, lattice_mass
 from .neighbours import Grid, sort_by_cell
+from .pressure import PRESSURE_FORMS
 from .state import FluidState
 from .timestep import cfl_timestep, split_remaining
-
-GRAVITY = (0.0, 0.0, -9.81)
-RHO0 = 1000.0
-
+from .viscosity import VISCOSITY_MODELS
 
 class BlowUp(Exception):
     """The simulation became unstable; ``cause`` says what was detected and the likely reason."""
@@ -33,56 +35,47 @@ class BlowUp(Exception):
         self.time = time
 
 
-def expected_speed(position: np.ndarray, velocity: np.ndarray, bed_z: float) -> float:
+def expected_speed(position: np.ndarray, velocity: np.ndarray, bed_z: float,
+                   g: float = G) -> float:
     """Largest speed the scene is expected to reach, m/s: max(sqrt(2 g H), max |v0|).
 
-    H is the fluid's height above the bed (free fall from the top of the fluid).
+    H is the fluid's height above the bed ``bed_z`` (m; free fall from the top of the fluid),
+    ``g`` the magnitude of gravity m/s^2 (default :data:`.constants.G`).
     """
     height = float(position[:, 2].max() - bed_z) if len(position) else 0.0
     v0 = float(np.sqrt((velocity ** 2).sum(axis=1)).max()) if len(velocity) else 0.0
-    return max(math.sqrt(2 * 9.81 * max(height, 0.0)), v0, 1e-3)
+    return max(math.sqrt(2 * g * max(height, 0.0)), v0, 1e-3)
 
 
-def effective_viscosity(viscosity: float, alpha: float, sound_speed: float, h: float,
-                        rho0: float = RHO0) -> float:
-    """Dynamic viscosity (Pa s) for the Müller term: physical mu plus a Laplacian stand-in for
-    Monaghan's artificial viscosity (the first core's scheme, kept for the benchmarks that build
-    their own parameters; the simulate stage now uses the pairwise Monaghan term,
-    ``SolverParams.artificial_viscosity``).
-
-    Monaghan's (1992) artificial viscosity alpha acts like a kinematic viscosity
-    nu = alpha c h_s / 10 in 3D (h_s = h/2, Monaghan's smoothing length for support h), so
-    mu_art = alpha rho0 c (h/2) / 10. Without it WCSPH at these resolutions keeps the acoustic
-    waves of its start-up and of every impact, and they grow until the run blows up (measured:
-    a still tank reached 6 m/s within 0.2 s at mu = 0.01 Pa s, alpha = 0).
-    """
-    return viscosity + alpha * rho0 * sound_speed * 0.5 * h / 10.0
-
-
-@dataclass
+@dataclass(kw_only=True)
 class SolverParams:
-    """Numerical parameters (SI). ``spacing`` is the particle spacing 2R, m."""
+    """Numerical parameters (SI). ``spacing`` is the particle spacing 2R, m.
+
+    Every field the ``simulate`` config section sets has no default here: a caller passes all of
+    them, so a test or harness cannot silently run another scheme than the product ships. Build
+    them the way the stage does, ``vidfluid_cli.stages.simulate.solver_params(SimulateConfig(),
+    spacing=..., sound_speed=...)``, and ``dataclasses.replace`` the fields a test deliberately
+    changes. The fields with defaults are those the config does not expose, at the values the
+    stage runs.
+    """
 
     spacing: float
-    smoothing: float = 2.0          # h in spacings
-    kernel: str = "muller2003"
-    boundary: str = "akinci2012"    # or "penalty"
+    smoothing: float                # h in spacings
+    kernel: str                     # kernels.KERNEL_IDS
+    boundary: str                   # "akinci2012" or "penalty"
+    cfl: float
+    dt_max: float                   # s
+    adaptive: bool                  # False: the paper's fixed step dt_max
+    sound_speed: float              # m/s
+    viscosity: float                # Pa s
+    viscosity_model: str            # viscosity.VISCOSITY_MODELS
+    wall_viscosity: float           # Pa s, boundary friction (0: free slip)
+    artificial_viscosity: float     # Monaghan alpha, approaching pairs only (wcsph)
+    wall_pressure: str              # boundary_akinci2012.WALL_PRESSURE
+    gradient_correction: bool       # divide grad p by the rest lattice's normalisation
+    max_density_ratio: float        # blow-up when rho / rho0 exceeds this
     pressure_force: str = "monaghan"  # or "muller2003" (method.md's formula, see wcsph)
-    cfl: float = 0.4
-    dt_max: float = 1e-3
-    adaptive: bool = True           # False: the paper's fixed step dt_max
-    sound_speed: float = 20.0
-    viscosity: float = 0.01         # Pa s
-    wall_viscosity: float = 0.0     # Pa s, boundary friction (0: free slip)
-    # The four below default to the first SPH core's scheme (no artificial viscosity, Akinci's
-    # published wall term), which vidfluid_cli.correct.tracking and the rigid tests build on; the
-    # simulate stage passes SimulateConfig's (Monaghan alpha 1, hydrostatic walls, corrected
-    # gradient), see docs/simulate.md.
-    artificial_viscosity: float = 0.0  # Monaghan alpha, approaching pairs only (wcsph)
     wall_artificial_viscosity: bool = True  # the same alpha against the box walls (normal part)
-    wall_pressure: str = "akinci2012"  # or "mirror", "hydrostatic" (boundary_akinci2012)
-    gradient_correction: bool = False  # divide grad p by the rest lattice's normalisation
-    max_density_ratio: float = 1.5  # blow-up when rho / rho0 exceeds this
     rho0: float = RHO0
     gravity: tuple = GRAVITY
 
@@ -110,12 +103,12 @@ class WCSPHSolver:
         self.lo = np.asarray(domain_min, dtype=np.float64).copy()
         self.hi = np.asarray(domain_max, dtype=np.float64).copy()
         self.kernel = KERNEL_IDS[params.kernel]
-        self.pressure_form = wcsph.PRESSURE_FORMS[params.pressure_force]
+        self.pressure_form = PRESSURE_FORMS[params.pressure_force]
+        self.viscosity_model = VISCOSITY_MODELS[params.viscosity_model]
         self.wall_mode = WALL_PRESSURE[params.wall_pressure]
         self.h = params.h
-        self.stiffness = params.rho0 * params.sound_speed ** 2 / 7.0
-        # alpha c h_s, h_s = h / 2 the smoothing length of Monaghan's kernels for support h
-        self.av = params.artificial_viscosity * params.sound_speed * 0.5 * params.h
+        self.stiffness = tait_stiffness(params.rho0, params.sound_speed)
+        self.av = av_coefficient(params.artificial_viscosity, params.sound_speed, params.h)
         gamma = (gradient_normalisation(params.spacing, self.h, self.kernel)
                  if params.gradient_correction else 1.0)
         # gamma = 0 when no lattice neighbour lies inside the support (h <= spacing, the
@@ -123,6 +116,14 @@ class WCSPHSolver:
         self.gscale = 1.0 / gamma if gamma > 1e-6 else 1.0
         self.av_wall = self.av if params.wall_artificial_viscosity else 0.0
         self.gravity = np.asarray(params.gravity, dtype=np.float64)
+        # one type per field (float / int / float64 array), so numba compiles the loops once
+        self.physics = Physics(
+            h=float(self.h), kernel=int(self.kernel), rho0=float(params.rho0),
+            stiffness=float(self.stiffness), mu=float(params.viscosity),
+            mu_wall=float(params.wall_viscosity), viscosity_model=int(self.viscosity_model),
+            gravity=self.gravity, pressure_form=int(self.pressure_form), av=float(self.av),
+            av_wall=float(self.av_wall), wall_mode=int(self.wall_mode),
+            gscale=float(self.gscale))
         self.mass = lattice_mass(params.spacing, self.h, self.kernel, params.rho0)
         self.layers = max(1, math.ceil(self.h / params.spacing))
         margin = (self.layers + 1) * params.spacing + self.h
@@ -177,15 +178,12 @@ class WCSPHSolver:
         order, cs = sort_by_cell(state.position, g)
         state.permute(order)
         bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook)
-        inv = 1.0 / g.cell
-        wcsph.density_pressure(state.position, state.mass, cs, bpos, bpsi, bcs, g.origin, inv,
-                               g.dims, self.h, self.kernel, p.rho0, self.stiffness,
-                               state.density, state.pressure)
-        wcsph.accelerations(state.position, state.velocity, state.mass, state.density,
-                            state.pressure, cs, bpos, bvel, bpsi, bnrm, bcs, g.origin, inv, g.dims,
-                            self.h, self.kernel, p.rho0, p.viscosity, p.wall_viscosity,
-                            self.gravity, self.pressure_form, self.av, self.av_wall, self.wall_mode,
-                            self.gscale,                             state.acceleration)
+        fluid = Particles(state.position, state.velocity, state.mass, state.density,
+                          state.pressure)
+        boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
+        grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
+        wcsph.density_pressure(fluid, boundary, grid, self.physics)
+        wcsph.accelerations(fluid, boundary, grid, self.physics, state.acceleration)
         if p.boundary == "penalty":
             c_h = p.sound_speed / self.h
             penalty_acceleration(state.position, state.velocity, state.acceleration, self.lo,
@@ -193,13 +191,9 @@ class WCSPHSolver:
         if moving is None:
             return None
         force = np.zeros_like(moving[0])
-        wcsph.boundary_reaction(moving[0], moving[1], moving[2], np.zeros_like(moving[0]),
-                                state.position, state.velocity,
-                                state.mass, state.density, state.pressure, cs, g.origin, inv,
-                                g.dims, self.h, self.kernel, p.rho0, p.wall_viscosity,
-                                self.pressure_form, self.av_wall, self.wall_mode, self.gravity,
-                                self.gscale,
-                                force)
+        # solids' boundary particles carry no wall normal (their artificial viscosity is off)
+        solids = Boundary(moving[0], moving[1], moving[2], np.zeros_like(moving[0]), bcs)
+        wcsph.boundary_reaction(solids, fluid, grid, self.physics, force)
         return force
 
     def step(self, state: FluidState, remaining: float, hook: StepHook | None = None,
