@@ -249,12 +249,18 @@ def test_hook_from_config_reads_simulate_scene_and_scene_file(tmp_path):
 
 
 def test_fast_body_shrinks_the_step_and_a_too_large_fixed_step_stops_with_a_message():
-    from vidfluid_cli.sph.solver import BlowUp, SolverParams, WCSPHSolver
+    import dataclasses
+
+    from vidfluid_cli.config import SimulateConfig
+    from vidfluid_cli.sph.solver import BlowUp, WCSPHSolver
     from vidfluid_cli.sph.scenes import lattice_block
     from vidfluid_cli.sph.state import FluidState
+    from vidfluid_cli.stages.simulate import solver_params
 
     s = 0.01
-    params = SolverParams(spacing=s, kernel="cubic", boundary="penalty", sound_speed=10.0)
+    # the stage's scheme with the cubic kernel and penalty walls the rigid runs use
+    params = dataclasses.replace(solver_params(SimulateConfig(), spacing=s, sound_speed=10.0),
+                                 kernel="cubic", boundary="penalty")
     lo, hi = np.zeros(3), np.array([0.1, 0.1, 0.2])
     pos = lattice_block([0, 0, 0], [0.1, 0.1, 0.04], s)
 

@@ -2,6 +2,7 @@
 conservation, wall safety. All at the solver's defaults (those of the simulate stage)."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -9,11 +10,13 @@ import pytest
 
 from vidfluid_cli.sph.scenes import lattice_block
 from vidfluid_cli.config import SimulateConfig
-from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver, expected_speed
+from vidfluid_cli.sph.constants import G
+from vidfluid_cli.sph.solver import WCSPHSolver, expected_speed
 from vidfluid_cli.sph.state import FluidState
+from vidfluid_cli.sph.viscosity import VISCOSITY_MODELS
+from vidfluid_cli.stages.simulate import solver_params
 
 DATA = Path(__file__).parent / "data"
-G = 9.81
 
 
 def martin_moyce_n2_2() -> np.ndarray:
@@ -31,10 +34,11 @@ def run_dam_break(*, a=0.05715, resolution=20, depth_layers=4, t_end_T=3.1, step
     h = smoothing * dx
     sc = SimulateConfig()
     alpha = sc.artificial_viscosity if alpha is None else alpha
-    params = SolverParams(spacing=dx, smoothing=smoothing, kernel=kernel, sound_speed=c,
+    # the stage's scheme; water's viscosity 1e-3 Pa s instead of the shipped 0.01 (the
+    # experiment's fluid), and the kernel/step arguments the callers vary
+    params = stage_params(pos, dx, smoothing=smoothing, kernel=kernel, sound_speed=c,
                           viscosity=1e-3, artificial_viscosity=alpha, adaptive=adaptive,
-                          dt_max=dt_max, wall_pressure=sc.wall_pressure,
-                          gradient_correction=sc.gradient_correction)
+                          dt_max=dt_max)
     solver = WCSPHSolver([0, 0, 0], [6 * a, depth_layers * dx, 2.5 * a], params)
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     tscale = np.sqrt(2 * G / a)
@@ -62,16 +66,11 @@ def test_dam_break_front_matches_martin_moyce():
 
 
 def stage_params(pos, spacing, **over):
-    """SolverParams as the simulate stage builds them from SimulateConfig's defaults."""
+    """SolverParams as the simulate stage builds them (``solver_params`` of SimulateConfig's
+    defaults), with the fields ``over`` a test deliberately changes."""
     sc = SimulateConfig()
     c = sc.sound_speed or 10.0 * expected_speed(pos, np.zeros_like(pos), 0.0)
-    kw = dict(spacing=spacing, smoothing=sc.smoothing_length, kernel=sc.kernel,
-              boundary=sc.boundary, cfl=sc.cfl, dt_max=sc.dt_max, adaptive=sc.adaptive_dt,
-              sound_speed=c, viscosity=sc.viscosity, artificial_viscosity=sc.artificial_viscosity,
-              wall_pressure=sc.wall_pressure, gradient_correction=sc.gradient_correction,
-              wall_viscosity=sc.wall_viscosity, max_density_ratio=sc.max_density_ratio)
-    kw.update(over)
-    return SolverParams(**kw)
+    return dataclasses.replace(solver_params(sc, spacing=spacing, sound_speed=c), **over)
 
 
 def test_hydrostatic_tank_at_rest():
@@ -122,14 +121,17 @@ def test_hydrostatic_tank_at_rest():
     assert np.all(np.abs(ratio - 1) < 0.05), ratio
 
 
-def test_momentum_conserved_without_gravity():
-    """A closed system (no gravity, no wall contact): total momentum stays at round-off."""
+@pytest.mark.parametrize("model", sorted(VISCOSITY_MODELS))
+def test_momentum_conserved_without_gravity(model):
+    """A closed system (no gravity, no wall contact): total momentum stays at round-off, with
+    every viscosity model (the stage's scheme otherwise; strong viscosity so it acts)."""
     rng = np.random.default_rng(3)
     dx = 0.01
     pos = lattice_block([0.3, 0.3, 0.3], [0.5, 0.5, 0.5], dx) * 0.95 + 0.02
     pos += rng.normal(0, 0.05 * dx, pos.shape)
     vel = rng.normal(0, 0.05, pos.shape)
-    params = SolverParams(spacing=dx, sound_speed=5.0, viscosity=0.5, gravity=(0, 0, 0))
+    params = stage_params(pos, dx, sound_speed=5.0, viscosity=0.5, viscosity_model=model,
+                          gravity=(0, 0, 0))
     solver = WCSPHSolver([0, 0, 0], [1, 1, 1], params)
     state = FluidState(pos, vel, solver.mass)
     p0 = state.momentum()
@@ -164,7 +166,8 @@ def test_reaction_on_moving_boundary_balances_fluid():
         def restore(self, s):
             pass
 
-    params = SolverParams(spacing=dx, sound_speed=5.0, viscosity=0.5, wall_viscosity=0.5,
+    # the stage's scheme with friction on (its default is free slip) and no gravity
+    params = stage_params(pos, dx, sound_speed=5.0, viscosity=0.5, wall_viscosity=0.5,
                           gravity=(0, 0, 0))
     solver = WCSPHSolver([0, 0, 0], [1, 1, 1], params)
     state = FluidState(pos * 0.98 + 0.008, np.zeros_like(pos), solver.mass)

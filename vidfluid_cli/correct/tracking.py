@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..config import CorrectionConfig
+from ..sph.constants import G
 from ..synthetic import LinearWaves, Wave
 from ..synthetic.lattice import LatticeFrame, wave_lattice
 from . import correct_toward_video
@@ -92,7 +93,7 @@ class TrackingScene:
 
     def linear_waves(self) -> LinearWaves:
         s = self.meters_per_pixel
-        return LinearWaves(list(self.waves), depth_px=self.bed_depth_m / s, g_px=9.81 / s)
+        return LinearWaves(list(self.waves), depth_px=self.bed_depth_m / s, g_px=G / s)
 
     def frame(self, k: int) -> LatticeFrame:
         return wave_lattice(self.linear_waves(), k / self.fps, rows=self.rows, cols=self.cols,

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..sph.constants import GRAVITY as SPH_GRAVITY
 from ..sph.kernels import KERNEL_IDS, lattice_mass
 from . import contact
 from .body import RigidBody, make_body
@@ -27,7 +28,7 @@ from .direct_forcing import direct_forcing
 from .sampling import shell_mask
 from .scene import SolidSpec
 
-GRAVITY = np.array([0.0, 0.0, -9.81])
+GRAVITY = np.array(SPH_GRAVITY)  # (3,) m/s^2, the fluid's (sph.constants)
 
 
 @dataclass

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..sph.constants import G, GRAVITY, RHO0
 from ..sph.scenes import lattice_block
 from ..sph.solver import SolverParams, WCSPHSolver
 from ..sph.state import FluidState
@@ -53,7 +54,7 @@ def water_level(position: np.ndarray, spacing: float, exclude_center: np.ndarray
 
 def hydrostatic_level(position: np.ndarray, pressure: np.ndarray, spacing: float,
                       exclude_center: np.ndarray, exclude_half: np.ndarray, *,
-                      rho0: float = 1000.0, g: float = 9.81) -> float:
+                      rho0: float = RHO0, g: float = G) -> float:
     """Water line (m) where the far-field hydrostatic pressure vanishes: median of z + p/(rho0 g).
 
     Over the fluid away from the body (as :func:`water_level`) and away from the bed and the free
@@ -80,7 +81,7 @@ def immersed_fraction(level: float, body_z: float, height: float) -> float:
 def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
                     depth: float = 0.1, height: float = 0.25, duration: float = 1.5,
                     sample_every: float = 0.01, sound_speed: float | None = None,
-                    viscosity: float = 0.05, beta: float = 0.5, gravity=(0.0, 0.0, -9.81),
+                    viscosity: float = 0.05, beta: float = 0.5, gravity=GRAVITY,
                     fluid_box: tuple | None = None, hook_options: dict | None = None,
                     kernel: str = "cubic", boundary: str = "penalty", on_sample=None,
                     solver_options: dict | None = None) -> tuple[TankRun, RigidHook, FluidState]:
@@ -121,13 +122,21 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
     d, _ = cKDTree(bpos).query(pos)
     pos = pos[d > spacing * 0.999]
     if sound_speed is None:
-        vmax = max(np.sqrt(2 * 9.81 * max(depth, fhi[2] - flo[2])),
+        vmax = max(np.sqrt(2 * G * max(depth, fhi[2] - flo[2])),
                    float(np.linalg.norm(specs[0].velocity)),
-                   np.sqrt(2 * 9.81 * max(specs[0].center[2] - depth, 0.0)))
+                   np.sqrt(2 * G * max(specs[0].center[2] - depth, 0.0)))
         sound_speed = 10.0 * vmax
-    params = SolverParams(spacing=spacing, smoothing=smoothing, sound_speed=sound_speed,
-                          viscosity=viscosity, gravity=tuple(gravity), kernel=kernel,
-                          boundary=boundary, **(solver_options or {}))
+    # Deliberately not the simulate stage's scheme: the first SPH core's (no artificial
+    # viscosity, Akinci's published wall pressure, no gradient correction), with which the rigid
+    # acceptance runs were tuned (docs/rigid.md, "Known limits"); every field is stated, so this
+    # is visible here rather than hidden in SolverParams defaults.
+    scheme = dict(spacing=spacing, smoothing=smoothing, kernel=kernel, boundary=boundary,
+                  cfl=0.4, dt_max=1e-3, adaptive=True, sound_speed=sound_speed,
+                  viscosity=viscosity, viscosity_model="muller2003", wall_viscosity=0.0,
+                  artificial_viscosity=0.0, wall_pressure="akinci2012",
+                  gradient_correction=False, max_density_ratio=1.5, gravity=tuple(gravity))
+    scheme.update(solver_options or {})
+    params = SolverParams(**scheme)
     solver = WCSPHSolver(lo, hi, params)
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     run = TankRun()
@@ -145,7 +154,7 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
             level = surf   # no pressure field before the first step
         else:
             level = hydrostatic_level(fluid.position, fluid.pressure, spacing, body.position,
-                                      0.5 * size, g=float(np.linalg.norm(gravity)) or 9.81)
+                                      0.5 * size, g=float(np.linalg.norm(gravity)) or G)
         run.time.append(t)
         run.body_z.append(float(body.position[2]))
         run.body_vz.append(float(body.velocity[2]))

@@ -22,7 +22,7 @@ from . import StageResult
 
 log = logging.getLogger(__name__)
 
-G = 9.81  # m/s^2
+from ..sph.constants import G  # noqa: E402  m/s^2, one gravity for the whole product
 
 #: method name (config ``velocity.method``) -> estimator
 METHODS = {

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-G = 9.81  # m/s^2
+from ..sph.constants import G  # noqa: E402  m/s^2, one gravity for the whole product
 
 
 @dataclass(frozen=True)
