@@ -135,14 +135,16 @@ def bench_correction(repeats: int):
 
 def bench_sph_substep(f0, r, repeats: int):
     """Median SPH sub-step time on the same frame, and sub-steps per 1/30 s from its dt."""
-    from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver, expected_speed
+    from vidfluid_cli.config import SimulateConfig
+    from vidfluid_cli.sph.solver import WCSPHSolver, expected_speed
     from vidfluid_cli.sph.state import FluidState
+    from vidfluid_cli.stages.simulate import solver_params
     lo = f0.position.min(axis=0) - r
     hi = f0.position.max(axis=0) + r
     lo[2] = 0.0
     hi[2] = 3 * f0.position[:, 2].max()
     c = 10 * expected_speed(f0.position, f0.velocity, 0.0)
-    solver = WCSPHSolver(lo, hi, SolverParams(spacing=2 * r, sound_speed=c))
+    solver = WCSPHSolver(lo, hi, solver_params(SimulateConfig(), spacing=2 * r, sound_speed=c))
     state = FluidState(f0.position, f0.velocity, solver.mass)
     solver.step(state, 1.0)  # compile
     times, dts = [], []

@@ -11,6 +11,7 @@ forcing, integration, contacts) plus the SPH solver's extra work on the moving b
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import time
 
@@ -21,8 +22,10 @@ from vidfluid_cli.rigid.hook import RigidHook
 from vidfluid_cli.rigid.scene import parse_scene
 from vidfluid_cli.rigid.validation import tank_with_solid
 from vidfluid_cli.sph.scenes import lattice_block
-from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver
+from vidfluid_cli.config import SimulateConfig
+from vidfluid_cli.sph.solver import WCSPHSolver
 from vidfluid_cli.sph.state import FluidState
+from vidfluid_cli.stages.simulate import solver_params
 
 KERNEL, BOUNDARY = "cubic", "penalty"
 
@@ -37,7 +40,9 @@ def _setup(n_side: int, spacing: float = 0.01):
     solid = dict(name="box", shape="box", size=[side] * 3, center=[w / 2, w / 2, depth],
                  density=500)
     hi = np.array([w, w, 2 * depth])
-    params = SolverParams(spacing=spacing, kernel=KERNEL, boundary=BOUNDARY, sound_speed=10.0)
+    # the stage's scheme with the kernel and walls of the rigid validation runs
+    params = dataclasses.replace(solver_params(SimulateConfig(), spacing=spacing,
+                                               sound_speed=10.0), kernel=KERNEL, boundary=BOUNDARY)
     hook = RigidHook(parse_scene({"solids": [solid]}), particle_radius=spacing / 2,
                      smoothing_length=params.h, domain_min=np.zeros(3), domain_max=hi,
                      kernel=KERNEL)

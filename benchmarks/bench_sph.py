@@ -24,21 +24,19 @@ from benchmarks._common import DOCS, ROOT, machine, write_section
 from vidfluid_cli.sph.neighbours import count_neighbours, sort_by_cell
 from vidfluid_cli.sph.scenes import lattice_block
 from vidfluid_cli.config import SimulateConfig
-from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver
+from vidfluid_cli.sph.constants import G
+from vidfluid_cli.sph.solver import WCSPHSolver
 from vidfluid_cli.sph.state import FluidState
+from vidfluid_cli.stages.simulate import solver_params
 
 
 def block(n_target: int, dx: float = 0.01):
     """A cube of ~n_target particles in a box twice as wide, and the solver for it."""
     side = max(int(round(n_target ** (1 / 3))), 4)
     pos = lattice_block([0, 0, 0], [side * dx] * 3, dx)
-    c = 10 * np.sqrt(2 * 9.81 * side * dx)
-    sc = SimulateConfig()  # the simulate stage's defaults, as a user runs them
-    params = SolverParams(spacing=dx, sound_speed=c, viscosity=sc.viscosity,
-                          artificial_viscosity=sc.artificial_viscosity,
-                          wall_pressure=sc.wall_pressure,
-                          gradient_correction=sc.gradient_correction,
-                          wall_viscosity=sc.wall_viscosity)
+    c = 10 * np.sqrt(2 * G * side * dx)
+    # the simulate stage's defaults, built as the stage builds them
+    params = solver_params(SimulateConfig(), spacing=dx, sound_speed=c)
     solver = WCSPHSolver([0, 0, 0], [side * dx, side * dx, 1.5 * side * dx], params)
     return solver, FluidState(pos, np.zeros_like(pos), solver.mass)
 

@@ -6,17 +6,35 @@ of docs/performance.md.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from benchmarks._common import DOCS, machine, write_section
 from tests.test_sph_physics import front_error, martin_moyce_n2_2
+from vidfluid_cli.config import SimulateConfig
+from vidfluid_cli.sph.constants import G, RHO0
 from vidfluid_cli.sph.scenes import lattice_block
-from vidfluid_cli.sph.solver import (BlowUp, SolverParams, WCSPHSolver, effective_viscosity,
-                                     expected_speed)
+from vidfluid_cli.sph.solver import BlowUp, WCSPHSolver, expected_speed
 from vidfluid_cli.sph.state import FluidState
+from vidfluid_cli.stages.simulate import solver_params
 
 A = 0.05715
-G = 9.81
+
+
+def effective_viscosity(viscosity: float, alpha: float, sound_speed: float, h: float,
+                        rho0: float = RHO0) -> float:
+    """Dynamic viscosity (Pa s) for the Müller term: physical mu plus a Laplacian stand-in for
+    Monaghan's artificial viscosity (the first SPH core's scheme, which this benchmark keeps;
+    the simulate stage uses the pairwise Monaghan term, ``SolverParams.artificial_viscosity``).
+
+    Monaghan's (1992) artificial viscosity alpha acts like a kinematic viscosity
+    nu = alpha c h_s / 10 in 3D (h_s = h/2, Monaghan's smoothing length for support h), so
+    mu_art = alpha rho0 c (h/2) / 10. Without it WCSPH at these resolutions keeps the acoustic
+    waves of its start-up and of every impact, and they grow until the run blows up (measured:
+    a still tank reached 6 m/s within 0.2 s at mu = 0.01 Pa s, alpha = 0).
+    """
+    return viscosity + alpha * rho0 * sound_speed * 0.5 * h / 10.0
 
 
 def dam_break(resolution, *, smoothing=2.0, adaptive=True, dt_max=1e-3, t_end_T=3.1,
@@ -25,9 +43,13 @@ def dam_break(resolution, *, smoothing=2.0, adaptive=True, dt_max=1e-3, t_end_T=
     dx = A / resolution
     pos = lattice_block([0, 0, 0], [A, depth_layers * dx, 2 * A], dx)
     c = 10 * expected_speed(pos, np.zeros_like(pos), 0.0)
-    params = SolverParams(spacing=dx, smoothing=smoothing, sound_speed=c, adaptive=adaptive,
-                          dt_max=dt_max,
-                          viscosity=effective_viscosity(1e-3, 0.1, c, smoothing * dx))
+    # deliberately the first SPH core's scheme (Laplacian stand-in for the artificial
+    # viscosity, Akinci's published wall pressure, no gradient correction), whose stability
+    # chart this benchmark draws; the stage's own scheme is bench_sph's dam break
+    params = dataclasses.replace(
+        solver_params(SimulateConfig(), spacing=dx, sound_speed=c), smoothing=smoothing,
+        adaptive=adaptive, dt_max=dt_max, artificial_viscosity=0.0, wall_pressure="akinci2012",
+        gradient_correction=False, viscosity=effective_viscosity(1e-3, 0.1, c, smoothing * dx))
     solver = WCSPHSolver([0, 0, 0], [6 * A, depth_layers * dx, 2.5 * A], params)
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     tscale = np.sqrt(2 * G / A)
