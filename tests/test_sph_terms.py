@@ -1,0 +1,81 @@
+"""The term-per-unit SPH: neighbour runs, the fused density loop against a brute-force sum, and
+SolverParams that cannot be built without the scheme."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numba import njit
+
+from vidfluid_cli.config import SimulateConfig
+from vidfluid_cli.sph import wcsph
+from vidfluid_cli.sph.bundles import Boundary, GridView, Particles
+from vidfluid_cli.sph.eos_tait import tait_pressure
+from vidfluid_cli.sph.kernels import density_kernel_array
+from vidfluid_cli.sph.neighbours import Grid, row_run, sort_by_cell
+from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver
+from vidfluid_cli.stages.simulate import solver_params
+
+
+@njit
+def _runs(cell_start, cx, cy, cz, dims):
+    out = np.empty((9, 2), dtype=np.int64)
+    for r in range(9):
+        out[r, 0], out[r, 1] = row_run(cell_start, cx, cy, cz, dims, r)
+    return out
+
+
+def test_row_runs_cover_exactly_the_27_cells():
+    """Union of the 9 runs == the points in the (clamped) 3x3x3 block of cells, at the grid's
+    corners and edges too (rows outside the grid give empty runs)."""
+    rng = np.random.default_rng(0)
+    grid = Grid.covering(np.zeros(3), np.array([0.5, 0.4, 0.3]), 0.1)
+    pos = rng.uniform(0, 1, (2000, 3)) * [0.5, 0.4, 0.3]
+    order, cs = sort_by_cell(pos, grid)
+    cells = np.minimum(np.floor(pos[order] / grid.cell).astype(int), grid.dims - 1)
+    for c in [(0, 0, 0), (4, 3, 2), (2, 1, 1), (0, 3, 1), (4, 0, 2)]:
+        runs = _runs(cs, *c, grid.dims)
+        got = np.concatenate([np.arange(lo, hi) for lo, hi in runs])
+        assert len(got) == len(set(got))                       # no point twice
+        near = np.all(np.abs(cells - np.array(c)) <= 1, axis=1)
+        assert set(got) == set(np.flatnonzero(near))
+
+
+def test_density_pass_equals_the_brute_force_sum():
+    """density_pressure over the bundles == sum_j m W_ij + sum_b rho0 psi_b W_ib, all pairs."""
+    rng = np.random.default_rng(1)
+    dx, h, kernel, rho0, stiffness = 0.01, 0.02, 0, 1000.0, 5000.0
+    grid = Grid.covering(np.full(3, -0.03), np.full(3, 0.13), h)
+    pos = rng.uniform(0, 0.1, (600, 3))
+    bnd = rng.uniform(-0.02, 0.12, (300, 3))
+    mass = rng.uniform(0.5, 1.5, 600) * rho0 * dx ** 3
+    psi = rng.uniform(0.5, 1.5, 300) * dx ** 3
+    order, cs = sort_by_cell(pos, grid)
+    border, bcs = sort_by_cell(bnd, grid)
+    pos, mass, bnd, psi = pos[order], mass[order], bnd[border], psi[border]
+    fluid = Particles(pos, np.zeros_like(pos), mass, np.zeros(600), np.zeros(600))
+    boundary = Boundary(bnd, np.zeros_like(bnd), psi, np.zeros_like(bnd), bcs)
+    view = GridView(cs, grid.origin, 1.0 / grid.cell, grid.dims)
+    solver = WCSPHSolver(np.zeros(3), np.full(3, 0.1),
+                         solver_params(SimulateConfig(), spacing=dx, sound_speed=10.0))
+    phys = solver.physics._replace(h=h, kernel=kernel, rho0=rho0, stiffness=stiffness)
+    wcsph.density_pressure(fluid, boundary, view, phys)
+    dff = np.linalg.norm(pos[:, None] - pos[None], axis=2)
+    dfb = np.linalg.norm(pos[:, None] - bnd[None], axis=2)
+    rho = (density_kernel_array(dff, h, kernel) * mass[None]).sum(1) \
+        + (density_kernel_array(dfb, h, kernel) * rho0 * psi[None]).sum(1)
+    np.testing.assert_allclose(fluid.rho, rho, rtol=1e-12)
+    np.testing.assert_allclose(fluid.p, [tait_pressure(r, rho0, stiffness) for r in rho],
+                               rtol=1e-12)
+    assert (fluid.p > 0).any() and (fluid.p == 0).any()      # both sides of the clamp
+
+
+def test_solver_params_cannot_be_built_without_the_scheme():
+    """A harness cannot silently run another scheme: the config's fields have no defaults."""
+    with pytest.raises(TypeError):
+        SolverParams(spacing=0.01, sound_speed=10.0)
+    p = solver_params(SimulateConfig(), spacing=0.01, sound_speed=10.0)
+    sc = SimulateConfig()
+    assert (p.artificial_viscosity, p.wall_pressure, p.gradient_correction, p.viscosity_model,
+            p.kernel, p.boundary) == (sc.artificial_viscosity, sc.wall_pressure,
+                                      sc.gradient_correction, sc.viscosity_model, sc.kernel,
+                                      sc.boundary)
