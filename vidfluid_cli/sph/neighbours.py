@@ -112,9 +112,11 @@ def row_run(cell_start, cx, cy, cz, dims, r):
     of the cell-sorted points (cells are numbered x-fastest). (0, 0) when the row lies outside
     the grid.
     """
-    yy = cy + r % 3 - 1
-    zz = cz + r // 3 - 1
-    if yy < 0 or yy >= dims[1] or zz < 0 or zz >= dims[2]:
+    q = (r * 11) >> 5          # r // 3 for r = 0..8, without a signed division's fix-up
+    yy = cy + (r - 3 * q) - 1
+    zz = cz + q - 1
+    # one unsigned compare per axis tests both ends (a negative index wraps to a huge one)
+    if np.uint64(yy) >= np.uint64(dims[1]) or np.uint64(zz) >= np.uint64(dims[2]):
         return 0, 0
     row = dims[0] * (yy + dims[1] * zz)
     return cell_start[row + max(cx - 1, 0)], cell_start[row + min(cx + 1, dims[0] - 1) + 1]
