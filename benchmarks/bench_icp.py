@@ -29,6 +29,7 @@ from vidfluid_cli.config import CorrectionConfig
 from vidfluid_cli.correct import ORIGIN_SPLASH, correct_toward_video
 from vidfluid_cli.correct.grid import build_grid
 from vidfluid_cli.correct.icp import _rotation_from_vector, point_to_plane_icp
+from vidfluid_cli.sph.constants import G
 from vidfluid_cli.synthetic import LinearWaves, Wave
 from vidfluid_cli.synthetic.lattice import wave_lattice, wave_surface_points
 
@@ -111,7 +112,7 @@ def bench_icp(repeats: int, use_open3d: bool):
 def bench_correction(repeats: int):
     s, d = 0.01, 0.02
     waves = LinearWaves([Wave(1.0, 60.0, 20.0), Wave(0.5, 40.0, 110.0)], depth_px=d / s,
-                        g_px=9.81 / s)
+                        g_px=G / s)
     kw = dict(rows=288, cols=352, meters_per_pixel=s, bed_depth_m=d, radius_px=0.5)
     f0 = wave_lattice(waves, 0.0, **kw)
     f1 = wave_lattice(waves, 1 / 30, **kw)
@@ -159,7 +160,7 @@ def bench_sph_substep(f0, r, repeats: int):
 def bench_apply():
     s, d = 0.01, 0.1
     waves = LinearWaves([Wave(2.0, 60.0, 20.0), Wave(1.0, 40.0, 110.0)], depth_px=d / s,
-                        g_px=9.81 / s)
+                        g_px=G / s)
     f = wave_lattice(waves, 0.0, rows=90, cols=120, meters_per_pixel=s, bed_depth_m=d,
                      radius_px=1.5)
     r = 1.5 * s

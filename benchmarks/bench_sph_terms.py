@@ -42,6 +42,7 @@ def main(label: str, sizes: list[int], dx: float = 0.01) -> None:
     for n in sizes:
         for kind in ("still", "fall"):
             pos, lo, hi = scene(kind, n, dx)
+            # g written out: the tree measured before may predate sph.constants
             c = 10 * np.sqrt(2 * 9.81 * pos[:, 2].max())
             solver = WCSPHSolver(lo, hi, solver_params(SimulateConfig(), spacing=dx,
                                                        sound_speed=c))

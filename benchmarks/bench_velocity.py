@@ -20,11 +20,11 @@ import numpy as np
 
 from benchmarks._common import DOCS, machine, median_time, write_section
 from vidfluid_cli.io.video import iter_frames
+from vidfluid_cli.sph.constants import G
 from vidfluid_cli.synthetic import make_clip, read_truth
 from vidfluid_cli.vision.velocity_continuity import continuity_velocity
 from vidfluid_cli.vision.velocity_momentum import momentum_velocity
 
-G = 9.81
 MARGIN = 8
 
 

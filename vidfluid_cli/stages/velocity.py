@@ -14,6 +14,7 @@ from tqdm import tqdm
 
 from ..config import Config, to_dict
 from ..errors import InputError
+from ..sph.constants import G  # m/s^2, one gravity for the whole product
 from ..store import StageWriter, describe_inputs, open_stage, require_finite, should_write
 from ..vision.velocity_continuity import continuity_velocity
 from ..vision.velocity_momentum import momentum_velocity
@@ -21,8 +22,6 @@ from ..vision.velocity_operators import time_derivative
 from . import StageResult
 
 log = logging.getLogger(__name__)
-
-from ..sph.constants import G  # noqa: E402  m/s^2, one gravity for the whole product
 
 #: method name (config ``velocity.method``) -> estimator
 METHODS = {

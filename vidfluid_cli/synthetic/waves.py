@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..sph.constants import G  # noqa: E402  m/s^2, one gravity for the whole product
+from ..sph.constants import G  # m/s^2, one gravity for the whole product
 
 
 @dataclass(frozen=True)
