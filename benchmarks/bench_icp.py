@@ -29,6 +29,7 @@ from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.correct import ORIGIN_SPLASH, correct_toward_video
 from vidfluid_cli.correct.icp import _rotation_from_vector, point_to_plane_icp
 from vidfluid_cli.grid import BinnedPoints
+from vidfluid_cli.sph.constants import G
 from vidfluid_cli.synthetic import LinearWaves, Wave
 from vidfluid_cli.stages.simulate import correction_params
 from vidfluid_cli.synthetic.lattice import wave_lattice, wave_surface_points
@@ -112,7 +113,7 @@ def bench_icp(repeats: int, use_open3d: bool):
 def bench_correction(repeats: int):
     s, d = 0.01, 0.02
     waves = LinearWaves([Wave(1.0, 60.0, 20.0), Wave(0.5, 40.0, 110.0)], depth_px=d / s,
-                        g_px=9.81 / s)
+                        g_px=G / s)
     kw = dict(rows=288, cols=352, meters_per_pixel=s, bed_depth_m=d, radius_px=0.5)
     f0 = wave_lattice(waves, 0.0, **kw)
     f1 = wave_lattice(waves, 1 / 30, **kw)
@@ -136,14 +137,16 @@ def bench_correction(repeats: int):
 
 def bench_sph_substep(f0, r, repeats: int):
     """Median SPH sub-step time on the same frame, and sub-steps per 1/30 s from its dt."""
-    from vidfluid_cli.sph.solver import SolverParams, WCSPHSolver, expected_speed
+    from vidfluid_cli.config import SimulateConfig
+    from vidfluid_cli.sph.solver import WCSPHSolver, expected_speed
     from vidfluid_cli.sph.state import FluidState
+    from vidfluid_cli.stages.simulate import solver_params
     lo = f0.position.min(axis=0) - r
     hi = f0.position.max(axis=0) + r
     lo[2] = 0.0
     hi[2] = 3 * f0.position[:, 2].max()
     c = 10 * expected_speed(f0.position, f0.velocity, 0.0)
-    solver = WCSPHSolver(lo, hi, SolverParams(spacing=2 * r, sound_speed=c))
+    solver = WCSPHSolver(lo, hi, solver_params(SimulateConfig(), spacing=2 * r, sound_speed=c))
     state = FluidState(f0.position, f0.velocity, solver.mass)
     solver.step(state, 1.0)  # compile
     times, dts = [], []
@@ -158,7 +161,7 @@ def bench_sph_substep(f0, r, repeats: int):
 def bench_apply():
     s, d = 0.01, 0.1
     waves = LinearWaves([Wave(2.0, 60.0, 20.0), Wave(1.0, 40.0, 110.0)], depth_px=d / s,
-                        g_px=9.81 / s)
+                        g_px=G / s)
     f = wave_lattice(waves, 0.0, rows=90, cols=120, meters_per_pixel=s, bed_depth_m=d,
                      radius_px=1.5)
     r = 1.5 * s

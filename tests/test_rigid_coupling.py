@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.config_scene import load_scene_file, parse_scene, scene_solids
 from vidfluid_cli.rigid import load_scene as hook_of_solids
 from vidfluid_cli.scenarios.tank import first_core_simulate, tank_with_solid

@@ -21,6 +21,7 @@ from scipy.spatial import cKDTree
 from ..config import SimulateConfig
 from ..config_scene import parse_scene
 from ..rigid.hook import RigidHook
+from ..sph.constants import G, RHO0
 from ..sph.solver import WCSPHSolver
 from ..sph.state import FluidState
 from ..stages.simulate import solver_params
@@ -73,7 +74,7 @@ def water_level(position: np.ndarray, spacing: float, exclude_center: np.ndarray
 
 def hydrostatic_level(position: np.ndarray, pressure: np.ndarray, spacing: float,
                       exclude_center: np.ndarray, exclude_half: np.ndarray, *,
-                      rho0: float = 1000.0, g: float = 9.81) -> float:
+                      rho0: float = RHO0, g: float = G) -> float:
     """Water line (m) where the far-field hydrostatic pressure vanishes: median of z + p/(rho0 g).
 
     Over the fluid away from the body (as :func:`water_level`) and away from the bed and the free
@@ -143,9 +144,9 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
     pos = lattice_block(flo, fhi, spacing)
     specs = parse_scene({"solids": solid if isinstance(solid, list) else [solid]})
     if sound_speed is None:
-        vmax = max(np.sqrt(2 * 9.81 * max(depth, fhi[2] - flo[2])),
+        vmax = max(np.sqrt(2 * G * max(depth, fhi[2] - flo[2])),
                    float(np.linalg.norm(specs[0].velocity)),
-                   np.sqrt(2 * 9.81 * max(specs[0].center[2] - depth, 0.0)))
+                   np.sqrt(2 * G * max(specs[0].center[2] - depth, 0.0)))
         sound_speed = 10.0 * vmax
     params = solver_params(sim, spacing=spacing, sound_speed=sound_speed)
     if gravity is not None:
@@ -174,7 +175,7 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
         else:
             level = hydrostatic_level(fluid.position, fluid.pressure, spacing, body.position,
                                       0.5 * size,
-                                      g=float(np.linalg.norm(params.gravity)) or 9.81)
+                                      g=float(np.linalg.norm(params.gravity)) or G)
         run.time.append(t)
         run.body_z.append(float(body.position[2]))
         run.body_vz.append(float(body.velocity[2]))

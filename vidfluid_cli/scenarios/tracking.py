@@ -22,6 +22,7 @@ import numpy as np
 from ..config import SimulateConfig
 from ..correct import correct_toward_video
 from ..sph.boundary_akinci2012 import boundary_volumes
+from ..sph.constants import G
 from ..sph.kernels import KERNEL_IDS
 from ..sph.solver import WCSPHSolver, expected_speed
 from ..sph.state import FluidState
@@ -98,7 +99,7 @@ class TrackingScene:
 
     def linear_waves(self) -> LinearWaves:
         s = self.meters_per_pixel
-        return LinearWaves(list(self.waves), depth_px=self.bed_depth_m / s, g_px=9.81 / s)
+        return LinearWaves(list(self.waves), depth_px=self.bed_depth_m / s, g_px=G / s)
 
     def frame(self, k: int) -> LatticeFrame:
         return wave_lattice(self.linear_waves(), k / self.fps, rows=self.rows, cols=self.cols,

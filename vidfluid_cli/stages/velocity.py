@@ -15,6 +15,7 @@ from tqdm import tqdm
 
 from ..config import Config, to_dict
 from ..errors import InputError
+from ..sph.constants import G  # m/s^2, one gravity for the whole product
 from ..store import StageWriter, describe_inputs, open_stage, require_finite, should_write
 from ..vision.methods import VELOCITY_METHODS
 from ..vision.velocity_operators import time_derivative
@@ -22,7 +23,6 @@ from . import StageResult
 
 log = logging.getLogger(__name__)
 
-G = 9.81  # m/s^2
 
 def check_depth(height: np.ndarray, depth_px: float, path: Path, bed_depth_m: float,
                 meters_per_pixel: float) -> None:
