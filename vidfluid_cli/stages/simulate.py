@@ -54,6 +54,7 @@ def _read_volume(path: Path):
                     domain_min=np.asarray(a["domain_min"], dtype=np.float64),
                     domain_max=np.asarray(a["domain_max"], dtype=np.float64),
                     bed_depth_m=float(a.get("bed_depth_m", np.nan)))
+        info["volume_top"] = float(info["domain_max"][2])
         sl = vol.frame_slice(0)
         pos = vol["position"][sl].astype(np.float64)
         vel = vol["velocity"][sl].astype(np.float64)
@@ -98,7 +99,7 @@ def _scene_solids(cfg: Config, scene_path: Path | None) -> dict:
     return data
 
 
-def _load_hook(scene: dict, scene_src: str, solver: WCSPHSolver, info: dict, beta: float,
+def _load_hook(scene: dict, scene_src: str, h: float, kernel: str, info: dict, beta: float,
                base_dir: Path | None = None):
     if not scene.get("solids"):
         return None
@@ -109,9 +110,9 @@ def _load_hook(scene: dict, scene_src: str, solver: WCSPHSolver, info: dict, bet
                          f"(vidfluid_cli.rigid is missing); remove the solids or install a "
                          f"version with it") from None
     return load_scene(scene, particle_radius=info["particle_radius"],
-                      smoothing_length=solver.h, domain_min=info["domain_min"],
+                      smoothing_length=h, domain_min=info["domain_min"],
                       domain_max=info["domain_max"], rho0=RHO0, beta=beta,
-                      kernel=solver.p.kernel, base_dir=base_dir, source=scene_src)
+                      kernel=kernel, base_dir=base_dir, source=scene_src)
 
 
 # --------------------------------------------------------------------------- HDF5 helpers
@@ -194,7 +195,8 @@ def _trim_to_frames_done(f: h5py.File) -> int:
     return done
 
 
-def _write_frame(f: h5py.File, k: int, t: float, state: FluidState, hook, cstats: dict) -> None:
+def _write_frame(f: h5py.File, k: int, t: float, state: FluidState, hook, cstats: dict,
+                 solid_attrs: dict | None = None) -> None:
     _append(f["position"], state.position.astype(np.float32))
     _append(f["velocity"], state.velocity.astype(np.float32))
     _append(f["origin"], state.origin)
@@ -220,6 +222,8 @@ def _write_frame(f: h5py.File, k: int, t: float, state: FluidState, hook, cstats
                         "mesh_center_of_mass"):
                 if key in s:
                     g.attrs[key] = s[key]
+            for key, v in (solid_attrs or {}).get(name, {}).items():  # placement's record
+                g.attrs[key] = v
 
 
 def _write_slot(f: h5py.File, k: int, state: FluidState, hook, extra: dict) -> None:
@@ -314,22 +318,51 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
 
     spacing = 2.0 * info["particle_radius"]
     bed_z = float(info["domain_min"][2])
-    c = sc.sound_speed or 10.0 * expected_speed(pos0, vel0, bed_z)
-    params = solver_params(sc, spacing=spacing, sound_speed=c)
     scene = _scene_solids(cfg, scene_path)
+    scene_src = str(scene_path or "config: simulate.scene")
+    if hook is None:
+        hook = _load_hook(scene, scene_src, sc.smoothing_length * spacing, sc.kernel, info,
+                          sc.beta, scene_path.parent if scene_path is not None else cfg.base_dir)
+    # ---- placement of the solids (rigid/placement.py, docs/rigid.md "Placement") ----------
+    # Before the first step: refuse solids outside the footprint, across a wall or into each
+    # other; grow the box upward to hold them; remove the fluid they displace; and let the
+    # fastest solid set the sound speed. Deterministic from frame 0, so a resumed run redoes it.
+    solid_speed, solid_attrs = 0.0, {}
+    if getattr(hook, "solids", None):
+        from ..rigid.placement import place_solids
+        placed = place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids],
+                              pos0, particle_radius=info["particle_radius"],
+                              smoothing_length=sc.smoothing_length * spacing,
+                              domain_min=info["domain_min"], domain_max=info["domain_max"],
+                              source=scene_src)
+        pos0, vel0 = pos0[placed.keep], vel0[placed.keep]
+        if len(pos0) == 0:
+            raise InputError(f"{scene_src}: solids: they displace every fluid particle of "
+                             f"{input_path}")
+        info["domain_max"] = placed.domain_max
+        hook.domain_max = placed.domain_max.copy()
+        solid_speed = placed.max_speed
+        solid_attrs = {name: placed.attrs(k) for k, name in enumerate(placed.names)}
+        for k, name in enumerate(placed.names):
+            log.info("solid %s: removed %d fluid particles (%.3g m^3) it displaces", name,
+                     placed.removed_count[k], placed.removed_volume[k])
+        if placed.domain_max[2] > float(info["volume_top"]):
+            log.info("domain top raised from %.4g m to %.4g m to hold the solids",
+                     info["volume_top"], placed.domain_max[2])
+    # ---------------------------------------------------------------------------------------
+    c = sc.sound_speed or 10.0 * max(expected_speed(pos0, vel0, bed_z), solid_speed)
+    params = solver_params(sc, spacing=spacing, sound_speed=c)
     record = to_dict(sc)
     record.update(frames=int(n_intervals), correction=bool(correct_on), scene=scene,
                   sound_speed_used=c)
     inputs = describe_inputs({"volume": input_path, "scene": scene_path})
     solver = WCSPHSolver(info["domain_min"], info["domain_max"], params)
-    if hook is None:
-        hook = _load_hook(scene, str(scene_path or "config: simulate.scene"), solver, info,
-                          sc.beta, scene_path.parent if scene_path is not None else cfg.base_dir)
 
     stage_attrs = dict(frames_done=np.int64(0), substeps=np.int64(0), dt_min=np.nan,
                        dt_max=np.nan, particle_radius=info["particle_radius"],
                        smoothing_length=solver.h, sound_speed=c, particle_mass=solver.mass,
-                       correction_applied=bool(correct_on))
+                       correction_applied=bool(correct_on), domain_min=info["domain_min"],
+                       domain_max=info["domain_max"])
     root = dict(params=record, inputs=inputs, fps=info["fps"],
                 meters_per_pixel=info["meters_per_pixel"], rows=info["rows"], cols=info["cols"])
 
@@ -341,7 +374,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         if done == 0:
             state = FluidState(pos0, vel0, solver.mass)
             solver.compute_forces(state, hook)  # density/pressure of frame 0 for the record
-            _write_frame(f, 0, 0.0, state, hook, {})
+            _write_frame(f, 0, 0.0, state, hook, {}, solid_attrs)
             _write_slot(f, 0, state, hook, {})
             done = 1
             f.attrs["frames_done"] = np.int64(done)
@@ -370,7 +403,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             substeps += stats.substeps
             dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
             dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
-            _write_frame(f, k + 1, (k + 1) / fps, state, hook, cstats)
+            _write_frame(f, k + 1, (k + 1) / fps, state, hook, cstats, solid_attrs)
             _write_slot(f, k + 1, state, hook, {})
             f.attrs["substeps"] = np.int64(substeps)
             f.attrs["dt_min"] = dt_lo
