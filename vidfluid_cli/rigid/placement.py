@@ -120,7 +120,7 @@ def check_pairs(specs: list[SolidSpec], bodies: list[RigidBody], *, particle_rad
             close = np.isfinite(d)
             if close.any():
                 raise ConfigError(
-                    f"{_label(source, i, specs[i].name)} and {_label(source, j, specs[j].name)} "
+                    f"{_label(source, i, specs[i].name)} and solids[{j}] ({specs[j].name}) "
                     f"overlap (their particles come {float(d[close].min()):.3g} m apart, the "
                     f"contact distance is {2 * particle_radius:.3g} m): move them apart")
 

@@ -157,3 +157,63 @@ def tank_with_solid(solid: dict, *, spacing: float = 0.01, width=0.2,
         if on_sample is not None:
             on_sample(t, hook, fluid)
     return run, hook, fluid
+
+
+def random_scene(rng: np.random.Generator, *, domain_min, domain_max, particle_radius: float,
+                 max_solids: int = 3, max_speed: float = 3.0, spill: float = 0.15,
+                 p_anywhere: float = 0.25) -> dict:
+    """A random scene (contract "Scene" mapping) for the robustness runs (issue 12).
+
+    1 to ``max_solids`` solids (one in half the scenes); shape box or sphere; box edges and sphere
+    diameters 2 to 20 particle radii; density 100 to 3000 kg/m^3 (log-uniform, so light and heavy
+    bodies are as common); random orientation (boxes); speed up to ``max_speed`` m/s in a random
+    direction. A solid's centre is, with probability ``p_anywhere``, anywhere in the box grown by
+    ``spill`` of its size on every side (so it may cross a wall or the bed or lie off the
+    footprint); otherwise where its bounding sphere clears the side walls and the bed, from the
+    bed up to 30 % of the box height above its top (in, on or above the water, sticking out of
+    the top). Either way it may overlap the water and the other solids.
+
+    Parameters
+    ----------
+    rng : numpy Generator
+    domain_min, domain_max : (3,) arrays
+        The volume's box, m.
+    particle_radius : float
+        R, m.
+
+    Returns
+    -------
+    dict
+        ``{"solids": [...]}`` with plain floats (YAML-ready).
+    """
+    lo = np.asarray(domain_min, dtype=np.float64)
+    hi = np.asarray(domain_max, dtype=np.float64)
+    ext = hi - lo
+    r = float(particle_radius)
+    n = 1 if rng.random() < 0.5 else int(rng.integers(2, max(max_solids, 2) + 1))
+    solids = []
+    for i in range(n):
+        shape = "box" if rng.random() < 0.5 else "sphere"
+        s: dict = dict(name=f"s{i}", shape=shape)
+        if shape == "box":
+            size = rng.uniform(2 * r, 20 * r, size=3)
+            s["size"] = [float(v) for v in size]
+            q = rng.normal(size=4)
+            s["orientation"] = [float(v) for v in q / np.linalg.norm(q)]
+            half = 0.5 * float(np.linalg.norm(size))
+        else:
+            s["radius"] = float(rng.uniform(r, 10 * r))
+            half = s["radius"]
+        if rng.random() < p_anywhere:
+            center = lo - spill * ext + rng.random(3) * (1 + 2 * spill) * ext
+        else:
+            c_lo = lo + half
+            c_hi = np.array([hi[0] - half, hi[1] - half, hi[2] + 0.3 * ext[2]])
+            center = c_lo + rng.random(3) * np.maximum(c_hi - c_lo, 0.0)
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        s["center"] = [float(v) for v in center]
+        s["density"] = float(np.exp(rng.uniform(np.log(100.0), np.log(3000.0))))
+        s["velocity"] = [float(v) for v in direction * rng.uniform(0.0, max_speed)]
+        solids.append(s)
+    return {"solids": solids}
