@@ -5,7 +5,7 @@ Run: ``NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_random_scenes [-
 
 Each scene (:func:`vidfluid_cli.rigid.validation.random_scene`: 1-3 boxes or spheres of 2-20
 particle radii, density 100-3000, anywhere in the box grown by 15 % on every side, up to 3 m/s)
-goes into a small tank of still water (2R = 1 cm, 20 x 20 cm floor, 4 cm deep, box 12 cm high,
+goes into a small tank of still water (2R = 1 cm, 16 x 16 cm floor, 3 cm deep, box 10 cm high,
 a hand-written one-frame VOLUME.h5) and is simulated for ``--seconds`` with the CLI as a user
 runs it (no config, no options but ``--frames``). Each must either run (exit 0) or be refused
 (exit 2, one line); a blow-up (exit 1) or anything else is a finding.
@@ -32,7 +32,7 @@ SPACING = 0.01
 FPS = 20.0
 
 
-def write_tank(path: Path, *, width: float = 0.2, depth: float = 0.04, height: float = 0.12,
+def write_tank(path: Path, *, width: float = 0.16, depth: float = 0.03, height: float = 0.1,
                spacing: float = SPACING) -> tuple[np.ndarray, np.ndarray]:
     """A still tank VOLUME.h5; returns its box (domain_min, domain_max), m."""
     lo, hi = np.zeros(3), np.array([width, width, height])
@@ -103,10 +103,10 @@ def main() -> None:
                 reasons[reason_of(msg)] += 1
             elif outcome != "ran":
                 findings.append((i, outcome, msg, scene))
-            print(f"{i:4d} {outcome:8s} {secs:6.1f} s {msg[:150]}", flush=True)
+            print(f"{i:4d} {outcome:8s} {secs:6.1f} s {msg[:300]}", flush=True)
     total = time.perf_counter() - t_all
-    lines = [f"{args.scenes} random scenes (seed {args.seed}), {args.seconds} s each in a 20 x 20 "
-             f"x 12 cm tank 4 cm deep at 2R = 1 cm, `vidfluid simulate` at the defaults; "
+    lines = [f"{args.scenes} random scenes (seed {args.seed}), {args.seconds} s each in a 16 x 16 "
+             f"x 10 cm tank 3 cm deep at 2R = 1 cm, `vidfluid simulate` at the defaults; "
              f"{machine()}, NUMBA_NUM_THREADS=1, {total / 60:.1f} min in all "
              f"(`python -m benchmarks.bench_random_scenes`).", "",
              "| outcome | scenes | median s per scene |", "|---|---|---|"]

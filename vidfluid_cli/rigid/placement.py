@@ -5,10 +5,10 @@ Whatever a scene says, the simulation must start from a state the solver can tak
 * :func:`check_walls`: a solid must lie inside the video's footprint (the lateral extent of the
   domain) and above the bed; one that crosses a side wall or the bed is refused, naming the solid
   and the wall (the box's top is not checked: :func:`grown_top` raises it instead).
-* :func:`check_pairs`: two solids whose particles interpenetrate deeper than R (half the contact
-  distance 2R) are refused, naming both. Shallower overlaps are what setting one solid down on
-  another gives (the box sampling puts the outer particles up to a quarter spacing closer than R
-  to the faces) and the contact solver separates them in the first sub-step.
+* :func:`check_pairs`: two solids that overlap (a particle of one inside the other's shape) are
+  refused, naming both. Overlaps shallower than the particles' inset from the faces (0.75R to
+  R; what setting one solid down on another gives) pass, and the contact solver separates them
+  in the first sub-step.
 * :func:`grown_top`: the box grows upward to hold every solid's start position, plus the rise of
   its upward initial velocity, plus a margin.
 * :func:`displaced_fluid`: fluid particles closer than the contact distance 2R to a solid's
@@ -103,26 +103,45 @@ def check_walls(specs: list[SolidSpec], bodies: list[RigidBody], *, particle_rad
                     f"by {hi[a] - hi_box[a]:.4g} m: move it inside the domain")
 
 
+def inside_shape(spec: SolidSpec, body: RigidBody, points: np.ndarray, *,
+                 particle_radius: float) -> np.ndarray:
+    """Which ``points`` (P, 3, world m) lie inside a solid at its pose: (P,) bool.
+
+    Exact for boxes and spheres; for a mesh, inside the union of its particles' cells (cubes of
+    side 2R about each particle, in the body frame).
+    """
+    local = (np.asarray(points, dtype=np.float64) - body.position) @ body.rotation
+    if spec.shape == "sphere":
+        return np.einsum("ij,ij->i", local, local) < spec.radius ** 2
+    if spec.shape == "box":
+        return np.all(np.abs(local) < 0.5 * np.asarray(spec.size), axis=1)
+    d, _ = cKDTree(body.offsets).query(local, p=np.inf, distance_upper_bound=particle_radius)
+    return np.isfinite(d)
+
+
 def check_pairs(specs: list[SolidSpec], bodies: list[RigidBody], *, particle_radius: float,
                 source: str = "scene") -> None:
-    """Refuse two solids whose particles interpenetrate deeper than R.
+    """Refuse two solids that overlap: a particle of one inside the other's shape.
+
+    A solid's outer particles lie 0.75R to R inside its faces, so solids that touch (set down on
+    each other) pass and overlaps shallower than that are left to the contact solver, which
+    pushes them apart in the first sub-step.
 
     Raises
     ------
     ConfigError
-        Naming both solids and how close their particles come.
+        Naming both solids.
     """
     pts = [b.particle_positions() for b in bodies]
-    trees = [cKDTree(p) for p in pts]
     for i in range(len(bodies)):
         for j in range(i + 1, len(bodies)):
-            d, _ = trees[j].query(pts[i], distance_upper_bound=particle_radius)
-            close = np.isfinite(d)
-            if close.any():
+            a = inside_shape(specs[j], bodies[j], pts[i], particle_radius=particle_radius)
+            b = inside_shape(specs[i], bodies[i], pts[j], particle_radius=particle_radius)
+            if a.any() or b.any():
                 raise ConfigError(
                     f"{_label(source, i, specs[i].name)} and solids[{j}] ({specs[j].name}) "
-                    f"overlap (their particles come {float(d[close].min()):.3g} m apart, the "
-                    f"contact distance is {2 * particle_radius:.3g} m): move them apart")
+                    f"overlap ({int(a.sum()) + int(b.sum())} of their particles lie inside the "
+                    f"other solid): move them apart")
 
 
 def grown_top(specs: list[SolidSpec], bodies: list[RigidBody], *, particle_radius: float,
