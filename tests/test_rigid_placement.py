@@ -135,10 +135,12 @@ def test_half_immersed_light_cube_runs_and_records_the_removed_fluid(tmp_path, i
 
 
 def test_ball_sticking_out_of_the_box_top_runs(tmp_path, invoke):
-    """Issue 12: a ball straddling domain_max z blew up at t = 1 ms; the box now grows."""
+    """Issue 12: a ball above the water straddling domain_max z blew up at t = 1 ms (the
+    top-wall contact shoved it down into the water in one sub-step); the box now grows."""
     volume = _tank(tmp_path / "VOLUME.h5", height=0.12)
+    # bottom 0.095 m, 2.5 cm above the water; top 0.175 m, 5.5 cm above the box
     scene = _scene(tmp_path / "scene.yaml",
-                   dict(name="ball", shape="sphere", radius=0.03, center=[0.07, 0.07, 0.11],
+                   dict(name="ball", shape="sphere", radius=0.04, center=[0.07, 0.07, 0.135],
                         density=700))
     r, out = _simulate(invoke, tmp_path, volume, scene, frames=5)
     assert r.exit_code == 0, r.output
@@ -146,8 +148,9 @@ def test_ball_sticking_out_of_the_box_top_runs(tmp_path, invoke):
         top = float(f.attrs["domain_max"][2])
         z = f["solids/ball/position"][:, 2]
         p = f["position"][()]
-    assert top >= 0.11 + 0.03 + 2 * SP
-    assert np.all(z + 0.03 <= top + 1e-9)
+    assert top >= 0.135 + 0.04 + 2 * SP
+    assert np.all(z + 0.04 <= top + 1e-9)
+    assert z[-1] < z[0]   # falls toward the water instead of being shoved into it
     assert p[:, 2].max() <= top
 
 
