@@ -25,13 +25,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import ConfigError
 from .body import RigidBody, quat_to_matrix
-from .scene import SolidSpec
+
+if TYPE_CHECKING:  # annotations only
+    from .scene import SolidSpec
 
 G = 9.81
 _AXES = "xyz"
