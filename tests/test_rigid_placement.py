@@ -54,11 +54,24 @@ def test_displaced_fluid_is_the_lattice_under_the_cube():
     # cube on the fluid lattice, bottom at z = 0.07: 3 of its 6 layers are under water
     specs, bodies = _bodies([dict(name="c", shape="box", size=[0.06] * 3,
                                   center=[0.1, 0.1, 0.1], density=500)])
-    keep, removed = displaced_fluid(pos, bodies, particle_radius=SP / 2)
+    keep, removed = displaced_fluid(pos, bodies, particle_radius=SP / 2, specs=specs)
     assert removed.tolist() == [6 * 6 * 3]
     assert (~keep).sum() == removed[0]
     inside = np.all(np.abs(pos - [0.1, 0.1, 0.1]) < 0.03, axis=1)
     assert np.array_equal(~keep, inside)
+
+
+def test_fluid_inside_a_shape_is_displaced_even_far_from_its_particles():
+    # a sphere of r = 1.4 cm at 2R = 1 cm holds its centre and the 6 axis neighbours; a fluid
+    # particle 1.39 cm out on the diagonal is 1.15 cm from all of them but inside the ball
+    specs, bodies = _bodies([dict(name="b", shape="sphere", radius=0.014,
+                                  center=[0.0, 0.0, 0.0], density=500)])
+    assert len(bodies[0].offsets) == 7
+    pos = np.array([np.full(3, 0.0139 / np.sqrt(3)), np.full(3, 0.0141 / np.sqrt(3))])
+    keep, _ = displaced_fluid(pos, bodies, particle_radius=SP / 2)
+    assert keep.tolist() == [True, True]
+    keep, removed = displaced_fluid(pos, bodies, particle_radius=SP / 2, specs=specs)
+    assert keep.tolist() == [False, True] and removed.tolist() == [1]
 
 
 def test_overlapping_solids_refused_touching_allowed():

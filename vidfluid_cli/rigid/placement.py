@@ -12,7 +12,7 @@ Whatever a scene says, the simulation must start from a state the solver can tak
 * :func:`grown_top`: the box grows upward to hold every solid's start position, plus the rise of
   its upward initial velocity, plus a margin.
 * :func:`displaced_fluid`: fluid particles closer than the contact distance 2R to a solid's
-  particles (inside it, or overlapping its surface layer) are removed. Left in place, they sit
+  particles, or inside its shape, are removed. Left in place, they sit
   inside the solid's boundary particles: the density there reaches twice rho0 and the solver
   stops at t = 0 (measured: the 6 cm cube of density 500 started 40 % immersed).
 * :func:`fastest_speed`: the fastest speed a solid can reach, for the sound speed.
@@ -166,8 +166,10 @@ def grown_top(specs: list[SolidSpec], bodies: list[RigidBody], *, particle_radiu
 
 
 def displaced_fluid(fluid_position: np.ndarray, bodies: list[RigidBody], *,
-                    particle_radius: float) -> tuple[np.ndarray, np.ndarray]:
-    """Which fluid particles the solids displace: those closer than 2R to a solid particle.
+                    particle_radius: float, specs: list[SolidSpec] | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Which fluid particles the solids displace: those closer than 2R to a solid particle or
+    inside its shape.
 
     Parameters
     ----------
@@ -177,6 +179,9 @@ def displaced_fluid(fluid_position: np.ndarray, bodies: list[RigidBody], *,
         The solids at the start pose (all their particles, not only the shell the fluid sees).
     particle_radius : float
         R, m.
+    specs : list of SolidSpec, optional
+        The solids' shapes, for the inside test (:func:`inside_shape`); without them only the
+        distance counts.
 
     Returns
     -------
@@ -197,6 +202,11 @@ def displaced_fluid(fluid_position: np.ndarray, bodies: list[RigidBody], *,
     for k, body in enumerate(bodies):
         hits = fluid.query_ball_point(body.particle_positions(), reach)
         idx = np.unique(np.fromiter((j for row in hits for j in row), dtype=np.int64))
+        if specs is not None:
+            # the sampling's cells cover the shape only to within its inset; the shape is exact
+            inside = np.flatnonzero(inside_shape(specs[k], body, fluid_position,
+                                                 particle_radius=particle_radius))
+            idx = np.union1d(idx, inside)
         idx = idx[keep[idx]] if len(idx) else idx
         keep[idx] = False
         removed[k] = len(idx)
@@ -276,7 +286,8 @@ def place_solids(specs: list[SolidSpec], bodies: list[RigidBody], fluid_position
     check_pairs(specs, bodies, particle_radius=particle_radius, source=source)
     hi[2] = grown_top(specs, bodies, particle_radius=particle_radius,
                       smoothing_length=smoothing_length, domain_max=hi, gravity=gravity)
-    keep, removed = displaced_fluid(fluid_position, bodies, particle_radius=particle_radius)
+    keep, removed = displaced_fluid(fluid_position, bodies, particle_radius=particle_radius,
+                                    specs=specs)
     return Placement(keep=keep, removed_count=removed,
                      removed_volume=removed * (2.0 * particle_radius) ** 3,
                      domain_min=lo, domain_max=hi,
