@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from vidfluid_cli.config import SimulateConfig
-from vidfluid_cli.sph.scenes import lattice_block
+from vidfluid_cli.scenarios.volumes import lattice_block
 from vidfluid_cli.sph.solver import WCSPHSolver
 from vidfluid_cli.sph.state import FluidState
 from vidfluid_cli.stages.simulate import solver_params

@@ -19,7 +19,7 @@ import pytest
 from vidfluid_cli.config import SimulateConfig, from_dict
 from vidfluid_cli.errors import ConfigError
 from vidfluid_cli.sph.constants import RHO0
-from vidfluid_cli.sph.scenes import lattice_block
+from vidfluid_cli.scenarios.volumes import lattice_block
 from vidfluid_cli.sph.solver import WCSPHSolver
 from vidfluid_cli.sph.state import FluidState
 from vidfluid_cli.sph.viscosity import VISCOSITY_MODELS

@@ -22,8 +22,9 @@ from tqdm import tqdm
 from ..config import Config, to_dict
 from ..config_scene import mesh_inputs, scene_solids
 from ..correct import CorrectionParams, correct_toward_video
-from ..errors import InputError, RunFailure
+from ..errors import ConfigError, InputError, RunFailure
 from ..rigid import load_scene
+from ..rigid.placement import PlacementError, place_solids
 from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed
 from ..sph.state import FluidState
 from ..store import RESUME, SKIP, decide, describe_inputs, open_stage, require_finite, simfile
@@ -45,6 +46,7 @@ def _read_volume(path: Path):
                     domain_min=np.asarray(a["domain_min"], dtype=np.float64),
                     domain_max=np.asarray(a["domain_max"], dtype=np.float64),
                     bed_depth_m=float(a.get("bed_depth_m", np.nan)))
+        info["volume_top"] = float(info["domain_max"][2])
         sl = vol.frame_slice(0)
         pos = vol["position"][sl].astype(np.float64)
         vel = vol["velocity"][sl].astype(np.float64)
@@ -172,25 +174,56 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
 
     spacing = 2.0 * info["particle_radius"]
     bed_z = float(info["domain_min"][2])
-    c = sc.sound_speed or 10.0 * expected_speed(pos0, vel0, bed_z)
-    params = solver_params(sc, spacing=spacing, sound_speed=c)
     solids, scene_src = scene_solids(cfg, scene_path)
+    if hook is None and solids:
+        # built before the solver: placement may grow the box the solver is made for
+        hook = load_scene(solids, particle_radius=info["particle_radius"],
+                          smoothing_length=sc.smoothing_length * spacing,
+                          domain_min=info["domain_min"], domain_max=info["domain_max"],
+                          rho0=RHO0, beta=sc.beta, kernel=sc.kernel)
+    # ---- placement of the solids (rigid/placement.py, docs/rigid.md "Placement") ----------
+    # Before the first step: refuse solids outside the footprint, across a wall or into each
+    # other; grow the box upward to hold them; remove the fluid they displace; and let the
+    # fastest solid set the sound speed. Deterministic from frame 0, so a resumed run redoes it.
+    solid_speed, solid_attrs = 0.0, {}
+    if getattr(hook, "solids", None):
+        try:
+            placed = place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids],
+                                  pos0, particle_radius=info["particle_radius"],
+                                  smoothing_length=sc.smoothing_length * spacing,
+                                  domain_min=info["domain_min"], domain_max=info["domain_max"],
+                                  source=scene_src)
+        except PlacementError as e:
+            raise ConfigError(str(e)) from None
+        pos0, vel0 = pos0[placed.keep], vel0[placed.keep]
+        if len(pos0) == 0:
+            raise InputError(f"{scene_src}: solids: they displace every fluid particle of "
+                             f"{input_path}")
+        info["domain_max"] = placed.domain_max
+        hook.domain_max = placed.domain_max.copy()
+        solid_speed = placed.max_speed
+        solid_attrs = {name: placed.attrs(k) for k, name in enumerate(placed.names)}
+        for k, name in enumerate(placed.names):
+            log.info("solid %s: removed %d fluid particles (%.3g m^3) it displaces", name,
+                     placed.removed_count[k], placed.removed_volume[k])
+        if placed.domain_max[2] > float(info["volume_top"]):
+            log.info("domain top raised from %.4g m to %.4g m to hold the solids",
+                     info["volume_top"], placed.domain_max[2])
+    # ---------------------------------------------------------------------------------------
+    c = sc.sound_speed or 10.0 * max(expected_speed(pos0, vel0, bed_z), solid_speed)
+    params = solver_params(sc, spacing=spacing, sound_speed=c)
     record = to_dict(sc)
     record.update(frames=int(n_intervals), correction=bool(correct_on),
                   scene=[s.as_params() for s in solids], sound_speed_used=c)
     # a solid's mesh file is an input: editing it reruns the stage
     inputs = describe_inputs({"volume": input_path, "scene": scene_path, **mesh_inputs(solids)})
     solver = WCSPHSolver(info["domain_min"], info["domain_max"], params)
-    if hook is None and solids:
-        hook = load_scene(solids, particle_radius=info["particle_radius"],
-                          smoothing_length=solver.h, domain_min=info["domain_min"],
-                          domain_max=info["domain_max"], rho0=RHO0, beta=sc.beta,
-                          kernel=solver.p.kernel)
 
     stage_attrs = dict(frames_done=np.int64(0), substeps=np.int64(0), dt_min=np.nan,
                        dt_max=np.nan, particle_radius=info["particle_radius"],
                        smoothing_length=solver.h, sound_speed=c, particle_mass=solver.mass,
-                       correction_applied=bool(correct_on))
+                       correction_applied=bool(correct_on), domain_min=info["domain_min"],
+                       domain_max=info["domain_max"])
     root = dict(params=record, inputs=inputs, fps=info["fps"],
                 meters_per_pixel=info["meters_per_pixel"], rows=info["rows"], cols=info["cols"])
 
@@ -205,6 +238,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             state = FluidState(pos0, vel0, solver.mass)
             solver.compute_forces(state, hook)  # density/pressure of frame 0 for the record
             _record_frame(f, 0, 0.0, state, hook, {})
+            simfile.write_solid_attrs(f, solid_attrs)
             done = 1
             simfile.end_frame(f, done, 0, np.nan, np.nan)
         else:

@@ -135,6 +135,15 @@ def append_solids_frame(f: h5py.File | h5py.Group, state: Mapping[str, Any]) -> 
                 g.attrs[key] = s[key]
 
 
+def write_solid_attrs(f: h5py.File | h5py.Group, attrs: Mapping[str, Mapping[str, Any]]) -> None:
+    """Per-run attributes of each solid (``{name: {attr: value}}``, e.g. placement's
+    ``fluid_removed_count``) into ``solids/<name>``."""
+    for name, values in attrs.items():
+        g = f.require_group(f"solids/{name}")
+        for key, v in values.items():
+            g.attrs[key] = v
+
+
 def end_frame(f: h5py.File, frames_done: int, substeps: int, dt_min: float, dt_max: float
               ) -> None:
     """Record that ``frames_done`` frames are complete (after their slot) and flush."""
