@@ -104,9 +104,12 @@ def test_walls_footprint_and_grown_top():
     top = grown_top(specs, bodies, particle_radius=SP / 2, smoothing_length=2 * SP,
                     domain_max=hi)
     assert top == pytest.approx(0.17 + 2.0 ** 2 / (2 * 9.81) + 2 * SP + 2 * SP)
-    # a body 0.14 m above the bed at 2 m/s: sqrt(4 + 2 g 0.14)
-    assert fastest_speed(bodies, bed_z=0.0, particle_radius=SP / 2) == pytest.approx(
-        np.sqrt(4 + 2 * 9.81 * 0.14))
+    # a body 0.14 m above the bed, 0.09 m above the water (surface 0.05 m), at 2 m/s: the fall
+    # to the surface, then under water only buoyancy-reduced gravity (none for a floating body)
+    for density, g_water in ((500.0, 0.0), (2500.0, 9.81 * (1 - 1000 / 2500))):
+        assert fastest_speed(bodies, [density], bed_z=0.0, surface_z=0.05,
+                             particle_radius=SP / 2) == pytest.approx(
+            np.sqrt(4 + 2 * 9.81 * 0.09 + 2 * g_water * 0.05))
 
 
 def test_place_solids_keeps_the_box_when_solids_fit():

@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..sph.constants import G
+from ..sph.constants import G, RHO0
 from .body import RigidBody, quat_to_matrix
 
 if TYPE_CHECKING:  # annotations only
@@ -219,21 +219,46 @@ def displaced_fluid(fluid_position: np.ndarray, bodies: list[RigidBody], *,
     return keep, removed
 
 
-def fastest_speed(bodies: list[RigidBody], *, bed_z: float, particle_radius: float,
-                  gravity: float = G) -> float:
+def fastest_speed(bodies: list[RigidBody], densities, *, bed_z: float, surface_z: float,
+                  particle_radius: float, gravity: float = G, rho0: float = RHO0) -> float:
     """Fastest speed (m/s) a solid is expected to reach.
 
-    ``sqrt(|v0|^2 + 2 g (z0 - bed)) + |omega0| r_max``: its initial speed plus free fall from its
-    start height to the bed (energy, no drag: a bound on the impact speed sqrt(2 g dz) of a body
-    dropped dz above the water and on its sinking speed after), plus the rim speed of its spin.
+    An energy bound without drag: ``v^2 = |v0|^2 + 2 g dz_air + 2 g' dz_water``, where
+    ``dz_air`` is the fall of its centre to the water surface (the impact speed
+    sqrt(2 g dz) of a body dropped dz above the water), ``dz_water`` the rest of the way to the
+    bed and ``g' = g (1 - rho0 / rho)`` the buoyancy-reduced gravity under water (0 for bodies
+    that float), plus the rim speed of its spin. A scripted solid's fastest keyframe segment
+    (linear and rim speed) is its bound; a fixed one does not move.
+
+    Parameters
+    ----------
+    bodies : list of RigidBody
+    densities : sequence of float
+        Each body's density, kg/m^3.
+    bed_z, surface_z : float
+        Height of the bed and of the water surface (top fluid particle + R), m.
+    particle_radius : float
+        R, m.
+    gravity, rho0 : float
+        m/s^2, kg/m^3.
     """
     top = 0.0
-    for b in bodies:
-        v2 = float(b.velocity @ b.velocity)
-        drop = max(float(b.position[2]) - float(bed_z), 0.0)
+    for b, density in zip(bodies, densities):
         reach = float(np.sqrt((b.offsets ** 2).sum(axis=1).max())) + particle_radius
-        top = max(top, math.sqrt(v2 + 2.0 * gravity * drop)
-                  + float(np.linalg.norm(b.angular_velocity)) * reach)
+        frames = getattr(b, "keyframes", None)
+        if frames is not None:
+            lin = np.linalg.norm(frames.seg_v, axis=1).max(initial=0.0)
+            rot = np.linalg.norm(frames.seg_w, axis=1).max(initial=0.0)
+            top = max(top, float(lin + rot * reach))
+            continue
+        if getattr(b, "kinematic", False):
+            continue
+        z = float(b.position[2])
+        air = max(z - float(surface_z), 0.0)
+        water = max(min(z, float(surface_z)) - float(bed_z), 0.0)
+        g_water = gravity * max(1.0 - rho0 / float(density), 0.0)
+        v2 = float(b.velocity @ b.velocity) + 2.0 * gravity * air + 2.0 * g_water * water
+        top = max(top, math.sqrt(v2) + float(np.linalg.norm(b.angular_velocity)) * reach)
     return top
 
 
@@ -294,9 +319,12 @@ def place_solids(specs: list[SolidSpec], bodies: list[RigidBody], fluid_position
                       smoothing_length=smoothing_length, domain_max=hi, gravity=gravity)
     keep, removed = displaced_fluid(fluid_position, bodies, particle_radius=particle_radius,
                                     specs=specs)
+    fluid_z = np.asarray(fluid_position, dtype=np.float64).reshape(-1, 3)[:, 2]
+    surface_z = float(fluid_z.max()) + particle_radius if fluid_z.size else float(lo[2])
     return Placement(keep=keep, removed_count=removed,
                      removed_volume=removed * (2.0 * particle_radius) ** 3,
                      domain_min=lo, domain_max=hi,
-                     max_speed=fastest_speed(bodies, bed_z=lo[2],
+                     max_speed=fastest_speed(bodies, [sp.density for sp in specs], bed_z=lo[2],
+                                             surface_z=surface_z,
                                              particle_radius=particle_radius, gravity=gravity),
                      names=[s.name for s in specs])
