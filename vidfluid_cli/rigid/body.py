@@ -8,7 +8,7 @@ by a midpoint rule (second order), which keeps the rotational energy drift small
 The inertia tensor is the full 3×3 tensor. For boxes and spheres it is the closed form of the solid
 shape, for meshes Eberly's polyhedral integral; :func:`particle_inertia` is method.md's particle
 sum ``m_s Σ (q_iᵀq_i E − q_i q_iᵀ)`` (plus each particle's own cell), which converges to it
-(tests/test_rigid_pure.py) — the paper's scalar ``m_s Σ q_iᵀq_i`` is only half its trace.
+(tests/test_rigid_body.py) — the paper's scalar ``m_s Σ q_iᵀq_i`` is only half its trace.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Tracking experiment: SPH with and without correction against exact wave frames.
 
 The validation behind the issue's tracking acceptance, shared by
-``tests/test_correct_tracking.py`` and ``benchmarks/bench_correct_tracking.py``. It drives
+``tests/test_scenarios_tracking.py`` and ``benchmarks/bench_correct_tracking.py``. It drives
 :class:`~vidfluid_cli.sph.solver.WCSPHSolver` directly (one video-frame interval, then
 :func:`correct_toward_video` toward the next frame), the way the simulate stage does, with video frames from :func:`~vidfluid_cli.synthetic.lattice.
 wave_lattice` (exact linear waves, so the 'video' is the truth) and, optionally, a kinematic ball
