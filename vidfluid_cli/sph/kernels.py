@@ -92,14 +92,19 @@ def viscosity_laplacian(r: float, h: float, kernel: int) -> float:
 
 
 @njit(cache=True)
-def density_kernel_array(r, h, kernel):
-    """W(r, h) for an array of distances ``r`` (m); returns an array of the same shape (1/m^3)."""
+def _radial_array(r, h, kernel, laplacian):
     out = r.copy()
     flat_r = r.ravel()
     flat_o = out.ravel()
     for k in range(flat_r.size):
-        flat_o[k] = density_kernel(flat_r[k] * flat_r[k], h, kernel)
+        flat_o[k] = (viscosity_laplacian(flat_r[k], h, kernel) if laplacian
+                     else density_kernel(flat_r[k] * flat_r[k], h, kernel))
     return out
+
+
+def density_kernel_array(r, h, kernel):
+    """W(r, h) for an array of distances ``r`` (m); returns an array of the same shape (1/m^3)."""
+    return _radial_array(np.asarray(r, dtype=np.float64), h, kernel, False)
 
 
 @njit(cache=True)
@@ -114,15 +119,9 @@ def gradient_array(x, h, kernel):
     return out
 
 
-@njit(cache=True)
 def laplacian_array(r, h, kernel):
-    """Viscosity Laplacian for an array of distances ``r`` (m)."""
-    out = r.copy()
-    flat_r = r.ravel()
-    flat_o = out.ravel()
-    for k in range(flat_r.size):
-        flat_o[k] = viscosity_laplacian(flat_r[k], h, kernel)
-    return out
+    """Viscosity Laplacian for an array of distances ``r`` (m), same shape (1/m^5)."""
+    return _radial_array(np.asarray(r, dtype=np.float64), h, kernel, True)
 
 
 def lattice_mass(spacing: float, h: float, kernel: int, rho0: float = 1000.0) -> float:

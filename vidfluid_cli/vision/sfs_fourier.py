@@ -114,26 +114,24 @@ def _taper(n: int, padded: int, pad: int) -> np.ndarray:
     return w
 
 
+@njit(cache=True, inline="always")
+def _mirror(i, n):
+    """Index ``i`` of a padded axis mirrored into [0, n) (reflect without repeating the edge)."""
+    if i < 0:
+        i = -i
+    elif i >= n:
+        i = 2 * (n - 1) - i
+    return min(max(i, 0), n - 1)
+
+
 @njit(cache=True, nogil=True)
 def _pad_fill(d, out, pad, wy, wx):
     H, W = d.shape
     PH, PW = out.shape
     for i in range(PH):
-        # mirror index into the frame (reflect without repeating the edge pixel)
-        ii = i - pad
-        if ii < 0:
-            ii = -ii
-        elif ii >= H:
-            ii = 2 * (H - 1) - ii
-        ii = min(max(ii, 0), H - 1)
+        ii = _mirror(i - pad, H)
         for j in range(PW):
-            jj = j - pad
-            if jj < 0:
-                jj = -jj
-            elif jj >= W:
-                jj = 2 * (W - 1) - jj
-            jj = min(max(jj, 0), W - 1)
-            out[i, j] = d[ii, jj] * wy[i] * wx[j]
+            out[i, j] = d[ii, _mirror(j - pad, W)] * wy[i] * wx[j]
 
 
 def _pad_mirror_taper(d, PH, PW, pad, wy, wx):
