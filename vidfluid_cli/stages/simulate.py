@@ -185,7 +185,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     # Before the first step: refuse solids outside the footprint, across a wall or into each
     # other; grow the box upward to hold them; remove the fluid they displace; and let the
     # fastest solid set the sound speed. Deterministic from frame 0, so a resumed run redoes it.
-    solid_speed, solid_attrs = 0.0, {}
+    solid_speed, solid_attrs, placed_note = 0.0, {}, ""
     if getattr(hook, "solids", None):
         try:
             placed = place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids],
@@ -202,12 +202,15 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         info["domain_max"] = placed.domain_max
         hook.domain_max = placed.domain_max.copy()
         solid_speed = placed.max_speed
+        placed_note = (f", solids displaced {int(placed.removed_count.sum())} fluid particles"
+                       + (f", box top raised to {placed.domain_max[2]:.3g} m"
+                          if placed.domain_max[2] > float(info["volume_top"]) else ""))
         solid_attrs = {name: placed.attrs(k) for k, name in enumerate(placed.names)}
         for k, name in enumerate(placed.names):
-            log.info("solid %s: removed %d fluid particles (%.3g m^3) it displaces", name,
+            log.debug("solid %s: removed %d fluid particles (%.3g m^3) it displaces", name,
                      placed.removed_count[k], placed.removed_volume[k])
         if placed.domain_max[2] > float(info["volume_top"]):
-            log.info("domain top raised from %.4g m to %.4g m to hold the solids",
+            log.debug("domain top raised from %.4g m to %.4g m to hold the solids",
                      info["volume_top"], placed.domain_max[2])
     # ---------------------------------------------------------------------------------------
     c = sc.sound_speed or 10.0 * max(expected_speed(pos0, vel0, bed_z), solid_speed)
@@ -283,7 +286,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     return StageResult(output_path, seconds=secs,
                        summary=f"{resumed}{n_intervals + 1} frames ({n_intervals} intervals), "
                                f"{state.n} particles, {substeps} sub-steps, dt "
-                               f"{dt_lo:.2e}..{dt_hi:.2e} s",
+                               f"{dt_lo:.2e}..{dt_hi:.2e} s{placed_note}",
                        extra=dict(frames=n_intervals, particles=state.n, substeps=substeps,
                                   dt_min=dt_lo, dt_max=dt_hi, resumed_from=resumed_from,
                                   intervals_simulated=ran))
