@@ -77,6 +77,7 @@ simulate:
     merge_position: video    # position of a merged pair: the video particle's (the surface follows the footage without lag) or the midpoint
     protect_radius: 6.0    # fluid and video particles closer than this to a solid particle are not corrected (splash and wake survive), in radii R; 0 turns protection off
     splash_radius: 20.0    # fluid particles farther than drop_radius from the video data are kept as splash only within this distance of a solid (or when already splash last frame), in radii R; elsewhere the video wins. 1e6 keeps every far particle, as the paper does
+    fill_protected: true    # refill a solid's protection zone from the video where the fluid has a hole of more than one particle spacing (and no solid within one spacing), so the water a body displaces or throws out is replaced and no crater forms around it
     icp_apply: near    # which fluid particles the ICP transform moves before pairing: those within drop_radius of the video data and away from solids (near), every fluid particle as in the paper (all), or none
   beta: 0.5    # direct forcing: share of the tangential relative velocity kept at a fluid-solid contact
   frames: null    # video-frame intervals to simulate; default: all

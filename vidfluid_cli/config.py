@@ -171,6 +171,11 @@ class CorrectionConfig:
                                     "solid (or when already splash last frame), in radii R; "
                                     "elsewhere the video wins. 1e6 keeps every far particle, "
                                     "as the paper does")
+    fill_protected: bool = opt(True, help="refill a solid's protection zone from the video "
+                                          "where the fluid has a hole of more than one "
+                                          "particle spacing (and no solid within one "
+                                          "spacing), so the water a body displaces or throws "
+                                          "out is replaced and no crater forms around it")
     icp_apply: str = opt("near", choices=ICP_APPLY,
                          help="which fluid particles the ICP transform moves before pairing: "
                               "those within drop_radius of the video data and away from solids "

@@ -102,6 +102,63 @@ def _drop_overlaps(merged: MergeResult, *, min_distance: float) -> tuple[MergeRe
         added=merged.added - removed_added, matched=merged.matched - (n - removed_added)), n
 
 
+def _fill_protected(merged: MergeResult, video_position: np.ndarray, video_velocity: np.ndarray,
+                    video_acceleration: np.ndarray | None, candidates: np.ndarray,
+                    solid_grid, *, hole: float, clearance: float) -> tuple[MergeResult, int]:
+    """Add the protected video particles that sit in a hole of the corrected fluid.
+
+    Inside a solid's protection zone the fluid is left to the SPH, so the water the body
+    displaced or threw out, and the trough it dug, would never come back: a ring-shaped crater
+    around every floating body. This refills the zone from the video by volume, not by pairs:
+    a protected video particle is added where no fluid particle lies within ``hole`` of it (one
+    lattice spacing 2R: in a relaxed fluid the largest empty sphere is ~0.87 spacing, so a free
+    video position there is water missing, not a gap between particles) and no solid particle
+    within ``clearance`` (the body's own volume and its contact layer stay dry). The fluid the
+    body lifted above the video level is untouched: it runs out of the zone and the merge drops
+    it there, so the level around the body settles to the video's.
+
+    Parameters
+    ----------
+    merged : MergeResult
+        The corrected fluid before the fill.
+    video_position, video_velocity : (M, 3) array
+        The video frame, m and m/s.
+    video_acceleration : (M, 3) array or None
+    candidates : (M,) bool
+        Video particles inside a protection zone.
+    solid_grid : BinnedPoints
+        The solid particles.
+    hole, clearance : float
+        m.
+
+    Returns
+    -------
+    (MergeResult, int)
+        The fluid with the filled particles appended (origin video) and their count.
+    """
+    idx = np.flatnonzero(candidates)
+    if idx.size == 0:
+        return merged, 0
+    idx = idx[~_near_solids(video_position[idx], solid_grid, clearance)]
+    if idx.size == 0:
+        return merged, 0
+    if len(merged.position):
+        j, _ = nearest(BinnedPoints.build(merged.position, hole), video_position[idx], hole)
+        idx = idx[j < 0]
+    if idx.size == 0:
+        return merged, 0
+    acc = merged.acceleration
+    if acc is not None:
+        add_acc = (np.zeros((idx.size, 3)) if video_acceleration is None
+                   else np.asarray(video_acceleration, np.float64).reshape(-1, 3)[idx])
+        acc = np.concatenate([acc, add_acc])
+    return dataclasses.replace(
+        merged, position=np.concatenate([merged.position, video_position[idx]]),
+        velocity=np.concatenate([merged.velocity, video_velocity[idx]]),
+        origin=np.concatenate([merged.origin, np.full(idx.size, ORIGIN_VIDEO, np.uint8)]),
+        acceleration=acc, added=merged.added + int(idx.size)), int(idx.size)
+
+
 def correct_toward_video(position, velocity, video_position, video_velocity, video_normal,
                          video_surface, *, particle_radius: float, params: CorrectionParams,
                          solid_positions: np.ndarray | None = None,
@@ -258,8 +315,12 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     if reasons:
         log.debug("correction damped: %s", "; ".join(reasons))
     merged, overlaps = _drop_overlaps(merged, min_distance=match_dist)
+    filled = 0
+    if params.fill_protected and solid_grid is not None:
+        merged, filled = _fill_protected(merged, vpos, vvel, video_acceleration, vid_prot,
+                                         solid_grid, hole=2.0 * r, clearance=2.0 * r)
     stats.update(matched=merged.matched, dropped=merged.dropped, dropped_far=merged.dropped_far,
-                 added=merged.added, overlaps_removed=overlaps,
+                 added=merged.added, overlaps_removed=overlaps, filled=filled,
                  splash=merged.splash, protected=merged.protected, reason="; ".join(reasons),
                  seconds=time.perf_counter() - t0)
     return CorrectionResult(merged.position, merged.velocity, merged.origin, merged.acceleration,

@@ -46,6 +46,9 @@ class CorrectionParams:
     min_matched_fraction : float
         A frame where fewer of the eligible video particles (share in [0, 1]) found a partner
         is skipped.
+    fill_protected : bool
+        Refill a solid's protection zone from the video where the fluid has a hole of more than
+        one lattice spacing 2R (no crater around floating bodies).
     """
 
     match_radius: float
@@ -57,3 +60,4 @@ class CorrectionParams:
     icp_apply: str
     merge_position: str
     min_matched_fraction: float
+    fill_protected: bool

@@ -113,6 +113,7 @@ def correction_params(sc) -> CorrectionParams:
                             icp_max_iterations=c.icp_max_iterations,
                             icp_tolerance=c.icp_tolerance, icp_apply=c.icp_apply,
                             merge_position=c.merge_position,
+                            fill_protected=c.fill_protected,
                             min_matched_fraction=c.min_matched_fraction)
 
 
