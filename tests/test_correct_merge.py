@@ -122,10 +122,11 @@ def test_solid_protects_wake_and_splash():
     res = correct(pos, vel, f, cfg, solid_positions=ball)
     st = res.stats
     assert not st["skipped"]
-    dist_solid = np.min(np.linalg.norm(res.position[:, None, :] - ball[None, ::7, :], axis=2),
+    dist_solid = np.min(np.linalg.norm(res.position[:, None, :] - ball[None, :, :], axis=2),
                         axis=1)
-    # no video water injected into the body or its protected shell
-    assert np.all(dist_solid[res.origin == ORIGIN_VIDEO] > cfg.protect_radius * R - 2 * R)
+    # no video water injected into the body: only where the fluid is emptier than the video
+    # (the gap the body left), never within one spacing of its particles
+    assert np.all(dist_solid[res.origin == ORIGIN_VIDEO] >= 2 * R - 1e-9)
     assert np.min(np.linalg.norm(res.position - centre, axis=1)) > 8 * R
     # the splash beside the body and the protected fluid survive unchanged, flagged 2
     kept = res.position[res.origin == ORIGIN_SPLASH]
@@ -220,3 +221,37 @@ def test_far_particles_are_splash_only_where_a_solid_can_have_thrown_them():
     kept = res.position[res.origin == ORIGIN_SPLASH]
     assert 0 < len(kept) and set(map(tuple, kept)) <= set(map(tuple, pos))
     assert len(kept) >= near.sum() and res.stats["dropped_far"] == (~near).sum()
+
+
+@pytest.mark.parametrize("fill", [True, False])
+def test_protected_zone_is_refilled_from_the_video_no_crater(fill):
+    """A trough dug around a floating body (inside its protection zone) is refilled from the
+    video with ``fill_protected`` (the default), never inside the body; without it the crater
+    stays (what the README's demo frame showed before)."""
+    f = frame(0.0)
+    centre = np.array([0.4, 0.3, D])
+    g = np.mgrid[-4:5, -4:5, -4:5].reshape(3, -1).T * 2 * R
+    ball = centre + g[np.linalg.norm(g, axis=1) <= 4 * 2 * R]
+    rng = np.random.default_rng(3)
+    pos = f.position + rng.uniform(-0.2, 0.2, f.position.shape) * R
+    rho = np.hypot(*(pos[:, :2] - centre[:2]).T)
+    dug = (rho > 10 * R) & (rho < 14 * R) & (pos[:, 2] > D - 4 * R)  # two layers, in the zone
+    body = np.linalg.norm(pos - centre, axis=1) < 9 * R
+    pos = pos[~dug & ~body]
+    params = dataclasses.replace(DEFAULTS, fill_protected=fill)
+    res = correct(pos, np.zeros_like(pos), f, params, solid_positions=ball)
+    in_ring = lambda p: ((np.hypot(*(p[:, :2] - centre[:2]).T) > 10 * R)  # noqa: E731
+                         & (np.hypot(*(p[:, :2] - centre[:2]).T) < 14 * R)
+                         & (p[:, 2] > D - 4 * R))
+    video_ring = int(in_ring(f.position).sum())
+    got = int(in_ring(res.position).sum())
+    d_solid = np.min(np.linalg.norm(res.position[:, None, :] - ball[None, :, :], axis=2), axis=1)
+    if fill:
+        assert res.stats["filled"] > 0
+        assert got >= 0.9 * video_ring           # the trough is water again
+        assert got <= video_ring + 5             # and not overfilled
+        added = res.origin == ORIGIN_VIDEO
+        assert np.all(d_solid[added] >= 2 * R - 1e-9)  # nothing pushed into the body
+    else:
+        assert res.stats["filled"] == 0
+        assert got < 0.5 * video_ring            # the crater the protected zone keeps

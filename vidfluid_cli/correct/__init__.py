@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..grid import BinnedPoints, column_tops, nearest
+from ..grid import BinnedPoints, column_tops, count_within, nearest
 from .icp import ICPResult, point_to_plane_icp, rigid_apply
 from .merge import ORIGIN_SIMULATED, ORIGIN_SPLASH, ORIGIN_VIDEO, MergeResult, merge_particles
 from .params import CorrectionParams
@@ -102,20 +102,33 @@ def _drop_overlaps(merged: MergeResult, *, min_distance: float) -> tuple[MergeRe
         added=merged.added - removed_added, matched=merged.matched - (n - removed_added)), n
 
 
+def _local_count(points: np.ndarray, queries: np.ndarray, radius: float) -> np.ndarray:
+    """(Q,) int64: how many of ``points`` lie closer than ``radius`` (m) to each query."""
+    if len(points) == 0 or len(queries) == 0:
+        return np.zeros(len(queries), np.int64)
+    b = BinnedPoints.build(points, radius)
+    g = b.grid
+    return count_within(b.sorted_points, b.cell_start, g.origin, g.inv_cell, g.dims, radius,
+                        np.ascontiguousarray(queries, dtype=np.float64))
+
+
 def _fill_protected(merged: MergeResult, video_position: np.ndarray, video_velocity: np.ndarray,
                     video_acceleration: np.ndarray | None, candidates: np.ndarray,
-                    solid_grid, *, hole: float, clearance: float) -> tuple[MergeResult, int]:
-    """Add the protected video particles that sit in a hole of the corrected fluid.
+                    solid_grid, *, radius: float, clearance: float, spike: float,
+                    emptier: float = 0.7) -> tuple[MergeResult, int]:
+    """Add the protected video particles that sit where the corrected fluid is emptier.
 
     Inside a solid's protection zone the fluid is left to the SPH, so the water the body
     displaced or threw out, and the trough it dug, would never come back: a ring-shaped crater
-    around every floating body. This refills the zone from the video by volume, not by pairs:
-    a protected video particle is added where no fluid particle lies within ``hole`` of it (one
-    lattice spacing 2R: in a relaxed fluid the largest empty sphere is ~0.87 spacing, so a free
-    video position there is water missing, not a gap between particles) and no solid particle
-    within ``clearance`` (the body's own volume and its contact layer stay dry). The fluid the
-    body lifted above the video level is untouched: it runs out of the zone and the merge drops
-    it there, so the level around the body settles to the video's.
+    around every floating body. This refills the zone from the video by volume, not by pairs: a
+    protected video particle farther than ``clearance`` from every solid particle is added
+    where the fluid holds fewer than ``emptier`` times as many particles within ``radius`` of
+    it as the video does (the video's water outside the bodies), and no fluid particle lies
+    within ``spike`` of it (a particle added closer would be a density spike). A relaxed fluid
+    with the video's volume has the video's count around every point, whatever its particles'
+    offsets from the video lattice, so only water that is really missing is replaced; the
+    fluid a body lifted above the video level is left alone: it runs out of the zone and the
+    merge drops it there, so the level around the body settles to the video's.
 
     Parameters
     ----------
@@ -128,8 +141,10 @@ def _fill_protected(merged: MergeResult, video_position: np.ndarray, video_veloc
         Video particles inside a protection zone.
     solid_grid : BinnedPoints
         The solid particles.
-    hole, clearance : float
+    radius, clearance, spike : float
         m.
+    emptier : float
+        Fluid-to-video count ratio below which a place counts as missing water.
 
     Returns
     -------
@@ -143,8 +158,12 @@ def _fill_protected(merged: MergeResult, video_position: np.ndarray, video_veloc
     if idx.size == 0:
         return merged, 0
     if len(merged.position):
-        j, _ = nearest(BinnedPoints.build(merged.position, hole), video_position[idx], hole)
-        idx = idx[j < 0]
+        q = video_position[idx]
+        water = video_position[~_near_solids(video_position, solid_grid, clearance)]
+        n_video = _local_count(water, q, radius)
+        n_fluid = _local_count(merged.position, q, radius)
+        _, d = nearest(BinnedPoints.build(merged.position, spike), q, spike)
+        idx = idx[(n_fluid < emptier * n_video) & ~(d < spike)]
     if idx.size == 0:
         return merged, 0
     acc = merged.acceleration
@@ -318,7 +337,8 @@ def correct_toward_video(position, velocity, video_position, video_velocity, vid
     filled = 0
     if params.fill_protected and solid_grid is not None:
         merged, filled = _fill_protected(merged, vpos, vvel, video_acceleration, vid_prot,
-                                         solid_grid, hole=2.0 * r, clearance=2.0 * r)
+                                         solid_grid, radius=3.0 * r, clearance=2.0 * r,
+                                         spike=1.5 * r)
     stats.update(matched=merged.matched, dropped=merged.dropped, dropped_far=merged.dropped_far,
                  added=merged.added, overlaps_removed=overlaps, filled=filled,
                  splash=merged.splash, protected=merged.protected, reason="; ".join(reasons),

@@ -31,7 +31,7 @@ STATE_FIELDS = ("position", "velocity", "mass", "density", "pressure", "accelera
                 "active")
 #: Per-frame correction statistics under ``correction/`` (NaN where a frame had none).
 CORRECTION_STATS = ("iterations", "residual", "matched", "dropped", "added", "splash",
-                    "converged", "skipped")
+                    "converged", "skipped", "filled")
 #: Per-frame (F, ·) float64 series of a solid (``force``/``torque`` where the hook gives them).
 SOLID_SERIES = ("position", "orientation", "velocity", "angular_velocity", "force", "torque")
 #: Attributes of a solid's group (those its shape has): exact primitives for the mesher.
