@@ -247,3 +247,108 @@ def random_scene(rng: np.random.Generator, *, domain_min, domain_max, particle_r
         s["velocity"] = [float(v) for v in direction * rng.uniform(0.0, max_speed)]
         solids.append(s)
     return {"solids": solids}
+
+
+@dataclass
+class StageTankRun:
+    """What ``vidfluid simulate`` wrote for a tank scene (SIM.h5 read back, SI units).
+
+    ``time`` (F,) s; ``solids`` name -> ``position`` / ``velocity`` (F, 3) and the group's
+    attributes (``size``, ``radius``, ``mass``, ...); ``fluid`` the (N_k, 3) positions per
+    frame; ``spacing`` 2R, m; ``domain_max`` the box the stage used (placement may grow it);
+    ``result`` the stage's :class:`~vidfluid_cli.stages.StageResult`.
+    """
+
+    time: np.ndarray
+    solids: dict
+    fluid: list
+    spacing: float
+    domain_max: np.ndarray
+    result: object
+    seconds: float = 0.0
+
+    def surface(self, k: int, name: str) -> float:
+        """Free surface (m) of frame ``k`` away from solid ``name``: :func:`water_level`."""
+        s = self.solids[name]
+        half = (0.5 * np.asarray(s["size"]) if "size" in s
+                else np.full(3, float(s.get("radius", 0.0))))
+        return water_level(self.fluid[k], self.spacing, s["position"][k], half)
+
+    def fraction(self, k: int, name: str) -> float:
+        """Immersed fraction of box ``name``'s height at frame ``k`` (top-particle water line)."""
+        s = self.solids[name]
+        return immersed_fraction(self.surface(k, name), float(s["position"][k][2]),
+                                 float(np.asarray(s["size"])[2]))
+
+
+def simulate_tank(folder, solids: dict | list, *, spacing: float = 0.01, width=0.2,
+                  depth: float = 0.1, height: float = 0.25, duration: float = 1.0,
+                  fps: float = 50.0, simulate: dict | None = None) -> StageTankRun:
+    """A still tank through the simulate stage, the way a user runs it: VOLUME.h5 + scene YAML.
+
+    Writes ``folder/VOLUME.h5`` (one frame: a lattice of still water ``depth`` m deep over a
+    ``width`` floor, box ``height`` m tall; :func:`~.volumes.write_volume`) and
+    ``folder/scene.yaml``, runs :func:`vidfluid_cli.stages.simulate.run` with
+    ``--no-correction`` for ``duration`` s in frames of 1/``fps`` s (so every recorded frame is
+    a sample), and reads SIM.h5 back. Placement (the stage's) removes the fluid the solids
+    displace and grows the box to hold them; nothing is carved here.
+
+    Parameters
+    ----------
+    folder : path-like
+        Work folder (created).
+    solids : dict or list of dict
+        Scene entries (contract "Scene"), world metres.
+    spacing : float
+        Particle spacing 2R, m.
+    width : float or (2,)
+        Floor size, m.
+    depth, height : float
+        Water depth and box height, m.
+    duration, fps : float
+        Simulated time, s, and frame rate of the volume (the recorded samples), 1/s.
+    simulate : dict, optional
+        Dotted ``simulate.*`` overrides (default none: the shipped defaults).
+    """
+    import time as _time
+    from pathlib import Path
+
+    import h5py
+    import yaml
+
+    from ..config import load_config
+    from ..stages.simulate import run as simulate_run
+    from .volumes import write_volume
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    wx, wy = (width, width) if np.isscalar(width) else width
+    pos = lattice_block([0, 0, 0], [wx, wy, depth], spacing)
+    vol = write_volume(folder / "VOLUME.h5", pos, np.zeros_like(pos),
+                       particle_radius=0.5 * spacing, domain_min=np.zeros(3),
+                       domain_max=[wx, wy, height], fps=fps, bed_depth_m=depth,
+                       params={"scene": "still_tank", "depth": depth, "spacing": spacing})
+    scene = folder / "scene.yaml"
+    scene.write_text(yaml.safe_dump({"solids": solids if isinstance(solids, list) else [solids]}))
+    cfg = load_config(None, {f"simulate.{k}": v for k, v in (simulate or {}).items()})
+    frames = max(1, int(round(duration * fps)))
+    t0 = _time.perf_counter()
+    res = simulate_run(vol, folder / "SIM.h5", cfg, frames=frames, correction=False,
+                       scene_path=scene, overwrite=True, progress=False)
+    secs = _time.perf_counter() - t0
+    with h5py.File(folder / "SIM.h5") as f:
+        off = f["frame_offsets"][()]
+        allpos = f["position"][()].astype(np.float64)
+        fluid = [allpos[off[k]:off[k + 1]] for k in range(len(off) - 1)]
+        out = {}
+        for name, g in f["solids"].items():
+            rec = {k: np.asarray(v[()], dtype=np.float64) for k, v in g.items()
+                   if k in ("position", "velocity", "orientation", "angular_velocity",
+                            "force")}
+            rec.update({k: v for k, v in g.attrs.items()})
+            out[name] = rec
+        run = StageTankRun(time=np.asarray(f["time"][()], dtype=np.float64), solids=out,
+                           fluid=fluid, spacing=spacing,
+                           domain_max=np.asarray(f.attrs["domain_max"], dtype=np.float64),
+                           result=res, seconds=secs)
+    return run

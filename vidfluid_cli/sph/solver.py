@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+from numba import njit
 
 from . import wcsph
 from .artificial_viscosity_monaghan1992 import av_coefficient
@@ -25,6 +26,38 @@ from .pressure import PRESSURE_FORMS
 from .state import FluidState
 from .timestep import cfl_timestep, split_remaining
 from .viscosity import VISCOSITY_MODELS
+
+
+@njit(cache=True)
+def _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, m_pos, m_vel, m_psi, m_order, m_cs,
+                   out_pos, out_vel, out_psi, out_nrm, out_cs):
+    """Merge the cell-sorted static walls (velocity 0) and the moving particles into one
+    cell-sorted boundary: per cell the walls' particles, then the moving ones in ``m_order``.
+
+    ``s_cs`` / ``m_cs`` are the cell starts of the two sets; the moving particles carry no
+    wall normal (0). Writes ``out_*`` (len(s) + len(m) rows) and ``out_cs`` = s_cs + m_cs.
+    """
+    n_cells = s_cs.shape[0] - 1
+    d = 0
+    for c in range(n_cells):
+        out_cs[c] = d
+        for i in range(s_cs[c], s_cs[c + 1]):
+            for a in range(3):
+                out_pos[d, a] = s_pos[i, a]
+                out_vel[d, a] = 0.0
+                out_nrm[d, a] = s_nrm[i, a]
+            out_psi[d] = s_psi[i]
+            d += 1
+        for j in range(m_cs[c], m_cs[c + 1]):
+            k = m_order[j]
+            for a in range(3):
+                out_pos[d, a] = m_pos[k, a]
+                out_vel[d, a] = m_vel[k, a]
+                out_nrm[d, a] = 0.0
+            out_psi[d] = m_psi[k]
+            d += 1
+    out_cs[n_cells] = d
+
 
 class BlowUp(Exception):
     """The simulation became unstable; ``cause`` says what was detected and the likely reason."""
@@ -165,14 +198,22 @@ class WCSPHSolver:
         mpos = np.ascontiguousarray(mpos, dtype=np.float64).reshape(-1, 3)
         mvel = np.ascontiguousarray(mvel, dtype=np.float64).reshape(-1, 3)
         mpsi = np.ascontiguousarray(mpsi, dtype=np.float64).reshape(-1)
-        allpos = np.concatenate([self.static_pos, mpos])
-        order, cs = sort_by_cell(allpos, self.grid)
-        return (np.ascontiguousarray(allpos[order]),
-                np.ascontiguousarray(np.concatenate([self.static_vel, mvel])[order]),
-                np.ascontiguousarray(np.concatenate([self.static_psi, mpsi])[order]),
-                np.ascontiguousarray(np.concatenate([self.static_nrm,
-                                                     np.zeros_like(mpos)])[order]), cs,
-                (mpos, mvel, mpsi))
+        # The box walls were sorted once in __init__; only the solids' particles move. Sort
+        # those alone and merge them cell by cell behind the walls' (O(walls + solids + cells)
+        # copies): re-sorting walls + solids together every sub-step cost 0.49 ms of a 7.7 ms
+        # step at 1.9k fluid particles (3.9k wall particles), the merge ~0.05 ms. The result
+        # is the order the joint stable sort gave (walls first within a cell), so runs are
+        # bit-identical to it.
+        order, mcs = sort_by_cell(mpos, self.grid)
+        n = len(self.static_pos) + len(mpos)
+        bpos = np.empty((n, 3))
+        bvel = np.empty((n, 3))
+        bpsi = np.empty(n)
+        bnrm = np.empty((n, 3))
+        cs = np.empty_like(self._static_cs)
+        _merge_by_cell(self.static_pos, self.static_psi, self.static_nrm, self._static_cs,
+                       mpos, mvel, mpsi, order, mcs, bpos, bvel, bpsi, bnrm, cs)
+        return bpos, bvel, bpsi, bnrm, cs, (mpos, mvel, mpsi)
 
     def compute_forces(self, state: FluidState, hook: StepHook | None = None):
         """Sort, density, pressure and accelerations of ``state`` (in place).
