@@ -19,6 +19,7 @@ import numpy as np
 from benchmarks._common import machine, write_section
 from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.rigid.hook import RigidHook
+from vidfluid_cli.rigid.placement import place_solids
 from vidfluid_cli.config_scene import parse_scene
 from vidfluid_cli.scenarios.volumes import lattice_block
 from vidfluid_cli.sph.solver import WCSPHSolver
@@ -46,9 +47,10 @@ def _setup(n_side: int, kind: str, spacing: float = 0.01):
     hook = RigidHook(parse_scene({"solids": [solid]}), particle_radius=spacing / 2,
                      smoothing_length=params.h, domain_min=np.zeros(3), domain_max=hi,
                      kernel=sc.kernel, beta=sc.beta)
-    from scipy.spatial import cKDTree
-    d, _ = cKDTree(hook.solids[0].body.particle_positions()).query(pos)
-    pos = pos[d > spacing * 0.999]  # no fluid inside the cube
+    # the stage's placement removes the fluid the cube displaces
+    pos = pos[place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids], pos,
+                           particle_radius=spacing / 2, smoothing_length=params.h,
+                           domain_min=np.zeros(3), domain_max=hi).keep]
     solver = WCSPHSolver(np.zeros(3), hi, params)
     return solver, FluidState(pos, np.zeros_like(pos), solver.mass), hook
 

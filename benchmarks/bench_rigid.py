@@ -1,7 +1,8 @@
-"""Rigid coupling: its cost per sub-step as a share of the fluid step, and the Archimedes plot.
+"""Rigid coupling: its cost per sub-step as a share of the fluid step, at the stage defaults.
 
-Run: ``.venv/bin/python -m benchmarks.bench_rigid [--quick] [--no-archimedes]``. Writes the
-``rigid`` section of docs/performance.md and docs/rigid_archimedes.png.
+Run: ``NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_rigid [--quick]``. Writes the
+``rigid`` section of docs/performance.md. (The Archimedes runs moved to
+benchmarks/bench_rigid_acceptance.py, through the simulate stage.)
 
 Timing: a tank of N fluid particles with one box whose particles are 5 % of N (volume-sampled;
 the fluid sees only its shell), stepped with and without the box, interleaved, median of repeats.
@@ -19,14 +20,15 @@ import numpy as np
 from benchmarks._common import DOCS, machine, write_section
 from vidfluid_cli.config_scene import parse_scene
 from vidfluid_cli.rigid.hook import RigidHook
-from vidfluid_cli.scenarios.tank import first_core_simulate, tank_with_solid
+from vidfluid_cli.config import SimulateConfig
+from vidfluid_cli.rigid.placement import place_solids
 from vidfluid_cli.scenarios.volumes import lattice_block
 from vidfluid_cli.sph.solver import WCSPHSolver
 from vidfluid_cli.sph.state import FluidState
 from vidfluid_cli.stages.simulate import solver_params
 
-#: the tuned rigid runs' section (cubic kernel, penalty walls) at the solver's mu = 0.01 Pa s
-SIMULATE = first_core_simulate(viscosity=0.01)
+#: the shipped ``simulate`` section
+SIMULATE = SimulateConfig()
 KERNEL = SIMULATE.kernel
 
 
@@ -43,10 +45,11 @@ def _setup(n_side: int, spacing: float = 0.01):
     params = solver_params(SIMULATE, spacing=spacing, sound_speed=10.0)
     hook = RigidHook(parse_scene({"solids": [solid]}), particle_radius=spacing / 2,
                      smoothing_length=params.h, domain_min=np.zeros(3), domain_max=hi,
-                     kernel=KERNEL)
-    from scipy.spatial import cKDTree
-    d, _ = cKDTree(hook.solids[0].body.particle_positions()).query(pos)
-    pos = pos[d > spacing * 0.999]
+                     kernel=KERNEL, beta=SIMULATE.beta)
+    # the stage's placement removes the fluid the box displaces
+    pos = pos[place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids], pos,
+                           particle_radius=spacing / 2, smoothing_length=params.h,
+                           domain_min=np.zeros(3), domain_max=hi).keep]
     solver = WCSPHSolver(np.zeros(3), hi, params)
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     return solver, fluid, hook
@@ -88,41 +91,9 @@ def time_coupling(n_side: int, repeats: int, steps: int) -> dict:
                 apply_ratio=med([a / p for a, p in zip(t_apply, t_plain)]))
 
 
-def archimedes(quick: bool) -> list[dict]:
-    out = []
-    for ratio in (0.3, 0.5, 0.7):
-        h = 0.12
-        solid = dict(name="box", shape="box", size=[0.15, 0.06, h], density=1000 * ratio,
-                     center=[0.15, 0.04, 0.16 + (0.5 - (ratio - 0.15)) * h])
-        run, _, _ = tank_with_solid(solid, simulate=first_core_simulate(),
-                                    width=(0.3, 0.08), depth=0.16, height=0.3,
-                                    duration=0.6 if quick else 1.2, sample_every=0.02,
-                                    hook_options=dict(friction=0.0))
-        out.append(dict(ratio=ratio, run=run))
-    return out
-
-
-def plot(results, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6.4, 3.8))
-    for r in results:
-        line, = ax.plot(r["run"].time, r["run"].fraction_surface,
-                        label=f"density ratio {r['ratio']}")
-        ax.axhline(r["ratio"], color=line.get_color(), ls=":", lw=1)
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("immersed fraction of the box height")
-    ax.set_title("Archimedes: boxes released in a tank at rest (dotted: rho/rho0)")
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--no-archimedes", action="store_true")
     a = ap.parse_args(argv)
     rows = []
     for n_side in ((20,) if a.quick else (20, 40)):
@@ -138,7 +109,7 @@ def main(argv=None):
           "2-core machine one thread ran 3-5x faster than two).", "",
           f"Command: `{env}.venv/bin/python -m benchmarks.bench_rigid"
           + (" --quick" if a.quick else "") + "`. One box whose particles are 5 % of the fluid's (the fluid sees its shell), "
-          "kernel `cubic`, penalty walls, fixed dt 0.2 ms; median over interleaved repeats of "
+          "stage defaults (Müller kernels, Akinci walls), fixed dt 0.2 ms; median over interleaved repeats of "
           "the per-sub-step time with and without the box.", "",
           "| fluid N | body particles (shell) | fluid step ms | coupled step ms | hook.apply ms "
           "| coupling cost / fluid step | of which hook.apply |",
@@ -147,16 +118,6 @@ def main(argv=None):
         md.append(f"| {r['n']} | {r['k']} ({r['k_shell']}) | {r['plain'] * 1e3:.2f} | "
                   f"{r['coupled'] * 1e3:.2f} | {r['apply'] * 1e3:.2f} | {r['ratio'] * 100:.1f} % "
                   f"| {r['apply_ratio'] * 100:.1f} % |")
-    if not a.no_archimedes:
-        res = archimedes(a.quick)
-        plot(res, DOCS / "rigid_archimedes.png")
-        md += ["", "Archimedes (docs/rigid_archimedes.png): immersed fraction of the box height "
-               "against the free surface (top fluid particles + R away from the box), mean over "
-               "the last third of the run:", "", "| density ratio | immersed fraction |",
-               "| ---: | ---: |"]
-        for r in res:
-            f = np.asarray(r["run"].fraction_surface)
-            md.append(f"| {r['ratio']} | {f[-max(1, len(f) // 3):].mean():.3f} |")
     write_section("rigid", "\n".join(md))
     print("\n".join(md))
 

@@ -1,12 +1,13 @@
-"""Validation scenes for the rigid coupling, shared by the tests and benchmarks/bench_rigid.py.
+"""Validation scenes for the rigid coupling, shared by the tests and the benchmarks.
 
-The fluid's settings come from a ``simulate`` config section through the stage's own
-:func:`~vidfluid_cli.stages.simulate.solver_params` (default: the shipped defaults);
-:func:`first_core_simulate` is the section the first rigid acceptance runs were tuned with.
-
-* :func:`tank_with_solid`: a tank of still water and one solid released in it (Archimedes: a body
-  of density ratio ρ/ρ0 < 1 settles with the immersed fraction ρ/ρ0 of its volume under the
-  water line; a denser one rests on the bed);
+* :func:`simulate_tank`: a still tank through the simulate stage, the way a user runs it (a
+  VOLUME.h5 and a scene YAML, ``vidfluid simulate --no-correction`` at the shipped defaults),
+  read back from SIM.h5. The rigid acceptance tests and benchmarks/bench_rigid_acceptance.py
+  use it.
+* :func:`tank_with_solid`: the same tank stepped in-process with the stage's own pieces
+  (``solver_params`` of a ``simulate`` section, ``rigid.load_scene``, the stage's
+  ``place_solids``), for what a scene cannot say: gravity off (momentum conservation) and the
+  per-sub-step timing of benchmarks/bench_rigid.py.
 * :func:`water_level`: the free-surface height away from the solids;
 * :func:`immersed_fraction`: the share of a box's height below the water line.
 """
@@ -16,28 +17,16 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..config import SimulateConfig
 from ..config_scene import parse_scene
 from ..rigid.hook import RigidHook
-from ..sph.constants import G, RHO0
-from ..sph.solver import WCSPHSolver
+from ..rigid.placement import place_solids
+from ..sph.constants import G, GRAVITY, RHO0
+from ..sph.solver import WCSPHSolver, expected_speed
 from ..sph.state import FluidState
 from ..stages.simulate import solver_params
 from .volumes import lattice_block
-
-
-def first_core_simulate(**changes) -> SimulateConfig:
-    """The ``simulate`` section the rigid acceptance runs were tuned with (docs/rigid.md).
-
-    Cubic kernel, penalty box walls, mu = 0.05 Pa s, no artificial viscosity, Akinci's
-    published wall pressure and no gradient correction: the stable combination of the first
-    SPH core (4fea503), before it had artificial viscosity. ``changes`` override fields.
-    """
-    base = dict(kernel="cubic", boundary="penalty", viscosity=0.05, artificial_viscosity=0.0,
-                wall_pressure="akinci2012", gradient_correction=False)
-    return dataclasses.replace(SimulateConfig(), **{**base, **changes})
 
 
 @dataclass
@@ -106,8 +95,8 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
                     on_sample=None) -> tuple[TankRun, RigidHook, FluidState]:
     """Run a tank of water (``width`` x ``width`` floor, ``depth`` deep) with one solid.
 
-    Fluid particles overlapping the solid's bounding sphere-ish footprint (closer than one
-    spacing to any of its particles) are removed before the start, so a body may start immersed.
+    The stage's placement (:func:`vidfluid_cli.rigid.placement.place_solids`) removes the fluid
+    the solids displace and grows the box to hold them, as ``vidfluid simulate`` does.
 
     Parameters
     ----------
@@ -143,20 +132,22 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
     flo, fhi = fluid_box if fluid_box is not None else ([0, 0, 0], [wx, wy, depth])
     pos = lattice_block(flo, fhi, spacing)
     specs = parse_scene({"solids": solid if isinstance(solid, list) else [solid]})
-    if sound_speed is None:
-        vmax = max(np.sqrt(2 * G * max(depth, fhi[2] - flo[2])),
-                   float(np.linalg.norm(specs[0].velocity)),
-                   np.sqrt(2 * G * max(specs[0].center[2] - depth, 0.0)))
-        sound_speed = 10.0 * vmax
-    params = solver_params(sim, spacing=spacing, sound_speed=sound_speed)
-    if gravity is not None:
-        params = dataclasses.replace(params, gravity=tuple(float(g) for g in gravity))
-    hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=params.h,
-                     domain_min=lo, domain_max=hi, beta=sim.beta, gravity=params.gravity,
+    g_vec = tuple(float(g) for g in gravity) if gravity is not None else GRAVITY
+    h = sim.smoothing_length * spacing
+    hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=h,
+                     domain_min=lo, domain_max=hi, beta=sim.beta, gravity=g_vec,
                      kernel=sim.kernel, **(hook_options or {}))
-    bpos = np.concatenate([s.body.particle_positions() for s in hook.solids])
-    d, _ = cKDTree(bpos).query(pos)
-    pos = pos[d > spacing * 0.999]
+    placed = place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids], pos,
+                          particle_radius=0.5 * spacing, smoothing_length=h,
+                          domain_min=lo, domain_max=hi)
+    pos = pos[placed.keep]
+    hi = placed.domain_max
+    hook.domain_max = hi.copy()
+    if sound_speed is None:  # the stage's rule (stages/simulate.py)
+        sound_speed = sim.sound_speed or 10.0 * max(
+            expected_speed(pos, np.zeros_like(pos), 0.0), placed.max_speed)
+    params = dataclasses.replace(solver_params(sim, spacing=spacing, sound_speed=sound_speed),
+                                 gravity=g_vec)
     solver = WCSPHSolver(lo, hi, params)
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     run = TankRun()
@@ -344,7 +335,7 @@ def simulate_tank(folder, solids: dict | list, *, spacing: float = 0.01, width=0
         for name, g in f["solids"].items():
             rec = {k: np.asarray(v[()], dtype=np.float64) for k, v in g.items()
                    if k in ("position", "velocity", "orientation", "angular_velocity",
-                            "force")}
+                            "force", "body_particles")}
             rec.update({k: v for k, v in g.attrs.items()})
             out[name] = rec
         run = StageTankRun(time=np.asarray(f["time"][()], dtype=np.float64), solids=out,

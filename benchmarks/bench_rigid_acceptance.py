@@ -1,0 +1,170 @@
+"""Issue 12's rigid acceptance, through ``vidfluid simulate`` at the shipped defaults.
+
+Run: ``NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_rigid_acceptance [--quick]
+[--only archimedes|drop|sink|pair]``. Writes the ``acceptance`` section of docs/rigid.md and
+docs/rigid_acceptance.png.
+
+Every scene is a still tank VOLUME.h5 plus a scene YAML run by the stage
+(:func:`vidfluid_cli.scenarios.tank.simulate_tank`, ``--no-correction``, spacing 1 cm) and read
+back from SIM.h5, the way tests/test_rigid_coupling.py runs its subset:
+
+* Archimedes: boxes 6 x 6 x 10 cm of density 300, 500, 700, 900 placed half-immersed in a
+  16 x 16 cm tank with 12 cm of water; immersed fraction of the height (top fluid particles + R
+  away from the box) against rho / rho0, mean over the last 0.3 s;
+* drop: a sphere of density 400 (r = 3 cm) whose bottom is 0.3 m above 8 cm of water;
+* sink: a sphere of density 2500 placed half-immersed in 8 cm of water;
+* pair: a sphere at 1.5 m/s hitting a resting one off-centre just above the water.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks._common import DOCS, machine, write_section
+from vidfluid_cli.scenarios.tank import simulate_tank
+
+BOX = dict(size=[0.06, 0.06, 0.10], width=0.16, depth=0.12)
+
+
+def archimedes(work: Path, densities, duration: float) -> list[dict]:
+    """One run per density; the immersed-fraction series and its late mean."""
+    out = []
+    w, d = BOX["width"], BOX["depth"]
+    for rho in densities:
+        solid = dict(name="box", shape="box", size=BOX["size"], density=float(rho),
+                     center=[w / 2, w / 2, d])
+        t0 = time.perf_counter()
+        run = simulate_tank(work / f"box{rho}", solid, width=w, depth=d, height=d + 0.1,
+                            duration=duration, fps=50)
+        frac = np.array([run.fraction(k, "box") for k in range(len(run.time))])
+        late = frac[run.time >= run.time[-1] - 0.3]
+        out.append(dict(rho=rho, time=run.time, fraction=frac, late=float(late.mean()),
+                        ptp=float(np.ptp(late)), n=run.result.extra["particles"],
+                        seconds=time.perf_counter() - t0))
+        print(out[-1]["rho"], out[-1]["late"], flush=True)
+    return out
+
+
+def sphere(work: Path, name: str, density: float, drop: float, width: float,
+           duration: float) -> dict:
+    """A sphere r = 3 cm in 8 cm of water: its bottom ``drop`` m above the water, or placed
+    half-immersed when ``drop`` is 0."""
+    r, d = 0.03, 0.08
+    z0 = d + drop + r if drop > 0 else d
+    solid = dict(name="ball", shape="sphere", radius=r, density=density,
+                 center=[width / 2, width / 2, z0])
+    t0 = time.perf_counter()
+    run = simulate_tank(work / name, solid, width=width, depth=d, height=d + 0.05,
+                        duration=duration, fps=50)
+    z = run.solids["ball"]["position"][:, 2]
+    vz = run.solids["ball"]["velocity"][:, 2]
+    level = np.array([run.surface(k, "ball") for k in range(len(z))])
+    lowest = float(run.solids["ball"]["body_particles"][:, 2].min())
+    return dict(time=run.time, z=z, vz=vz, level=level, r=r, lowest=lowest,
+                top=float(run.domain_max[2]), n=run.result.extra["particles"],
+                seconds=time.perf_counter() - t0)
+
+
+def pair(work: Path) -> dict:
+    r, d = 0.03, 0.04
+    z = d + r + 0.02
+    solids = [dict(name="a", shape="sphere", radius=r, density=500, center=[0.05, 0.08, z],
+                   velocity=[1.5, 0, 0]),
+              dict(name="b", shape="sphere", radius=r, density=500, center=[0.12, 0.11, z])]
+    t0 = time.perf_counter()
+    run = simulate_tank(work / "pair", solids, width=(0.30, 0.16), depth=d, height=0.12,
+                        duration=0.12, fps=100)
+    pa, pb = run.solids["a"]["position"], run.solids["b"]["position"]
+    dist = np.linalg.norm(pa - pb, axis=1)
+    k = int(np.argmin(dist))
+    return dict(time=run.time, dist=dist, k=k, vb=run.solids["b"]["velocity"][k + 1],
+                va=run.solids["a"]["velocity"][k + 1], seconds=time.perf_counter() - t0)
+
+
+def plot(arch, drop, sink, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    ax = axes[0]
+    for a in arch:
+        line, = ax.plot(a["time"], a["fraction"], label=f"{a['rho']} kg/m³")
+        ax.axhline(a["rho"] / 1000, color=line.get_color(), ls=":", lw=1)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("immersed fraction of the box height")
+    ax.set_title("boxes placed half-immersed (dotted: ρ/ρ0)")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    for s, label in ((drop, "ρ 400, dropped 0.3 m"), (sink, "ρ 2500, placed half-immersed")):
+        if s is None:
+            continue
+        line, = ax.plot(s["time"], s["z"], label=f"{label}: centre")
+        ax.plot(s["time"], s["level"], color=line.get_color(), ls=":", lw=1)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("height (m)")
+    ax.set_ylim(0, 0.2)
+    ax.set_title("spheres r = 3 cm in 8 cm of water (dotted: water line)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true", help="shorter runs (0.8 s boxes)")
+    ap.add_argument("--no-docs", action="store_true")
+    a = ap.parse_args(argv)
+    t_all = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        arch = archimedes(work, (300, 500, 700, 900), 0.8 if a.quick else 1.5)
+        drop = sphere(work, "drop", 400, 0.3, 0.16, 1.0)
+        sink = sphere(work, "sink", 2500, 0.0, 0.12, 1.0)
+        pr = pair(work)
+    total = time.perf_counter() - t_all
+    env = (f"NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']} "
+           if "NUMBA_NUM_THREADS" in os.environ else "")
+    md = [f"Command: `{env}.venv/bin/python -m benchmarks.bench_rigid_acceptance"
+          + (" --quick" if a.quick else "") + f"` ({total / 60:.1f} min on {machine()}, "
+          "shared). Each scene: a still-tank VOLUME.h5 + scene YAML through `vidfluid simulate "
+          "--no-correction` at the defaults, spacing 1 cm, read back from SIM.h5.", "",
+          "| scene | asked | measured | holds |", "| --- | --- | --- | --- |"]
+    for r in arch:
+        ok = abs(r["late"] - r["rho"] / 1000) <= 0.05
+        md.append(f"| box {r['rho']} kg/m³, placed half-immersed ({r['n']} fluid particles, "
+                  f"{r['time'][-1]:.1f} s) | immersed fraction {r['rho'] / 1000:.2f} ± 0.05 | "
+                  f"{r['late']:.3f} (mean of the last 0.3 s, spread {r['ptp']:.3f}) | "
+                  f"{'yes' if ok else '**no**'} |")
+    k = int(np.argmax(drop["z"] < 0.08 + drop["r"] + 0.02))
+    dip = float(drop["z"][k:].min())
+    lv = float(drop["level"][-1])
+    md.append(f"| sphere 400 kg/m³ dropped from 0.3 m above the water | lands, rises back, "
+              f"floats | box top grown to {drop['top']:.2f} m; impact {drop['vz'].min():.2f} "
+              f"m/s; lowest centre {dip:.3f} m vs water line {lv:.3f} m; floats at "
+              f"{drop['z'][-1]:.3f} m | {'yes' if dip < lv - 0.5 * drop['r'] else '**no** (no plunge)'} |")
+    rest = 0.005 - sink["lowest"]
+    ok = abs(sink["z"][-1] - rest) < 0.005 and abs(sink["vz"][-1]) < 0.02
+    md.append(f"| sphere 2500 kg/m³ placed half-immersed | sinks, rests on the bed | centre "
+              f"{sink['z'][0]:.3f} → {sink['z'][-1]:.3f} m (resting height R − lowest particle "
+              f"= {rest:.3f} m), final speed {abs(sink['vz'][-1]):.3f} m/s | "
+              f"{'yes' if ok else '**no**'} |")
+    ok = pr["dist"][-1] > pr["dist"][pr["k"]] + 0.01 and pr["vb"][0] > 0.3
+    md.append(f"| two spheres (500 kg/m³, r 3 cm), one at 1.5 m/s, off-centre | collide and "
+              f"separate | closest centres {pr['dist'][pr['k']]:.4f} m (2r = 0.06), struck one "
+              f"leaves at {pr['vb'][0]:.2f} m/s, {pr['dist'][-1]:.4f} m apart at "
+              f"{pr['time'][-1]:.2f} s | {'yes' if ok else '**no**'} |")
+    md += ["", "![acceptance runs](rigid_acceptance.png)"]
+    text = "\n".join(md)
+    print(text)
+    if not a.no_docs:
+        plot(arch, drop, sink, DOCS / "rigid_acceptance.png")
+        write_section("acceptance", text, DOCS / "rigid.md")
+
+
+if __name__ == "__main__":
+    main()
