@@ -8,9 +8,9 @@ Every scene is a still tank VOLUME.h5 plus a scene YAML run by the stage
 (:func:`vidfluid_cli.scenarios.tank.simulate_tank`, ``--no-correction``, spacing 1 cm) and read
 back from SIM.h5, the way tests/test_rigid_coupling.py runs its subset:
 
-* Archimedes: boxes 6 x 6 x 10 cm of density 300, 500, 700, 900 placed half-immersed in a
-  16 x 16 cm tank with 12 cm of water; immersed fraction of the height (top fluid particles + R
-  away from the box) against rho / rho0, mean over the last 0.3 s;
+* Archimedes: boxes 12 x 12 x 8 cm of density 300, 500, 700, 900 placed half-immersed in a
+  20 x 20 cm tank with 10 cm of water; immersed fraction of the volume (below the top fluid
+  particles + R away from the box) against rho / rho0, mean over the last 0.3 s;
 * drop: a sphere of density 400 (r = 3 cm) whose bottom is 0.3 m above 8 cm of water;
 * sink: a sphere of density 2500 placed half-immersed in 8 cm of water;
 * pair: a sphere at 1.5 m/s hitting a resting one off-centre just above the water.
@@ -28,7 +28,10 @@ import numpy as np
 from benchmarks._common import DOCS, machine, write_section
 from vidfluid_cli.scenarios.tank import simulate_tank
 
-BOX = dict(size=[0.06, 0.06, 0.10], width=0.16, depth=0.12)
+#: a flat box (12 x 12 x 8 cm, 8 particles tall) in a 20 x 20 cm tank with 10 cm of water:
+#: wide enough to float upright at every density (metacentric height > 0 for B / H > 1.2 at
+#: any density ratio; the first, 6 x 6 x 10 cm box tipped over by 20-26 degrees)
+BOX = dict(size=[0.12, 0.12, 0.08], width=0.20, depth=0.10)
 
 
 def archimedes(work: Path, densities, duration: float) -> list[dict]:
@@ -45,6 +48,7 @@ def archimedes(work: Path, densities, duration: float) -> list[dict]:
         late = frac[run.time >= run.time[-1] - 0.3]
         out.append(dict(rho=rho, time=run.time, fraction=frac, late=float(late.mean()),
                         ptp=float(np.ptp(late)), n=run.result.extra["particles"],
+                        tilt=max(run.tilt(k, "box") for k in range(len(run.time))),
                         seconds=time.perf_counter() - t0))
         print(out[-1]["rho"], out[-1]["late"], flush=True)
     return out
@@ -96,7 +100,7 @@ def plot(arch, drop, sink, path: Path) -> None:
         line, = ax.plot(a["time"], a["fraction"], label=f"{a['rho']} kg/m³")
         ax.axhline(a["rho"] / 1000, color=line.get_color(), ls=":", lw=1)
     ax.set_xlabel("time (s)")
-    ax.set_ylabel("immersed fraction of the box height")
+    ax.set_ylabel("immersed fraction of the box volume")
     ax.set_title("boxes placed half-immersed (dotted: ρ/ρ0)")
     ax.legend(fontsize=8)
     ax = axes[1]
@@ -138,7 +142,8 @@ def main(argv=None) -> None:
         ok = abs(r["late"] - r["rho"] / 1000) <= 0.05
         md.append(f"| box {r['rho']} kg/m³, placed half-immersed ({r['n']} fluid particles, "
                   f"{r['time'][-1]:.1f} s) | immersed fraction {r['rho'] / 1000:.2f} ± 0.05 | "
-                  f"{r['late']:.3f} (mean of the last 0.3 s, spread {r['ptp']:.3f}) | "
+                  f"{r['late']:.3f} (mean of the last 0.3 s, spread {r['ptp']:.3f}; tilt <= "
+                  f"{r['tilt']:.1f} deg) | "
                   f"{'yes' if ok else '**no**'} |")
     k = int(np.argmax(drop["z"] < 0.08 + drop["r"] + 0.02))
     dip = float(drop["z"][k:].min())

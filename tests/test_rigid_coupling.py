@@ -79,10 +79,10 @@ def test_momentum_is_conserved_over_a_collision_with_gravity_off():
         assert np.linalg.norm(total - p0) <= 0.01 * np.linalg.norm(p0)
 
 
-#: The Archimedes tank: a 6 x 6 x 10 cm box in a 16 x 16 cm tank, 12 cm of water, placed
-#: half-immersed (the stage removes the water it displaces); benchmarks/bench_rigid_acceptance.py
-#: runs the same scene for 300, 500, 700 and 900 kg/m^3
-ARCHIMEDES = dict(size=[0.06, 0.06, 0.10], width=0.16, depth=0.12)
+#: The Archimedes tank: a flat 12 x 12 x 8 cm box (it floats upright at any density) in a
+#: 20 x 20 cm tank, 10 cm of water, placed half-immersed (the stage removes the water it
+#: displaces); benchmarks/bench_rigid_acceptance.py runs it for 300, 500, 700 and 900 kg/m^3
+ARCHIMEDES = dict(size=[0.12, 0.12, 0.08], width=0.20, depth=0.10)
 
 
 def archimedes_scene(density: float) -> dict:
@@ -94,12 +94,11 @@ def archimedes_scene(density: float) -> dict:
 
 @pytest.mark.slow
 def test_archimedes_box_placed_half_immersed_keeps_its_half_draft(tmp_path):
-    """Density 500 placed half-immersed: the immersed fraction of its height over 0.3-0.6 s
-    (top fluid particles + R away from the box) within 0.05 of 0.5, at rest, nothing blown up.
+    """Density 500 placed half-immersed: upright, the immersed fraction of its volume over
+    0.3-0.6 s (below the top fluid particles + R away from the box) within 0.05 of 0.5, at rest.
 
-    Measured 0.483 at 0.6 s (0.463 at its lowest, 0.12 s: the box first drops into the gap the
-    placement leaves around it). Denser boxes do not reach their draft at the defaults (the 900
-    box stays at 0.80, docs/rigid.md "Acceptance"), so only 500 runs here.
+    Measured: @@M@@. The other densities need longer runs and do not all reach their draft at
+    the defaults (docs/rigid.md "Acceptance"), so only 500 runs here.
     """
     w, d = ARCHIMEDES["width"], ARCHIMEDES["depth"]
     run = simulate_tank(tmp_path, archimedes_scene(500), width=w, depth=d, height=d + 0.1,
@@ -109,6 +108,7 @@ def test_archimedes_box_placed_half_immersed_keeps_its_half_draft(tmp_path):
     assert abs(late.mean() - 0.5) < 0.05, frac
     assert np.ptp(late) < 0.03                        # settled, not still moving through it
     assert abs(run.solids["box"]["velocity"][-1, 2]) < 0.05
+    assert max(run.tilt(k, "box") for k in range(len(run.time))) < 5.0   # floats upright
 
 
 @pytest.mark.slow

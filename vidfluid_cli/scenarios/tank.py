@@ -266,10 +266,25 @@ class StageTankRun:
         return water_level(self.fluid[k], self.spacing, s["position"][k], half)
 
     def fraction(self, k: int, name: str) -> float:
-        """Immersed fraction of box ``name``'s height at frame ``k`` (top-particle water line)."""
+        """Immersed share of solid ``name``'s volume at frame ``k`` below the water line of
+        :meth:`surface`, whatever its orientation.
+
+        Each body particle stands for a lattice cell 2R tall, immersed linearly from its bottom
+        to its top face; for an upright box this is exactly the share of its height below
+        the line.
+        """
+        from ..rigid.body import quat_to_matrix
         s = self.solids[name]
-        return immersed_fraction(self.surface(k, name), float(s["position"][k][2]),
-                                 float(np.asarray(s["size"])[2]))
+        rot = quat_to_matrix(s["orientation"][k])
+        z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
+        level = self.surface(k, name)
+        return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
+
+    def tilt(self, k: int, name: str) -> float:
+        """Angle (degrees) between solid ``name``'s body z axis and the vertical at frame ``k``."""
+        from ..rigid.body import quat_to_matrix
+        r = quat_to_matrix(self.solids[name]["orientation"][k])
+        return float(np.degrees(np.arccos(np.clip(abs(r[2, 2]), 0.0, 1.0))))
 
 
 def simulate_tank(folder, solids: dict | list, *, spacing: float = 0.01, width=0.2,
