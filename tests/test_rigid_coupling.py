@@ -97,7 +97,8 @@ def test_archimedes_box_placed_half_immersed_keeps_its_half_draft(tmp_path):
     """Density 500 placed half-immersed: upright, the immersed fraction of its volume over
     0.3-0.6 s (below the top fluid particles + R away from the box) within 0.05 of 0.5, at rest.
 
-    Measured: @@M@@. The other densities need longer runs and do not all reach their draft at
+    Measured: 0.473 over 0.3-0.6 s (spread 0.011; lowest 0.450 at 0.16 s, where the box first
+    drops into the gap the placement leaves around it), tilt <= 2.7 deg. The other densities need longer runs and do not all reach their draft at
     the defaults (docs/rigid.md "Acceptance"), so only 500 runs here.
     """
     w, d = ARCHIMEDES["width"], ARCHIMEDES["depth"]
