@@ -108,9 +108,10 @@ def main(argv=None):
     md = [f"Machine: {machine()}; numba threads: {numba.get_num_threads()} (on the shared "
           "2-core machine one thread ran 3-5x faster than two).", "",
           f"Command: `{env}.venv/bin/python -m benchmarks.bench_rigid"
-          + (" --quick" if a.quick else "") + "`. One box whose particles are 5 % of the fluid's (the fluid sees its shell), "
-          "stage defaults (Müller kernels, Akinci walls), fixed dt 0.2 ms; median over interleaved repeats of "
-          "the per-sub-step time with and without the box.", "",
+          + (" --quick" if a.quick else "") + "`. One box whose particles are 5 % of the "
+          "fluid's (the fluid sees its shell), stage defaults (Müller kernels, Akinci walls), "
+          "fixed dt 0.2 ms; median over interleaved repeats of the per-sub-step time with and "
+          "without the box.", "",
           "| fluid N | body particles (shell) | fluid step ms | coupled step ms | hook.apply ms "
           "| coupling cost / fluid step | of which hook.apply |",
           "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]

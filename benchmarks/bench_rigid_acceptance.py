@@ -151,7 +151,8 @@ def main(argv=None) -> None:
     md.append(f"| sphere 400 kg/m³ dropped from 0.3 m above the water | lands, rises back, "
               f"floats | box top grown to {drop['top']:.2f} m; impact {drop['vz'].min():.2f} "
               f"m/s; lowest centre {dip:.3f} m vs water line {lv:.3f} m; floats at "
-              f"{drop['z'][-1]:.3f} m | {'yes' if dip < lv - 0.5 * drop['r'] else '**no** (no plunge)'} |")
+              f"{drop['z'][-1]:.3f} m | "
+              + ("yes" if dip < lv - 0.5 * drop["r"] else "**no** (no plunge)") + " |")
     rest = 0.005 - sink["lowest"]
     ok = abs(sink["z"][-1] - rest) < 0.005 and abs(sink["vz"][-1]) < 0.02
     md.append(f"| sphere 2500 kg/m³ placed half-immersed | sinks, rests on the bed | centre "

@@ -98,8 +98,9 @@ def test_archimedes_box_placed_half_immersed_keeps_its_half_draft(tmp_path):
     0.3-0.6 s (below the top fluid particles + R away from the box) within 0.05 of 0.5, at rest.
 
     Measured: 0.473 over 0.3-0.6 s (spread 0.011; lowest 0.450 at 0.16 s, where the box first
-    drops into the gap the placement leaves around it), tilt <= 2.7 deg. The other densities need longer runs and do not all reach their draft at
-    the defaults (docs/rigid.md "Acceptance"), so only 500 runs here.
+    drops into the gap the placement leaves around it), tilt <= 2.7 deg. The other densities
+    need 1.5 s runs and do not all reach their draft at the defaults (docs/rigid.md
+    "Acceptance"), so only 500 runs here.
     """
     w, d = ARCHIMEDES["width"], ARCHIMEDES["depth"]
     run = simulate_tank(tmp_path, archimedes_scene(500), width=w, depth=d, height=d + 0.1,
