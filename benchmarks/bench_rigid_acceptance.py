@@ -49,6 +49,7 @@ def archimedes(work: Path, densities, duration: float) -> list[dict]:
         out.append(dict(rho=rho, time=run.time, fraction=frac, late=float(late.mean()),
                         ptp=float(np.ptp(late)), n=run.result.extra["particles"],
                         tilt=max(run.tilt(k, "box") for k in range(len(run.time))),
+                        hydro=run.fraction_hydrostatic("box"),
                         seconds=time.perf_counter() - t0))
         print(out[-1]["rho"], out[-1]["late"], flush=True)
     return out
@@ -137,14 +138,23 @@ def main(argv=None) -> None:
           + (" --quick" if a.quick else "") + f"` ({total / 60:.1f} min on {machine()}, "
           "shared). Each scene: a still-tank VOLUME.h5 + scene YAML through `vidfluid simulate "
           "--no-correction` at the defaults, spacing 1 cm, read back from SIM.h5.", "",
+          "Boxes: immersed share of the volume against two water lines far from the box: the "
+          "top fluid particles + R (mean of the last 0.3 s; what the test uses; the free "
+          "surface's top layer sags ~0.4 spacing into the one below, i.e. ~0.05 of this box's "
+          "8 cm, so it reads low) and, at the last frame, the line where the far field's "
+          "pressure extrapolates to 0 (`hydrostatic_level`, from the resume slot; one frame, "
+          "and the per-layer pressure alternates by 10-15 %, docs/simulate.md, so it scatters "
+          "by several hundredths). \"holds\" judges each line.", "",
           "| scene | asked | measured | holds |", "| --- | --- | --- | --- |"]
     for r in arch:
-        ok = abs(r["late"] - r["rho"] / 1000) <= 0.05
+        ok_top = abs(r["late"] - r["rho"] / 1000) <= 0.05
+        ok_hyd = abs(r["hydro"] - r["rho"] / 1000) <= 0.05
         md.append(f"| box {r['rho']} kg/m³, placed half-immersed ({r['n']} fluid particles, "
                   f"{r['time'][-1]:.1f} s) | immersed fraction {r['rho'] / 1000:.2f} ± 0.05 | "
-                  f"{r['late']:.3f} (mean of the last 0.3 s, spread {r['ptp']:.3f}; tilt <= "
-                  f"{r['tilt']:.1f} deg) | "
-                  f"{'yes' if ok else '**no**'} |")
+                  f"top-particle line {r['late']:.3f} (spread {r['ptp']:.3f}), hydrostatic line "
+                  f"{r['hydro']:.3f}; tilt <= {r['tilt']:.1f} deg | top "
+                  f"{'yes' if ok_top else '**no**'}, hydrostatic "
+                  f"{'yes' if ok_hyd else '**no**'} |")
     k = int(np.argmax(drop["z"] < 0.08 + drop["r"] + 0.02))
     dip = float(drop["z"][k:].min())
     lv = float(drop["level"][-1])
