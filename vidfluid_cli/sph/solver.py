@@ -200,10 +200,10 @@ class WCSPHSolver:
         mpsi = np.ascontiguousarray(mpsi, dtype=np.float64).reshape(-1)
         # The box walls were sorted once in __init__; only the solids' particles move. Sort
         # those alone and merge them cell by cell behind the walls' (O(walls + solids + cells)
-        # copies): re-sorting walls + solids together every sub-step cost 0.49 ms of a 7.7 ms
-        # step at 1.9k fluid particles (3.9k wall particles), the merge ~0.05 ms. The result
-        # is the order the joint stable sort gave (walls first within a cell), so runs are
-        # bit-identical to it.
+        # copies): re-sorting walls + solids together every sub-step cost 0.16 ms at 1.9k
+        # fluid / 3.9k wall particles and 0.62 ms at 16k / 14k, the merge 0.03 and 0.11 ms
+        # (benchmarks/bench_boundary_merge.py). The result is the order the joint stable sort
+        # gave (walls first within a cell), so runs are bit-identical to it.
         order, mcs = sort_by_cell(mpos, self.grid)
         n = len(self.static_pos) + len(mpos)
         bpos = np.empty((n, 3))
