@@ -314,7 +314,7 @@ def test_fast_body_shrinks_the_step_and_a_too_large_fixed_step_stops_with_a_mess
     assert fast < 0.8 * slow          # the body's speed enters the CFL condition
     # a heavy ball at 6 m/s into 4 cm of water with a fixed 2 ms step (a user's
     # ``adaptive_dt: false``): the stage stops with the solver's message instead of writing
-    # garbage, and keeps the frames done
+    # garbage
     solid = dict(name="b", shape="sphere", radius=0.02, density=5000,
                  center=[0.05, 0.05, 0.07], velocity=[0, 0, -6.0])
     with pytest.raises(RunFailure, match="unstable") as e:
