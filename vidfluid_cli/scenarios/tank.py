@@ -1,12 +1,13 @@
-"""Validation scenes for the rigid coupling, shared by the tests and benchmarks/bench_rigid.py.
+"""Validation scenes for the rigid coupling, shared by the tests and the benchmarks.
 
-The fluid's settings come from a ``simulate`` config section through the stage's own
-:func:`~vidfluid_cli.stages.simulate.solver_params` (default: the shipped defaults);
-:func:`first_core_simulate` is the section the first rigid acceptance runs were tuned with.
-
-* :func:`tank_with_solid`: a tank of still water and one solid released in it (Archimedes: a body
-  of density ratio ρ/ρ0 < 1 settles with the immersed fraction ρ/ρ0 of its volume under the
-  water line; a denser one rests on the bed);
+* :func:`simulate_tank`: a still tank through the simulate stage, the way a user runs it (a
+  VOLUME.h5 and a scene YAML, ``vidfluid simulate --no-correction`` at the shipped defaults),
+  read back from SIM.h5. The rigid acceptance tests and benchmarks/bench_rigid_acceptance.py
+  use it.
+* :func:`tank_with_solid`: the same tank stepped in-process with the stage's own pieces
+  (``solver_params`` of a ``simulate`` section, ``rigid.load_scene``, the stage's
+  ``place_solids``), for what a scene cannot say: gravity off (momentum conservation) and the
+  per-sub-step timing of benchmarks/bench_rigid.py.
 * :func:`water_level`: the free-surface height away from the solids;
 * :func:`immersed_fraction`: the share of a box's height below the water line.
 """
@@ -16,28 +17,16 @@ import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..config import SimulateConfig
 from ..config_scene import parse_scene
 from ..rigid.hook import RigidHook
-from ..sph.constants import G, RHO0
-from ..sph.solver import WCSPHSolver
+from ..rigid.placement import place_solids
+from ..sph.constants import G, GRAVITY, RHO0
+from ..sph.solver import WCSPHSolver, expected_speed
 from ..sph.state import FluidState
 from ..stages.simulate import solver_params
 from .volumes import lattice_block
-
-
-def first_core_simulate(**changes) -> SimulateConfig:
-    """The ``simulate`` section the rigid acceptance runs were tuned with (docs/rigid.md).
-
-    Cubic kernel, penalty box walls, mu = 0.05 Pa s, no artificial viscosity, Akinci's
-    published wall pressure and no gradient correction: the stable combination of the first
-    SPH core (4fea503), before it had artificial viscosity. ``changes`` override fields.
-    """
-    base = dict(kernel="cubic", boundary="penalty", viscosity=0.05, artificial_viscosity=0.0,
-                wall_pressure="akinci2012", gradient_correction=False)
-    return dataclasses.replace(SimulateConfig(), **{**base, **changes})
 
 
 @dataclass
@@ -106,8 +95,8 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
                     on_sample=None) -> tuple[TankRun, RigidHook, FluidState]:
     """Run a tank of water (``width`` x ``width`` floor, ``depth`` deep) with one solid.
 
-    Fluid particles overlapping the solid's bounding sphere-ish footprint (closer than one
-    spacing to any of its particles) are removed before the start, so a body may start immersed.
+    The stage's placement (:func:`vidfluid_cli.rigid.placement.place_solids`) removes the fluid
+    the solids displace and grows the box to hold them, as ``vidfluid simulate`` does.
 
     Parameters
     ----------
@@ -143,20 +132,22 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
     flo, fhi = fluid_box if fluid_box is not None else ([0, 0, 0], [wx, wy, depth])
     pos = lattice_block(flo, fhi, spacing)
     specs = parse_scene({"solids": solid if isinstance(solid, list) else [solid]})
-    if sound_speed is None:
-        vmax = max(np.sqrt(2 * G * max(depth, fhi[2] - flo[2])),
-                   float(np.linalg.norm(specs[0].velocity)),
-                   np.sqrt(2 * G * max(specs[0].center[2] - depth, 0.0)))
-        sound_speed = 10.0 * vmax
-    params = solver_params(sim, spacing=spacing, sound_speed=sound_speed)
-    if gravity is not None:
-        params = dataclasses.replace(params, gravity=tuple(float(g) for g in gravity))
-    hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=params.h,
-                     domain_min=lo, domain_max=hi, beta=sim.beta, gravity=params.gravity,
+    g_vec = tuple(float(g) for g in gravity) if gravity is not None else GRAVITY
+    h = sim.smoothing_length * spacing
+    hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=h,
+                     domain_min=lo, domain_max=hi, beta=sim.beta, gravity=g_vec,
                      kernel=sim.kernel, **(hook_options or {}))
-    bpos = np.concatenate([s.body.particle_positions() for s in hook.solids])
-    d, _ = cKDTree(bpos).query(pos)
-    pos = pos[d > spacing * 0.999]
+    placed = place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids], pos,
+                          particle_radius=0.5 * spacing, smoothing_length=h,
+                          domain_min=lo, domain_max=hi)
+    pos = pos[placed.keep]
+    hi = placed.domain_max
+    hook.domain_max = hi.copy()
+    if sound_speed is None:  # the stage's rule (stages/simulate.py)
+        sound_speed = sim.sound_speed or 10.0 * max(
+            expected_speed(pos, np.zeros_like(pos), 0.0), placed.max_speed)
+    params = dataclasses.replace(solver_params(sim, spacing=spacing, sound_speed=sound_speed),
+                                 gravity=g_vec)
     solver = WCSPHSolver(lo, hi, params)
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     run = TankRun()
@@ -247,3 +238,144 @@ def random_scene(rng: np.random.Generator, *, domain_min, domain_max, particle_r
         s["velocity"] = [float(v) for v in direction * rng.uniform(0.0, max_speed)]
         solids.append(s)
     return {"solids": solids}
+
+
+@dataclass
+class StageTankRun:
+    """What ``vidfluid simulate`` wrote for a tank scene (SIM.h5 read back, SI units).
+
+    ``time`` (F,) s; ``solids`` name -> ``position`` / ``velocity`` (F, 3) and the group's
+    attributes (``size``, ``radius``, ``mass``, ...); ``fluid`` the (N_k, 3) positions per
+    frame; ``spacing`` 2R, m; ``domain_max`` the box the stage used (placement may grow it);
+    ``result`` the stage's :class:`~vidfluid_cli.stages.StageResult`.
+    """
+
+    time: np.ndarray
+    solids: dict
+    fluid: list
+    spacing: float
+    domain_max: np.ndarray
+    result: object
+    seconds: float = 0.0
+    last_position: np.ndarray | None = None   # (N, 3) m, the last frame's resume slot
+    last_pressure: np.ndarray | None = None   # (N,) Pa, the same slot
+
+    def surface(self, k: int, name: str) -> float:
+        """Free surface (m) of frame ``k`` away from solid ``name``: :func:`water_level`."""
+        s = self.solids[name]
+        half = (0.5 * np.asarray(s["size"]) if "size" in s
+                else np.full(3, float(s.get("radius", 0.0))))
+        return water_level(self.fluid[k], self.spacing, s["position"][k], half)
+
+    def fraction(self, k: int, name: str) -> float:
+        """Immersed share of solid ``name``'s volume at frame ``k`` below the water line of
+        :meth:`surface`, whatever its orientation.
+
+        Each body particle stands for a lattice cell 2R tall, immersed linearly from its bottom
+        to its top face; for an upright box this is exactly the share of its height below
+        the line.
+        """
+        from ..rigid.body import quat_to_matrix
+        s = self.solids[name]
+        rot = quat_to_matrix(s["orientation"][k])
+        z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
+        level = self.surface(k, name)
+        return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
+
+    def fraction_hydrostatic(self, name: str) -> float:
+        """As :meth:`fraction` at the last frame, against :func:`hydrostatic_level` (the line
+        where the far field's pressure extrapolates to 0, from the last frame's resume slot):
+        free of the top layer's sag that biases the top-particle line low by ~0.4 spacing."""
+        from ..rigid.body import quat_to_matrix
+        s = self.solids[name]
+        k = len(self.time) - 1
+        rot = quat_to_matrix(s["orientation"][k])
+        z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
+        half = (0.5 * np.asarray(s["size"]) if "size" in s
+                else np.full(3, float(s.get("radius", 0.0))))
+        level = hydrostatic_level(self.last_position, self.last_pressure, self.spacing,
+                                  s["position"][k], half)
+        return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
+
+    def tilt(self, k: int, name: str) -> float:
+        """Angle (degrees) between solid ``name``'s body z axis and the vertical at frame ``k``."""
+        from ..rigid.body import quat_to_matrix
+        r = quat_to_matrix(self.solids[name]["orientation"][k])
+        return float(np.degrees(np.arccos(np.clip(abs(r[2, 2]), 0.0, 1.0))))
+
+
+def simulate_tank(folder, solids: dict | list, *, spacing: float = 0.01, width=0.2,
+                  depth: float = 0.1, height: float = 0.25, duration: float = 1.0,
+                  fps: float = 50.0, simulate: dict | None = None) -> StageTankRun:
+    """A still tank through the simulate stage, the way a user runs it: VOLUME.h5 + scene YAML.
+
+    Writes ``folder/VOLUME.h5`` (one frame: a lattice of still water ``depth`` m deep over a
+    ``width`` floor, box ``height`` m tall; :func:`~.volumes.write_volume`) and
+    ``folder/scene.yaml``, runs :func:`vidfluid_cli.stages.simulate.run` with
+    ``--no-correction`` for ``duration`` s in frames of 1/``fps`` s (so every recorded frame is
+    a sample), and reads SIM.h5 back. Placement (the stage's) removes the fluid the solids
+    displace and grows the box to hold them; nothing is carved here.
+
+    Parameters
+    ----------
+    folder : path-like
+        Work folder (created).
+    solids : dict or list of dict
+        Scene entries (contract "Scene"), world metres.
+    spacing : float
+        Particle spacing 2R, m.
+    width : float or (2,)
+        Floor size, m.
+    depth, height : float
+        Water depth and box height, m.
+    duration, fps : float
+        Simulated time, s, and frame rate of the volume (the recorded samples), 1/s.
+    simulate : dict, optional
+        Dotted ``simulate.*`` overrides (default none: the shipped defaults).
+    """
+    import time as _time
+    from pathlib import Path
+
+    import h5py
+    import yaml
+
+    from ..config import load_config
+    from ..stages.simulate import run as simulate_run
+    from ..store import simfile
+    from .volumes import write_volume
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    wx, wy = (width, width) if np.isscalar(width) else width
+    pos = lattice_block([0, 0, 0], [wx, wy, depth], spacing)
+    vol = write_volume(folder / "VOLUME.h5", pos, np.zeros_like(pos),
+                       particle_radius=0.5 * spacing, domain_min=np.zeros(3),
+                       domain_max=[wx, wy, height], fps=fps, bed_depth_m=depth,
+                       params={"scene": "still_tank", "depth": depth, "spacing": spacing})
+    scene = folder / "scene.yaml"
+    scene.write_text(yaml.safe_dump({"solids": solids if isinstance(solids, list) else [solids]}))
+    cfg = load_config(None, {f"simulate.{k}": v for k, v in (simulate or {}).items()})
+    frames = max(1, int(round(duration * fps)))
+    t0 = _time.perf_counter()
+    res = simulate_run(vol, folder / "SIM.h5", cfg, frames=frames, correction=False,
+                       scene_path=scene, overwrite=True, progress=False)
+    secs = _time.perf_counter() - t0
+    with h5py.File(folder / "SIM.h5") as f:
+        off = f["frame_offsets"][()]
+        allpos = f["position"][()].astype(np.float64)
+        fluid = [allpos[off[k]:off[k + 1]] for k in range(len(off) - 1)]
+        out = {}
+        for name, g in f["solids"].items():
+            rec = {k: np.asarray(v[()], dtype=np.float64) for k, v in g.items()
+                   if k in ("position", "velocity", "orientation", "angular_velocity",
+                            "force", "body_particles")}
+            rec.update({k: v for k, v in g.attrs.items()})
+            out[name] = rec
+        run = StageTankRun(time=np.asarray(f["time"][()], dtype=np.float64), solids=out,
+                           fluid=fluid, spacing=spacing,
+                           domain_max=np.asarray(f.attrs["domain_max"], dtype=np.float64),
+                           result=res, seconds=secs)
+        fields, _ = simfile.read_slot(f, len(off) - 2)
+        run.last_position = np.asarray(fields["position"], dtype=np.float64)
+        run.last_pressure = np.asarray(fields["pressure"], dtype=np.float64)
+    return run
