@@ -48,3 +48,25 @@ def assert_one_line_error(result, *needles, code=2):
 
 def rng(seed=0):
     return np.random.default_rng(seed)
+
+
+@pytest.fixture(scope="session")
+def stage_files(tmp_path_factory):
+    """RECON/VELOCITY/VOLUME/SIM.h5 of a 16x12, 4-frame clip, made by the CLI in a subprocess.
+
+    For the hostile-input tests (tests/test_fuzz_inputs.py, tests/test_interrupted.py), which
+    copy and mutate them; returns ``{"clip": path, stage: path}`` and ``"dir"``.
+    """
+    from _hostile import run_cli
+    d = tmp_path_factory.mktemp("stage_files")
+    clip = make_clip(d / "clip", "waves", rows=12, cols=16, frames=4, container="mkv")
+    clip_file = next(clip.glob("clip.*")) if clip.is_dir() else clip
+    out = {"clip": clip_file, "dir": d}
+    steps = [("reconstruct", clip_file, "RECON.h5"), ("velocity", "RECON.h5", "VELOCITY.h5"),
+             ("volumize", "VELOCITY.h5", "VOLUME.h5"), ("simulate", "VOLUME.h5", "SIM.h5")]
+    for cmd, src, dst in steps:
+        extra = ["--light-tilt", "30", "--light-slant", "45"] if cmd == "reconstruct" else []
+        res = run_cli([cmd, src, "-o", dst, *extra], d)
+        assert res.rc == 0, res.stderr
+        out[cmd] = d / dst
+    return out

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import types
 import typing
 from dataclasses import dataclass, field
@@ -28,6 +29,10 @@ from .sph.kernels import KERNEL_IDS
 from .sph.solver import BOUNDARY_MODELS
 from .surface.marching import MESHERS
 from .vision.methods import SFS_METHODS, VELOCITY_METHODS
+
+def _show(value: Any) -> str:
+    """A value for an error message: its repr, cut short (a hostile value may be huge)."""
+    return reprlib.repr(value)
 
 
 def opt(default: Any, *, unit: str = "", help: str = "", lo: float | None = None,
@@ -283,37 +288,37 @@ def _check_value(value: Any, tp: Any, meta: Mapping[str, Any], key: str, src: st
         raise ConfigError(f"{where} must not be empty")
     if tp is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{where} = {value!r} must be true or false")
+            raise ConfigError(f"{where} = {_show(value)} must be true or false")
     elif tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 value = int(value)
             else:
-                raise ConfigError(f"{where} = {value!r} must be an integer")
+                raise ConfigError(f"{where} = {_show(value)} must be an integer")
     elif tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where} = {value!r} must be a number")
+            raise ConfigError(f"{where} = {_show(value)} must be a number")
         value = float(value)
         if not math.isfinite(value):
-            raise ConfigError(f"{where} = {value!r} must be a finite number")
+            raise ConfigError(f"{where} = {_show(value)} must be a finite number")
     elif tp is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{where} = {value!r} must be a string")
+            raise ConfigError(f"{where} = {_show(value)} must be a string")
     elif tp is dict or origin is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{where} must be a mapping")
     elif tp is list or origin is list:
         if not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{where} = {value!r} must be a list")
+            raise ConfigError(f"{where} = {_show(value)} must be a list")
         elem = args[0] if args else None
         if elem is float:
             if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
-                raise ConfigError(f"{where} = {value!r} must be a list of numbers")
+                raise ConfigError(f"{where} = {_show(value)} must be a list of numbers")
             value = [float(v) for v in value]
         if meta.get("length") is not None and len(value) != meta["length"]:
             raise ConfigError(f"{where} must have {meta['length']} entries, has {len(value)}")
     if meta.get("choices") is not None and value not in meta["choices"]:
-        raise ConfigError(f"{where} = {value!r} must be one of {', '.join(map(str, meta['choices']))}")
+        raise ConfigError(f"{where} = {_show(value)} must be one of {', '.join(map(str, meta['choices']))}")
     lo, hi = meta.get("lo"), meta.get("hi")
     # bounds hold for a number and for every entry of a list of numbers
     numbers = value if isinstance(value, list) else [value]
@@ -326,7 +331,7 @@ def _check_value(value: Any, tp: Any, meta: Mapping[str, Any], key: str, src: st
             left = "(" if meta.get("lo_open") else "["
             right = ")" if meta.get("hi_open") else "]"
             unit = f" {meta['unit']}" if meta.get("unit") else ""
-            raise ConfigError(f"{where} = {value!r} is out of range {left}"
+            raise ConfigError(f"{where} = {_show(value)} is out of range {left}"
                               f"{'-inf' if lo is None else lo}, {'inf' if hi is None else hi}"
                               f"{right}{unit}")
     return value
@@ -395,16 +400,8 @@ def load_config(path: str | Path | None, overrides: Mapping[str, Any] | None = N
     if path is not None:
         p = Path(path)
         src = str(p)
-        try:
-            text = p.read_text()
-        except OSError as e:
-            raise ConfigError(f"{p}: cannot read the config file ({e.strerror or e})") from None
-        try:
-            data = yaml.safe_load(text) or {}
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            at = f" at line {mark.line + 1}" if mark is not None else ""
-            raise ConfigError(f"{p}: not valid YAML{at}") from None
+        from .store.scenefile import read_yaml  # bounded depth and alias expansion
+        data = read_yaml(p, "config file") or {}
         if not isinstance(data, dict):
             raise ConfigError(f"{p}: top level must be a mapping of sections")
         base = p.resolve().parent

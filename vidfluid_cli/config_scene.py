@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import reprlib
 import re
 from pathlib import Path
 from typing import Any, Mapping
@@ -52,18 +53,22 @@ _PER_SHAPE = {"box": {"size"}, "sphere": {"radius"}, "mesh": {"file", "scale"}}
 _KEYFRAME = {"time", "position", "orientation"}
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_\-]*$")
 
+def _show(value: Any) -> str:
+    """A value for an error message: its repr, cut short (a hostile value may be huge)."""
+    return reprlib.repr(value)
+
 
 def _number(value: Any, where: str, *, positive: bool = False) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ConfigError(f"{where} = {value!r} must be a finite number")
+        raise ConfigError(f"{where} = {_show(value)} must be a finite number")
     if positive and value <= 0:
-        raise ConfigError(f"{where} = {value!r} must be > 0")
+        raise ConfigError(f"{where} = {_show(value)} must be > 0")
     return float(value)
 
 
 def _vector(value: Any, where: str, n: int, *, positive: bool = False) -> np.ndarray:
     if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise ConfigError(f"{where} = {value!r} must be a list of {n} numbers")
+        raise ConfigError(f"{where} = {_show(value)} must be a list of {n} numbers")
     return np.array([_number(v, where, positive=positive) for v in value], dtype=np.float64)
 
 
@@ -71,7 +76,7 @@ def _quaternion(value: Any, where: str) -> np.ndarray:
     q = _vector(value, where, 4)
     norm = float(np.linalg.norm(q))
     if norm < 1e-12:
-        raise ConfigError(f"{where} = {value!r} must be a non-zero quaternion (w, x, y, z)")
+        raise ConfigError(f"{where} = {_show(value)} must be a non-zero quaternion (w, x, y, z)")
     return q / norm
 
 
@@ -157,19 +162,19 @@ def parse_scene(data: Any, *, source: str = "scene", base_dir: Path | None = Non
             raise ConfigError(f"{where} must be a mapping")
         name = item.get("name")
         if not isinstance(name, str) or not _NAME.match(name):
-            raise ConfigError(f"{where}.name = {name!r} must be a name of letters, digits, "
+            raise ConfigError(f"{where}.name = {_show(name)} must be a name of letters, digits, "
                               f"'_' or '-' (it names an HDF5 group and files)")
         if name in names:
-            raise ConfigError(f"{where}.name = {name!r} is used by two solids")
+            raise ConfigError(f"{where}.name = {_show(name)} is used by two solids")
         names.add(name)
         where = f"{source}: solids[{i}] ({name})"
         shape = item.get("shape")
         if shape not in SHAPES:
-            raise ConfigError(f"{where}.shape = {shape!r} must be one of {', '.join(SHAPES)}")
+            raise ConfigError(f"{where}.shape = {_show(shape)} must be one of {', '.join(SHAPES)}")
         _unknown(item, _COMMON | _PER_SHAPE[shape], where, f"for a {shape}")
         fixed = item.get("fixed", False)
         if not isinstance(fixed, bool):
-            raise ConfigError(f"{where}.fixed = {fixed!r} must be true or false")
+            raise ConfigError(f"{where}.fixed = {_show(fixed)} must be true or false")
         motion = None
         if item.get("motion") is not None:
             if fixed:
@@ -214,12 +219,12 @@ def parse_scene(data: Any, *, source: str = "scene", base_dir: Path | None = Non
         else:
             f = item["file"]
             if not isinstance(f, str) or not f:
-                raise ConfigError(f"{where}.file = {f!r} must be a path to a mesh file")
+                raise ConfigError(f"{where}.file = {_show(f)} must be a path to a mesh file")
             p = Path(f).expanduser()
             if not p.is_absolute() and base_dir is not None:
                 p = Path(base_dir) / p
             if not p.is_file():
-                raise ConfigError(f"{where}.file = {f!r}: no such file ({p})")
+                raise ConfigError(f"{where}.file = {_show(f)}: no such file ({p})")
             spec.file, spec.file_text = p, f
             spec.scale = _number(item.get("scale", 1.0), f"{where}.scale", positive=True)
             spec.mesh_vertices, spec.mesh_faces = load_mesh(p, spec.scale,

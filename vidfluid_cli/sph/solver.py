@@ -85,6 +85,7 @@ class SolverParams:
     max_density_ratio: float = 1.5  # blow-up when rho / rho0 exceeds this
     rho0: float = RHO0
     gravity: tuple = GRAVITY
+    max_grid_cells: int | None = None  # cap on the neighbour grid (the stage's memory budget)
 
     @property
     def h(self) -> float:
@@ -131,7 +132,8 @@ class WCSPHSolver:
         self.mass = lattice_mass(params.spacing, self.h, self.kernel, params.rho0)
         self.layers = max(1, math.ceil(self.h / params.spacing))
         margin = (self.layers + 1) * params.spacing + self.h
-        self.grid = Grid.covering(self.lo - margin, self.hi + margin, self.h)
+        self.grid = Grid.covering(self.lo - margin, self.hi + margin, self.h,
+                                  max_cells=params.max_grid_cells)
         if params.boundary == "akinci2012":
             b, cell = sample_box(self.lo, self.hi, params.spacing, self.layers)
             # The box sampling continues the fluid lattice through the walls, so each boundary

@@ -27,6 +27,7 @@ from tqdm import tqdm
 from ..config import Config, to_dict
 from ..errors import ConfigError, StageFileError
 from ..io.video import VideoWriter, side_by_side
+from ..limits import check_allocation
 from ..store import (describe_inputs, find_upstream, load_mesh, open_stage,
                      remove_dead_temporaries, require_finite, upstream_attr)
 from ..store.meshdir import replace_dir, should_write_dir, temp_dir, write_manifest, write_ply
@@ -36,6 +37,10 @@ from ..surface.marching import marching_cubes
 from ..surface.render import SOLID, WATER, Camera, SceneMesh, Shading, paper_camera, render
 from ..surface.solids import body_mesh, posed_vertices
 from . import StageResult
+
+#: Bytes per field-grid node: the splat sums (4 float32), phi (float32) and the marching cubes'
+#: and smoothing's temporaries.
+BYTES_PER_FIELD_NODE = 40
 
 log = logging.getLogger(__name__)
 
@@ -182,7 +187,16 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[
     kernel = mcfg.kernel_radii * radius
     # fail on bad data before any work (or any progress message): a one-line error, no output
     for k in range(sim.n_frames):
-        require_finite(np.asarray(sim["position"][sim.frame_slice(k)]), input_path, "position", k)
+        pos_k = np.asarray(sim["position"][sim.frame_slice(k)])
+        require_finite(pos_k, input_path, "position", k)
+        if len(pos_k):  # one far-away particle stretches the field grid over the whole span
+            nodes = np.prod(np.ceil((np.ptp(pos_k.astype(np.float64), axis=0)
+                                     + 2 * (kernel + 2 * cell)) / cell) + 1)
+            check_allocation(float(nodes), BYTES_PER_FIELD_NODE,
+                             what=f"the field grid of frame {k} ({nodes:.3g} nodes of "
+                                  f"{cell:.3g} m)", where=f"{input_path}: position",
+                             fix="a particle lies far from the others; raise mesh.cell_radii "
+                                 "or remove it")
     # a solid is meshed once, so its particle fallback affords a finer grid than the fluid's
     solids = _read_solids(sim, radius, min(cell, 0.5 * radius), kernel, input_path.parent)
     for s in solids:

@@ -23,6 +23,8 @@ from ..config import Config, to_dict
 from ..config_scene import mesh_inputs, scene_solids
 from ..correct import CorrectionParams, correct_toward_video
 from ..errors import InputError, RunFailure
+from ..grid.cellgrid import GridTooLarge
+from ..limits import check_allocation, memory_budget
 from ..rigid import load_scene
 from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed
 from ..sph.state import FluidState
@@ -32,6 +34,12 @@ from ..store.simfile import STATE_FIELDS
 from . import StageResult
 
 log = logging.getLogger(__name__)
+
+#: Bytes per SPH neighbour-grid cell (cell_start of the fluid and the boundary sort, int64).
+BYTES_PER_GRID_CELL = 24
+#: Bytes per wall or solid sample while it is built and sorted (float64 positions, velocities,
+#: normals, psi, sort keys and the meshgrid temporaries).
+BYTES_PER_SAMPLE = 160
 
 
 # --------------------------------------------------------------------------- inputs
@@ -48,6 +56,7 @@ def _read_volume(path: Path):
         sl = vol.frame_slice(0)
         pos = vol["position"][sl].astype(np.float64)
         vel = vol["velocity"][sl].astype(np.float64)
+        _require_finite_frames(vol)
     finally:
         vol.close()
     if len(pos) == 0:
@@ -60,6 +69,74 @@ def _read_volume(path: Path):
         raise InputError(f"{path}: position: {int(outside.sum())} particles of frame 0 lie "
                          f"outside the box domain_min..domain_max")
     return info, pos, vel
+
+
+def _require_finite_frames(vol, block: int = 1 << 18) -> None:
+    """Refuse NaN/inf in any frame of VOLUME.h5, naming the first bad frame and dataset.
+
+    Checked once when the file is opened, before any work: the correction reads frame k + 1
+    only after k intervals were simulated, so a bad late frame would otherwise fail minutes in
+    (or feed NaN into ICP). Read in blocks of rows, so memory stays bounded.
+    """
+    offsets = np.asarray(vol["frame_offsets"][()], dtype=np.int64)
+    for name in ("position", "velocity", "normal"):
+        if name not in vol:
+            continue
+        ds = vol[name]
+        for start in range(0, ds.shape[0], block):
+            rows = ds[start:start + block]
+            bad = ~np.isfinite(rows).reshape(len(rows), -1).all(axis=1)
+            if bad.any():
+                row = start + int(np.argmax(bad))
+                frame = int(np.searchsorted(offsets, row, side="right")) - 1
+                require_finite(np.array([np.nan]), vol.path, name, frame)
+
+
+def _check_memory(path: Path, info: dict, params: SolverParams, solids, scene_src: str
+                  ) -> None:
+    """Refuse (exit 2) a box wall or solid whose particle samples exceed the memory budget.
+
+    The counts are those of the samplers (``sph.boundary_akinci2012.sample_box``: ``layers``
+    shells of the box at the spacing; ``rigid.sampling``: the solid's lattice), computed in
+    closed form before anything is allocated. The neighbour grid is capped in the solver
+    (``SolverParams.max_grid_cells``).
+    """
+    s = params.spacing
+    layers = max(1, math.ceil(params.h / s))
+    ext = (np.asarray(info["domain_max"]) - np.asarray(info["domain_min"])) / s + 2 * layers
+    shell = float(np.prod(ext)) - float(np.prod(np.maximum(ext - 2 * layers, 0)))
+    check_allocation(shell, BYTES_PER_SAMPLE, what=f"the box walls ({shell:.3g} boundary "
+                     f"particles at spacing {s:.3g} m)",
+                     where=f"{path}: domain_min/domain_max",
+                     fix="use a smaller box or a larger particle_radius")
+    for sp in solids:
+        if sp.shape == "box":
+            n = float(np.prod(np.maximum(np.round(np.asarray(sp.size, float) / s), 1)))
+        elif sp.shape == "sphere":
+            n = float(2 * math.ceil(sp.radius / s) + 1) ** 3
+        else:
+            v = np.asarray(sp.mesh_vertices, float)
+            n = float(np.prod(np.ceil((v.max(axis=0) - v.min(axis=0)) / s) + 1))
+        check_allocation(n, BYTES_PER_SAMPLE, what=f"solid '{sp.name}' ({n:.3g} particles at "
+                         f"spacing {s:.3g} m)", where=f"{scene_src}: solids: {sp.name}",
+                         fix="make the solid smaller (size/radius/scale) or the particles larger")
+        if sp.fixed or sp.motion_times is not None:
+            continue  # no wall contact: an obstacle may reach beyond the box (a pier, a weir)
+        # A free solid is kept inside the box by wall contacts; one that cannot fit in any
+        # orientation touches the walls with its whole shell at every sub-step, forever.
+        if sp.shape == "box":
+            ext = np.sort(np.asarray(sp.size, float))
+        elif sp.shape == "sphere":
+            ext = np.full(3, 2.0 * sp.radius)
+        else:
+            v = np.asarray(sp.mesh_vertices, float)
+            ext = np.sort(v.max(axis=0) - v.min(axis=0))
+        box = np.asarray(info["domain_max"]) - np.asarray(info["domain_min"])
+        if ext[0] > box.min() or ext[-1] > float(np.linalg.norm(box)):
+            raise InputError(f"{scene_src}: solids: {sp.name}: a free solid of extents "
+                             f"{np.round(ext, 4).tolist()} m cannot fit in the fluid's box "
+                             f"{np.round(box, 4).tolist()} m (domain_min..domain_max of "
+                             f"{path.name}); make it smaller, or fixed: true")
 
 
 def _video_frame(path: Path, k: int) -> dict[str, np.ndarray]:
@@ -94,7 +171,8 @@ def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
                         wall_pressure=sc.wall_pressure,
                         gradient_correction=sc.gradient_correction,
                         wall_viscosity=sc.wall_viscosity,
-                        max_density_ratio=sc.max_density_ratio)
+                        max_density_ratio=sc.max_density_ratio,
+                        max_grid_cells=max(int(memory_budget() // BYTES_PER_GRID_CELL), 1))
 
 
 def correction_params(sc) -> CorrectionParams:
@@ -179,7 +257,12 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                   scene=[s.as_params() for s in solids], sound_speed_used=c)
     # a solid's mesh file is an input: editing it reruns the stage
     inputs = describe_inputs({"volume": input_path, "scene": scene_path, **mesh_inputs(solids)})
-    solver = WCSPHSolver(info["domain_min"], info["domain_max"], params)
+    _check_memory(input_path, info, params, solids, scene_src)
+    try:
+        solver = WCSPHSolver(info["domain_min"], info["domain_max"], params)
+    except GridTooLarge as e:
+        raise InputError(f"{input_path}: domain_min/domain_max: SPH neighbour grid: {e} "
+                         f"(the cell is the kernel support, from particle_radius)") from None
     if hook is None and solids:
         hook = load_scene(solids, particle_radius=info["particle_radius"],
                           smoothing_length=solver.h, domain_min=info["domain_min"],
@@ -212,6 +295,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             if hook is not None and hook_state is not None:
                 hook.restore(hook_state)
         substeps = int(f.attrs["substeps"])
+        wall_hits = int(np.sum(f["wall_hits"][()])) if "wall_hits" in f else 0
         dt_lo, dt_hi = float(f.attrs["dt_min"]), float(f.attrs["dt_max"])
         bar = tqdm(total=n_intervals, initial=done - 1, unit="frame", file=sys.stderr,
                    disable=(None if progress else True), desc="simulate")
@@ -231,9 +315,10 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                 cstats = _correct(state, corrector, _video_frame(input_path, k + 1), info, sc,
                                   hook, solver.mass)
             substeps += stats.substeps
+            wall_hits += stats.wall_hits
             dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
             dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
-            _record_frame(f, k + 1, (k + 1) / fps, state, hook, cstats)
+            _record_frame(f, k + 1, (k + 1) / fps, state, hook, cstats, stats.wall_hits)
             simfile.end_frame(f, k + 2, substeps, dt_lo, dt_hi)
             bar.update(1)
             bar.set_postfix(dt=f"{stats.dt_min:.2e}", n=state.n, refresh=False)
@@ -248,16 +333,21 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     return StageResult(output_path, seconds=secs,
                        summary=f"{resumed}{n_intervals + 1} frames ({n_intervals} intervals), "
                                f"{state.n} particles, {substeps} sub-steps, dt "
-                               f"{dt_lo:.2e}..{dt_hi:.2e} s",
+                               f"{dt_lo:.2e}..{dt_hi:.2e} s"
+                               + (f", {wall_hits} wall hits (particles clamped at the box; "
+                                  f"see SIM.h5 wall_hits)" if wall_hits else ""),
                        extra=dict(frames=n_intervals, particles=state.n, substeps=substeps,
+                                  wall_hits=wall_hits,
                                   dt_min=dt_lo, dt_max=dt_hi, resumed_from=resumed_from,
                                   intervals_simulated=ran))
 
 
-def _record_frame(f, k: int, t: float, state: FluidState, hook, cstats: dict) -> None:
+def _record_frame(f, k: int, t: float, state: FluidState, hook, cstats: dict,
+                  wall_hits: int = 0) -> None:
     """Frame ``k``'s data, then its resume slot (store.simfile's order)."""
     hook_state = hook.state() if hook is not None else None
-    simfile.append_frame(f, t, state.position, state.velocity, state.origin, hook_state, cstats)
+    simfile.append_frame(f, t, state.position, state.velocity, state.origin, hook_state, cstats,
+                         wall_hits=wall_hits)
     simfile.write_slot(f, k, state, hook_state)
 
 

@@ -15,6 +15,7 @@ from tqdm import tqdm
 
 from ..config import Config, to_dict
 from ..errors import InputError
+from ..limits import check_allocation
 from ..store import StageWriter, describe_inputs, open_stage, require_finite, should_write
 from ..vision.velocity_operators import time_derivative
 from ..volume.lattice import column_counts, volume_particles
@@ -24,6 +25,9 @@ from . import StageResult
 log = logging.getLogger(__name__)
 
 PAPER_RADIUS_PX = 1.5
+#: Bytes per particle while a frame is built and smoothed (lattice, velocities, normals, the
+#: smoothing's neighbour lists), measured on the demo clip with a margin.
+BYTES_PER_BUILD_PARTICLE = 400
 
 
 def default_radius(height: np.ndarray, *, meters_per_pixel: float, bed_depth_m: float,
@@ -90,6 +94,13 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     radius_m = radius_px * s
     counts = [int(column_counts(height[k], radius_px, meters_per_pixel=s,
                                 bed_depth_m=d).sum()) for k in range(T)]
+    # --radius is not bound by max_particles: check what it asks for before building a frame
+    check_allocation(max(counts), BYTES_PER_BUILD_PARTICLE,
+                     what=f"one frame of {max(counts)} particles (R = {radius_px:.3g} px)",
+                     where="--radius / volumize.radius_px" if vc.radius_px is not None
+                     else "volumize.max_particles",
+                     fix="use a larger radius (or leave it out: the default keeps within "
+                         "volumize.max_particles)")
     offsets = np.zeros(T + 1, np.int64)
     np.cumsum(counts, out=offsets[1:])
     n = int(offsets[-1])

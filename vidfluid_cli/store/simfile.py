@@ -65,6 +65,7 @@ def create(path: str | os.PathLike, root: Mapping[str, Any], stage_attrs: Mappin
         create_dataset(f, name, (0, 3), "f4", maxshape=(None, 3), chunks=(65536, 3))
     create_dataset(f, "origin", (0,), "u1", maxshape=(None,), chunks=(65536,))
     create_dataset(f, "time", (0,), "f8", maxshape=(None,), chunks=(4096,))
+    create_dataset(f, "wall_hits", (0,), "i8", maxshape=(None,), chunks=(4096,))
     g = f.require_group("correction")
     for name in CORRECTION_STATS:
         create_dataset(g, name, (0,), "f8", maxshape=(None,), chunks=(4096,))
@@ -81,7 +82,7 @@ def _append(ds: h5py.Dataset, data: np.ndarray) -> None:
 # --------------------------------------------------------------------------- one frame
 def append_frame(f: h5py.File, t: float, position: np.ndarray, velocity: np.ndarray,
                  origin: np.ndarray, solids: Mapping[str, Any] | None,
-                 correction: Mapping[str, Any]) -> None:
+                 correction: Mapping[str, Any], wall_hits: int = 0) -> None:
     """Append one output frame.
 
     Parameters
@@ -98,12 +99,18 @@ def append_frame(f: h5py.File, t: float, position: np.ndarray, velocity: np.ndar
         :meth:`RigidHook.state` snapshot (``{"solids": {name: {...}}}``), None without solids.
     correction : mapping
         Correction statistics of the frame (names in :data:`CORRECTION_STATS`; missing = NaN).
+    wall_hits : int
+        Particle moves that the solver's wall clamp caught in the interval ending at this frame
+        (runaway particles; 0 at frame 0). Files written before the ``wall_hits`` dataset
+        existed are appended without it.
     """
     _append(f["position"], np.asarray(position, dtype=np.float32))
     _append(f["velocity"], np.asarray(velocity, dtype=np.float32))
     _append(f["origin"], np.asarray(origin))
     _append(f["frame_offsets"], np.array([f["position"].shape[0]], dtype=np.int64))
     _append(f["time"], np.array([t], dtype=np.float64))
+    if "wall_hits" in f:
+        _append(f["wall_hits"], np.array([int(wall_hits)], dtype=np.int64))
     for name in CORRECTION_STATS:
         v = correction.get(name, np.nan)
         _append(f["correction"][name], np.array([float(v) if v is not None else np.nan]))
@@ -285,6 +292,8 @@ def trim_to_frames_done(f: h5py.File) -> int:
     for name in ("position", "velocity", "origin"):
         f[name].resize(n, axis=0)
     f["time"].resize(done, axis=0)
+    if "wall_hits" in f:
+        f["wall_hits"].resize(done, axis=0)
     for name in CORRECTION_STATS:
         f["correction"][name].resize(done, axis=0)
     if "solids" in f:

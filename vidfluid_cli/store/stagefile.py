@@ -30,6 +30,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import StageFileError
+from ..limits import check_allocation
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +68,11 @@ STAGE_DATASETS: dict[str, dict[str, DatasetSpec]] = {
 }
 #: Datasets a hand-written file may leave out (``surface``/``normal`` only matter for correction).
 STAGE_OPTIONAL_DATASETS: dict[str, tuple[str, ...]] = {"volumize": ("surface", "normal")}
+#: Working memory per pixel of a whole clip (image stages: velocity and volumize hold every frame
+#: of a few float32/float64 arrays at once) and per particle of one frame (particle stages hold
+#: one frame of positions, velocities, neighbour lists and SPH fields), bytes.
+BYTES_PER_CLIP_PIXEL = 32
+BYTES_PER_FRAME_PARTICLE = 256
 #: Required stage-specific root attributes.
 STAGE_ATTRS: dict[str, tuple[str, ...]] = {
     "reconstruct": ("method", "light_tilt_deg", "light_slant_deg", "light_estimated", "albedo"),
@@ -469,6 +475,7 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
                               f"'{spec.kind}'")
         shapes[name] = obj.shape
 
+    _check_declared_sizes(path, f, stage, shapes)
     if stage in IMAGE_STAGES:
         ref = shapes["height"]
         rows, cols = int(_decode(attrs["rows"])), int(_decode(attrs["cols"]))
@@ -483,6 +490,11 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
     else:
         off = f["frame_offsets"][()]
         n = shapes["position"][0]
+        if len(off) >= 2 and np.all(np.diff(off) >= 0):
+            check_allocation(float(np.max(np.diff(off))), BYTES_PER_FRAME_PARTICLE,
+                             what="its largest frame", where=f"{path}: dataset 'frame_offsets'",
+                             fix="a frame this large cannot be held; use fewer particles",
+                             error=StageFileError)
         if len(off) < 2 or off[0] != 0 or off[-1] != n or np.any(np.diff(off) < 0):
             raise _fail(path, f"dataset 'frame_offsets' must start at 0, never decrease and end "
                               f"at the particle count {n}")
@@ -510,6 +522,28 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
             r = _number_attr(path, attrs, "particle_radius")
             if not np.isfinite(r) or r <= 0:
                 raise _fail(path, f"attribute 'particle_radius' is {r}, expected > 0 (m)")
+
+
+def _check_declared_sizes(path: Path, f: h5py.File, stage: str,
+                          shapes: Mapping[str, tuple[int, ...]]) -> None:
+    """Refuse declared dataset sizes that cannot be read into this machine's memory.
+
+    HDF5 stores a chunked dataset's shape without its data, so a tiny file can declare
+    terabytes; checking the declared shape here turns that into an exit-2 error before a stage
+    allocates anything.
+    """
+    if stage in IMAGE_STAGES:
+        for name, shape in shapes.items():
+            check_allocation(float(np.prod(np.asarray(shape, dtype=np.float64))),
+                             BYTES_PER_CLIP_PIXEL, what=f"shape {shape}",
+                             where=f"{path}: dataset '{name}'",
+                             fix="split the clip (reconstruct --frames A:B) or downscale it",
+                             error=StageFileError)
+    else:
+        check_allocation(float(shapes["frame_offsets"][0]), 8,
+                         what=f"{shapes['frame_offsets'][0]} frame offsets",
+                         where=f"{path}: dataset 'frame_offsets'", fix="fewer frames",
+                         error=StageFileError)
 
 
 def _number_attr(path: Path, attrs: h5py.AttributeManager, key: str) -> float:
