@@ -129,8 +129,16 @@ def _json_default(o: Any) -> Any:
 
 
 def _decode(value: Any) -> Any:
+    # Invalid UTF-8 in a string attribute (h5py hands it over as bytes, or as str with
+    # surrogate escapes) becomes U+FFFD: it must still print in a one-line error or `info`.
     if isinstance(value, bytes):
-        return value.decode()
+        return value.decode("utf-8", "replace")
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            return value.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+        return value
     if isinstance(value, np.ndarray) and value.dtype.kind in "SO":
         return [_decode(v) for v in value.tolist()]
     if isinstance(value, np.generic):
@@ -435,6 +443,9 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
     if "vidfluid_stage" not in attrs:
         raise _fail(path, "not a vidfluid stage file (root attribute 'vidfluid_stage' missing)")
     found = _decode(attrs["vidfluid_stage"])
+    if not isinstance(found, str):
+        raise _fail(path, f"root attribute 'vidfluid_stage' is {_short(found)}, expected the "
+                          f"string '{stage}'")
     if found != stage:
         raise _fail(path, f"is a '{found}' file (vidfluid_stage), expected '{stage}'")
     for a in ROOT_ATTRS:
@@ -442,9 +453,15 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
             raise _fail(path, f"root attribute '{a}' missing")
     version = _decode(attrs["schema_version"])
     if not isinstance(version, (int, np.integer)) or int(version) not in SUPPORTED_SCHEMA_VERSIONS:
-        raise _fail(path, f"schema_version {version!r} is not supported "
+        raise _fail(path, f"schema_version {_short(version)} is not supported "
                           f"(this vidfluid reads {list(SUPPORTED_SCHEMA_VERSIONS)})")
-    if not allow_incomplete and not bool(_decode(attrs["complete"])):
+    complete = _decode(attrs["complete"])
+    if isinstance(complete, np.ndarray) and complete.size == 1:
+        complete = complete.reshape(()).item()
+    if not isinstance(complete, (bool, int, np.bool_, np.integer)):
+        raise _fail(path, f"root attribute 'complete' is {_short(complete)}, expected true or "
+                          f"false")
+    if not allow_incomplete and not bool(complete):
         raise _fail(path, "incomplete (root attribute 'complete' is false): the stage that "
                           "wrote it did not finish; rerun it")
     for a in STAGE_ATTRS[stage]:
@@ -513,7 +530,7 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
                 try:
                     v = np.asarray(attrs[a], dtype=float)
                 except (TypeError, ValueError):
-                    raise _fail(path, f"attribute '{a}' is {_decode(attrs[a])!r}, expected 3 "
+                    raise _fail(path, f"attribute '{a}' is {_short(_decode(attrs[a]))}, expected 3 "
                                       f"numbers (m)") from None
                 if v.shape != (3,) or not np.all(np.isfinite(v)):
                     raise _fail(path, f"attribute '{a}' must be 3 finite numbers (m)")
@@ -546,13 +563,19 @@ def _check_declared_sizes(path: Path, f: h5py.File, stage: str,
                          error=StageFileError)
 
 
+def _short(value: Any) -> str:
+    """A value for an error message, cut short (an attribute may be a large array)."""
+    import reprlib
+    return reprlib.repr(value)
+
+
 def _number_attr(path: Path, attrs: h5py.AttributeManager, key: str) -> float:
     """A root attribute as a float; a string or array where a number belongs is a StageFileError."""
     raw = _decode(attrs[key])
     if isinstance(raw, bool) or not isinstance(raw, (int, float, np.integer, np.floating)):
         if isinstance(raw, np.ndarray) and raw.size == 1 and raw.dtype.kind in "iuf":
             return float(raw.reshape(()))
-        raise _fail(path, f"root attribute '{key}' is {raw!r}, expected a number")
+        raise _fail(path, f"root attribute '{key}' is {_short(raw)}, expected a number")
     return float(raw)
 
 
