@@ -27,11 +27,9 @@ import cv2
 import h5py
 import numpy as np
 import pytest
-from click.testing import CliRunner
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from vidfluid_cli.cli.main import cli
 from vidfluid_cli.config import describe_fields
 from vidfluid_cli.store import STAGE_ATTRS, STAGE_DATASETS, ROOT_ATTRS
 from vidfluid_cli.synthetic import make_clip
@@ -225,9 +223,12 @@ def test_mutated_stage_files(files, stage):
                                                                 "as_group") else ()
             verdict = check_outcome(res, out, names=(src.name,), stage=out_stage, fields=named)
             COUNTS[f"stage file {stage}: {verdict}"] += 1
-            # `info` shows any HDF5 file: in-process (cheap), exit 0 or a one-line exit 2
-            info = CliRunner().invoke(cli, ["info", str(src)])
-            assert info.exit_code in (0, 2), (info.exit_code, info.output, info.exception)
+            # `info` shows any HDF5 file: exit 0, or a one-line exit 2 (in a subprocess: a
+            # damaged file must not be able to take the test process down)
+            info = run_cli(["info", src.name], d)
+            assert info.rc in (0, 2), (info.rc, info.stderr)
+            assert "Traceback" not in info.stderr and "internal error" not in info.stderr, \
+                info.stderr
         finally:
             shutil.rmtree(d, ignore_errors=True)
 

@@ -224,3 +224,16 @@ def test_odd_vidfluid_stage_and_complete_are_one_line_errors(stage_files, tmp_pa
         _refused(res, tmp_path / f"out{i}.h5", f_path.name, field)
         info = CliRunner().invoke(cli, ["info", str(f_path)])
         assert info.exit_code == 0, info.output
+
+
+def test_clip_too_long_to_hold_is_refused_where_the_stage_holds_it(stage_files, tmp_path):
+    # each frame fits; the velocity stage holds every frame at once, 10^7 of them do not
+    recon = _copy(stage_files, "reconstruct", tmp_path, "RECON.h5")
+    with h5py.File(recon, "r+") as f:
+        for name in ("intensity", "height_raw", "outlier_mask", "height", "remap"):
+            shape, dtype = f[name].shape, f[name].dtype
+            del f[name]
+            f.create_dataset(name, shape=(10 ** 7,) + shape[1:], dtype=dtype,
+                             chunks=(1,) + shape[1:])
+    res = run_cli(["velocity", "RECON.h5", "-o", "out.h5"], tmp_path)
+    _refused(res, tmp_path / "out.h5", "RECON.h5", "'height'", "whole clip")

@@ -16,6 +16,7 @@ from tqdm import tqdm
 from ..config import Config, to_dict
 from ..errors import InputError
 from ..store import StageWriter, describe_inputs, open_stage, require_finite, should_write
+from ..store.stagefile import check_clip_memory
 from ..vision.methods import VELOCITY_METHODS
 from ..vision.velocity_operators import time_derivative
 from . import StageResult
@@ -68,6 +69,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         if not should_write(output_path, "velocity", params=params, inputs=inputs,
                             overwrite=overwrite, replace_stale=replace_stale):
             return StageResult(output_path, skipped=True, summary="already current")
+        # the solves hold the whole clip: height, u, v, their accelerations and CG work arrays
+        check_clip_memory(r, "height", 48)
         height = r["height"][()].astype(np.float32, copy=False)
         for k in range(height.shape[0]):
             require_finite(height[k], input_path, "height", k)

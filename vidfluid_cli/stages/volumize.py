@@ -17,6 +17,7 @@ from ..config import Config, to_dict
 from ..errors import InputError
 from ..limits import check_allocation
 from ..store import StageWriter, describe_inputs, open_stage, require_finite, should_write
+from ..store.stagefile import check_clip_memory
 from ..vision.velocity_operators import time_derivative
 from ..volume.lattice import column_counts, volume_particles
 from ..volume.smoothing import smooth_velocities
@@ -73,6 +74,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         d = float(r.attrs["bed_depth_m"])
         if not (math.isfinite(d) and d > 0):
             raise InputError(f"{input_path}: bed_depth_m = {d}: expected a depth > 0 m")
+        check_clip_memory(r, "height", 32)  # height (float64), u, v and eta_t of every frame
         height = r["height"][()].astype(np.float64)
         u = r["u"][()]
         v = r["v"][()]

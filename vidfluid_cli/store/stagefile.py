@@ -68,10 +68,10 @@ STAGE_DATASETS: dict[str, dict[str, DatasetSpec]] = {
 }
 #: Datasets a hand-written file may leave out (``surface``/``normal`` only matter for correction).
 STAGE_OPTIONAL_DATASETS: dict[str, tuple[str, ...]] = {"volumize": ("surface", "normal")}
-#: Working memory per pixel of a whole clip (image stages: velocity and volumize hold every frame
-#: of a few float32/float64 arrays at once) and per particle of one frame (particle stages hold
-#: one frame of positions, velocities, neighbour lists and SPH fields), bytes.
-BYTES_PER_CLIP_PIXEL = 32
+#: Working memory per pixel of one frame (SFS, clean-up and the velocity operators make a few
+#: float64 copies of a frame, padded) and per particle of one frame (particle stages hold one
+#: frame of positions, velocities, neighbour lists and SPH fields), bytes.
+BYTES_PER_FRAME_PIXEL = 64
 BYTES_PER_FRAME_PARTICLE = 256
 #: Required stage-specific root attributes.
 STAGE_ATTRS: dict[str, tuple[str, ...]] = {
@@ -550,12 +550,13 @@ def _check_declared_sizes(path: Path, f: h5py.File, stage: str,
     allocates anything.
     """
     if stage in IMAGE_STAGES:
+        # every stage holds at least one frame of every dataset; stages that hold the whole
+        # clip (velocity, volumize) check that with check_clip_memory
         for name, shape in shapes.items():
-            check_allocation(float(np.prod(np.asarray(shape, dtype=np.float64))),
-                             BYTES_PER_CLIP_PIXEL, what=f"shape {shape}",
+            check_allocation(float(np.prod(np.asarray(shape[1:], dtype=np.float64))),
+                             BYTES_PER_FRAME_PIXEL, what=f"one frame of shape {shape}",
                              where=f"{path}: dataset '{name}'",
-                             fix="split the clip (reconstruct --frames A:B) or downscale it",
-                             error=StageFileError)
+                             fix="downscale the video", error=StageFileError)
     else:
         check_allocation(float(shapes["frame_offsets"][0]), 8,
                          what=f"{shapes['frame_offsets'][0]} frame offsets",
@@ -567,6 +568,18 @@ def _short(value: Any) -> str:
     """A value for an error message, cut short (an attribute may be a large array)."""
     import reprlib
     return reprlib.repr(value)
+
+
+def check_clip_memory(reader: "StageReader", name: str, bytes_per_pixel: float) -> None:
+    """Refuse (exit 2) loading every frame of image dataset ``name`` at ``bytes_per_pixel``.
+
+    For the stages that hold the whole clip at once (velocity, volumize).
+    """
+    shape = reader[name].shape
+    check_allocation(float(np.prod(np.asarray(shape, dtype=np.float64))), bytes_per_pixel,
+                     what=f"the whole clip {shape}", where=f"{reader.path}: dataset '{name}'",
+                     fix="split the clip (reconstruct --frames A:B) or downscale it",
+                     error=StageFileError)
 
 
 def _number_attr(path: Path, attrs: h5py.AttributeManager, key: str) -> float:
