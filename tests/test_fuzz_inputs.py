@@ -252,10 +252,6 @@ def _nested(depth: int, key: str) -> str:
     return f"{section}:\n  {leaf.split('.')[-1]}: " + "[" * depth + "1" + "]" * depth + "\n"
 
 
-def _yaml_value(v) -> str:
-    return json.dumps(v) if not isinstance(v, str) else json.dumps(v)
-
-
 config_texts = st.one_of(
     st.tuples(st.just("bad value"), st.sampled_from(_FIELDS), st.one_of(
         st.integers(-10 ** 12, 10 ** 12), st.floats(allow_nan=False, allow_infinity=False),
@@ -278,7 +274,7 @@ def _config_text(c) -> str:
         *sections, leaf = c[1].split(".")
         v = c[2]
         text = v if isinstance(v, str) and v.startswith((".", "1e", "~", "0x", "!!")) else \
-            _yaml_value(v)
+            json.dumps(v)  # JSON is YAML
         indent = ""
         out = ""
         for s in sections:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -94,13 +95,11 @@ def test_killed_stage_reruns_to_the_same_result(stage_files, stage, tmp_path):
         if stage == "mesh":
             _same_mesh(out, tmp_path / ref_name)
         else:
-            with open_stage(out, {"reconstruct": "reconstruct", "velocity": "velocity",
-                                  "volumize": "volumize", "simulate": "simulate"}[stage]):
+            with open_stage(out, stage):  # complete and valid
                 pass
             same_datasets(out, tmp_path / ref_name)
         # start the next round from nothing, so every round exercises a fresh write
         if out.is_dir():
-            import shutil
             shutil.rmtree(out)
         else:
             out.unlink()
