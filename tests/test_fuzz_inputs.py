@@ -211,7 +211,7 @@ def test_mutated_stage_files(files, stage):
             for op in ops:
                 try:
                     fields += _apply(src, stage, op)
-                except (OSError, KeyError, ValueError, TypeError, AttributeError):
+                except (OSError, KeyError, ValueError, TypeError, AttributeError, IndexError):
                     pass  # a mutation that h5py cannot make on an already damaged file
             cmd, out_name, out_stage = CONSUMER[stage]
             out = d / out_name

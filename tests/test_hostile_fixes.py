@@ -237,3 +237,18 @@ def test_clip_too_long_to_hold_is_refused_where_the_stage_holds_it(stage_files, 
                              chunks=(1,) + shape[1:])
     res = run_cli(["velocity", "RECON.h5", "-o", "out.h5"], tmp_path)
     _refused(res, tmp_path / "out.h5", "RECON.h5", "'height'", "whole clip")
+
+
+def test_info_shows_odd_provenance_attributes(stage_files, tmp_path):
+    # was: exit 1 "internal error: TypeError: Object of type ndarray is not JSON serializable"
+    # (params an array) and AttributeError (inputs a mapping of numbers)
+    from click.testing import CliRunner
+    from vidfluid_cli.cli.main import cli
+    for i, (attr, value) in enumerate([("params", np.zeros(0)), ("params", np.arange(3)),
+                                       ("inputs", '{"volume": 5}')]):
+        f_path = _copy(stage_files, "velocity", tmp_path, f"V{i}.h5")
+        with h5py.File(f_path, "r+") as f:
+            f.attrs[attr] = value
+        res = CliRunner().invoke(cli, ["info", str(f_path)])
+        assert res.exit_code == 0, res.output
+        assert attr in res.output

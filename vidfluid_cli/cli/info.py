@@ -21,6 +21,11 @@ def _fmt(value) -> str:
     return str(value)
 
 
+def _plain(o):
+    """JSON for what a hand-written file may hold (numpy arrays and scalars, anything else)."""
+    return o.tolist() if hasattr(o, "tolist") else str(o)
+
+
 @click.command()
 @click.argument("file", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
@@ -31,8 +36,7 @@ def info(file: Path, as_json: bool) -> None:
     if as_json:
         click.echo(json.dumps({"attrs": attrs, "datasets": {k: {"shape": v[0], "dtype": v[1]}
                                                             for k, v in s["datasets"].items()},
-                               "groups": s["groups"]}, default=lambda o: o.tolist()
-                              if hasattr(o, "tolist") else str(o), indent=1))
+                               "groups": s["groups"]}, default=_plain, indent=1))
         return
     click.echo(f"{file}")
     click.echo(f"  stage      {attrs.get('vidfluid_stage', '(not a vidfluid stage file)')}")
@@ -45,11 +49,13 @@ def info(file: Path, as_json: bool) -> None:
                 obj = json.loads(attrs[k])
             except (TypeError, ValueError):
                 obj = attrs[k]
-            if k == "inputs" and isinstance(obj, dict):
+            if k == "inputs" and isinstance(obj, dict) and all(isinstance(d, dict)
+                                                                 for d in obj.values()):
                 for role, d in obj.items():
-                    click.echo(f"  input {role:<12} {d.get('path')}  {d.get('digest', '')[:19]}")
-            else:
-                click.echo(f"  {k:<18} {json.dumps(obj, sort_keys=True)}")
+                    click.echo(f"  input {role:<12} {d.get('path')}  "
+                               f"{str(d.get('digest', ''))[:19]}")
+            else:  # whatever a hand-written file holds there (an array, a number) still prints
+                click.echo(f"  {k:<18} {json.dumps(obj, sort_keys=True, default=_plain)}")
     other = {k: v for k, v in attrs.items() if k not in _PROVENANCE + ("params", "inputs")}
     if other:
         click.echo("  attributes")
