@@ -30,6 +30,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import StageFileError
+from ..limits import check_allocation
 
 log = logging.getLogger(__name__)
 
@@ -67,6 +68,11 @@ STAGE_DATASETS: dict[str, dict[str, DatasetSpec]] = {
 }
 #: Datasets a hand-written file may leave out (``surface``/``normal`` only matter for correction).
 STAGE_OPTIONAL_DATASETS: dict[str, tuple[str, ...]] = {"volumize": ("surface", "normal")}
+#: Working memory per pixel of one frame (SFS, clean-up and the velocity operators make a few
+#: float64 copies of a frame, padded) and per particle of one frame (particle stages hold one
+#: frame of positions, velocities, neighbour lists and SPH fields), bytes.
+BYTES_PER_FRAME_PIXEL = 64
+BYTES_PER_FRAME_PARTICLE = 256
 #: Required stage-specific root attributes.
 STAGE_ATTRS: dict[str, tuple[str, ...]] = {
     "reconstruct": ("method", "light_tilt_deg", "light_slant_deg", "light_estimated", "albedo"),
@@ -123,8 +129,16 @@ def _json_default(o: Any) -> Any:
 
 
 def _decode(value: Any) -> Any:
+    # Invalid UTF-8 in a string attribute (h5py hands it over as bytes, or as str with
+    # surrogate escapes) becomes U+FFFD: it must still print in a one-line error or `info`.
     if isinstance(value, bytes):
-        return value.decode()
+        return value.decode("utf-8", "replace")
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+        except UnicodeEncodeError:
+            return value.encode("utf-8", "surrogateescape").decode("utf-8", "replace")
+        return value
     if isinstance(value, np.ndarray) and value.dtype.kind in "SO":
         return [_decode(v) for v in value.tolist()]
     if isinstance(value, np.generic):
@@ -429,6 +443,9 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
     if "vidfluid_stage" not in attrs:
         raise _fail(path, "not a vidfluid stage file (root attribute 'vidfluid_stage' missing)")
     found = _decode(attrs["vidfluid_stage"])
+    if not isinstance(found, str):
+        raise _fail(path, f"root attribute 'vidfluid_stage' is {_short(found)}, expected the "
+                          f"string '{stage}'")
     if found != stage:
         raise _fail(path, f"is a '{found}' file (vidfluid_stage), expected '{stage}'")
     for a in ROOT_ATTRS:
@@ -436,9 +453,15 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
             raise _fail(path, f"root attribute '{a}' missing")
     version = _decode(attrs["schema_version"])
     if not isinstance(version, (int, np.integer)) or int(version) not in SUPPORTED_SCHEMA_VERSIONS:
-        raise _fail(path, f"schema_version {version!r} is not supported "
+        raise _fail(path, f"schema_version {_short(version)} is not supported "
                           f"(this vidfluid reads {list(SUPPORTED_SCHEMA_VERSIONS)})")
-    if not allow_incomplete and not bool(_decode(attrs["complete"])):
+    complete = _decode(attrs["complete"])
+    if isinstance(complete, np.ndarray) and complete.size == 1:
+        complete = complete.reshape(()).item()
+    if not isinstance(complete, (bool, int, np.bool_, np.integer)):
+        raise _fail(path, f"root attribute 'complete' is {_short(complete)}, expected true or "
+                          f"false")
+    if not allow_incomplete and not bool(complete):
         raise _fail(path, "incomplete (root attribute 'complete' is false): the stage that "
                           "wrote it did not finish; rerun it")
     for a in STAGE_ATTRS[stage]:
@@ -469,6 +492,7 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
                               f"'{spec.kind}'")
         shapes[name] = obj.shape
 
+    _check_declared_sizes(path, f, stage, shapes)
     if stage in IMAGE_STAGES:
         ref = shapes["height"]
         rows, cols = int(_decode(attrs["rows"])), int(_decode(attrs["cols"]))
@@ -483,6 +507,11 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
     else:
         off = f["frame_offsets"][()]
         n = shapes["position"][0]
+        if len(off) >= 2 and np.all(np.diff(off) >= 0):
+            check_allocation(float(np.max(np.diff(off))), BYTES_PER_FRAME_PARTICLE,
+                             what="its largest frame", where=f"{path}: dataset 'frame_offsets'",
+                             fix="a frame this large cannot be held; use fewer particles",
+                             error=StageFileError)
         if len(off) < 2 or off[0] != 0 or off[-1] != n or np.any(np.diff(off) < 0):
             raise _fail(path, f"dataset 'frame_offsets' must start at 0, never decrease and end "
                               f"at the particle count {n}")
@@ -501,7 +530,7 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
                 try:
                     v = np.asarray(attrs[a], dtype=float)
                 except (TypeError, ValueError):
-                    raise _fail(path, f"attribute '{a}' is {_decode(attrs[a])!r}, expected 3 "
+                    raise _fail(path, f"attribute '{a}' is {_short(_decode(attrs[a]))}, expected 3 "
                                       f"numbers (m)") from None
                 if v.shape != (3,) or not np.all(np.isfinite(v)):
                     raise _fail(path, f"attribute '{a}' must be 3 finite numbers (m)")
@@ -512,13 +541,54 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
                 raise _fail(path, f"attribute 'particle_radius' is {r}, expected > 0 (m)")
 
 
+def _check_declared_sizes(path: Path, f: h5py.File, stage: str,
+                          shapes: Mapping[str, tuple[int, ...]]) -> None:
+    """Refuse declared dataset sizes that cannot be read into this machine's memory.
+
+    HDF5 stores a chunked dataset's shape without its data, so a tiny file can declare
+    terabytes; checking the declared shape here turns that into an exit-2 error before a stage
+    allocates anything.
+    """
+    if stage in IMAGE_STAGES:
+        # every stage holds at least one frame of every dataset; stages that hold the whole
+        # clip (velocity, volumize) check that with check_clip_memory
+        for name, shape in shapes.items():
+            check_allocation(float(np.prod(np.asarray(shape[1:], dtype=np.float64))),
+                             BYTES_PER_FRAME_PIXEL, what=f"one frame of shape {shape}",
+                             where=f"{path}: dataset '{name}'",
+                             fix="downscale the video", error=StageFileError)
+    else:
+        check_allocation(float(shapes["frame_offsets"][0]), 8,
+                         what=f"{shapes['frame_offsets'][0]} frame offsets",
+                         where=f"{path}: dataset 'frame_offsets'", fix="fewer frames",
+                         error=StageFileError)
+
+
+def _short(value: Any) -> str:
+    """A value for an error message, cut short (an attribute may be a large array)."""
+    import reprlib
+    return reprlib.repr(value)
+
+
+def check_clip_memory(reader: "StageReader", name: str, bytes_per_pixel: float) -> None:
+    """Refuse (exit 2) loading every frame of image dataset ``name`` at ``bytes_per_pixel``.
+
+    For the stages that hold the whole clip at once (velocity, volumize).
+    """
+    shape = reader[name].shape
+    check_allocation(float(np.prod(np.asarray(shape, dtype=np.float64))), bytes_per_pixel,
+                     what=f"the whole clip {shape}", where=f"{reader.path}: dataset '{name}'",
+                     fix="split the clip (reconstruct --frames A:B) or downscale it",
+                     error=StageFileError)
+
+
 def _number_attr(path: Path, attrs: h5py.AttributeManager, key: str) -> float:
     """A root attribute as a float; a string or array where a number belongs is a StageFileError."""
     raw = _decode(attrs[key])
     if isinstance(raw, bool) or not isinstance(raw, (int, float, np.integer, np.floating)):
         if isinstance(raw, np.ndarray) and raw.size == 1 and raw.dtype.kind in "iuf":
             return float(raw.reshape(()))
-        raise _fail(path, f"root attribute '{key}' is {raw!r}, expected a number")
+        raise _fail(path, f"root attribute '{key}' is {_short(raw)}, expected a number")
     return float(raw)
 
 
