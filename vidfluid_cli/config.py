@@ -27,6 +27,7 @@ from .sph.boundary_akinci2012 import WALL_PRESSURE
 from .sph.kernels import KERNEL_IDS
 from .sph.solver import BOUNDARY_MODELS
 from .sph.viscosity import VISCOSITY_MODELS
+from .store.scenefile import read_yaml
 from .surface.marching import MESHERS
 from .vision.methods import SFS_METHODS, VELOCITY_METHODS
 
@@ -404,16 +405,7 @@ def load_config(path: str | Path | None, overrides: Mapping[str, Any] | None = N
     if path is not None:
         p = Path(path)
         src = str(p)
-        try:
-            text = p.read_text()
-        except OSError as e:
-            raise ConfigError(f"{p}: cannot read the config file ({e.strerror or e})") from None
-        try:
-            data = yaml.safe_load(text) or {}
-        except yaml.YAMLError as e:
-            mark = getattr(e, "problem_mark", None)
-            at = f" at line {mark.line + 1}" if mark is not None else ""
-            raise ConfigError(f"{p}: not valid YAML{at}") from None
+        data = read_yaml(p, "config file") or {}
         if not isinstance(data, dict):
             raise ConfigError(f"{p}: top level must be a mapping of sections")
         base = p.resolve().parent

@@ -6,9 +6,9 @@ cell), the inline numba helpers :func:`cell_of`, :func:`row_run` and :func:`in_r
 :func:`nearest_one`).
 """
 from .cellgrid import (BinnedPoints, CellGrid, GridTooLarge, MAX_CELLS_PER_POINT, bin_points,
-                       cell_of, column_tops, count_within, in_reach, nearest, nearest_one,
+                       cell_of, column_tops, count_within, in_reach, nearest, nearest_one, offset,
                        row_run)
 
 __all__ = ["BinnedPoints", "CellGrid", "GridTooLarge", "MAX_CELLS_PER_POINT", "bin_points",
            "cell_of", "column_tops", "count_within", "in_reach", "nearest", "nearest_one",
-           "row_run"]
+           "offset", "row_run"]

@@ -168,6 +168,16 @@ def in_reach(x, y, z, origin, inv_cell, dims):
 
 
 @njit(cache=True, inline="always")
+def offset(x, y, z, points, j):
+    """``(dx, dy, dz, r2)``: the vector from ``points[j]`` to (x, y, z), m, and its squared
+    length, m^2 -- the first lines of every pair in a neighbour loop."""
+    dx = x - points[j, 0]
+    dy = y - points[j, 1]
+    dz = z - points[j, 2]
+    return dx, dy, dz, dx * dx + dy * dy + dz * dz
+
+
+@njit(cache=True, inline="always")
 def row_run(cell_start, cx, cy, cz, dims, r):
     """Sorted-point range [lo, hi) of the r-th of the 3 x 3 rows of cells around (cx, cy, cz).
 
@@ -261,10 +271,7 @@ def count_within(sorted_pos, cell_start, origin, inv_cell, dims, h, qpos):
         for r in range(9):
             lo, hi = row_run(cell_start, cx, cy, cz, dims, r)
             for j in range(lo, hi):
-                dx = x - sorted_pos[j, 0]
-                dy = y - sorted_pos[j, 1]
-                dz = z - sorted_pos[j, 2]
-                if dx * dx + dy * dy + dz * dz < h2:
+                if offset(x, y, z, sorted_pos, j)[3] < h2:
                     c += 1
         out[q] = c
     return out

@@ -30,7 +30,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-from ..grid import CellGrid, bin_points, cell_of, in_reach, row_run
+from ..grid import CellGrid, bin_points, cell_of, in_reach, offset, row_run
 
 #: Cells per solid particle allowed in the contact grid (a dense grid over the solids' bounding
 #: box; past it the cell grows, which stays exact but scans more particles).
@@ -80,10 +80,7 @@ def _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, 
         for row in range(9):
             lo, hi = row_run(cs, cx, cy, cz, dims, row)
             for b in range(lo, hi):
-                dx = xa - spos[b, 0]
-                dy = ya - spos[b, 1]
-                dz = za - spos[b, 2]
-                d2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, d2 = offset(xa, ya, za, spos, b)
                 if d2 >= two_r2 or d2 < 1e-30:
                     continue
                 d = np.sqrt(d2)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..grid import CellGrid, bin_points, cell_of, count_within, row_run
+from ..grid import CellGrid, bin_points, cell_of, count_within, offset, row_run
 
 #: The SPH grid is the shared cell grid (``Grid.covering(lo, hi, h)``).
 Grid = CellGrid
@@ -20,7 +20,7 @@ Grid = CellGrid
 #: Number of particles of ``pos`` (sorted by cell) within ``h`` of each query point.
 count_neighbours = count_within
 
-__all__ = ["Grid", "cell_of", "count_neighbours", "row_run", "sort_by_cell"]
+__all__ = ["Grid", "cell_of", "count_neighbours", "offset", "row_run", "sort_by_cell"]
 
 
 def sort_by_cell(pos: np.ndarray, grid: CellGrid) -> tuple[np.ndarray, np.ndarray]:

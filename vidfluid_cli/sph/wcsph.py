@@ -35,7 +35,7 @@ from .boundary_akinci2012 import boundary_density, boundary_pair_acceleration
 from .bundles import Boundary, GridView, Particles, Physics  # noqa: F401 (re-export)
 from .eos_tait import tait_pressure
 from .kernels import density_kernel, gradient_factor
-from .neighbours import cell_of, row_run
+from .neighbours import cell_of, offset, row_run
 from .pressure import PRESSURE_FORMS, pressure_coefficient  # noqa: F401 (re-export)
 from .viscosity import viscosity_pair_factor
 
@@ -76,18 +76,12 @@ def density_pressure(fluid, boundary, grid, phys):
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for j in range(lo, hi):
-                dx = xi - pos[j, 0]
-                dy = yi - pos[j, 1]
-                dz = zi - pos[j, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
                 if r2 < h2:
                     rho += mass[j] * density_kernel(r2, h, kernel)
             lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
             for b in range(lo, hi):
-                dx = xi - bpos[b, 0]
-                dy = yi - bpos[b, 1]
-                dz = zi - bpos[b, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
                 if r2 < h2:
                     rho += boundary_density(r2, bpsi[b], h, kernel, rho0)
         rho_out[i] = rho
@@ -138,10 +132,7 @@ def accelerations(fluid, boundary, grid, phys, acc_out):
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for j in range(lo, hi):
-                dx = xi - pos[j, 0]
-                dy = yi - pos[j, 1]
-                dz = zi - pos[j, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
                 if r2 < h2 and j != i:
                     r = math.sqrt(r2)
                     if r <= 0.0:
@@ -163,10 +154,7 @@ def accelerations(fluid, boundary, grid, phys, acc_out):
                     az += fp * dz - fv * dvz
             lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
             for b in range(lo, hi):
-                dx = xi - bpos[b, 0]
-                dy = yi - bpos[b, 1]
-                dz = zi - bpos[b, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
                 if r2 < h2:
                     bx, by, bz = boundary_pair_acceleration(
                         dx, dy, dz, r2, vxi - bvel[b, 0], vyi - bvel[b, 1], vzi - bvel[b, 2],
