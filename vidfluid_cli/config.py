@@ -28,6 +28,7 @@ from .sph.boundary_akinci2012 import WALL_PRESSURE
 from .sph.kernels import KERNEL_IDS
 from .sph.solver import BOUNDARY_MODELS
 from .sph.viscosity import VISCOSITY_MODELS
+from .store.scenefile import read_yaml
 from .surface.marching import MESHERS
 from .vision.methods import SFS_METHODS, VELOCITY_METHODS
 
@@ -409,7 +410,6 @@ def load_config(path: str | Path | None, overrides: Mapping[str, Any] | None = N
     if path is not None:
         p = Path(path)
         src = str(p)
-        from .store.scenefile import read_yaml  # bounded depth and alias expansion
         data = read_yaml(p, "config file") or {}
         if not isinstance(data, dict):
             raise ConfigError(f"{p}: top level must be a mapping of sections")
