@@ -26,6 +26,7 @@ from .errors import ConfigError
 from .sph.boundary_akinci2012 import WALL_PRESSURE
 from .sph.kernels import KERNEL_IDS
 from .sph.solver import BOUNDARY_MODELS
+from .sph.solvers import SOLVERS
 from .sph.viscosity import VISCOSITY_MODELS
 from .surface.marching import MESHERS
 from .vision.methods import SFS_METHODS, VELOCITY_METHODS
@@ -179,6 +180,16 @@ class CorrectionConfig:
 
 @dataclass
 class SimulateConfig:
+    solver: str = opt("wcsph", choices=tuple(SOLVERS),
+                      help="pressure solver: weakly compressible SPH (Tait EOS, acoustic step "
+                           "capped at dt_max), or DFSPH (Bender & Koschier 2017: pressure solve "
+                           "each step, velocity step capped at dfsph_dt_max); docs/simulate.md")
+    dfsph_dt_max: float = opt(5e-3, unit="s", lo=0, lo_open=True, hi=0.1,
+                              help="dfsph: upper bound of the adaptive time step")
+    dfsph_cfl: float = opt(0.5, lo=0, lo_open=True, hi=1,
+                           help="dfsph: velocity CFL factor, dt = dfsph_cfl 0.4 spacing / |v|max")
+    dfsph_tolerance: float = opt(0.05, unit="%", lo=0, lo_open=True, hi=10,
+                                 help="dfsph: mean density error the pressure solve stops at")
     kernel: str = opt("muller2003", choices=tuple(KERNEL_IDS),
                       help="SPH kernel set")
     boundary: str = opt("akinci2012", choices=BOUNDARY_MODELS,

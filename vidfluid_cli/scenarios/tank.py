@@ -22,9 +22,9 @@ from ..config import SimulateConfig
 from ..config_scene import parse_scene
 from ..rigid.hook import RigidHook
 from ..sph.constants import G, RHO0
-from ..sph.solver import WCSPHSolver
+from ..sph.solvers import make_solver
 from ..sph.state import FluidState
-from ..stages.simulate import solver_params
+from ..stages.simulate import dfsph_params, solver_params
 from .volumes import lattice_block
 
 
@@ -157,7 +157,7 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
     bpos = np.concatenate([s.body.particle_positions() for s in hook.solids])
     d, _ = cKDTree(bpos).query(pos)
     pos = pos[d > spacing * 0.999]
-    solver = WCSPHSolver(lo, hi, params)
+    solver = make_solver(sim.solver, lo, hi, params, dfsph_params(sim))
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     run = TankRun()
     b = hook.solids[0]

@@ -25,7 +25,9 @@ from ..correct import CorrectionParams, correct_toward_video
 from ..errors import ConfigError, InputError, RunFailure
 from ..rigid import load_scene
 from ..rigid.placement import PlacementError, place_solids
-from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed
+from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed  # noqa: F401
+from ..sph.solver_dfsph import DFSPHParams
+from ..sph.solvers import make_solver
 from ..sph.state import FluidState
 from ..store import RESUME, SKIP, decide, describe_inputs, open_stage, require_finite, simfile
 from ..store.existing import stage_file_staleness
@@ -98,6 +100,16 @@ def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
                         gradient_correction=sc.gradient_correction,
                         wall_viscosity=sc.wall_viscosity,
                         max_density_ratio=sc.max_density_ratio)
+
+
+def dfsph_params(sc) -> DFSPHParams:
+    """The DFSPH solver's own parameters from the ``simulate`` config section.
+
+    Parameters
+    ----------
+    sc : SimulateConfig
+    """
+    return DFSPHParams(cfl=sc.dfsph_cfl, dt_max=sc.dfsph_dt_max, tolerance=sc.dfsph_tolerance)
 
 
 def correction_params(sc) -> CorrectionParams:
@@ -217,7 +229,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                   scene=[s.as_params() for s in solids], sound_speed_used=c)
     # a solid's mesh file is an input: editing it reruns the stage
     inputs = describe_inputs({"volume": input_path, "scene": scene_path, **mesh_inputs(solids)})
-    solver = WCSPHSolver(info["domain_min"], info["domain_max"], params)
+    solver = make_solver(sc.solver, info["domain_min"], info["domain_max"], params,
+                         dfsph_params(sc))
 
     stage_attrs = dict(frames_done=np.int64(0), substeps=np.int64(0), dt_min=np.nan,
                        dt_max=np.nan, particle_radius=info["particle_radius"],

@@ -1,0 +1,219 @@
+"""DFSPHSolver: one video-frame interval of divergence-free SPH (``simulate.solver: dfsph``).
+
+Bender & Koschier 2017, the kernels of :mod:`.dfsph_bender2017`; the box walls, the solids'
+boundary particles, the viscosity terms and gravity are WCSPH's (:class:`~.solver.WCSPHSolver`,
+whose set-up this class reuses). Order of one sub-step, the step hook's (:mod:`.hooks`) with the
+pressure solve in place of the equation of state:
+
+1. fluid sorted by cell; ``hook.boundary_particles()`` joins the box's boundary particles;
+2. density rho_i, DFSPH factor, neighbour counts; blow-up checks;
+3. dt = min(dt_max, cfl 0.4 spacing / (|v|max + |g| dt_last), 0.125 h^2 rho0 / mu)
+   (SPlisHSPlasH's velocity CFL: no sound speed, so steps near dt_max in slow flow);
+4. divergence-free solve on v (warm start: half of last step's kappa_v);
+5. v += dt (g + viscosity + wall friction), WCSPH's terms with the pressure off;
+6. density-invariant solve to a mean density error of ``tolerance`` (warm start: half of last step's
+   kappa, carried in ``state.pressure`` so it follows the particles through the correction);
+7. ``hook.apply(state, reaction, dt)``: the reaction is the viscous reaction plus
+   :func:`.dfsph_bender2017.boundary_reaction` of both solves' kappa (momentum balances);
+8. x += v dt, box walls enforced.
+
+``state.acceleration`` records (v_new - v_old) / dt of the step, ``state.pressure``
+p_i = -kappa_i rho_i^2 / rho0.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import dfsph_bender2017 as dfsph
+from . import wcsph
+from .bundles import Boundary, GridView, Particles
+from .hooks import StepHook
+from .neighbours import sort_by_cell
+from .solver import BlowUp, SolverParams, WCSPHSolver
+from .state import FluidState
+from .timestep import split_remaining
+
+
+@dataclass(kw_only=True)
+class DFSPHParams:
+    """The DFSPH's own numbers (``simulate.dfsph_*``); the rest is :class:`SolverParams`.
+
+    ``cfl`` is the velocity CFL factor (SPlisHSPlasH's ``cflFactor``: dt = cfl 0.4 spacing /
+    |v|max), ``dt_max`` s the cap, ``tolerance`` the mean density error of the density solve in
+    percent, ``tolerance_divergence`` the mean density change per step of the divergence solve
+    in percent, ``max_iterations`` each solve's cap (a solve stopped there is counted in
+    :attr:`DFSPHSolver.unconverged`).
+    """
+
+    cfl: float
+    dt_max: float
+    tolerance: float
+    tolerance_divergence: float = 0.1
+    max_iterations: int = 100
+    min_iterations: int = 2
+
+
+class DFSPHSolver(WCSPHSolver):
+    """DFSPH in the box [domain_min, domain_max] (m) with Akinci 2012 boundary particles.
+
+    Same interface as :class:`WCSPHSolver` (``advance``, ``step``, ``compute_forces``, ``h``,
+    ``mass``, ``p``). Counters over its lifetime: ``steps``, ``iterations`` (density solve),
+    ``iterations_divergence``, ``unconverged`` (solves stopped at ``max_iterations``),
+    ``max_error`` (largest final mean density error of a density solve, fraction).
+    """
+
+    def __init__(self, domain_min, domain_max, params: SolverParams,
+                 dfsph_params: DFSPHParams) -> None:
+        if params.boundary != "akinci2012":
+            raise ValueError("DFSPH needs the boundary particles (simulate.boundary: akinci2012)")
+        super().__init__(domain_min, domain_max, params)
+        self.d = dfsph_params
+        # WCSPH's loops with the pressure and artificial viscosity off give the non-pressure
+        # accelerations (gravity, viscosity, wall friction); Akinci's wall term (mode 0) is
+        # linear in p_i, so p = 0 leaves no wall pressure
+        self.physics = self.physics._replace(stiffness=0.0, av=0.0, av_wall=0.0, wall_mode=0,
+                                             gscale=1.0)
+        self._kappa_v = np.zeros(0)
+        self._dt_last = 0.0
+        self.steps = 0
+        self.iterations = 0
+        self.iterations_divergence = 0
+        self.unconverged = 0
+        self.max_error = 0.0
+
+    # ------------------------------------------------------------------ pieces
+    def _prepare(self, state: FluidState, hook: StepHook | None):
+        g = self.grid
+        order, cs = sort_by_cell(state.position, g)
+        kv = self._kappa_v if len(self._kappa_v) == state.n else np.zeros(state.n)
+        # kappa_v is the solver's own array: it follows the sort here, and starts at 0 when
+        # the correction changed the particle count
+        self._kappa_v = np.ascontiguousarray(kv[order])
+        state.permute(order)
+        bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook)
+        boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
+        grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
+        return boundary, grid, moving
+
+    def _fluid(self, state: FluidState) -> Particles:
+        return Particles(state.position, state.velocity, state.mass, state.density,
+                         state.pressure)
+
+    def _nonpressure(self, state, boundary, grid, moving):
+        """Gravity + viscosity + wall friction into ``state.acceleration``; returns the
+        viscous reaction (K, 3) N on the moving boundary particles (or None)."""
+        zero_p = np.zeros(state.n)
+        fluid = Particles(state.position, state.velocity, state.mass, state.density, zero_p)
+        wcsph.accelerations(fluid, boundary, grid, self.physics, state.acceleration)
+        if moving is None:
+            return None
+        force = np.zeros_like(moving[0])
+        solids = Boundary(moving[0], moving[1], moving[2], np.zeros_like(moving[0]),
+                          boundary.cell_start)
+        wcsph.boundary_reaction(solids, fluid, grid, self.physics, force)
+        return force
+
+    def compute_forces(self, state: FluidState, hook: StepHook | None = None):
+        """Sort, density and the non-pressure accelerations of ``state`` (in place); the
+        pressure is the solve's and stays as the last step left it. Returns the (K, 3) N
+        viscous reaction on the hook's boundary particles (or None)."""
+        boundary, grid, moving = self._prepare(state, hook)
+        factor = np.empty(state.n)
+        count = np.empty(state.n, dtype=np.int64)
+        dfsph.density_factor(self._fluid(state), boundary, grid, self.physics, factor, count)
+        return self._nonpressure(state, boundary, grid, moving)
+
+    def _solve(self, state, boundary, grid, factor, count, dt, mode, kappa):
+        """Warm-started Jacobi iterations of one solve; kappa (N,) in/out; returns the count."""
+        d = self.d
+        fluid = self._fluid(state)
+        phys = self.physics
+        dfsph.kappa_kick(fluid, boundary, grid, phys, kappa, dt)
+        src = np.empty(state.n)
+        err = dfsph.source(fluid, boundary, grid, phys, count, dt, mode, src)
+        if mode == dfsph.DENSITY:
+            eta, inv_dtq, least = 0.01 * d.tolerance, 1.0 / (dt * dt), d.min_iterations
+        else:
+            eta, inv_dtq, least = 0.01 * d.tolerance_divergence / dt, 1.0 / dt, 1
+        it = 0
+        while (err > eta or it < least) and it < d.max_iterations:
+            dfsph.pressure_kick(fluid, boundary, grid, phys, src, factor, dt, inv_dtq, kappa)
+            err = dfsph.source(fluid, boundary, grid, phys, count, dt, mode, src)
+            it += 1
+        if err > eta:
+            self.unconverged += 1
+        if mode == dfsph.DENSITY:
+            self.max_error = max(self.max_error, err)
+        return it
+
+    def step(self, state: FluidState, remaining: float, hook: StepHook | None = None,
+             time: float = 0.0) -> tuple[float, int]:
+        """One sub-step of at most ``remaining`` seconds; returns (dt, wall hits)."""
+        p, d = self.p, self.d
+        rho0 = p.rho0
+        boundary, grid, moving = self._prepare(state, hook)
+        n = state.n
+        # warm start: half of last step's stiffness, from the pressure and density it left
+        # (permuted with them). Half, as SPlisHSPlasH: the residuals are clamped at 0, so a
+        # solve can only add pressure, and a full warm start would keep every overshoot forever
+        # (measured: a still tank's pressure grew to 7 rho g d and the water boiled)
+        dens = state.density
+        kappa = np.where(dens > 0.0, -0.5 * state.pressure * rho0
+                         / np.maximum(dens, 1e-30) ** 2, 0.0)
+        factor = np.empty(n)
+        count = np.empty(n, dtype=np.int64)
+        dfsph.density_factor(self._fluid(state), boundary, grid, self.physics, factor, count)
+        vmax, _, rmax, bad = wcsph.extremes(state.velocity, state.acceleration, state.density)
+        if bad:
+            raise BlowUp("non-finite position, velocity or density (NaN/inf): the step was "
+                         "too large for the particle size (simulate.dfsph_cfl, dfsph_dt_max)",
+                         time)
+        if rmax > p.max_density_ratio * rho0:
+            raise BlowUp(f"density reached {rmax / rho0:.2f} x rho0 (limit "
+                         f"{p.max_density_ratio}): particles overran each other; the time step "
+                         f"is too large for the particle size (simulate.dfsph_cfl)", time)
+        if vmax > p.sound_speed:
+            raise BlowUp(f"a particle moved at {vmax:.3g} m/s, above the scene's speed limit "
+                         f"(simulate.sound_speed) {p.sound_speed:.3g} m/s", time)
+        if p.adaptive:
+            vref = max(vmax, hook.max_speed() if hook is not None else 0.0)
+            vref += float(np.linalg.norm(self.gravity)) * self._dt_last
+            dt = d.dt_max
+            if vref > 0.0:
+                dt = min(dt, d.cfl * 0.4 * p.spacing / vref)
+            mu = max(p.viscosity, p.wall_viscosity)
+            if mu > 0.0:
+                dt = min(dt, 0.125 * self.h * self.h * rho0 / mu)
+        else:
+            dt = d.dt_max
+        dt = split_remaining(remaining, dt)
+        v_old = state.velocity.copy()
+        kv = self._kappa_v
+        kv *= 0.5
+        self.iterations_divergence += self._solve(state, boundary, grid, factor, count, dt,
+                                                  dfsph.DIVERGENCE, kv)
+        reaction = self._nonpressure(state, boundary, grid, moving)
+        wcsph.kick(state.velocity, state.acceleration, state.active, dt)
+        self.iterations += self._solve(state, boundary, grid, factor, count, dt,
+                                       dfsph.DENSITY, kappa)
+        state.pressure = np.ascontiguousarray(-kappa * state.density ** 2 / rho0)
+        if moving is not None:
+            force = np.zeros_like(moving[0])
+            solids = Boundary(moving[0], moving[1], moving[2], np.zeros_like(moving[0]),
+                              boundary.cell_start)
+            dfsph.boundary_reaction(solids, self._fluid(state), grid, self.physics,
+                                    np.ascontiguousarray(kappa + kv), force)
+            reaction = reaction + force
+        # inactive particles keep their velocity (their neighbours still feel them)
+        state.velocity[~state.active] = v_old[~state.active]
+        state.acceleration[:] = (state.velocity - v_old) / dt
+        if hook is not None:
+            hook.apply(state, reaction, dt)
+        hits = wcsph.drift(state.position, state.velocity, state.active, dt, self.box_lo,
+                           self.box_hi)
+        self._dt_last = dt
+        self.steps += 1
+        return dt, int(hits)
