@@ -53,6 +53,10 @@ volumize:
   headroom: 1.0    # [bed depths] space above the highest surface in the domain box, for waves and splashes
 
 simulate:
+  solver: wcsph    # pressure solver: weakly compressible SPH (Tait EOS, acoustic step capped at dt_max), or DFSPH (Bender & Koschier 2017: pressure solve each step, velocity step capped at dfsph_dt_max); docs/simulate.md
+  dfsph_dt_max: 0.005    # [s] dfsph: upper bound of the adaptive time step
+  dfsph_cfl: 0.5    # dfsph: velocity CFL factor, dt = dfsph_cfl 0.4 spacing / |v|max
+  dfsph_tolerance: 0.05    # [%] dfsph: mean density error the pressure solve stops at
   kernel: muller2003    # SPH kernel set
   boundary: akinci2012    # box boundary: boundary particles, or the paper's spring-damper
   smoothing_length: 2.0    # kernel support h in particle spacings (paper: 1)
