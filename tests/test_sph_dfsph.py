@@ -1,0 +1,170 @@
+"""DFSPH (``simulate.solver: dfsph``, Bender & Koschier 2017): density error held every step,
+a still tank, the dam break against Martin & Moyce, momentum, a floating box and the simulate
+stage. The stage's defaults otherwise (``solver_params`` / ``dfsph_params`` of SimulateConfig)."""
+from __future__ import annotations
+
+import dataclasses
+
+import h5py
+import numpy as np
+import pytest
+
+from tests.test_sph_physics import front_error, martin_moyce_n2_2
+from vidfluid_cli.config import SimulateConfig, load_config
+from vidfluid_cli.scenarios.tank import tank_with_solid
+from vidfluid_cli.scenarios.volumes import dam_break, lattice_block
+from vidfluid_cli.sph.constants import G
+from vidfluid_cli.sph.solver import expected_speed
+from vidfluid_cli.sph.solver_dfsph import DFSPHSolver
+from vidfluid_cli.sph.solvers import SOLVERS, make_solver
+from vidfluid_cli.sph.state import FluidState
+from vidfluid_cli.stages import simulate as stage
+from vidfluid_cli.stages.simulate import dfsph_params, solver_params
+
+DFSPH = dataclasses.replace(SimulateConfig(), solver="dfsph")
+
+
+def dfsph_solver(pos, spacing, lo, hi, sc=DFSPH, **over) -> DFSPHSolver:
+    """The DFSPH solver as the simulate stage builds it, with the fields ``over`` changed."""
+    c = 10.0 * expected_speed(pos, np.zeros_like(pos), 0.0)
+    params = dataclasses.replace(solver_params(sc, spacing=spacing, sound_speed=c), **over)
+    return make_solver(sc.solver, lo, hi, params, dfsph_params(sc))
+
+
+def test_registry_and_config_choose_the_solver():
+    assert set(SOLVERS) == {"wcsph", "dfsph"}
+    assert SimulateConfig().solver == "wcsph"
+    assert load_config(None, {"simulate.solver": "dfsph"}).simulate.solver == "dfsph"
+    with pytest.raises(Exception, match="solver"):
+        load_config(None, {"simulate.solver": "iisph"})
+
+
+def test_density_error_is_bounded_every_step():
+    """A block collapsing in a tank: every density solve converges to the mean error tolerance
+    (0.05 %), no particle is ever compressed beyond 3 % and the steps are far above WCSPH's."""
+    dx = 0.01
+    pos = lattice_block([0, 0, 0], [0.08, 0.08, 0.08], dx)
+    solver = dfsph_solver(pos, dx, [0, 0, 0], [0.2, 0.12, 0.16])
+    state = FluidState(pos, np.zeros_like(pos), solver.mass)
+    t, rho_max, dts = 0.0, 0.0, []
+    while t < 0.15:
+        dt, _ = solver.step(state, 0.15 - t + 1e-9)
+        t += dt
+        dts.append(dt)
+        rho_max = max(rho_max, float(state.density.max()) / 1000.0)
+    assert solver.unconverged == 0
+    assert solver.max_error <= 0.01 * DFSPH.dfsph_tolerance * (1 + 1e-9)
+    assert rho_max < 1.03, rho_max
+    assert np.median(dts) > 1e-3   # WCSPH's acoustic step here is about 0.3 ms
+    assert np.all(np.isfinite(state.position))
+    assert state.position[:, 0].max() > 0.12   # the block did collapse
+
+
+def test_momentum_conserved_without_gravity_or_walls():
+    """Fluid pairs only (no gravity, no wall contact): the pressure kicks are symmetric, so total
+    momentum stays at round-off while the pressure solve acts on a compressed blob."""
+    rng = np.random.default_rng(5)
+    dx = 0.01
+    pos = lattice_block([0.3, 0.3, 0.3], [0.4, 0.4, 0.4], dx) * 0.9 + 0.04  # 10 % compressed
+    pos += rng.normal(0, 0.02 * dx, pos.shape)
+    vel = rng.normal(0, 0.05, pos.shape)
+    solver = dfsph_solver(pos, dx, [0, 0, 0], [1, 1, 1], gravity=(0, 0, 0), viscosity=0.1)
+    state = FluidState(pos, vel, solver.mass)
+    p0 = state.momentum()
+    scale = np.abs(state.mass[:, None] * vel).sum()
+    solver.advance(state, 0.01)
+    assert solver.iterations > 0
+    assert np.abs(state.momentum() - p0).max() < 1e-11 * scale
+    assert np.abs(state.velocity - vel).max() > 1e-2   # the pressure did act
+
+
+@pytest.mark.slow
+def test_hydrostatic_tank_at_rest():
+    """Still water 0.1 m deep (8 x 8 x 10 particles) from the lattice start, as the WCSPH test:
+    after 1 s of settling, over the next second the mean height drifts < 2 %, and the time-mean
+    pressure in two-layer slabs away from the side walls, deeper than 2 h and above the floor
+    slab, is within 10 % of rho g d (measured 0.98 and 0.92). The floor slab is left out: with
+    Akinci's boundary term a wall particle's kappa alone holds it against the floor, so its
+    pressure reads high (measured 1.27 rho g d) though the density there is held."""
+    depth, width, s = 0.1, 0.08, 0.01
+    pos = lattice_block([0, 0, 0], [width, width, depth], s)
+    solver = dfsph_solver(pos, s, [0, 0, 0], [width, width, 1.3 * depth])
+    state = FluidState(pos, np.zeros_like(pos), solver.mass)
+    h = solver.h
+    solver.advance(state, 1.0)
+    z_settled = state.position[:, 2].mean()
+    nslab = int(depth // h) + 1
+    psum, zsum, count = np.zeros(nslab), np.zeros(nslab), np.zeros(nslab)
+    zmeans = []
+    for _ in range(50):
+        solver.advance(state, 0.02)
+        p = state.position
+        zmeans.append(p[:, 2].mean())
+        inner = np.all((p[:, :2] > h) & (p[:, :2] < width - h), axis=1)
+        k = np.minimum((p[inner, 2] // h).astype(int), nslab - 1)
+        psum += np.bincount(k, state.pressure[inner], nslab)
+        zsum += np.bincount(k, p[inner, 2], nslab)
+        count += np.bincount(k, minlength=nslab)
+    assert abs(zmeans[-1] / z_settled - 1) < 0.02
+    assert solver.unconverged == 0
+    height = 2.0 * np.mean(zmeans)
+    zc = zsum / np.maximum(count, 1)
+    deep = (count > 0) & (height - zc > 2 * h)
+    deep[0] = False
+    assert deep.sum() >= 2
+    ratio = psum[deep] / count[deep] / (1000.0 * G * (height - zc[deep]))
+    assert np.all(np.abs(ratio - 1) < 0.10), ratio
+
+
+@pytest.mark.slow
+def test_dam_break_front_against_martin_moyce():
+    """The n^2 = 2 slab of the WCSPH test at DFSPH's 5 ms cap: the front never retreats and its
+    mean error over 0.8 <= T <= 3 is < 15 % (measured 11.7 %, ahead of the experiment; WCSPH's
+    is 3.4 %, docs/performance.md)."""
+    a, res, layers = 0.05715, 20, 4
+    dx = a / res
+    pos = lattice_block([0, 0, 0], [a, layers * dx, 2 * a], dx)
+    solver = dfsph_solver(pos, dx, [0, 0, 0], [6 * a, layers * dx, 2.5 * a], viscosity=1e-3)
+    state = FluidState(pos, np.zeros_like(pos), solver.mass)
+    tscale = np.sqrt(2 * G / a)
+    T, Z = [0.0], [1.0]
+    while T[-1] < 3.1:
+        solver.advance(state, 0.1 / tscale)
+        T.append(T[-1] + 0.1)
+        Z.append((state.position[:, 0].max() + dx / 2) / a)
+    err = front_error(np.array(T), np.array(Z), martin_moyce_n2_2())
+    assert err < 0.15, err
+    assert np.all(np.diff(Z) >= -1e-9)
+
+
+@pytest.mark.slow
+def test_archimedes_box_floats_with_dfsph():
+    """The WCSPH Archimedes scene (tests/test_rigid_coupling.py) with ``simulate.solver: dfsph``:
+    the box of density 0.5 rho0 settles with its immersed fraction within 0.05 of 0.5
+    (measured 0.477) -- the direct forcing and reaction forces of the step hook unchanged."""
+    ratio, hb, depth = 0.5, 0.12, 0.16
+    solid = dict(name="box", shape="box", size=[0.15, 0.06, hb], density=1000 * ratio,
+                 center=[0.12, 0.04, depth + (0.5 - (ratio - 0.1)) * hb])
+    run, hook, fluid = tank_with_solid(solid, simulate=DFSPH, width=(0.24, 0.08), depth=depth,
+                                       height=0.3, duration=0.7, sample_every=0.02,
+                                       hook_options=dict(friction=0.0))
+    t = np.asarray(run.time)
+    frac = float(np.mean(np.asarray(run.fraction_surface)[t >= 0.4]))
+    assert abs(frac - ratio) < 0.05, frac
+    assert abs(run.body_vz[-1]) < 0.05
+    assert max(run.max_density_ratio) < 1.1
+
+
+def test_simulate_stage_runs_dfsph(tmp_path):
+    """The stage with ``simulate.solver: dfsph``: it builds the DFSPH solver, takes steps above
+    WCSPH's 1 ms cap and the column falls."""
+    vol = dam_break(tmp_path / "VOLUME.h5", a=0.03, resolution=6, depth_layers=2,
+                    tank_length=3.0, tank_height=2.5, fps=50.0)
+    out = tmp_path / "SIM.h5"
+    cfg = load_config(None, {"simulate.solver": "dfsph", "simulate.correction": False})
+    stage.run(vol, out, cfg, frames=3, progress=False)
+    with h5py.File(out, "r") as f:
+        s = f["simulate"] if "simulate" in f else f
+        attrs = dict(s.attrs)
+    assert attrs["frames_done"] == 4
+    assert attrs["dt_max"] > 1e-3
