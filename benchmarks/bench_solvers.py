@@ -161,7 +161,8 @@ def main() -> None:
     print("splishsplash", json.dumps(sps), flush=True)
     if args.no_write:
         return
-    md = [f"Machine: {machine()}; load average {load:.1f} at the start (shared cores: "
+    md = ["### Solvers (issue 19): WCSPH against DFSPH per simulated second", "",
+          f"Machine: {machine()}; load average {load:.1f} at the start (shared cores: "
           f"timings are noisy). Command: `.venv/bin/python -m benchmarks.bench_solvers "
           f"--side {args.side} --duration {args.duration}`.", "",
           f"**Collapsing block**, {args.side}^3 particles, spacing 0.01 m, 2.5 L x 1.5 L x L "
@@ -178,8 +179,8 @@ def main() -> None:
     md += ["", "**Dam break** (n^2 = 2 slab, a = 57 mm, 20 particles across, 4 deep; water "
            "mu 1e-3 Pa s), front error against Martin & Moyce and cost "
            "(chart: docs/sph_solvers.png):", "",
-           "| solver, step | sub-steps | pressure iterations / sub-step | front error (mean bias) | "
-           "wall s / simulated s |", "|---|---|---|---|---|"]
+           "| solver, step | sub-steps | pressure iterations / sub-step | "
+           "front error (mean bias) | wall s / simulated s |", "|---|---|---|---|---|"]
     for label, r in dam:
         md.append(f"| {label} | {r['substeps']} | {r['iterations']:.1f} | "
                   f"{100 * r['error']:.1f} % ({100 * r['bias']:+.1f} %) | "
