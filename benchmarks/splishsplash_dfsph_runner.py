@@ -46,9 +46,9 @@ def main() -> None:
                          "scale": tank, "isDynamic": False, "isWall": True,
                          "mapInvert": True, "mapThickness": 0.0,
                          "mapResolution": [20, 20, 20], "samplingMode": 1}],
-        # SPlisHSPlasH samples the walls on the wall surface: the block starts one spacing (2 r) off
-        # it, as vidfluid's fluid lattice stands off its half-spacing-offset wall layers (a block
-        # at r from the wall overlapped it: 923 sub-steps of ~0.1 ms in 0.1 s)
+        # SPlisHSPlasH samples the walls on the wall surface: the block starts one spacing (2 r)
+        # off it, as vidfluid's fluid stands one spacing off its first wall layer (measured: a
+        # block at r from the walls took 923 sub-steps in 0.1 s, at 2 r 56)
         "FluidBlocks": [{"denseMode": 0, "start": [r, r, r], "end": [b + 2 * r] * 3}],
     }
     (tmp / "scene.json").write_text(json.dumps(scene))
