@@ -23,9 +23,10 @@ from ..config_scene import parse_scene
 from ..rigid.hook import RigidHook
 from ..rigid.placement import place_solids
 from ..sph.constants import G, GRAVITY, RHO0
-from ..sph.solver import WCSPHSolver, expected_speed
+from ..sph.solver import expected_speed
+from ..sph.solvers import make_solver
 from ..sph.state import FluidState
-from ..stages.simulate import solver_params
+from ..stages.simulate import dfsph_params, solver_params
 from .volumes import lattice_block
 
 
@@ -148,7 +149,7 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
             expected_speed(pos, np.zeros_like(pos), 0.0), placed.max_speed)
     params = dataclasses.replace(solver_params(sim, spacing=spacing, sound_speed=sound_speed),
                                  gravity=g_vec)
-    solver = WCSPHSolver(lo, hi, params)
+    solver = make_solver(sim.solver, lo, hi, params, dfsph_params(sim))
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     run = TankRun()
     b = hook.solids[0]

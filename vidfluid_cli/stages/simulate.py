@@ -27,7 +27,9 @@ from ..grid.cellgrid import GridTooLarge
 from ..limits import check_allocation, memory_budget
 from ..rigid import load_scene
 from ..rigid.placement import PlacementError, place_solids
-from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed
+from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed  # noqa: F401
+from ..sph.solver_dfsph import DFSPHParams
+from ..sph.solvers import make_solver
 from ..sph.state import FluidState
 from ..store import RESUME, SKIP, decide, describe_inputs, open_stage, require_finite, simfile
 from ..store.existing import stage_file_staleness
@@ -178,6 +180,16 @@ def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
                         max_grid_cells=max(int(memory_budget() // BYTES_PER_GRID_CELL), 1))
 
 
+def dfsph_params(sc) -> DFSPHParams:
+    """The DFSPH solver's own parameters from the ``simulate`` config section.
+
+    Parameters
+    ----------
+    sc : SimulateConfig
+    """
+    return DFSPHParams(cfl=sc.dfsph_cfl, dt_max=sc.dfsph_dt_max, tolerance=sc.dfsph_tolerance)
+
+
 def correction_params(sc) -> CorrectionParams:
     """The correction's parameters from the ``simulate`` config section (``sc.correct``).
 
@@ -304,7 +316,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     # the box may have grown to hold the solids: its walls and grid are checked again
     _check_memory(input_path, info, spacing, params.h, solids, scene_src)
     try:
-        solver = WCSPHSolver(info["domain_min"], info["domain_max"], params)
+        solver = make_solver(sc.solver, info["domain_min"], info["domain_max"], params,
+                             dfsph_params(sc))
     except GridTooLarge as e:
         raise InputError(f"{input_path}: domain_min/domain_max: SPH neighbour grid: {e} "
                          f"(the cell is the kernel support, from particle_radius)") from None
