@@ -295,7 +295,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         info["domain_max"] = placed.domain_max
         hook.domain_max = placed.domain_max.copy()
         solid_speed = placed.max_speed
-        placed_note = (f", solids displaced {int(placed.removed_count.sum())} fluid particles"
+        removed = int(placed.removed_count.sum())
+        placed_note = ((f", solids displaced {removed} fluid particles" if removed else "")
                        + (f", box top raised to {placed.domain_max[2]:.3g} m"
                           if placed.domain_max[2] > float(info["volume_top"]) else ""))
         solid_attrs = {name: placed.attrs(k) for k, name in enumerate(placed.names)}
