@@ -34,7 +34,7 @@ import math
 from numba import njit, prange
 
 from .kernels import density_kernel, gradient_factor
-from .neighbours import cell_of, row_run
+from .neighbours import cell_of, offset, row_run
 
 #: particles with fewer fluid + boundary neighbours take no part in the divergence solve
 #: (SPlisHSPlasH's 3-D value): their neighbourhood is deficient (free surface), and forcing
@@ -75,10 +75,7 @@ def density_factor(fluid, boundary, grid, phys, factor_out, count_out):
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for j in range(lo, hi):
-                dx = xi - pos[j, 0]
-                dy = yi - pos[j, 1]
-                dz = zi - pos[j, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
                 if r2 < h2:
                     rho += mass[j] * density_kernel(r2, h, kernel)
                     if j != i:
@@ -90,10 +87,7 @@ def density_factor(fluid, boundary, grid, phys, factor_out, count_out):
                         g2 += g * g * r2
             lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
             for b in range(lo, hi):
-                dx = xi - bpos[b, 0]
-                dy = yi - bpos[b, 1]
-                dz = zi - bpos[b, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
                 if r2 < h2:
                     rho += rho0 * bpsi[b] * density_kernel(r2, h, kernel)
                     count += 1
@@ -142,20 +136,14 @@ def source(fluid, boundary, grid, phys, count, dt, mode, out):
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for j in range(lo, hi):
-                dx = xi - pos[j, 0]
-                dy = yi - pos[j, 1]
-                dz = zi - pos[j, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
                 if r2 < h2 and j != i:
                     g = mass[j] / rho0 * gradient_factor(math.sqrt(r2), h, kernel)
                     d += g * ((vxi - vel[j, 0]) * dx + (vyi - vel[j, 1]) * dy
                               + (vzi - vel[j, 2]) * dz)
             lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
             for b in range(lo, hi):
-                dx = xi - bpos[b, 0]
-                dy = yi - bpos[b, 1]
-                dz = zi - bpos[b, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
                 if r2 < h2:
                     g = bpsi[b] * gradient_factor(math.sqrt(r2), h, kernel)
                     d += g * ((vxi - bvel[b, 0]) * dx + (vyi - bvel[b, 1]) * dy
@@ -200,10 +188,7 @@ def pressure_kick(fluid, boundary, grid, phys, src, factor, dt, inv_dtq, kappa):
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for j in range(lo, hi):
-                dx = xi - pos[j, 0]
-                dy = yi - pos[j, 1]
-                dz = zi - pos[j, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
                 if r2 < h2 and j != i:
                     ksum = ki + src[j] * factor[j] * inv_dtq
                     if ksum != 0.0:
@@ -214,10 +199,7 @@ def pressure_kick(fluid, boundary, grid, phys, src, factor, dt, inv_dtq, kappa):
             if ki != 0.0:
                 lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
                 for b in range(lo, hi):
-                    dx = xi - bpos[b, 0]
-                    dy = yi - bpos[b, 1]
-                    dz = zi - bpos[b, 2]
-                    r2 = dx * dx + dy * dy + dz * dz
+                    dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
                     if r2 < h2:
                         g = ki * bpsi[b] * gradient_factor(math.sqrt(r2), h, kernel)
                         ax += g * dx
@@ -254,10 +236,7 @@ def kappa_kick(fluid, boundary, grid, phys, kappa, dt):
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for j in range(lo, hi):
-                dx = xi - pos[j, 0]
-                dy = yi - pos[j, 1]
-                dz = zi - pos[j, 2]
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
                 if r2 < h2 and j != i:
                     ksum = ki + kappa[j]
                     if ksum != 0.0:
@@ -268,10 +247,7 @@ def kappa_kick(fluid, boundary, grid, phys, kappa, dt):
             if ki != 0.0:
                 lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
                 for b in range(lo, hi):
-                    dx = xi - bpos[b, 0]
-                    dy = yi - bpos[b, 1]
-                    dz = zi - bpos[b, 2]
-                    r2 = dx * dx + dy * dy + dz * dz
+                    dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
                     if r2 < h2:
                         g = ki * bpsi[b] * gradient_factor(math.sqrt(r2), h, kernel)
                         ax += g * dx
