@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit, prange
 
 from .kernels import density_kernel, gradient_factor
@@ -211,51 +212,17 @@ def pressure_kick(fluid, boundary, grid, phys, src, factor, dt, inv_dtq, kappa):
         kappa[i] += ki
 
 
-@njit(cache=True, parallel=True)
 def kappa_kick(fluid, boundary, grid, phys, kappa, dt):
     """v_i += dt [sum_j V_j (kappa_i + kappa_j) grad W_ij + kappa_i sum_b psi_b grad W_ib] into
-    ``fluid.vel`` (the warm start: last step's stiffness kappa (N,) m^2/s^2 applied at once)."""
-    pos = fluid.pos
-    vel = fluid.vel
-    mass = fluid.mass
-    cs = grid.cell_start
-    bcs = boundary.cell_start
-    bpos = boundary.pos
-    bpsi = boundary.psi
-    h = phys.h
-    kernel = phys.kernel
-    rho0 = phys.rho0
-    h2 = h * h
-    for i in prange(pos.shape[0]):
-        ki = kappa[i]
-        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
-        cx, cy, cz = cell_of(xi, yi, zi, grid.origin, grid.inv_cell, grid.dims)
-        ax = 0.0
-        ay = 0.0
-        az = 0.0
-        for run in range(9):
-            lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
-            for j in range(lo, hi):
-                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
-                if r2 < h2 and j != i:
-                    ksum = ki + kappa[j]
-                    if ksum != 0.0:
-                        g = ksum * mass[j] / rho0 * gradient_factor(math.sqrt(r2), h, kernel)
-                        ax += g * dx
-                        ay += g * dy
-                        az += g * dz
-            if ki != 0.0:
-                lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
-                for b in range(lo, hi):
-                    dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
-                    if r2 < h2:
-                        g = ki * bpsi[b] * gradient_factor(math.sqrt(r2), h, kernel)
-                        ax += g * dx
-                        ay += g * dy
-                        az += g * dz
-        vel[i, 0] += dt * ax
-        vel[i, 1] += dt * ay
-        vel[i, 2] += dt * az
+    ``fluid.vel`` (the warm start: last step's stiffness kappa (N,) m^2/s^2 applied at once).
+
+    The sweep of :func:`pressure_kick` with k_i = kappa_i (its ``src`` = kappa, ``factor`` = 1,
+    ``inv_dtq`` = 1: x * 1.0 is exact, so the result is the same to the bit); its kappa
+    accumulator is a scratch array, since kappa is applied, not updated.
+    """
+    kappa = np.ascontiguousarray(kappa, dtype=np.float64)
+    pressure_kick(fluid, boundary, grid, phys, kappa, np.ones_like(kappa), dt, 1.0,
+                  np.zeros_like(kappa))
 
 
 @njit(cache=True, parallel=True)
