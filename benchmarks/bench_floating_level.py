@@ -33,35 +33,18 @@ def calm_footage(path: Path, *, width: float, depth: float, spacing: float, fram
                  fps: float, headroom: float = 0.15) -> Path:
     """VOLUME.h5 of still water: ``frames`` identical lattice frames (what volumize writes for a
     flat surface), the top layer flagged as surface with normal +z."""
-    from vidfluid_cli.store import StageWriter
-    n_xy = int(round(width / spacing))
-    n_z = int(round(depth / spacing))
-    axes = [(np.arange(n) + 0.5) * spacing for n in (n_xy, n_xy, n_z)]
-    g = np.meshgrid(*axes, indexing="ij")
-    pos = np.stack([a.ravel() for a in g], axis=1).astype(np.float32)
-    n = len(pos)
-    top = np.isclose(pos[:, 2], axes[2][-1])
-    normal = np.zeros((n, 3), np.float32)
+    from vidfluid_cli.scenarios.volumes import lattice_block, write_volume_frames
+    pos = lattice_block([0, 0, 0], [width, width, depth], spacing)
+    top = np.isclose(pos[:, 2], pos[:, 2].max())
+    normal = np.zeros_like(pos)
     normal[top, 2] = 1.0
-    lo = np.zeros(3)
-    hi = np.array([width, width, depth + headroom])
-    with StageWriter(path, "volumize", params={"scene": "calm footage", "spacing": spacing,
-                                               "frames": frames},
-                     inputs={}, fps=fps, meters_per_pixel=spacing, rows=n_xy, cols=n_xy) as w:
-        w.create_dataset("frame_offsets", (frames + 1,), "i8")[:] = np.arange(frames + 1) * n
-        for name, data in (("position", pos), ("velocity", np.zeros_like(pos)),
-                           ("normal", normal)):
-            ds = w.create_dataset(name, (frames * n, 3), "f4")
-            for k in range(frames):
-                ds[k * n:(k + 1) * n] = data
-        s = w.create_dataset("surface", (frames * n,), "bool")
-        for k in range(frames):
-            s[k * n:(k + 1) * n] = top
-        w.attrs["particle_radius"] = spacing / 2
-        w.attrs["domain_min"] = lo
-        w.attrs["domain_max"] = hi
-        w.attrs["bed_depth_m"] = depth
-    return path
+    frame = dict(position=pos, velocity=np.zeros_like(pos), surface=top, normal=normal)
+    return write_volume_frames(path, [frame] * frames, particle_radius=spacing / 2,
+                               domain_min=np.zeros(3),
+                               domain_max=np.array([width, width, depth + headroom]), fps=fps,
+                               bed_depth_m=depth,
+                               params={"scene": "calm footage", "spacing": spacing,
+                                       "frames": frames})
 
 
 def near_zone(n_x: int, n_y: int, spacing: float, center_xy: np.ndarray, size_xy: np.ndarray
