@@ -16,10 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-CUBE_OBJ = """v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1
-f 1 3 2\nf 1 4 3\nf 5 6 7\nf 5 7 8\nf 1 2 6\nf 1 6 5\nf 2 3 7\nf 2 7 6\nf 3 4 8\nf 3 8 7
-f 4 1 5\nf 4 5 8
-"""
+# run as a script (sys.path[0] is benchmarks/): the WCSPH runner's unit cube, the tank's walls
+from splishsplash_runner import CUBE_OBJ
 
 
 def main() -> None:
