@@ -197,10 +197,7 @@ def boundary_reaction(moving, fluid, grid, phys, force_out):
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for i in range(lo, hi):
-                dx = pos[i, 0] - xb
-                dy = pos[i, 1] - yb
-                dz = pos[i, 2] - zb
-                r2 = dx * dx + dy * dy + dz * dz
+                dx, dy, dz, r2 = offset(pos[i, 0], pos[i, 1], pos[i, 2], bpos, b)
                 if r2 < h2:
                     bx, by, bz = boundary_pair_acceleration(
                         dx, dy, dz, r2, vel[i, 0] - bvel[b, 0], vel[i, 1] - bvel[b, 1],
