@@ -101,3 +101,7 @@ mesh:
   camera_target: null    # [m] camera look-at point, world; default: the paper's (176, 144, 0) px scaled to the scene
   water_color: [0.05, 0.28, 0.45]    # water base colour, linear RGB in [0, 1]
   solid_color: [0.85, 0.45, 0.15]    # solid base colour, linear RGB in [0, 1]
+  renderer: preview    # preview: vidfluid's software rasteriser (needs nothing); blender: Cycles through a headless Blender on the PATH (docs/export.md)
+  samples: 32    # Cycles samples per pixel (renderer blender)
+  blender: blender    # the Blender executable (renderer blender): a name on the PATH or a path
+  usd: false    # also write scene.usdc: water, solids, particles and camera, time-sampled (needs vidfluid[usd]; docs/export.md)

@@ -33,6 +33,10 @@ from .store.scenefile import read_yaml
 from .surface.marching import MESHERS
 from .vision.methods import SFS_METHODS, VELOCITY_METHODS
 
+#: the mesh stage's renderers (``mesh.renderer``): vidfluid's rasteriser, or Cycles in Blender
+RENDERERS = ("preview", "blender")
+
+
 def _show(value: Any) -> str:
     """A value for an error message: its repr, cut short (a hostile value may be huge)."""
     return reprlib.repr(value)
@@ -276,6 +280,15 @@ class MeshConfig:
                                    help="water base colour, linear RGB in [0, 1]")
     solid_color: list[float] = opt([0.85, 0.45, 0.15], length=3, lo=0, hi=1,
                                    help="solid base colour, linear RGB in [0, 1]")
+    renderer: str = opt("preview", choices=RENDERERS,
+                        help="preview: vidfluid's software rasteriser (needs nothing); blender: "
+                             "Cycles through a headless Blender on the PATH (docs/export.md)")
+    samples: int = opt(32, lo=1, hi=65536,
+                       help="Cycles samples per pixel (renderer blender)")
+    blender: str = opt("blender", help="the Blender executable (renderer blender): a name on "
+                                       "the PATH or a path")
+    usd: bool = opt(False, help="also write scene.usdc: water, solids, particles and camera, "
+                                "time-sampled (needs vidfluid[usd]; docs/export.md)")
 
 
 @dataclass

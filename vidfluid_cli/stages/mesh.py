@@ -1,9 +1,11 @@
 """``mesh`` stage: SIM.h5 -> OUTDIR of PLY surfaces per frame, rendered PNGs and MP4s.
 
 OUTDIR holds ``fluid_%05d.ply`` and ``<solid>_%05d.ply`` per frame, with rendering
-``frames/%05d.png`` and ``render.mp4``, where RECON.h5 is reachable through the ``inputs``
-provenance also ``side_by_side.mp4`` (input frame | remapped height | render), and
-``manifest.json``, written last.
+``frames/%05d.png`` and ``render.mp4`` (drawn by vidfluid's rasteriser, or with
+``mesh.renderer: blender`` by Cycles in a headless Blender from the PLY files), where RECON.h5 is
+reachable through the ``inputs`` provenance also ``side_by_side.mp4`` (input frame | remapped
+height | render), with ``mesh.usd`` ``scene.usdc`` (the whole animation in one USD file,
+:mod:`vidfluid_cli.store.usdfile`), and ``manifest.json``, written last.
 
 The folder's format, its atomic replacement and the skip-or-replace-or-refuse rule live in
 :mod:`vidfluid_cli.store.meshdir`: an OUTDIR whose manifest says complete and records the same
@@ -25,17 +27,20 @@ from scipy.spatial import cKDTree
 from tqdm import tqdm
 
 from ..config import Config, to_dict
-from ..errors import ConfigError, StageFileError
+from ..errors import ConfigError, RunFailure, StageFileError
+from ..io import blender as blender_io
 from ..io.video import VideoWriter, side_by_side
 from ..limits import check_allocation
 from ..store import (describe_inputs, find_upstream, load_mesh, open_stage,
                      remove_dead_temporaries, require_finite, upstream_attr)
 from ..store.meshdir import replace_dir, should_write_dir, temp_dir, write_manifest, write_ply
 from ..store.simfile import read_solids
+from ..store.usdfile import UsdSceneWriter, require_usd
 from ..surface.field import zhu_bridson_field
 from ..surface.marching import marching_cubes
 from ..surface.render import SOLID, WATER, Camera, SceneMesh, Shading, paper_camera, render
 from ..surface.solids import body_mesh, posed_vertices
+from ..surface.velocity import vertex_velocity
 from . import StageResult
 
 #: Bytes per field-grid node: the splat sums (4 float32), phi (float32) and the marching cubes'
@@ -125,7 +130,8 @@ def _camera(cfg_mesh, sim, path: Path) -> Camera:
 
 # --------------------------------------------------------------------------- the stage
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
-        render_frames: bool | None = None, replace_stale: bool = False) -> StageResult:
+        render_frames: bool | None = None, renderer: str | None = None, usd: bool | None = None,
+        replace_stale: bool = False) -> StageResult:
     """Mesh every frame of SIM.h5 into OUTDIR (and render it).
 
     Parameters
@@ -140,14 +146,20 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         Mesh again whatever OUTDIR holds (``--overwrite``).
     render_frames : bool, optional
         Overrides ``mesh.render`` (``--render/--no-render``).
+    renderer : {"preview", "blender"}, optional
+        Overrides ``mesh.renderer`` (``--renderer``).
+    usd : bool, optional
+        Overrides ``mesh.usd`` (``--usd/--no-usd``).
     replace_stale : bool
         Replace an OUTDIR that is not current instead of refusing (``vidfluid run``).
     """
     t_start = time.perf_counter()
     input_path, output_path = Path(input_path), Path(output_path)
     mcfg = cfg.mesh
-    if render_frames is not None:
-        mcfg = type(mcfg)(**{**to_dict(mcfg), "render": bool(render_frames)})
+    overrides = {k: v for k, v in dict(render=render_frames, renderer=renderer, usd=usd).items()
+                 if v is not None}
+    if overrides:
+        mcfg = type(mcfg)(**{**to_dict(mcfg), **overrides})
     # the colours' bounds are config's (mesh.water_color, mesh.solid_color)
     shading = Shading(water=tuple(mcfg.water_color), solid=tuple(mcfg.solid_color))
     params = to_dict(mcfg)
@@ -158,10 +170,16 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                                 replace_stale=replace_stale):
             return StageResult(output_path, skipped=True, seconds=time.perf_counter() - t_start,
                                summary=f"{output_path} is current: skipped")
+        # what the options need from the machine is checked before any work: a one-line error
+        blender = (blender_io.find_blender(mcfg.blender) if mcfg.render and mcfg.renderer == "blender"
+                   else None)
+        if mcfg.usd:
+            require_usd()
         remove_dead_temporaries(output_path)
         tmp = temp_dir(output_path)
         try:
-            manifest = write_manifest(tmp, _mesh_all(sim, input_path, tmp, mcfg, shading),
+            manifest = write_manifest(tmp, _mesh_all(sim, input_path, tmp, mcfg, shading,
+                                                     blender),
                                       params=params, inputs=inputs)
             replace_dir(tmp, output_path)
         except BaseException:
@@ -174,11 +192,63 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     summary = (f"{manifest['frames']} frames, {len(manifest['solids'])} solids -> {output_path} "
                f"in {sec:.1f} s (per frame: field {1e3 * t['field'] / manifest['frames']:.0f} ms, "
                f"marching cubes {1e3 * t['marching_cubes'] / manifest['frames']:.0f} ms, render "
-               f"{1e3 * t['render'] / manifest['frames']:.0f} ms)")
+               f"{1e3 * t['render'] / manifest['frames']:.0f} ms"
+               + (f" {mcfg.renderer}" if mcfg.render else "")
+               + (f", USD {1e3 * t['usd'] / manifest['frames']:.0f} ms" if mcfg.usd else "")
+               + ")")
     return StageResult(output_path, skipped=False, seconds=sec, summary=summary, extra=manifest)
 
 
-def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[str, Any]:
+class _Videos:
+    """render.mp4 and side_by_side.mp4, one frame at a time (opened on the first frame)."""
+
+    def __init__(self, out: Path, fps: float, recon, aspect: float) -> None:
+        self.out, self.fps, self.recon, self.aspect = out, fps, recon, aspect
+        self.render = self.sbs = None
+
+    def add(self, k: int, img: np.ndarray) -> None:
+        if self.render is None:
+            self.render = VideoWriter(self.out / "render.mp4", self.fps,
+                                      (img.shape[1], img.shape[0]))
+        self.render.write(img)
+        if self.recon is None:
+            return
+        panels: list[np.ndarray | None] = [None, None, img]
+        if k < self.recon.n_frames:
+            grey = np.clip(np.asarray(self.recon["intensity"][k]) * 255 + 0.5, 0, 255)
+            panels[0] = grey.astype(np.uint8)
+            panels[1] = np.ascontiguousarray(np.asarray(self.recon["remap"][k])[..., ::-1])
+        combo = side_by_side(panels, img.shape[0], missing_aspect=self.aspect)
+        if self.sbs is None:
+            self.sbs = VideoWriter(self.out / "side_by_side.mp4", self.fps,
+                                   (combo.shape[1], combo.shape[0]))
+        self.sbs.write(combo)
+
+    def close(self, failed: bool = False) -> None:
+        for w in (self.render, self.sbs):
+            if w is not None:
+                w.__exit__(RuntimeError if failed else None, None, None)
+        self.render = self.sbs = None
+
+
+def _blender_job(mcfg, camera: Camera, shading: Shading, n_frames: int,
+                 solids: list[dict[str, Any]]) -> dict[str, Any]:
+    """What :func:`vidfluid_cli.io.blender.render_frames` renders: the PLY files of every frame."""
+    return dict(
+        frames=[dict(index=k, output=f"frames/{k:05d}.png",
+                     meshes=[dict(file=f"fluid_{k:05d}.ply", material="water")]
+                     + [dict(file=f"{s['name']}_{k:05d}.ply", material="solid",
+                             flat=s["source"] == "box") for s in solids])
+                for k in range(n_frames)],
+        camera=dict(position=list(camera.position), target=list(camera.target),
+                    fov_deg=camera.fov_deg),
+        width=camera.width, height=camera.height, samples=mcfg.samples,
+        sun=list(shading.light), water_color=list(shading.water),
+        solid_color=list(shading.solid))
+
+
+def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading,
+              blender: str | None) -> dict[str, Any]:
     radius, radius_source = _particle_radius(sim, input_path)
     if not (np.isfinite(radius) and radius > 0):
         raise StageFileError(f"{input_path}: particle radius {radius} (from {radius_source}) "
@@ -209,7 +279,7 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[
         log.info("solid %s: meshed from its %s (%d triangles, volume %.4g m^3)", s["name"],
                  s["source"], len(s["mesh"].faces), s["volume"])
 
-    camera = _camera(mcfg, sim, input_path) if mcfg.render else None
+    camera = _camera(mcfg, sim, input_path) if mcfg.render or mcfg.usd else None
     recon = None
     if mcfg.render and mcfg.side_by_side:
         recon_path = find_upstream(input_path, "reconstruct")
@@ -221,12 +291,27 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[
             log.info("side-by-side video with %s", recon_path)
 
     n_frames = sim.n_frames
-    timing = dict(field=0.0, marching_cubes=0.0, render=0.0, write=0.0)
+    timing = dict(field=0.0, marching_cubes=0.0, render=0.0, write=0.0, usd=0.0)
     stats = []
-    render_writer = sbs_writer = None
+    preview = mcfg.render and blender is None
+    videos = _Videos(out, sim.fps, recon, sim.cols / sim.rows) if mcfg.render else None
+    usd = None
     if mcfg.render:
         (out / "frames").mkdir()
     try:
+        if mcfg.usd:
+            t0 = time.perf_counter()
+            usd = UsdSceneWriter(out / "scene.usdc", fps=sim.fps, n_frames=n_frames,
+                                 particle_radius=radius,
+                                 camera=dict(position=camera.position, target=camera.target,
+                                             fov_deg=camera.fov_deg, width=camera.width,
+                                             height=camera.height),
+                                 water_color=shading.water, solid_color=shading.solid)
+            for s in solids:
+                usd.add_solid(s["name"], s["mesh"].vertices, s["mesh"].faces, s["mesh"].normals,
+                              s["position"], s["orientation"], color=shading.solid,
+                              flat=s["source"] == "box")
+            timing["usd"] += time.perf_counter() - t0
         for k in tqdm(range(n_frames), desc="mesh", unit="frame", disable=None, leave=False):
             t0 = time.perf_counter()
             pos = np.asarray(sim["position"][sim.frame_slice(k)], dtype=np.float64)
@@ -254,39 +339,46 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[
             timing["write"] += t3 - t2
             stats.append(dict(particles=int(len(pos)), vertices=int(len(verts)),
                               triangles=int(len(faces))))
-            if camera is None:
+            if usd is not None:
+                sl = sim.frame_slice(k)
+                vel = np.asarray(sim["velocity"][sl], dtype=np.float64)
+                origin = (np.asarray(sim["origin"][sl]) if "origin" in sim
+                          else np.zeros(len(pos), np.uint8))
+                usd.add_frame(k, water_vertices=verts, water_faces=faces, water_normals=normals,
+                              water_velocity=vertex_velocity(verts, pos, vel,
+                                                             kernel_radius=kernel),
+                              particles=pos, particle_velocity=vel, origin=origin)
+                t_usd = time.perf_counter()
+                timing["usd"] += t_usd - t3
+                t3 = t_usd
+            if not preview:
                 continue
             img = render(scene, camera, shading)
             t4 = time.perf_counter()
             timing["render"] += t4 - t3
             cv2.imwrite(str(out / "frames" / f"{k:05d}.png"), img)
-            if render_writer is None:
-                render_writer = VideoWriter(out / "render.mp4", sim.fps,
-                                            (img.shape[1], img.shape[0]))
-            render_writer.write(img)
-            if recon is not None:
-                panels: list[np.ndarray | None] = [None, None, img]
-                if k < recon.n_frames:
-                    grey = np.clip(np.asarray(recon["intensity"][k]) * 255 + 0.5, 0, 255)
-                    panels[0] = grey.astype(np.uint8)
-                    panels[1] = np.ascontiguousarray(np.asarray(recon["remap"][k])[..., ::-1])
-                combo = side_by_side(panels, img.shape[0], missing_aspect=sim.cols / sim.rows)
-                if sbs_writer is None:
-                    sbs_writer = VideoWriter(out / "side_by_side.mp4", sim.fps,
-                                             (combo.shape[1], combo.shape[0]))
-                sbs_writer.write(combo)
+            videos.add(k, img)
             timing["write"] += time.perf_counter() - t4
+        if usd is not None:
+            t0 = time.perf_counter()
+            usd.save()
+            usd = None
+            timing["usd"] += time.perf_counter() - t0
+        render_seconds = None
+        if mcfg.render and blender is not None:
+            render_seconds = _render_blender(blender, out, mcfg, camera, shading, n_frames,
+                                             solids, videos, timing)
     except BaseException:
-        for w in (render_writer, sbs_writer):
-            if w is not None:
-                w.__exit__(RuntimeError, None, None)
+        if videos is not None:
+            videos.close(failed=True)
+        if usd is not None:
+            usd.discard()
         raise
     finally:
         if recon is not None:
             recon.close()
-    for w in (render_writer, sbs_writer):
-        if w is not None:
-            w.__exit__(None, None, None)
+    if videos is not None:
+        videos.close()
     return dict(frames=n_frames, particle_radius=radius, particle_radius_source=radius_source,
                 cell=cell, kernel_radius=kernel,
                 solids=[dict(name=s["name"], source=s["source"], volume=s["volume"])
@@ -294,5 +386,31 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading) -> dict[
                 camera=None if camera is None else dict(position=list(camera.position),
                                                         target=list(camera.target),
                                                         fov_deg=camera.fov_deg),
+                renderer=mcfg.renderer if mcfg.render else None,
+                render_seconds_per_frame=render_seconds,
+                usd="scene.usdc" if mcfg.usd else None,
                 side_by_side=recon is not None, per_frame=stats,
                 timing_s={k: round(v, 4) for k, v in timing.items()})
+
+
+def _render_blender(blender: str, out: Path, mcfg, camera: Camera, shading: Shading,
+                    n_frames: int, solids: list[dict[str, Any]], videos: "_Videos",
+                    timing: dict[str, float]) -> list[float]:
+    """Cycles frames of the PLY files in ``out`` into ``frames/``, then the videos from them."""
+    t0 = time.perf_counter()
+    with tqdm(total=n_frames, desc="blender", unit="frame", disable=None, leave=False) as bar:
+        seconds = blender_io.render_frames(blender, out,
+                                           _blender_job(mcfg, camera, shading, n_frames, solids),
+                                           on_frame=lambda k, sec: bar.update(1))
+    timing["render"] += time.perf_counter() - t0
+    t1 = time.perf_counter()
+    for k in range(n_frames):
+        img = cv2.imread(str(out / "frames" / f"{k:05d}.png"), cv2.IMREAD_COLOR)
+        if img is None:
+            raise RunFailure(f"{out / 'frames' / f'{k:05d}.png'}: blender wrote no image")
+        videos.add(k, img)
+    timing["write"] += time.perf_counter() - t1
+    log.info("blender: %d frames, %.1f s per frame (Cycles, %d samples, %dx%d)", n_frames,
+             sum(seconds.values()) / max(n_frames, 1), mcfg.samples, camera.width,
+             camera.height)
+    return [round(seconds[k], 3) for k in range(n_frames)]
