@@ -70,3 +70,24 @@ def stage_files(tmp_path_factory):
         assert res.rc == 0, res.stderr
         out[cmd] = d / dst
     return out
+
+
+@pytest.fixture(scope="session")
+def demo_chain(tmp_path_factory):
+    """`make demo` cut to its first 4 frames: the built-in clip (``synth --preset demo``) run
+    through ``simulate`` with configs/demo.yaml by the CLI, in-process (the mesh, USD and
+    Blender tests). Returns ``{"dir", "config", "clip", "SIM.h5"}``."""
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    d = tmp_path_factory.mktemp("demo_chain")
+    run = CliRunner()
+    res = run.invoke(cli, ["synth", str(d / "clip"), "--kind", "waves", "--preset", "demo",
+                           "--frames", "4"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    config = root / "configs" / "demo.yaml"
+    res = run.invoke(cli, ["run", str(config), "--input", str(d / "clip" / "clip.mkv"),
+                           "--workdir", str(d / "work"), "--to", "simulate"],
+                     catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    return {"dir": d, "config": config, "clip": d / "clip" / "clip.mkv",
+            "SIM.h5": d / "work" / "SIM.h5"}

@@ -341,7 +341,7 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading,
                               triangles=int(len(faces))))
             if usd is not None:
                 sl = sim.frame_slice(k)
-                vel = np.asarray(sim["velocity"][sl], dtype=np.float64)
+                vel = np.asarray(sim["velocity"][sl])
                 origin = (np.asarray(sim["origin"][sl]) if "origin" in sim
                           else np.zeros(len(pos), np.uint8))
                 usd.add_frame(k, water_vertices=verts, water_faces=faces, water_normals=normals,

@@ -9,18 +9,58 @@ The vertex velocity is the particles' velocity averaged with the same kernel as 
 
     v(x) = sum_i w_i v_i / sum_i w_i,    w_i = k(|x - x_i| / h),    k(s) = max(0, 1 - s^2)^3,
 
-over the ``neighbours`` particles nearest to x; a vertex with none of them inside h (it cannot
-happen for a surface meshed with the same h, but a caller may pass another) takes its nearest
-particle's velocity. World metres and m/s throughout (method.md §0).
+over the particles within h of x (found through a cell list of cell size h); a vertex with none
+of them inside h (it cannot happen for a surface meshed with the same h, but a caller may pass
+another) takes its nearest particle's velocity. World metres and m/s throughout (method.md §0).
 """
 from __future__ import annotations
 
 import numpy as np
+from numba import njit, prange
 from scipy.spatial import cKDTree
 
 
+@njit(cache=True, parallel=True)
+def _kernel_average(verts, pos, vel, cell_start, dims, origin, h, out, found):
+    """out[v] = sum w v / sum w over the particles within h of vertex v (found[v] = any).
+
+    ``pos``/``vel`` are sorted by cell of a grid of cell size h from ``origin`` with ``dims``
+    cells (x slowest); cell c holds rows ``cell_start[c]:cell_start[c + 1]``.
+    """
+    h2 = h * h
+    for v in prange(verts.shape[0]):
+        cx = min(max(int(np.floor((verts[v, 0] - origin[0]) / h)), 0), dims[0] - 1)
+        cy = min(max(int(np.floor((verts[v, 1] - origin[1]) / h)), 0), dims[1] - 1)
+        cz = min(max(int(np.floor((verts[v, 2] - origin[2]) / h)), 0), dims[2] - 1)
+        wsum = 0.0
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for i in range(max(cx - 1, 0), min(cx + 2, dims[0])):
+            for j in range(max(cy - 1, 0), min(cy + 2, dims[1])):
+                for k in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+                    cell = (i * dims[1] + j) * dims[2] + k
+                    for p in range(cell_start[cell], cell_start[cell + 1]):
+                        dx = verts[v, 0] - pos[p, 0]
+                        dy = verts[v, 1] - pos[p, 1]
+                        dz = verts[v, 2] - pos[p, 2]
+                        d2 = dx * dx + dy * dy + dz * dz
+                        if d2 < h2:
+                            s = 1.0 - d2 / h2
+                            w = s * s * s
+                            wsum += w
+                            ax += w * vel[p, 0]
+                            ay += w * vel[p, 1]
+                            az += w * vel[p, 2]
+        if wsum > 0.0:
+            out[v, 0] = ax / wsum
+            out[v, 1] = ay / wsum
+            out[v, 2] = az / wsum
+            found[v] = True
+
+
 def vertex_velocity(vertices: np.ndarray, positions: np.ndarray, velocities: np.ndarray, *,
-                    kernel_radius: float, neighbours: int = 16) -> np.ndarray:
+                    kernel_radius: float) -> np.ndarray:
     """Kernel-weighted particle velocity at each vertex.
 
     Parameters
@@ -33,31 +73,34 @@ def vertex_velocity(vertices: np.ndarray, positions: np.ndarray, velocities: np.
         Particle velocities, m/s.
     kernel_radius : float
         Support h of the averaging kernel, m (the surface field's ``kernel_radius``).
-    neighbours : int
-        Particles considered per vertex (the nearest ones).
 
     Returns
     -------
     (V, 3) float32 array
         m/s; zeros when there are no particles.
     """
-    vertices = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
-    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
-    velocities = np.asarray(velocities, dtype=np.float64).reshape(-1, 3)
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64).reshape(-1, 3)
+    positions = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+    velocities = np.ascontiguousarray(velocities, dtype=np.float64).reshape(-1, 3)
     if len(positions) != len(velocities):
         raise ValueError(f"{len(positions)} positions but {len(velocities)} velocities")
-    if not kernel_radius > 0:
-        raise ValueError(f"kernel_radius = {kernel_radius} must be positive")
-    out = np.zeros((len(vertices), 3), np.float32)
+    h = float(kernel_radius)
+    if not (np.isfinite(h) and h > 0):
+        raise ValueError(f"kernel_radius = {kernel_radius} must be a positive number")
+    out = np.zeros((len(vertices), 3), np.float64)
     if len(vertices) == 0 or len(positions) == 0:
-        return out
-    k = int(min(max(neighbours, 1), len(positions)))
-    dist, idx = cKDTree(positions).query(vertices, k=k)
-    dist, idx = dist.reshape(len(vertices), k), idx.reshape(len(vertices), k)
-    w = np.clip(1.0 - (dist / kernel_radius) ** 2, 0.0, None) ** 3
-    wsum = w.sum(axis=1)
-    has = wsum > 0
-    out[has] = (np.einsum("vk,vkc->vc", w[has], velocities[idx[has]])
-                / wsum[has, None]).astype(np.float32)
-    out[~has] = velocities[idx[~has, 0]]
-    return out
+        return out.astype(np.float32)
+    # a cell list of cell size h: a vertex's particles within h lie in its 27 cells
+    origin = positions.min(axis=0)
+    dims = (np.floor((positions.max(axis=0) - origin) / h).astype(np.int64) + 1)
+    idx = np.minimum(((positions - origin) / h).astype(np.int64), dims - 1)
+    cell = (idx[:, 0] * dims[1] + idx[:, 1]) * dims[2] + idx[:, 2]
+    order = np.argsort(cell, kind="stable")
+    cell_start = np.searchsorted(cell[order], np.arange(int(np.prod(dims)) + 1))
+    found = np.zeros(len(vertices), np.bool_)
+    _kernel_average(vertices, positions[order], velocities[order], cell_start, dims, origin, h,
+                    out, found)
+    if not found.all():
+        _, nearest = cKDTree(positions).query(vertices[~found], k=1)
+        out[~found] = velocities[nearest]
+    return out.astype(np.float32)

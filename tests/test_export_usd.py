@@ -1,0 +1,204 @@
+"""``vidfluid mesh --usd``: scene.usdc read back with USD's own Python API.
+
+The demo (configs/demo.yaml on the built-in clip, cut to 4 frames) is meshed by the CLI as a user
+runs it; the file must hold what the PLY files and SIM.h5 hold, frame by frame: the water's
+points and faces, the crate's body mesh moved by its time-sampled rigid transform, the particles
+with their velocity and origin, the preview camera, metres, Z up, the clip's frame rate, and pass
+USD's validators.
+"""
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import h5py
+import numpy as np
+import pytest
+import trimesh
+
+from vidfluid_cli.surface.velocity import vertex_velocity
+
+from conftest import assert_one_line_error
+
+pxr = pytest.importorskip("pxr", reason="usd-core is not installed (pip install 'vidfluid[usd]')")
+from pxr import Gf, Usd, UsdGeom  # noqa: E402
+
+
+def _validation_errors(stage) -> list[str]:
+    """Every error USD's registered validators find (what ``usdchecker`` runs)."""
+    from pxr import UsdValidation
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    assert len(validators) > 10  # the validator plugins loaded
+    return [e.GetErrorAsString() for e in UsdValidation.ValidationContext(validators)
+            .Validate(stage) if e.GetType() == UsdValidation.ValidationErrorType.Error]
+
+
+@pytest.fixture(scope="module")
+def exported(demo_chain, tmp_path_factory):
+    out = tmp_path_factory.mktemp("usd") / "mesh"
+    from click.testing import CliRunner
+    from vidfluid_cli.cli.main import cli
+    res = CliRunner().invoke(cli, ["mesh", str(demo_chain["SIM.h5"]), "-o", str(out),
+                                   "--config", str(demo_chain["config"]), "--usd"],
+                             catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    return out, Usd.Stage.Open(str(out / "scene.usdc"))
+
+
+def test_stage_metadata_and_validators(exported, demo_chain):
+    out, stage = exported
+    with h5py.File(demo_chain["SIM.h5"]) as f:
+        fps, frames = float(f.attrs["fps"]), len(f["time"])
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z
+    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
+    assert stage.GetTimeCodesPerSecond() == fps == stage.GetFramesPerSecond() == 25.0
+    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (0, frames - 1)
+    assert stage.GetDefaultPrim().GetPath() == "/World"
+    assert _validation_errors(stage) == []
+    assert json.loads((out / "manifest.json").read_text())["usd"] == "scene.usdc"
+
+
+def test_validators_report_a_broken_stage(tmp_path):
+    """The validator run above can fail: a stage without units or up axis is reported."""
+    stage = Usd.Stage.CreateNew(str(tmp_path / "bad.usda"))
+    stage.SetDefaultPrim(UsdGeom.Xform.Define(stage, "/World").GetPrim())
+    UsdGeom.Mesh.Define(stage, "/World/M")
+    errors = _validation_errors(stage)
+    assert any("metersPerUnit" in e or "upAxis" in e for e in errors), errors
+
+
+def test_water_frame_by_frame_is_the_ply(exported, demo_chain):
+    """Every time code's water mesh is that frame's PLY: points, faces, normals, bounds."""
+    out, stage = exported
+    water = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Water"))
+    frames = json.loads((out / "manifest.json").read_text())["frames"]
+    for attr in (water.GetPointsAttr(), water.GetFaceVertexIndicesAttr(),
+                 water.GetFaceVertexCountsAttr(), water.GetNormalsAttr(),
+                 water.GetVelocitiesAttr(), water.GetExtentAttr()):
+        assert attr.GetTimeSamples() == list(map(float, range(frames))), attr.GetName()
+    assert water.GetSubdivisionSchemeAttr().Get() == "none"
+    bounds = []
+    with h5py.File(demo_chain["SIM.h5"]) as f:
+        off = f["frame_offsets"][...]
+        for k in range(frames):
+            ply = trimesh.load(out / f"fluid_{k:05d}.ply", process=False)
+            pts = np.asarray(water.GetPointsAttr().Get(k))
+            assert len(pts) == len(ply.vertices) > 1000
+            np.testing.assert_allclose(pts, ply.vertices, atol=1e-6)
+            idx = np.asarray(water.GetFaceVertexIndicesAttr().Get(k)).reshape(-1, 3)
+            np.testing.assert_array_equal(idx, ply.faces)
+            assert set(np.asarray(water.GetFaceVertexCountsAttr().Get(k))) == {3}
+            assert len(water.GetNormalsAttr().Get(k)) == len(pts)
+            ext = np.asarray(water.GetExtentAttr().Get(k))
+            np.testing.assert_allclose(ext, ply.bounds, atol=1e-6)
+            bounds.append(ext)
+            # the velocity primvar is the particles' velocity carried to the vertices
+            sl = slice(off[k], off[k + 1])
+            want = vertex_velocity(ply.vertices, f["position"][sl], f["velocity"][sl],
+                                   kernel_radius=3 * float(f.attrs["particle_radius"]))
+            np.testing.assert_allclose(np.asarray(water.GetVelocitiesAttr().Get(k)), want,
+                                       atol=1e-6)
+    # the water moves: the surface's top changes between the frames
+    assert np.ptp([b[1][2] for b in bounds]) > 1e-4
+
+
+def test_crate_is_one_mesh_under_a_time_sampled_rigid_transform(exported, demo_chain):
+    out, stage = exported
+    crate = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Solids/crate"))
+    assert crate, [p.GetPath() for p in stage.Traverse()]
+    assert crate.GetPointsAttr().GetNumTimeSamples() == 0  # authored once, in the body frame
+    ops = crate.GetOrderedXformOps()
+    assert [op.GetOpType() for op in ops] == [UsdGeom.XformOp.TypeTranslate,
+                                              UsdGeom.XformOp.TypeOrient]
+    with h5py.File(demo_chain["SIM.h5"]) as f:
+        pos = f["solids/crate/position"][...]
+        quat = f["solids/crate/orientation"][...]
+    frames = len(pos)
+    assert [op.GetNumTimeSamples() for op in ops] == [frames, frames]
+    body = np.asarray(crate.GetPointsAttr().Get(), np.float64)
+    cache = UsdGeom.XformCache()
+    for k in range(frames):
+        cache.SetTime(Usd.TimeCode(k))
+        m = np.array(cache.GetLocalToWorldTransform(crate.GetPrim()))  # row-vector convention
+        world = body @ m[:3, :3] + m[3, :3]
+        ply = trimesh.load(out / f"crate_{k:05d}.ply", process=False)
+        np.testing.assert_allclose(world, ply.vertices, atol=1e-5)
+        np.testing.assert_allclose(np.array(ops[0].Get(k)), pos[k], atol=1e-12)
+        q = ops[1].Get(k)
+        np.testing.assert_allclose([q.GetReal(), *q.GetImaginary()], quat[k], atol=1e-9)
+    # the crate falls into the water over these frames
+    assert pos[0, 2] - pos[-1, 2] > 0.01
+    # world-space bounds per frame through USD's own bounding-box computation
+    bbox = UsdGeom.BBoxCache(Usd.TimeCode(frames - 1), [UsdGeom.Tokens.default_])
+    lo = np.array(bbox.ComputeWorldBound(crate.GetPrim()).ComputeAlignedRange().GetMin())
+    ply = trimesh.load(out / f"crate_{frames - 1:05d}.ply", process=False)
+    np.testing.assert_allclose(lo, ply.bounds[0], atol=1e-5)
+
+
+def test_particles_with_velocity_and_origin(exported, demo_chain):
+    out, stage = exported
+    pts = UsdGeom.Points(stage.GetPrimAtPath("/World/Particles"))
+    origin = UsdGeom.PrimvarsAPI(pts).GetPrimvar("origin")
+    assert origin.GetInterpolation() == UsdGeom.Tokens.vertex
+    with h5py.File(demo_chain["SIM.h5"]) as f:
+        off = f["frame_offsets"][...]
+        radius = float(f.attrs["particle_radius"])
+        assert pts.GetPointsAttr().GetNumTimeSamples() == len(off) - 1
+        for k in range(len(off) - 1):
+            sl = slice(off[k], off[k + 1])
+            np.testing.assert_allclose(np.asarray(pts.GetPointsAttr().Get(k)), f["position"][sl],
+                                       atol=1e-6)
+            np.testing.assert_allclose(np.asarray(pts.GetVelocitiesAttr().Get(k)),
+                                       f["velocity"][sl], atol=1e-6)
+            np.testing.assert_array_equal(np.asarray(origin.Get(k)), f["origin"][sl])
+        # frames after the first hold particles taken from the video by the correction
+        assert set(np.unique(f["origin"][off[1]:])) >= {0, 1}
+    assert list(pts.GetWidthsAttr().Get()) == pytest.approx([2 * radius])
+
+
+def test_camera_is_the_preview_camera(exported):
+    out, stage = exported
+    manifest = json.loads((out / "manifest.json").read_text())
+    cam = UsdGeom.Camera(stage.GetPrimAtPath("/World/Camera"))
+    gf = cam.GetCamera(Usd.TimeCode.Default())
+    np.testing.assert_allclose(np.array(gf.transform.ExtractTranslation()),
+                               manifest["camera"]["position"], atol=1e-9)
+    assert math.degrees(gf.GetFieldOfView(Gf.Camera.FOVVertical)) == pytest.approx(
+        manifest["camera"]["fov_deg"])
+    # it looks at the target: the target projects onto the image centre
+    view = gf.frustum.ComputeViewMatrix()
+    tgt = view.Transform(Gf.Vec3d(*manifest["camera"]["target"]))
+    assert abs(tgt[0]) < 1e-9 and abs(tgt[1]) < 1e-9 and tgt[2] < 0
+
+
+def test_export_cost_is_a_small_share_of_the_mesh_stage(exported):
+    """Acceptance: writing the USD costs under 10 % of the mesh stage (measured in-stage)."""
+    out, _ = exported
+    t = json.loads((out / "manifest.json").read_text())["timing_s"]
+    stage_seconds = sum(t.values())
+    assert t["usd"] < 0.10 * stage_seconds, t
+
+
+def test_vertex_velocity_is_the_kernel_average():
+    rng = np.random.default_rng(3)
+    p = rng.random((500, 3))
+    # a uniform flow is carried exactly; a linear one to within the kernel's reach
+    v = np.tile([0.1, -0.2, 0.3], (500, 1))
+    x = rng.random((50, 3)) * 0.6 + 0.2
+    np.testing.assert_allclose(vertex_velocity(x, p, v, kernel_radius=0.2), v[:50], rtol=1e-6)
+    lin = p * [1.0, 0.0, 0.0]
+    got = vertex_velocity(x, p, lin, kernel_radius=0.15)
+    assert np.max(np.abs(got[:, 0] - x[:, 0])) < 0.05
+    # a vertex beyond the kernel takes its nearest particle's velocity
+    far = vertex_velocity([[5.0, 5, 5]], p, lin, kernel_radius=0.1)
+    np.testing.assert_allclose(far[0], lin[np.argmin(np.linalg.norm(p - 5.0, axis=1))],
+                               rtol=1e-6)
+
+
+def test_usd_without_usd_core_is_a_one_line_error(demo_chain, tmp_path, invoke, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pxr", None)  # `import pxr` now raises ImportError
+    out = tmp_path / "mesh"
+    res = invoke("mesh", demo_chain["SIM.h5"], "-o", out, "--usd", "--no-render")
+    assert_one_line_error(res, "mesh.usd", "vidfluid[usd]")
+    assert not out.exists()
