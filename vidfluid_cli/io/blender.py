@@ -107,7 +107,20 @@ def render_frames(blender: str, folder: Path, job: Mapping[str, Any], *,
             shutil.rmtree(folder / d, ignore_errors=True)
     log.debug("blender ran %.1f s", time.perf_counter() - t0)
     if rc != 0 or len(seconds) != len(job["frames"]):
-        last = next((t for t in reversed(tail) if "rror" in t), tail[-1] if tail else "")
+        for line in tail:
+            log.debug("blender: %s", line)
+        last = _reason(list(tail))
         raise RunFailure(f"blender ({blender}) exited with status {rc} after rendering "
                          f"{len(seconds)} of {len(job['frames'])} frames: {last}")
     return seconds
+
+
+def _reason(lines: list[str]) -> str:
+    """The line of Blender's output that says why it failed: the Python exception when there is
+    one (Blender's own "Error: script failed" line follows it and says nothing), else the last
+    line."""
+    for line in reversed(lines):
+        head = line.split(":", 1)[0].strip()
+        if head.endswith(("Error", "Exception")) and head.isidentifier() and head != "Error":
+            return line.strip()
+    return lines[-1].strip() if lines else "no output"

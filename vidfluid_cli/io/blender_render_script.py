@@ -31,7 +31,8 @@ from pathlib import Path
 import bpy
 from mathutils import Matrix, Vector
 
-SAND = (0.55, 0.48, 0.36)
+#: the ground plane under the water's bed, a display colour
+SAND = (0.76, 0.70, 0.60)
 
 
 def _input(node, *names):
@@ -59,10 +60,18 @@ def principled(name, color, *, transmission=0.0, roughness=0.5, ior=1.45):
     return mat
 
 
+def linear(color):
+    """sRGB display values to linear: vidfluid's preview draws ``mesh.water_color`` and
+    ``mesh.solid_color`` as display colours, so Blender's materials take them so too and the two
+    renders agree in hue."""
+    return tuple((c / 12.92) if c <= 0.04045 else ((c + 0.055) / 1.055) ** 2.4
+                 for c in (max(0.0, min(1.0, c)) for c in color))
+
+
 def water_tint(color):
-    """Base colour of the glass-like water: the water colour lightened (a transmission tint is
-    applied at every surface crossing, so the dark base colour would turn the water black)."""
-    return tuple(max(0.0, min(1.0, c)) ** 0.25 for c in color)
+    """Base colour of the glass-like water: the water colour, lightened (a transmission tint acts
+    at every surface the light crosses, so the colour itself would turn the water black)."""
+    return tuple(c ** 0.35 for c in linear(color))
 
 
 def setup_scene(job):
@@ -82,6 +91,9 @@ def setup_scene(job):
     scene.cycles.caustics_reflective = False
     scene.cycles.caustics_refractive = False
     scene.cycles.blur_glossy = 1.0
+    # no denoiser in Debian's build (no OpenImageDenoise): clamping the indirect light is what
+    # keeps the sparkle of sky paths refracted through the water down at tens of samples
+    scene.cycles.sample_clamp_indirect = 1.0
     try:
         scene.cycles.use_denoising = True
         scene.cycles.denoiser = "OPENIMAGEDENOISE"
@@ -94,6 +106,12 @@ def setup_scene(job):
     scene.render.image_settings.color_mode = "RGB"
     scene.render.image_settings.color_depth = "8"
     scene.view_settings.view_transform = "Filmic"
+    for look in ("Medium High Contrast", "Filmic - Medium High Contrast"):  # 3.x, 4.x names
+        try:
+            scene.view_settings.look = look
+            break
+        except TypeError:
+            pass
     scene.unit_settings.system = "METRIC"
     scene.unit_settings.scale_length = 1.0
 
@@ -126,12 +144,12 @@ def setup_scene(job):
     sky.sun_elevation = math.asin(max(-1.0, min(1.0, sun_dir.z)))
     sky.sun_rotation = math.atan2(sun_dir.x, -sun_dir.y) % (2 * math.pi)
     background = next(n for n in nodes if n.type == "BACKGROUND")
-    background.inputs["Strength"].default_value = 0.25
+    background.inputs["Strength"].default_value = float(job.get("sky_strength", 0.15))
     world.node_tree.links.new(sky.outputs["Color"], background.inputs["Color"])
     scene.world = world
 
     lamp = bpy.data.lights.new("Sun", "SUN")
-    lamp.energy = 3.0
+    lamp.energy = float(job.get("sun_strength", 2.0))  # W/m^2
     lamp.angle = math.radians(1.0)
     lamp_obj = bpy.data.objects.new("Sun", lamp)
     lamp_obj.rotation_euler = sun_dir.to_track_quat("Z", "Y").to_euler()  # emits along -Z
@@ -139,14 +157,14 @@ def setup_scene(job):
 
     return dict(water=principled("Water", water_tint(job["water_color"]), transmission=1.0,
                                  roughness=0.02, ior=1.33),
-                solid=principled("Solid", job["solid_color"], roughness=0.6),
-                ground=principled("Ground", SAND, roughness=0.9))
+                solid=principled("Solid", linear(job["solid_color"]), roughness=0.6),
+                ground=principled("Ground", linear(SAND), roughness=0.9))
 
 
 def import_ply(path):
     """Import one PLY, return its object (the importer was rewritten in C++ in Blender 3.6)."""
     before = set(bpy.data.objects)
-    if hasattr(bpy.ops.wm, "ply_import"):
+    if bpy.app.version >= (3, 6, 0):  # (hasattr is no test: operators resolve when called)
         bpy.ops.wm.ply_import(filepath=str(path))
     else:
         bpy.ops.import_mesh.ply(filepath=str(path))
@@ -199,6 +217,10 @@ def main():
                 poly.use_smooth = not flat
             mesh.materials.clear()
             mesh.materials.append(materials[m["material"]])
+            if m["material"] == "water":
+                # with caustics off, glass would leave the bed under it in black shadow; water
+                # that casts no shadow lets the sun reach the bed (the usual stand-in)
+                obj.visible_shadow = False
             if ground is None and m["material"] == "water" and len(mesh.vertices):
                 ground = add_ground(world_bounds(obj))
                 ground.data.materials.append(materials["ground"])
