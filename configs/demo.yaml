@@ -22,3 +22,4 @@ simulate:
         density: 500               # kg/m^3: floats half immersed
 mesh:
   render: true
+  usd: true                # also demo/work/mesh/scene.usdc: the whole animation in one USD file

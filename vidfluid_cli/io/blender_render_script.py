@@ -173,10 +173,11 @@ def import_ply(path):
 
 
 def add_ground(bounds):
-    """A sand plane 1 mm under the water's lowest point, four times the water's footprint."""
+    """A sand plane 1 mm under the water's lowest point, reaching to the horizon (50 times the
+    water's footprint: a nearer edge would draw a line across the sky)."""
     (x0, y0, z0), (x1, y1, z1) = bounds
     cx, cy = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
-    half = 2.0 * max(x1 - x0, y1 - y0, 1e-3)
+    half = 25.0 * max(x1 - x0, y1 - y0, 1e-3)
     mesh = bpy.data.meshes.new("Ground")
     z = z0 - 1e-3
     mesh.from_pydata([(cx - half, cy - half, z), (cx + half, cy - half, z),
