@@ -32,6 +32,7 @@ demo: $(STAMP)
 	@echo "  stage files:          $(DEMO)/work/RECON.h5 VELOCITY.h5 VOLUME.h5 SIM.h5"
 	@echo "  meshes (PLY):         $(DEMO)/work/mesh/fluid_*.ply, crate_*.ply"
 	@echo "  rendered video:       $(DEMO)/work/mesh/render.mp4"
+	@echo "  one USD file:         $(DEMO)/work/mesh/scene.usdc"
 	@echo "  input | height | render: $(DEMO)/work/mesh/side_by_side.mp4"
 
 test: $(STAMP)
