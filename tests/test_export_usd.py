@@ -196,3 +196,21 @@ def test_usd_without_usd_core_is_a_one_line_error(demo_chain, tmp_path, invoke, 
     res = invoke("mesh", demo_chain["SIM.h5"], "-o", out, "--usd", "--no-render")
     assert_one_line_error(res, "mesh.usd", "vidfluid[usd]")
     assert not out.exists()
+
+
+def test_solid_names_usd_cannot_spell(tmp_path):
+    """Names the scene allows but USD prim names do not ('-', a leading digit) still export, each
+    to its own prim, with the original name kept."""
+    from vidfluid_cli.store.usdfile import UsdSceneWriter
+    from vidfluid_cli.surface.solids import box_mesh
+    w = UsdSceneWriter(tmp_path / "s.usdc", fps=10.0, n_frames=2, particle_radius=0.01)
+    box = box_mesh(np.array([0.1, 0.1, 0.1]))
+    for name in ("a-b", "a_b", "2nd"):
+        w.add_solid(name, box.vertices, box.faces, box.normals, np.zeros((2, 3)),
+                    np.tile([1.0, 0, 0, 0], (2, 1)), color=(1, 0, 0), flat=True)
+    w.save()
+    stage = Usd.Stage.Open(str(tmp_path / "s.usdc"))
+    kids = stage.GetPrimAtPath("/World/Solids").GetChildren()
+    assert sorted(p.GetCustomDataByKey("vidfluid:name") for p in kids) == ["2nd", "a-b", "a_b"]
+    assert len({p.GetPath() for p in kids}) == 3
+    assert not list(tmp_path.glob(".*tmp*"))  # the temporary file was renamed into place

@@ -191,7 +191,9 @@ class UsdSceneWriter:
         Parameters
         ----------
         name : str
-            Letters, digits, ``_`` and ``-`` (``-`` becomes ``_`` in the prim name).
+            Letters, digits, ``_`` and ``-`` (``-`` becomes ``_`` in the prim name, a leading
+            digit gets a ``_`` before it, a clash a ``_N`` after it; the name itself is kept in
+            the prim's ``customData["vidfluid:name"]``).
         vertices : (V, 3) float
             Body frame, m (offsets from the centre of mass).
         faces : (T, 3) int
@@ -213,6 +215,9 @@ class UsdSceneWriter:
         prim_name = name.replace("-", "_")
         if prim_name[:1].isdigit():
             prim_name = f"_{prim_name}"
+        base, n = prim_name, 1
+        while self.stage.GetPrimAtPath(f"/World/Solids/{prim_name}"):  # "a-b" beside "a_b"
+            prim_name, n = f"{base}_{n}", n + 1
         mesh = UsdGeom.Mesh.Define(self.stage, f"/World/Solids/{prim_name}")
         mesh.GetPrim().SetCustomDataByKey("vidfluid:name", name)
         self._bind(mesh, "Solid", color)
