@@ -193,7 +193,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                f"in {sec:.1f} s (per frame: field {1e3 * t['field'] / manifest['frames']:.0f} ms, "
                f"marching cubes {1e3 * t['marching_cubes'] / manifest['frames']:.0f} ms, render "
                f"{1e3 * t['render'] / manifest['frames']:.0f} ms"
-               + (f" {mcfg.renderer}" if mcfg.render else "")
+               + (f" ({mcfg.renderer})" if mcfg.render else "")
                + (f", USD {1e3 * t['usd'] / manifest['frames']:.0f} ms" if mcfg.usd else "")
                + ")")
     return StageResult(output_path, skipped=False, seconds=sec, summary=summary, extra=manifest)
