@@ -156,9 +156,8 @@ class UsdSceneWriter:
         self.water.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
 
         self.particles = UsdGeom.Points.Define(stage, "/World/Particles")
-        self.particles.CreateWidthsAttr()
+        self.particles.CreateWidthsAttr(_float_array([2.0 * self.radius]))
         self.particles.SetWidthsInterpolation(UsdGeom.Tokens.constant)
-        self.particles.CreateWidthsAttr().Set(_float_array([2.0 * self.radius]))
         self._origin = UsdGeom.PrimvarsAPI(self.particles).CreatePrimvar(
             "origin", Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.vertex)
         self._origin.GetAttr().SetDocumentation(
