@@ -171,8 +171,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             return StageResult(output_path, skipped=True, seconds=time.perf_counter() - t_start,
                                summary=f"{output_path} is current: skipped")
         # what the options need from the machine is checked before any work: a one-line error
-        blender = (blender_io.find_blender(mcfg.blender) if mcfg.render and mcfg.renderer == "blender"
-                   else None)
+        use_blender = mcfg.render and mcfg.renderer == "blender"
+        blender = blender_io.find_blender(mcfg.blender) if use_blender else None
         if mcfg.usd:
             require_usd()
         remove_dead_temporaries(output_path)
