@@ -1,5 +1,5 @@
-"""Runs INSIDE Blender (``blender -b --factory-startup --python THIS -- JOB.json``): renders the mesh
-stage's PLY files with Cycles on the CPU, one PNG per frame.
+"""Runs INSIDE Blender (``blender -b --factory-startup --python THIS -- JOB.json``): renders the
+mesh stage's PLY files with Cycles on the CPU, one PNG per frame.
 
 Not imported by vidfluid itself (``bpy`` exists only in Blender's Python); the mesh stage's
 ``--renderer blender`` (:mod:`vidfluid_cli.io.blender`) writes the job and runs Blender on this
