@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+import numpy as np
 import yaml
 
 from .correct.params import ICP_APPLY, MERGE_POSITIONS
@@ -55,6 +56,18 @@ class InputConfig:
                                       "relative paths are relative to the config file")
     frames: str | None = opt(None, help="frame range A:B (0-based, B exclusive, either may be "
                                         "empty), e.g. '0:100'")
+    roi: list[float] | None = opt(None, unit="px", length=4,
+                                  help="region of interest [x0, y0, width, height] of the input "
+                                       "frame (x along columns): only these pixels are water; "
+                                       "default: the whole frame (docs/footage.md)")
+    mask: Any = opt(None, help="water mask: an image file the size of the input frame whose "
+                               "non-zero pixels are water, or a polygon [[x, y], ...] of input "
+                               "pixels; combined with roi (docs/footage.md)")
+    rectify: dict | None = opt(None, help="oblique camera: {image_points: [[x, y] x 4] px, "
+                                          "water_points: [[X, Y] x 4] m on the water plane, "
+                                          "meters_per_pixel: optional}; frames are warped to a "
+                                          "top-down grid whose scale replaces "
+                                          "scene.meters_per_pixel (docs/footage.md)")
 
 
 @dataclass
@@ -391,6 +404,7 @@ def from_dict(data: Mapping[str, Any] | None, *, source: str = "config",
 def _cross_checks(cfg: Config, src: str) -> None:
     if cfg.input.frames is not None:
         parse_frame_range(cfg.input.frames, key=f"{src}: input.frames")
+    _check_input_geometry(cfg.input, src)
     for key in ("fill_window", "smooth_window"):
         if getattr(cfg.reconstruct, key) % 2 == 0:
             raise ConfigError(f"{src}: reconstruct.{key} = {getattr(cfg.reconstruct, key)} "
@@ -402,6 +416,71 @@ def _cross_checks(cfg: Config, src: str) -> None:
     if corr.drop_radius < corr.match_radius:
         raise ConfigError(f"{src}: simulate.correct.drop_radius = {corr.drop_radius} must be >= "
                           f"simulate.correct.match_radius = {corr.match_radius}")
+
+
+def _point_list(value: Any, where: str, n: int | None = None) -> list[list[float]]:
+    """``[[a, b], ...]`` of finite numbers (exactly ``n`` pairs when given), else ConfigError."""
+    what = f"a list of {n} [x, y] pairs" if n else "a list of [x, y] pairs"
+    if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
+        raise ConfigError(f"{where} = {_show(value)} must be {what}")
+    out = []
+    for pt in value:
+        if (not isinstance(pt, (list, tuple)) or len(pt) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                           and math.isfinite(v) for v in pt)):
+            raise ConfigError(f"{where}: {_show(pt)} is not an [x, y] pair of numbers ({what})")
+        out.append([float(pt[0]), float(pt[1])])
+    return out
+
+
+def _check_input_geometry(ic: InputConfig, src: str) -> None:
+    """input.roi, input.mask and input.rectify: types and shapes (the frame size is the stage's
+    to check, it is not known here)."""
+    if ic.roi is not None:
+        if not all(float(v).is_integer() for v in ic.roi):
+            raise ConfigError(f"{src}: input.roi = {_show(ic.roi)} must be whole pixels "
+                              f"[x0, y0, width, height]")
+        ic.roi = [int(v) for v in ic.roi]
+        if ic.roi[0] < 0 or ic.roi[1] < 0 or ic.roi[2] < 3 or ic.roi[3] < 3:
+            raise ConfigError(f"{src}: input.roi = {_show(ic.roi)} needs x0, y0 >= 0 and width, "
+                              f"height >= 3 px")
+    if ic.mask is not None:
+        if isinstance(ic.mask, str):
+            if not ic.mask.strip():
+                raise ConfigError(f"{src}: input.mask must not be empty")
+        else:
+            pts = _point_list(ic.mask, f"{src}: input.mask")
+            if len(pts) < 3:
+                raise ConfigError(f"{src}: input.mask = {_show(ic.mask)}: a polygon needs at "
+                                  f"least 3 [x, y] vertices (or give an image file)")
+            ic.mask = pts
+    if ic.rectify is not None:
+        known = {"image_points", "water_points", "meters_per_pixel"}
+        unknown = sorted(set(ic.rectify) - known)
+        if unknown:
+            raise ConfigError(f"{src}: unknown key 'input.rectify.{unknown[0]}' (known: "
+                              f"{', '.join(sorted(known))})")
+        for key in ("image_points", "water_points"):
+            if key not in ic.rectify:
+                raise ConfigError(f"{src}: input.rectify.{key} is missing (four [x, y] pairs)")
+        img = _point_list(ic.rectify["image_points"], f"{src}: input.rectify.image_points", 4)
+        wat = _point_list(ic.rectify["water_points"], f"{src}: input.rectify.water_points", 4)
+        s = ic.rectify.get("meters_per_pixel")
+        if s is not None and (isinstance(s, bool) or not isinstance(s, (int, float))
+                              or not math.isfinite(s) or not 0 < s <= 100):
+            raise ConfigError(f"{src}: input.rectify.meters_per_pixel = {_show(s)} is out of "
+                              f"range (0, 100] m/px")
+        from .vision.rectify import plan_rectification
+        try:
+            plan = plan_rectification(img, wat, meters_per_pixel=s)
+        except (ValueError, np.linalg.LinAlgError) as e:
+            raise ConfigError(f"{src}: input.rectify: {e}") from None
+        if plan.rows * plan.cols > 64_000_000:
+            raise ConfigError(f"{src}: input.rectify: the rectified grid would be "
+                              f"{plan.cols}x{plan.rows} px; give a larger "
+                              f"input.rectify.meters_per_pixel")
+        ic.rectify = {"image_points": img, "water_points": wat,
+                      "meters_per_pixel": None if s is None else float(s)}
 
 
 def load_config(path: str | Path | None, overrides: Mapping[str, Any] | None = None) -> Config:

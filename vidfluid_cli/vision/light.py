@@ -42,17 +42,26 @@ class LightEstimate:
     slant_assumed: bool
 
 
-def structure_tensor(grey: np.ndarray) -> np.ndarray:
+def structure_tensor(grey: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
     """Mean outer product of the central-difference image gradient, (2, 2) float64.
 
     Parameters
     ----------
     grey : (H, W) array
         Grey level, any linear scale.
+    mask : (H, W) bool, optional
+        Water pixels: only gradients whose four neighbours are all water count (the edge of
+        the water against a bank is not shading).
     """
     g = np.asarray(grey, dtype=np.float64)
     gx = 0.5 * (g[1:-1, 2:] - g[1:-1, :-2])
     gy = 0.5 * (g[2:, 1:-1] - g[:-2, 1:-1])
+    if mask is not None:
+        m = np.asarray(mask, dtype=bool)
+        sel = m[1:-1, 2:] & m[1:-1, :-2] & m[2:, 1:-1] & m[:-2, 1:-1]
+        if not sel.any():
+            return np.zeros((2, 2))
+        gx, gy = gx[sel], gy[sel]
     return np.array([[np.mean(gx * gx), np.mean(gx * gy)], [np.mean(gx * gy), np.mean(gy * gy)]])
 
 
@@ -68,8 +77,8 @@ def estimate_tilt(J: np.ndarray) -> tuple[float, float]:
 
 
 def estimate_light(frames: list[np.ndarray], *, ambient: float = 0.0,
-                   albedo: float | None = None, assumed_slant_deg: float = 45.0
-                   ) -> LightEstimate:
+                   albedo: float | None = None, assumed_slant_deg: float = 45.0,
+                   mask: np.ndarray | None = None) -> LightEstimate:
     """Estimate tilt, slant and albedo from a few grey frames.
 
     Parameters
@@ -82,10 +91,12 @@ def estimate_light(frames: list[np.ndarray], *, ambient: float = 0.0,
         Known albedo: then the slant is estimated from the mean brightness.
     assumed_slant_deg : float
         Slant used when the albedo is unknown.
+    mask : (H, W) bool, optional
+        Water pixels; the rest of the frame (banks, sky) is ignored.
     """
-    J = sum(structure_tensor(f) for f in frames) / max(len(frames), 1)
+    J = sum(structure_tensor(f, mask) for f in frames) / max(len(frames), 1)
     tilt, aniso = estimate_tilt(J)
-    mean_lit = float(np.mean([np.mean(f) for f in frames])) - ambient
+    mean_lit = float(np.mean([np.mean(f if mask is None else f[mask]) for f in frames])) - ambient
     if albedo is not None:
         c = min(max(mean_lit / albedo, 1e-3), 1.0)
         slant = math.degrees(math.acos(c))
