@@ -8,6 +8,9 @@ workdir: work    # folder of the stage files; relative to the config file
 input:
   path: clip.mkv    # video file (mp4, avi, mov, mkv) or folder of frames; relative paths are relative to the config file
   frames: null    # frame range A:B (0-based, B exclusive, either may be empty), e.g. '0:100'
+  roi: null    # [px] region of interest [x0, y0, width, height] of the input frame (x along columns): only these pixels are water; default: the whole frame (docs/footage.md)
+  mask: null    # water mask: an image file the size of the input frame whose non-zero pixels are water, or a polygon [[x, y], ...] of input pixels; combined with roi (docs/footage.md)
+  rectify: null    # oblique camera: {image_points: [[x, y] x 4] px, water_points: [[X, Y] x 4] m on the water plane, meters_per_pixel: optional}; frames are warped to a top-down grid whose scale replaces scene.meters_per_pixel (docs/footage.md)
 
 scene:
   fps: null    # [1/s] frame rate; default: the container's

@@ -26,6 +26,26 @@ def _plain(o):
     return o.tolist() if hasattr(o, "tolist") else str(o)
 
 
+def _quality_lines(attrs: dict) -> list[str]:
+    """The quality figure of RECON.h5 and the plausibility of VELOCITY.h5, when the file has them
+    (docs/footage.md)."""
+    out = []
+    if "quality_correlation_mean" in attrs:
+        out.append(f"  quality            shading explained r = "
+                   f"{_fmt(attrs['quality_correlation_mean'])} (worst frame "
+                   f"{_fmt(attrs.get('quality_correlation_min'))}), rms "
+                   f"{_fmt(attrs.get('quality_rms_mean'))} of contrast "
+                   f"{_fmt(attrs.get('quality_contrast_mean'))} (intensity units; per frame: "
+                   f"quality_correlation, quality_rms)")
+    if "froude_p99_max" in attrs:
+        n = attrs.get("implausible_frames", 0)
+        verdict = "plausible" if not n else f"implausible in {_fmt(n)} frames (see implausible)"
+        out.append(f"  plausibility       {verdict}: Froude number <= "
+                   f"{_fmt(attrs['froude_p99_max'])}, mass-balance residual <= "
+                   f"{_fmt(attrs.get('mass_residual_max'))}")
+    return out
+
+
 @click.command()
 @click.argument("file", type=click.Path(path_type=Path))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
@@ -56,6 +76,8 @@ def info(file: Path, as_json: bool) -> None:
                                f"{str(d.get('digest', ''))[:19]}")
             else:  # whatever a hand-written file holds there (an array, a number) still prints
                 click.echo(f"  {k:<18} {json.dumps(obj, sort_keys=True, default=_plain)}")
+    for line in _quality_lines(attrs):
+        click.echo(line)
     other = {k: v for k, v in attrs.items() if k not in _PROVENANCE + ("params", "inputs")}
     if other:
         click.echo("  attributes")

@@ -207,6 +207,29 @@ def correction_params(sc) -> CorrectionParams:
                             min_matched_fraction=c.min_matched_fraction)
 
 
+#: the sound speed is chosen for fluid speeds up to this many sqrt(g H) (Froude 2: beyond any
+#: flow the video stages can see, issue 14): a runaway velocity estimate must not set it
+SOUND_SPEED_MAX_FROUDE = 2.0
+
+
+def _bounded_velocity(position: np.ndarray, velocity: np.ndarray, bed_z: float) -> np.ndarray:
+    """Initial velocities (N, 3) m/s with speeds capped at SOUND_SPEED_MAX_FROUDE sqrt(g H), for
+    the choice of the sound speed only (H: the fluid's height above the bed, m)."""
+    if not len(velocity):
+        return velocity
+    from ..sph.constants import G
+    height = max(float(position[:, 2].max() - bed_z), 0.0)
+    cap = SOUND_SPEED_MAX_FROUDE * math.sqrt(G * height)
+    speed = np.sqrt((np.asarray(velocity, np.float64) ** 2).sum(axis=1))
+    if cap <= 0 or float(speed.max()) <= cap:
+        return velocity
+    log.warning("initial fluid speeds up to %.3g m/s exceed %.0f sqrt(g H) = %.3g m/s (the fastest "
+                "a %.3g m deep flow plausibly moves); the sound speed is set for %.3g m/s, not for "
+                "them (check the velocity stage's plausibility warning)", float(speed.max()),
+                SOUND_SPEED_MAX_FROUDE, cap, height, cap)
+    return velocity * np.minimum(1.0, cap / np.maximum(speed, 1e-300))[:, None]
+
+
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
         resume: bool = False, frames: int | None = None, correction: bool | None = None,
         scene_path: Path | None = None, corrector: Callable | None = None, hook=None,
@@ -307,7 +330,10 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             log.debug("domain top raised from %.4g m to %.4g m to hold the solids",
                      info["volume_top"], placed.domain_max[2])
     # ---------------------------------------------------------------------------------------
-    c = sc.sound_speed or 10.0 * max(expected_speed(pos0, vel0, bed_z), solid_speed)
+    # with the correction on the fluid's velocity is the video's estimate: bounded by physics
+    # for the sound speed; a hand-set initial state (--no-correction) is taken as given
+    vel_c = _bounded_velocity(pos0, vel0, bed_z) if correct_on else vel0
+    c = sc.sound_speed or 10.0 * max(expected_speed(pos0, vel_c, bed_z), solid_speed)
     params = solver_params(sc, spacing=spacing, sound_speed=c)
     record = to_dict(sc)
     record.update(frames=int(n_intervals), correction=bool(correct_on),

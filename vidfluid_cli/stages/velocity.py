@@ -3,6 +3,13 @@
 Reads the height field, checks it against the bed depth, calls one method of
 :data:`~vidfluid_cli.vision.methods.VELOCITY_METHODS` (pure functions in
 ``vision/velocity_*.py``) and writes the contract's datasets.
+
+Where RECON.h5 marks pixels that are not water (``water_mask``, from ``input.roi`` /
+``input.mask`` / ``input.rectify``), the velocity there is set to zero: no water flows through a
+bank (the solve sees them as still water, eta = 0). The result is then checked against
+shallow-water physics (:mod:`~vidfluid_cli.vision.plausibility`: Froude number, speed against
+sqrt(g d), mass-balance residual), recorded per frame, and a warning names the frames where it is
+implausible.
 """
 from __future__ import annotations
 
@@ -18,7 +25,9 @@ from ..errors import InputError
 from ..sph.constants import G  # m/s^2, one gravity for the whole product
 from ..store import StageWriter, describe_inputs, open_stage, require_finite, should_write
 from ..store.stagefile import check_clip_memory
+from ..vision.cleanup import fill_holes
 from ..vision.methods import VELOCITY_METHODS
+from ..vision.plausibility import MAX_FROUDE, MAX_MASS_RESIDUAL, flow_plausibility, frame_ranges
 from ..vision.velocity_operators import time_derivative
 from . import StageResult
 
@@ -75,22 +84,38 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         for k in range(height.shape[0]):
             require_finite(height[k], input_path, "height", k)
         fps, rows, cols = r.fps, r.rows, r.cols
+        water = None
+        if "water_mask" in r:
+            water = np.asarray(r["water_mask"][()], dtype=bool)
+            if water.shape != (rows, cols):
+                raise InputError(f"{input_path}: water_mask is {water.shape}, expected "
+                                 f"({rows}, {cols})")
     if min(rows, cols) < 3:
         raise InputError(f"{input_path}: height: frames are {rows}x{cols} px, expected at least "
                          f"3x3")
     depth_px, g_px = d / s, G / s
     check_depth(height, depth_px, input_path, d, s)
     T = height.shape[0]
+    solve_height = height
+    if water is not None and not water.all():
+        # the solve runs on the whole grid: continue the water smoothly over what is not water,
+        # so that no step at the shore drives the momentum equation (g grad eta) there
+        solve_height = np.stack([fill_holes(height[k], ~water, window=3)
+                                 for k in range(T)]).astype(np.float32)
     passes = 1 + (vc.advection_passes if vc.method == "momentum" else 0)
     with tqdm(total=T * passes, desc="velocity", unit="frame", disable=None,
               leave=False) as bar:
         u, v, info = VELOCITY_METHODS[vc.method](
-            height, fps=fps, depth_px=depth_px, g_px=g_px, alpha=vc.alpha, tol=vc.tol,
+            solve_height, fps=fps, depth_px=depth_px, g_px=g_px, alpha=vc.alpha, tol=vc.tol,
             maxiter=vc.maxiter, window=vc.window, rest_weight=vc.rest_weight,
             advection_passes=vc.advection_passes, progress=bar.update)
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(v))):
         raise InputError(f"{input_path}: height: the velocity solve diverged (NaN); check the "
                          f"bed depth and the heights")
+    if water is not None and not water.all():
+        u[:, ~water] = 0.0
+        v[:, ~water] = 0.0
+    check = flow_plausibility(height, u, v, fps=fps, depth_px=depth_px, g_px=g_px, water=water)
     with StageWriter(output_path, "velocity", params=params, inputs=inputs, fps=fps,
                      meters_per_pixel=s, rows=rows, cols=cols) as w:
         shape = (T, rows, cols)
@@ -101,14 +126,52 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         w.create_dataset("accel_u", shape, "f4", data=time_derivative(u, fps).astype(np.float32))
         w.create_dataset("accel_v", shape, "f4", data=time_derivative(v, fps).astype(np.float32))
         w.create_dataset("solver_iterations", (T,), "i8", data=info["iterations"])
+        w.create_dataset("froude_p99", (T,), "f4", data=check["froude_p99"])
+        w.create_dataset("speed_p99", (T,), "f4", data=check["speed_p99"])
+        w.create_dataset("mass_residual", (T,), "f4", data=check["mass_residual"])
+        w.create_dataset("implausible", (T,), "bool", data=check["implausible"])
+        if water is not None:
+            w.create_dataset("water_mask", (rows, cols), "bool", data=water)
+        w.attrs["froude_p99_max"] = float(np.max(check["froude_p99"]))
+        w.attrs["mass_residual_max"] = (float(np.nanmax(check["mass_residual"]))
+                                        if np.isfinite(check["mass_residual"]).any()
+                                        else float("nan"))
+        w.attrs["implausible_frames"] = np.int64(np.count_nonzero(check["implausible"]))
         w.attrs["alpha"] = float(vc.alpha)
         w.attrs["bed_depth_m"] = d
         w.attrs["method"] = vc.method
         w.attrs["g_px"] = g_px
     seconds = time.perf_counter() - t0
     speed = np.sqrt(u.astype(np.float64) ** 2 + v.astype(np.float64) ** 2)
+    mean_speed = float(speed[:, water].mean() if water is not None else speed.mean())
+    c0 = float(np.sqrt(G * d))
+    froude = float(np.max(check["froude_p99"]))
+    resid = check["mass_residual"]
+    resid_max = float(np.nanmax(resid)) if np.isfinite(resid).any() else float("nan")
+    bad = np.flatnonzero(check["implausible"])
     summary = (f"{T} frames {cols}x{rows}, method {vc.method}, mean |u| "
-               f"{speed.mean() * s:.3g} m/s, {1000 * seconds / T:.1f} ms/frame")
+               f"{mean_speed * s:.3g} m/s (sqrt(g d) = {c0:.3g} m/s, Froude <= {froude:.2g}, "
+               f"mass residual <= {resid_max:.2g}), {1000 * seconds / T:.1f} ms/frame")
+    if bad.size:
+        summary += f"; implausible in {bad.size} of {T} frames"
+        fast = np.flatnonzero(check["froude_p99"] > MAX_FROUDE)
+        loose = np.flatnonzero(np.nan_to_num(resid, nan=0.0) > MAX_MASS_RESIDUAL)
+        reasons = []
+        if fast.size:
+            reasons.append(f"faster than shallow-water waves (Froude number above "
+                           f"{MAX_FROUDE:g} over 1% of the water, up to {froude:.2g}; 99% speed "
+                           f"{float(check['speed_p99'].max()) * s:.3g} m/s against sqrt(g d) = "
+                           f"{c0:.3g} m/s) in frames {frame_ranges(fast)}")
+        if loose.size:
+            reasons.append(f"not explaining how the surface changes (mass-balance residual "
+                           f"above {MAX_MASS_RESIDUAL:g} of |h_t|, up to {resid_max:.2g}) in "
+                           f"frames {frame_ranges(loose)}")
+        log.warning("%s: the velocity is implausible: %s. Check scene.bed_depth_m, "
+                    "scene.meters_per_pixel and scene.fps, and whether the frames show only "
+                    "water (input.roi / input.mask / input.rectify, docs/footage.md)",
+                    output_path, "; ".join(reasons))
     log.info("velocity: %s -> %s", summary, output_path)
     return StageResult(output_path, seconds=seconds, summary=summary,
-                       extra={"iterations": int(np.sum(info["iterations"]))})
+                       extra={"iterations": int(np.sum(info["iterations"])),
+                              "implausible_frames": bad.tolist(), "froude_p99_max": froude,
+                              "mass_residual_max": resid_max})
