@@ -60,7 +60,7 @@ class InputConfig:
                                   help="region of interest [x0, y0, width, height] of the input "
                                        "frame (x along columns): only these pixels are water; "
                                        "default: the whole frame (docs/footage.md)")
-    mask: Any = opt(None, help="water mask: an image file the size of the input frame whose "
+    mask: object | None = opt(None, help="water mask: an image file the size of the input frame whose "
                                "non-zero pixels are water, or a polygon [[x, y], ...] of input "
                                "pixels; combined with roi (docs/footage.md)")
     rectify: dict | None = opt(None, help="oblique camera: {image_points: [[x, y] x 4] px, "

@@ -207,27 +207,37 @@ def correction_params(sc) -> CorrectionParams:
                             min_matched_fraction=c.min_matched_fraction)
 
 
-#: the sound speed is chosen for fluid speeds up to this many sqrt(g H) (Froude 2: beyond any
-#: flow the video stages can see, issue 14): a runaway velocity estimate must not set it
+#: with the correction on, the fluid's velocity is the video's estimate: speeds above this many
+#: sqrt(g H) (Froude 2, beyond any flow the video stages can see) are capped, so that a runaway
+#: estimate sets neither the sound speed nor the time step (issue 14)
 SOUND_SPEED_MAX_FROUDE = 2.0
 
 
-def _bounded_velocity(position: np.ndarray, velocity: np.ndarray, bed_z: float) -> np.ndarray:
-    """Initial velocities (N, 3) m/s with speeds capped at SOUND_SPEED_MAX_FROUDE sqrt(g H), for
-    the choice of the sound speed only (H: the fluid's height above the bed, m)."""
-    if not len(velocity):
-        return velocity
+def _speed_cap(position: np.ndarray, bed_z: float) -> float:
+    """SOUND_SPEED_MAX_FROUDE sqrt(g H), m/s (H: the fluid's height above the bed, m)."""
     from ..sph.constants import G
-    height = max(float(position[:, 2].max() - bed_z), 0.0)
-    cap = SOUND_SPEED_MAX_FROUDE * math.sqrt(G * height)
-    speed = np.sqrt((np.asarray(velocity, np.float64) ** 2).sum(axis=1))
-    if cap <= 0 or float(speed.max()) <= cap:
+    height = max(float(position[:, 2].max() - bed_z), 0.0) if len(position) else 0.0
+    return SOUND_SPEED_MAX_FROUDE * math.sqrt(G * height)
+
+
+def _bounded_velocity(velocity: np.ndarray, cap: float, *, what: str,
+                      warned: list[bool]) -> np.ndarray:
+    """Velocities (N, 3) m/s with speeds above ``cap`` scaled down to it; the first capping of a
+    run warns (``warned`` holds whether it did), later ones log at debug level."""
+    if not len(velocity) or cap <= 0:
         return velocity
-    log.warning("initial fluid speeds up to %.3g m/s exceed %.0f sqrt(g H) = %.3g m/s (the fastest "
-                "a %.3g m deep flow plausibly moves); the sound speed is set for %.3g m/s, not for "
-                "them (check the velocity stage's plausibility warning)", float(speed.max()),
-                SOUND_SPEED_MAX_FROUDE, cap, height, cap)
-    return velocity * np.minimum(1.0, cap / np.maximum(speed, 1e-300))[:, None]
+    speed = np.sqrt((np.asarray(velocity, np.float64) ** 2).sum(axis=1))
+    fastest = float(speed.max())
+    if fastest <= cap:
+        return velocity
+    say = log.debug if warned[0] else log.warning
+    say("%s: fluid speeds up to %.3g m/s exceed %.0f sqrt(g H) = %.3g m/s, the fastest flow the "
+        "video plausibly shows; capped there, and the sound speed is set for %.3g m/s (check "
+        "the velocity stage's plausibility warning)", what, fastest, SOUND_SPEED_MAX_FROUDE, cap,
+        cap)
+    warned[0] = True
+    scale = np.minimum(1.0, cap / np.maximum(speed, 1e-300))[:, None]
+    return (velocity * scale).astype(velocity.dtype, copy=False)
 
 
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
@@ -330,10 +340,14 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             log.debug("domain top raised from %.4g m to %.4g m to hold the solids",
                      info["volume_top"], placed.domain_max[2])
     # ---------------------------------------------------------------------------------------
-    # with the correction on the fluid's velocity is the video's estimate: bounded by physics
-    # for the sound speed; a hand-set initial state (--no-correction) is taken as given
-    vel_c = _bounded_velocity(pos0, vel0, bed_z) if correct_on else vel0
-    c = sc.sound_speed or 10.0 * max(expected_speed(pos0, vel_c, bed_z), solid_speed)
+    # with the correction on, the fluid's velocity is the video's estimate, bounded by physics;
+    # a hand-set initial state (--no-correction) is taken as given
+    speed_cap = _speed_cap(pos0, bed_z) if correct_on else math.inf
+    cap_warned = [False]
+    if correct_on:
+        vel0 = _bounded_velocity(vel0, speed_cap, what=f"{input_path}: frame 0",
+                                 warned=cap_warned)
+    c = sc.sound_speed or 10.0 * max(expected_speed(pos0, vel0, bed_z), solid_speed)
     params = solver_params(sc, spacing=spacing, sound_speed=c)
     record = to_dict(sc)
     record.update(frames=int(n_intervals), correction=bool(correct_on),
@@ -394,8 +408,11 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                     f"{k + 1})") from None
             cstats: dict = {}
             if correct_on and k + 1 < info["n_frames"]:
-                cstats = _correct(state, corrector, _video_frame(input_path, k + 1), info, sc,
-                                  hook, solver.mass)
+                video = _video_frame(input_path, k + 1)
+                video["velocity"] = _bounded_velocity(video["velocity"], speed_cap,
+                                                      what=f"{input_path}: frame {k + 1}",
+                                                      warned=cap_warned)
+                cstats = _correct(state, corrector, video, info, sc, hook, solver.mass)
             substeps += stats.substeps
             wall_hits += stats.wall_hits
             dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
