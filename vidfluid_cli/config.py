@@ -472,9 +472,17 @@ def _check_input_geometry(ic: InputConfig, src: str) -> None:
                               f"range (0, 100] m/px")
         from .vision.rectify import plan_rectification
         try:
-            plan = plan_rectification(img, wat, meters_per_pixel=s)
-        except (ValueError, np.linalg.LinAlgError) as e:
+            with np.errstate(all="ignore"):
+                plan = plan_rectification(img, wat, meters_per_pixel=s)
+        except ValueError as e:
             raise ConfigError(f"{src}: input.rectify: {e}") from None
+        except (ArithmeticError, np.linalg.LinAlgError):
+            raise ConfigError(f"{src}: input.rectify: the four point pairs fix no homography "
+                              f"(repeated or collinear points?)") from None
+        if not (math.isfinite(plan.meters_per_pixel) and plan.meters_per_pixel > 0
+                and np.all(np.isfinite(plan.grid_to_image))):
+            raise ConfigError(f"{src}: input.rectify: the points fix no usable scale (are the "
+                              f"water points distinct, in metres?)")
         if plan.rows * plan.cols > 64_000_000:
             raise ConfigError(f"{src}: input.rectify: the rectified grid would be "
                               f"{plan.cols}x{plan.rows} px; give a larger "
