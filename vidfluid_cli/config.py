@@ -474,11 +474,11 @@ def _check_input_geometry(ic: InputConfig, src: str) -> None:
         try:
             with np.errstate(all="ignore"):
                 plan = plan_rectification(img, wat, meters_per_pixel=s)
-        except ValueError as e:
-            raise ConfigError(f"{src}: input.rectify: {e}") from None
-        except (ArithmeticError, np.linalg.LinAlgError):
+        except (ArithmeticError, np.linalg.LinAlgError):  # LinAlgError is a ValueError
             raise ConfigError(f"{src}: input.rectify: the four point pairs fix no homography "
                               f"(repeated or collinear points?)") from None
+        except ValueError as e:
+            raise ConfigError(f"{src}: input.rectify: {e}") from None
         if not (math.isfinite(plan.meters_per_pixel) and plan.meters_per_pixel > 0
                 and np.all(np.isfinite(plan.grid_to_image))):
             raise ConfigError(f"{src}: input.rectify: the points fix no usable scale (are the "
