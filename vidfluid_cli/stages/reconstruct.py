@@ -105,6 +105,14 @@ class Geometry:
             return np.ascontiguousarray(grey[rs, cs]), np.ascontiguousarray(bgr[rs, cs])
         return grey, bgr
 
+    def apply_grey(self, grey: np.ndarray) -> np.ndarray:
+        """The grey level (H, W) of an input frame on the grid (for the light estimate)."""
+        if self.rect is not None:
+            return warp_to_grid(grey, self.rect)[0].astype(np.float32)
+        if self.crop is not None:
+            return np.ascontiguousarray(grey[self.crop[0], self.crop[1]])
+        return grey
+
     @property
     def masked(self) -> bool:
         """Some pixel of the grid is not water."""
@@ -189,7 +197,7 @@ def resolve_light(video: Path, start: int, stop: int, cfg: Config,
     if sc.light_tilt_deg is not None and sc.light_slant_deg is not None and sc.albedo is not None:
         return Light(float(sc.light_tilt_deg), float(sc.light_slant_deg), float(sc.albedo), False)
     n = min(rc.light_frames, stop - start)
-    greys = [(f.grey if geometry is None else geometry.apply(f.grey, f.bgr)[0])
+    greys = [(f.grey if geometry is None else geometry.apply_grey(f.grey))
              for f in iter_frames(video, start, start + n)]
     if not greys:
         raise InputError(f"{video}: no frame could be decoded to estimate the light")
