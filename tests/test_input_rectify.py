@@ -158,3 +158,29 @@ def test_bad_rectify_is_a_one_line_error(tmp_path, tiny_waves, invoke, rectify, 
     r = invoke("reconstruct", tiny_waves / "clip.mkv", "-o", tmp_path / "r.h5", "--config", cfg)
     assert_one_line_error(r, "input.rectify", needle)
     assert not (tmp_path / "r.h5").exists()
+
+
+def test_run_completes_on_the_oblique_clip_with_rectify_and_mask(clips, invoke, tmp_path):
+    """The whole chain as a user runs it on an oblique clip: rectified, masked, simulated."""
+    _, oblique, _ = clips
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text(yaml.safe_dump({
+        "input": {"path": str(oblique), "frames": "0:3",
+                  "rectify": {"image_points": IMAGE_CORNERS, "water_points": WATER_CORNERS},
+                  # the far bank's strip of the grid is not water
+                  "mask": [[0, 30], [199, 30], [199, 149], [0, 149]]},
+        "workdir": str(tmp_path / "work"),
+        "scene": {"fps": 25.0, "bed_depth_m": 0.1, "light_tilt_deg": 30.0,
+                  "light_slant_deg": 45.0}}))
+    r = invoke("run", cfg, "--to", "simulate")
+    assert r.exit_code == 0, r.output
+    assert "rectified from 200x150" in r.stdout and "shading explained r = " in r.stdout
+    with h5py.File(tmp_path / "work" / "VELOCITY.h5", "r") as f:
+        water = f["water_mask"][()]
+        assert 0 < water.sum() < water.size and not water[0].any()  # the top rows: far bank
+        u, v = f["u"][()], f["v"][()]
+        assert np.all(u[:, ~water] == 0) and np.all(v[:, ~water] == 0)
+        s = f.attrs["meters_per_pixel"]
+    # the scale that follows from the points (no meters_per_pixel given) reaches the 3D stages
+    with h5py.File(tmp_path / "work" / "SIM.h5", "r") as f:
+        assert f.attrs["meters_per_pixel"] == pytest.approx(s) and f.attrs["frames_done"] == 3
