@@ -113,7 +113,8 @@ def simulate_seconds(table: str) -> str:
 def synthetic_twin(out: Path, name: str, recon: Path, frames: int, fps: float, depth: float):
     import h5py
     with h5py.File(recon, "r") as f:
-        rows, cols, s = int(f.attrs["rows"]), int(f.attrs["cols"]), float(f.attrs["meters_per_pixel"])
+        rows, cols = int(f.attrs["rows"]), int(f.attrs["cols"])
+        s = float(f.attrs["meters_per_pixel"])
     folder = out / f"{name}_synthetic"
     subprocess.run([sys.executable, "-m", "vidfluid_cli.cli", "synth", str(folder), "--kind",
                     "waves", "--rows", str(rows), "--cols", str(cols), "--frames", str(frames),

@@ -105,7 +105,6 @@ def test_without_rectification_the_oblique_view_is_worse(clips, invoke):
         h = f["height"][()]
     eta = read_truth(top)["height"]
     # resample the truth onto the oblique crop to compare like with like
-    Hs = homography(np.array(WATER_CORNERS), np.array(IMAGE_CORNERS))
     plan = plan_rectification(IMAGE_CORNERS, WATER_CORNERS, meters_per_pixel=S)
     ys, xs = np.mgrid[20:141, 5:196]
     grid = np.linalg.solve(plan.grid_to_image, np.stack([xs.ravel(), ys.ravel(),
@@ -117,7 +116,6 @@ def test_without_rectification_the_oblique_view_is_worse(clips, invoke):
         t = cv2.remap(eta[k].astype(np.float32), c.reshape(xs.shape).astype(np.float32),
                       rr.reshape(xs.shape).astype(np.float32), cv2.INTER_LINEAR).ravel()
         corr.append(np.corrcoef(h[k].ravel()[inside], t[inside])[0, 1])
-    assert Hs.shape == (3, 3)
     assert np.median(corr) < _median_correlation(root / "oblique.h5", read_truth(top)) - 0.1
 
 
