@@ -105,3 +105,22 @@ def test_simulate_sound_speed_is_bounded_by_physics_not_by_a_runaway_velocity(
         c = float(f.attrs["sound_speed"])
     # 10 x the cap 2 sqrt(g H) (H: the fluid's height above the bed), not 10 x 50 m/s
     assert c == pytest.approx(10 * 2 * np.sqrt(G * top), rel=1e-3)
+
+
+@pytest.mark.parametrize("mask, needle", [
+    (np.zeros((32, 40), bool), "no pixel is water"),
+    (np.ones((3,), bool), "expected a (32, 40) dataset"),
+    (np.full((32, 40), b"x"), "expected booleans"),
+])
+def test_a_hand_written_water_mask_that_makes_no_sense_is_refused(tiny_waves, invoke, tmp_path,
+                                                                    mask, needle):
+    from conftest import assert_one_line_error
+    cfg = _config(tmp_path / "c.yaml", light_tilt_deg=30.0, light_slant_deg=45.0)
+    r = invoke("reconstruct", tiny_waves / "clip.mkv", "-o", tmp_path / "R.h5", "--config", cfg)
+    assert r.exit_code == 0, r.output
+    with h5py.File(tmp_path / "R.h5", "r+") as f:
+        del f["water_mask"]
+        f["water_mask"] = mask
+    r = invoke("velocity", tmp_path / "R.h5", "-o", tmp_path / "V.h5", "--config", cfg)
+    assert_one_line_error(r, "water_mask", needle)
+    assert not (tmp_path / "V.h5").exists()

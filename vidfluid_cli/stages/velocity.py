@@ -48,6 +48,20 @@ def check_depth(height: np.ndarray, depth_px: float, path: Path, bed_depth_m: fl
             f"scene.bed_depth_m must exceed it)")
 
 
+def _read_water_mask(r, path: Path, rows: int, cols: int) -> np.ndarray:
+    """RECON.h5 ``water_mask`` as (rows, cols) bool, or an InputError naming what is wrong."""
+    ds = r["water_mask"]
+    if not hasattr(ds, "shape") or tuple(ds.shape) != (rows, cols):
+        raise InputError(f"{path}: water_mask: expected a ({rows}, {cols}) dataset, found "
+                         f"{getattr(ds, 'shape', type(ds).__name__)}")
+    if ds.dtype.kind not in "biuf":
+        raise InputError(f"{path}: water_mask: expected booleans, found dtype {ds.dtype}")
+    water = np.asarray(ds[()]) != 0
+    if not water.any():
+        raise InputError(f"{path}: water_mask: no pixel is water")
+    return water
+
+
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
         meters_per_pixel: float | None = None, replace_stale: bool = False) -> StageResult:
     """Estimate the velocity of every frame of RECON.h5 and write VELOCITY.h5.
@@ -86,10 +100,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         fps, rows, cols = r.fps, r.rows, r.cols
         water = None
         if "water_mask" in r:
-            water = np.asarray(r["water_mask"][()], dtype=bool)
-            if water.shape != (rows, cols):
-                raise InputError(f"{input_path}: water_mask is {water.shape}, expected "
-                                 f"({rows}, {cols})")
+            water = _read_water_mask(r, input_path, rows, cols)
     if min(rows, cols) < 3:
         raise InputError(f"{input_path}: height: frames are {rows}x{cols} px, expected at least "
                          f"3x3")
