@@ -191,6 +191,24 @@ class WCSPHSolver:
         self.box_lo = self.lo + eps
         self.box_hi = self.hi - eps
 
+    def add_static_walls(self, position: np.ndarray, normal: np.ndarray, psi: np.ndarray) -> None:
+        """Add still boundary particles (the banks' walls, :mod:`.boundary_banks`) to the box's.
+
+        ``position`` (K, 3) m, ``normal`` (K, 3) outward unit normals, ``psi`` (K,) m^3. They
+        are sorted with the box walls once, here, and then cost nothing per sub-step beyond
+        their neighbours; K = 0 leaves the solver exactly as it was.
+        """
+        if len(position) == 0:
+            return
+        b = np.concatenate([self.static_pos, np.asarray(position, np.float64).reshape(-1, 3)])
+        psi = np.concatenate([self.static_psi, np.asarray(psi, np.float64).reshape(-1)])
+        nrm = np.concatenate([self.static_nrm, np.asarray(normal, np.float64).reshape(-1, 3)])
+        order, self._static_cs = sort_by_cell(b, self.grid)
+        self.static_pos = np.ascontiguousarray(b[order])
+        self.static_psi = np.ascontiguousarray(psi[order])
+        self.static_vel = np.zeros_like(self.static_pos)
+        self.static_nrm = np.ascontiguousarray(nrm[order])
+
     # ------------------------------------------------------------------ one sub-step pieces
     def _boundary(self, hook: StepHook | None):
         if hook is None:

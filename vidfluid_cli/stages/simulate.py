@@ -35,6 +35,7 @@ from ..store import RESUME, SKIP, decide, describe_inputs, open_stage, require_f
 from ..store.existing import stage_file_staleness
 from ..store.simfile import STATE_FIELDS
 from . import StageResult
+from .banks import add_bank_walls, read_volume_mask
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,7 @@ def _read_volume(path: Path):
                     domain_max=np.asarray(a["domain_max"], dtype=np.float64),
                     bed_depth_m=float(a.get("bed_depth_m", np.nan)))
         info["volume_top"] = float(info["domain_max"][2])
+        info["water_mask"], info["particle_radius_px"] = read_volume_mask(vol, path, info)
         sl = vol.frame_slice(0)
         pos = vol["position"][sl].astype(np.float64)
         vel = vol["velocity"][sl].astype(np.float64)
@@ -362,12 +364,14 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     except GridTooLarge as e:
         raise InputError(f"{input_path}: domain_min/domain_max: SPH neighbour grid: {e} "
                          f"(the cell is the kernel support, from particle_radius)") from None
+    # the banks (water_mask false) are static walls up to the box top (docs/footage.md)
+    bank_walls = add_bank_walls(solver, info, input_path)
 
     stage_attrs = dict(frames_done=np.int64(0), substeps=np.int64(0), dt_min=np.nan,
                        dt_max=np.nan, particle_radius=info["particle_radius"],
                        smoothing_length=solver.h, sound_speed=c, particle_mass=solver.mass,
                        correction_applied=bool(correct_on), domain_min=info["domain_min"],
-                       domain_max=info["domain_max"])
+                       domain_max=info["domain_max"], bank_wall_particles=np.int64(bank_walls))
     root = dict(params=record, inputs=inputs, fps=info["fps"],
                 meters_per_pixel=info["meters_per_pixel"], rows=info["rows"], cols=info["cols"])
 
@@ -433,10 +437,11 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                        summary=f"{resumed}{n_intervals + 1} frames ({n_intervals} intervals), "
                                f"{state.n} particles, {substeps} sub-steps, dt "
                                f"{dt_lo:.2e}..{dt_hi:.2e} s{placed_note}"
+                               + (f", {bank_walls} bank wall particles" if bank_walls else "")
                                + (f", {wall_hits} wall hits (particles clamped at the box; "
                                   f"see SIM.h5 wall_hits)" if wall_hits else ""),
                        extra=dict(frames=n_intervals, particles=state.n, substeps=substeps,
-                                  wall_hits=wall_hits,
+                                  wall_hits=wall_hits, bank_wall_particles=bank_walls,
                                   dt_min=dt_lo, dt_max=dt_hi, resumed_from=resumed_from,
                                   intervals_simulated=ran))
 

@@ -24,7 +24,7 @@ from ..config import Config, to_dict
 from ..errors import InputError
 from ..sph.constants import G  # m/s^2, one gravity for the whole product
 from ..store import StageWriter, describe_inputs, open_stage, require_finite, should_write
-from ..store.stagefile import check_clip_memory
+from ..store.stagefile import check_clip_memory, read_water_mask
 from ..vision.cleanup import fill_holes
 from ..vision.methods import VELOCITY_METHODS
 from ..vision.plausibility import MAX_FROUDE, MAX_MASS_RESIDUAL, flow_plausibility, frame_ranges
@@ -46,20 +46,6 @@ def check_depth(height: np.ndarray, depth_px: float, path: Path, bed_depth_m: fl
             f"{path}: height: the deepest trough is {-low * meters_per_pixel:.4g} m below the "
             f"mean surface, deeper than the bed depth {bed_depth_m:.4g} m (--bed-depth / "
             f"scene.bed_depth_m must exceed it)")
-
-
-def _read_water_mask(r, path: Path, rows: int, cols: int) -> np.ndarray:
-    """RECON.h5 ``water_mask`` as (rows, cols) bool, or an InputError naming what is wrong."""
-    ds = r["water_mask"]
-    if not hasattr(ds, "shape") or tuple(ds.shape) != (rows, cols):
-        raise InputError(f"{path}: water_mask: expected a ({rows}, {cols}) dataset, found "
-                         f"{getattr(ds, 'shape', type(ds).__name__)}")
-    if ds.dtype.kind not in "biuf":
-        raise InputError(f"{path}: water_mask: expected booleans, found dtype {ds.dtype}")
-    water = np.asarray(ds[()]) != 0
-    if not water.any():
-        raise InputError(f"{path}: water_mask: no pixel is water")
-    return water
 
 
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
@@ -100,7 +86,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         fps, rows, cols = r.fps, r.rows, r.cols
         water = None
         if "water_mask" in r:
-            water = _read_water_mask(r, input_path, rows, cols)
+            water = read_water_mask(r, input_path, rows, cols)
     if min(rows, cols) < 3:
         raise InputError(f"{input_path}: height: frames are {rows}x{cols} px, expected at least "
                          f"3x3")

@@ -17,7 +17,7 @@ from ..config import Config, to_dict
 from ..errors import InputError
 from ..limits import check_allocation
 from ..store import StageWriter, describe_inputs, open_stage, require_finite, should_write
-from ..store.stagefile import check_clip_memory
+from ..store.stagefile import check_clip_memory, read_water_mask
 from ..vision.velocity_operators import time_derivative
 from ..volume.lattice import column_counts, volume_particles
 from ..volume.smoothing import smooth_velocities
@@ -32,17 +32,21 @@ BYTES_PER_BUILD_PARTICLE = 400
 
 
 def default_radius(height: np.ndarray, *, meters_per_pixel: float, bed_depth_m: float,
-                   max_particles: int) -> float:
+                   max_particles: int, water: np.ndarray | None = None) -> float:
     """The paper's R = 1.5 px, enlarged until no frame needs more than ``max_particles``.
 
     SPH cost grows with the particle count; a 352x288 clip 0.1 m deep (10 px) gives ~38k
     particles at R = 1.5 px, a deep one would give millions, which 2 cores cannot simulate.
+    Only the water counts (``water`` (H, W) bool, None: every pixel): banks hold no particle.
     """
     depth_px = bed_depth_m / meters_per_pixel
-    volume_px = max(float(np.sum(depth_px + height[k])) for k in range(height.shape[0]))
+    # np.where keeps the (H, W) sum's order, so an all-true mask sums exactly as no mask
+    volume_px = max(float(np.sum(depth_px + height[k] if water is None
+                                 else np.where(water, depth_px + height[k], 0.0)))
+                    for k in range(height.shape[0]))
     r = max(PAPER_RADIUS_PX, 0.5 * (volume_px / max_particles) ** (1.0 / 3.0))
     while max(int(column_counts(height[k], r, meters_per_pixel=meters_per_pixel,
-                                bed_depth_m=bed_depth_m).sum())
+                                bed_depth_m=bed_depth_m, water=water).sum())
               for k in range(height.shape[0])) > max_particles:
         r *= 1.02
     return r
@@ -78,6 +82,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         height = r["height"][()].astype(np.float64)
         u = r["u"][()]
         v = r["v"][()]
+        # banks (water_mask false) are walls: no particle in their columns (docs/footage.md);
+        # VELOCITY.h5 files without the mask (hand-written, older) are all water
+        water = read_water_mask(r, input_path, rows, cols) if "water_mask" in r else None
     for name, arr in (("height", height), ("u", u), ("v", v)):
         for k in range(arr.shape[0]):
             require_finite(arr[k], input_path, name, k)
@@ -92,10 +99,14 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         return StageResult(output_path, skipped=True, summary="already current")
     T = height.shape[0]
     radius_px = vc.radius_px if vc.radius_px is not None else default_radius(
-        height, meters_per_pixel=s, bed_depth_m=d, max_particles=vc.max_particles)
+        height, meters_per_pixel=s, bed_depth_m=d, max_particles=vc.max_particles, water=water)
     radius_m = radius_px * s
     counts = [int(column_counts(height[k], radius_px, meters_per_pixel=s,
-                                bed_depth_m=d).sum()) for k in range(T)]
+                                bed_depth_m=d, water=water).sum()) for k in range(T)]
+    if water is not None and max(counts) == 0:
+        raise InputError(f"{input_path}: water_mask: no lattice column (spacing 2R = "
+                         f"{2 * radius_px:.3g} px) has its centre on a water pixel; give a "
+                         f"smaller --radius or a wider mask")
     # --radius is not bound by max_particles: check what it asks for before building a frame
     check_allocation(max(counts), BYTES_PER_BUILD_PARTICLE,
                      what=f"one frame of {max(counts)} particles (R = {radius_px:.3g} px)",
@@ -120,7 +131,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         for k in tqdm(range(T), desc="volumize", unit="frame", disable=None, leave=False):
             p = volume_particles(height[k], eta_t[k], u[k], v[k], radius_px=radius_px,
                                  meters_per_pixel=s, bed_depth_m=d,
-                                 surface_velocity_factor=vc.surface_velocity_factor)
+                                 surface_velocity_factor=vc.surface_velocity_factor,
+                                 water=water)
             vel = p["velocity"]
             if vc.smoothing:
                 vel = smooth_velocities(p["position"], vel, p["offsets"], p["columns"],
@@ -132,6 +144,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             ds_vel[sl] = vel
             ds_surf[sl] = p["surface"]
             ds_nrm[sl] = p["normal"]
+        if water is not None:
+            w.create_dataset("water_mask", (rows, cols), "bool", data=water)
         w.attrs["particle_radius"] = float(radius_m)
         w.attrs["particle_radius_px"] = float(radius_px)
         w.attrs["domain_min"] = domain_min

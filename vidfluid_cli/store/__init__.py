@@ -21,7 +21,8 @@ from .stagefile import (IMAGE_STAGES, OPTIONAL_ROOT_ATTRS, PARTICLE_STAGES, ROOT
                         STAGE_OPTIONAL_DATASETS, SUPPORTED_SCHEMA_VERSIONS, DatasetSpec,
                         StageReader, StageWriter, canonical_json, create_dataset,
                         default_chunks, describe_inputs, file_digest, find_upstream, iter_frames,
-                        open_stage, remove_dead_temporaries, require_finite, summarize,
+                        open_stage, read_water_mask, remove_dead_temporaries, require_finite,
+                        summarize,
                         temporary_path, upstream_attr, write_root_attrs)
 
 __all__ = ["RESUME", "SKIP", "WRITE", "decide", "is_current", "same_inputs", "should_write",
@@ -30,6 +31,6 @@ __all__ = ["RESUME", "SKIP", "WRITE", "decide", "is_current", "same_inputs", "sh
            "STAGE_ATTRS", "STAGE_DATASETS", "STAGE_OPTIONAL_ATTRS", "STAGE_OPTIONAL_DATASETS",
            "SUPPORTED_SCHEMA_VERSIONS", "DatasetSpec", "StageReader", "StageWriter",
            "canonical_json", "create_dataset", "default_chunks", "describe_inputs",
-           "file_digest", "find_upstream", "iter_frames", "open_stage",
+           "file_digest", "find_upstream", "iter_frames", "open_stage", "read_water_mask",
            "remove_dead_temporaries", "require_finite", "summarize", "temporary_path",
            "upstream_attr", "write_root_attrs"]

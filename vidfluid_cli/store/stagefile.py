@@ -600,6 +600,25 @@ def require_finite(array: np.ndarray, path: str | os.PathLike, name: str,
         raise StageFileError(f"{path}: dataset '{name}' holds NaN or inf{where}")
 
 
+def read_water_mask(reader: Any, path: str | os.PathLike, rows: int, cols: int) -> np.ndarray:
+    """Dataset ``water_mask`` of an open stage file as (rows, cols) bool (true: water).
+
+    RECON.h5, VELOCITY.h5 and VOLUME.h5 carry it (docs/footage.md); a hand-written one must be
+    (rows, cols) of numbers or booleans and mark some water, else :class:`StageFileError`
+    (exit 2) naming the file and the dataset.
+    """
+    ds = reader["water_mask"]
+    if not hasattr(ds, "shape") or tuple(ds.shape) != (rows, cols):
+        raise StageFileError(f"{path}: water_mask: expected a ({rows}, {cols}) dataset, found "
+                             f"{getattr(ds, 'shape', type(ds).__name__)}")
+    if ds.dtype.kind not in "biuf":
+        raise StageFileError(f"{path}: water_mask: expected booleans, found dtype {ds.dtype}")
+    water = np.asarray(ds[()]) != 0
+    if not water.any():
+        raise StageFileError(f"{path}: water_mask: no pixel is water")
+    return water
+
+
 # --------------------------------------------------------------------------- provenance chain
 def find_upstream(path: str | os.PathLike, stage: str, *, max_hops: int = 6) -> Path | None:
     """The ``stage`` file that ``path`` was made from, following the ``inputs`` attributes.

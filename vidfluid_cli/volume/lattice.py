@@ -18,6 +18,9 @@ the frame. In each column of water depth H = d + eta s (eta bilinear at the colu
   error keeps the total within one particle of the filled volume / (2R)^3 for any depth (tested
   within 1 %), and keeps it unbiased locally too.
 
+Banks: where the stage files' ``water_mask`` says a pixel is not water, the column whose centre
+is nearest to it holds no particle (it is a wall for the simulation, docs/footage.md).
+
 Velocity: horizontal (u s, -v s) x factor x Z / H, decreasing linearly from the surface value to
 0 at the bed; vertical eta_t s Z / H (the kinematic surface condition at the top, 0 at the bed).
 """
@@ -64,12 +67,17 @@ def _bilinear(f, x, y):
 
 
 @njit(cache=True)
-def _column_counts(eta, xs, ys, radius_m, s, d, counts):
+def _column_counts(eta, xs, ys, radius_m, s, d, wet, counts):
     ny, nx = counts.shape
     carry = 0.0
     for a in range(ny):
         for bb in range(nx):
             b = bb if a % 2 == 0 else nx - 1 - bb  # serpentine: the carry stays local
+            if not wet[a, b]:
+                # a bank column (water_mask false) is a wall: empty, and it neither takes nor
+                # passes on rounding error, so the water's columns count as they would alone
+                counts[a, b] = 0
+                continue
             depth = d + _bilinear(eta, xs[b], ys[a]) * s
             if depth <= 0.0:
                 counts[a, b] = 0
@@ -80,14 +88,39 @@ def _column_counts(eta, xs, ys, radius_m, s, d, counts):
             counts[a, b] = n
 
 
+def wet_columns(water: np.ndarray | None, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """Which lattice columns are water, (ny, nx) bool.
+
+    A column is water when the pixel nearest its centre is (``water`` (H, W) bool, the stage
+    files' ``water_mask``; None: every column). The nearest pixel, not a majority of the 2R x 2R
+    pixels a column covers: then no particle ever stands over a bank pixel.
+
+    Parameters
+    ----------
+    water : (H, W) bool or None
+    xs, ys : (nx,), (ny,) float64
+        Column centres in fractional pixels (:func:`lattice_columns`).
+    """
+    if water is None:
+        return np.ones((len(ys), len(xs)), np.bool_)
+    water = np.asarray(water, dtype=bool)
+    H, W = water.shape
+    cols = np.clip(np.rint(xs).astype(np.int64), 0, W - 1)
+    rows = np.clip(np.rint(ys).astype(np.int64), 0, H - 1)
+    return np.ascontiguousarray(water[np.ix_(rows, cols)])
+
+
 def column_counts(eta: np.ndarray, radius_px: float, *, meters_per_pixel: float,
-                  bed_depth_m: float) -> np.ndarray:
-    """Particles per lattice column, (ny, nx) int64 (for the count before writing)."""
+                  bed_depth_m: float, water: np.ndarray | None = None) -> np.ndarray:
+    """Particles per lattice column, (ny, nx) int64 (for the count before writing).
+
+    ``water`` (H, W) bool marks the water pixels (None: all); bank columns hold none.
+    """
     eta = np.ascontiguousarray(eta, dtype=np.float64)
     xs, ys = lattice_columns(*eta.shape, radius_px)
     counts = np.empty((len(ys), len(xs)), np.int64)
     _column_counts(eta, xs, ys, radius_px * meters_per_pixel, float(meters_per_pixel),
-                   float(bed_depth_m), counts)
+                   float(bed_depth_m), wet_columns(water, xs, ys), counts)
     return counts
 
 
@@ -135,7 +168,8 @@ def _fill(eta, eta_t, u, v, p, q, xs, ys, radius_m, s, d, rows, factor, offsets,
 
 def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.ndarray, *,
                      radius_px: float, meters_per_pixel: float, bed_depth_m: float,
-                     surface_velocity_factor: float = 1.0) -> dict[str, np.ndarray]:
+                     surface_velocity_factor: float = 1.0,
+                     water: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Particles of one frame, from the bed to the surface (module docstring).
 
     Parameters
@@ -150,6 +184,9 @@ def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.nd
         Scene scale s (m/px) and bed depth d (m).
     surface_velocity_factor : float
         Surface velocity = this x (u, v).
+    water : (H, W) bool, optional
+        The water pixels (``water_mask``); columns whose centre's nearest pixel is not water
+        (banks, walls for the simulation) hold no particle. None: all water.
 
     Returns
     -------
@@ -164,7 +201,7 @@ def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.nd
     xs, ys = lattice_columns(rows, cols, radius_px)
     counts = np.empty((len(ys), len(xs)), np.int64)
     radius_m = radius_px * s
-    _column_counts(eta, xs, ys, radius_m, s, d, counts)
+    _column_counts(eta, xs, ys, radius_m, s, d, wet_columns(water, xs, ys), counts)
     offsets = np.zeros(counts.size + 1, np.int64)
     np.cumsum(counts.ravel(), out=offsets[1:])
     n = int(offsets[-1])
