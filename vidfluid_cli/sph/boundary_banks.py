@@ -104,17 +104,15 @@ def sample_bank_walls(water: np.ndarray, *, radius_px: float, meters_per_pixel: 
     if len(a) == 0 or len(z) == 0:
         return np.zeros((0, 3)), np.zeros((0, 3))
     # outward normal: sum of unit vectors water column -> wall column over the water within reach
-    # (world axes: +X along columns, +Y against rows)
-    ny, nx = wet.shape
+    # (world axes: +X along columns, +Y against rows); the lattice is continued past the grid's
+    # edge by its edge columns, so a straight bank's normal stays square to it up to the box wall
+    wet_pad = np.pad(wet, layers, mode="edge")
     nrm_xy = np.zeros((len(a), 2))
     for da in range(-layers, layers + 1):
         for db in range(-layers, layers + 1):
             if da == 0 and db == 0:
                 continue
-            a2, b2 = a + da, b + db
-            inside = (a2 >= 0) & (a2 < ny) & (b2 >= 0) & (b2 < nx)
-            hit = np.zeros(len(a), bool)
-            hit[inside] = wet[a2[inside], b2[inside]]
+            hit = wet_pad[a + da + layers, b + db + layers]
             length = np.hypot(da, db)
             nrm_xy[hit, 0] += -db / length
             nrm_xy[hit, 1] += da / length
