@@ -1,4 +1,8 @@
-"""A `vidfluid run` killed during simulate and run again equals an uninterrupted run."""
+"""A `vidfluid run` killed during simulate and run again equals an uninterrupted run.
+
+While simulate runs its finished frames are in the sidecar SIM.h5.partial/ (store/simpartial.py),
+and SIM.h5 appears only when the run ends; the kill here lands mid-way, after frame 3.
+"""
 from __future__ import annotations
 
 import os
@@ -11,6 +15,7 @@ import h5py
 import numpy as np
 import pytest
 
+from vidfluid_cli.store.simpartial import partial_path, progress
 from vidfluid_cli.synthetic import make_clip
 
 CONFIG = """\
@@ -20,15 +25,6 @@ scene: {{meters_per_pixel: 0.01, bed_depth_m: 0.05, light_tilt_deg: 30.0, light_
 volumize: {{radius_px: 1.0}}
 mesh: {{render: false}}
 """
-
-
-def frames_done(path):
-    """frames_done of a SIM.h5 that another process may be writing (None while unreadable)."""
-    try:
-        with h5py.File(path, "r", locking=False) as f:
-            return int(f.attrs["frames_done"]), bool(f.attrs["complete"])
-    except (OSError, KeyError):
-        return None
 
 
 def vidfluid(*args, **kw):
@@ -52,21 +48,20 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
     deadline = time.monotonic() + 600
     state = None
     while time.monotonic() < deadline and proc.poll() is None:
-        state = frames_done(sim) if sim.exists() else None
-        if state is not None and state[0] >= 3:
+        done = progress(sim)
+        if done is not None and done >= 3:
             break
         time.sleep(0.05)
     assert proc.poll() is None, "the run ended before it could be killed"
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
-    state = frames_done(sim)
-    assert state is not None and not state[1] and 3 <= state[0] < 10, state  # really mid-way
+    done = progress(sim)
+    assert not sim.exists() and done is not None and 3 <= done < 10, done  # really mid-way
 
     again = vidfluid("run", tmp_path / "killed.yaml")
     out, err = again.communicate(timeout=600)
     assert again.returncode == 0, err.decode()[-2000:]
     # the second run continued the killed one: it simulated only the intervals not yet done
-    done = state[0]
     table = out.decode()
     assert f"resumed at frames_done {done}: simulated {9 - (done - 1)} of 9 intervals" in table, \
         table
@@ -75,4 +70,5 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
         for name in ("frame_offsets", "position", "velocity", "origin", "time"):
             np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
         assert a.attrs["substeps"] == b.attrs["substeps"]
+    assert not partial_path(sim).exists()
     assert (tmp_path / "killed" / "mesh" / "fluid_00009.ply").exists()

@@ -1,8 +1,9 @@
 """Stage ``simulate``: VOLUME.h5 → SIM.h5 (contract.md), WCSPH + moving solids + correction.
 
-The output is appended frame by frame with ``frames_done`` (complete false until the end), so a
-killed run keeps every finished frame and ``--resume`` (and ``vidfluid run``) continues it; the
-file layout, the resume slots and the skip-or-resume-or-refuse rule live in
+Each finished frame is made durable in the sidecar ``SIM.h5.partial/`` (one small file per frame,
+renamed in; :mod:`vidfluid_cli.store.simpartial`) and SIM.h5 is assembled from it at the end, so
+a run killed at any moment keeps every finished frame and ``--resume`` (and ``vidfluid run``)
+continues it; the file layout, the resume slots and the skip-or-resume-or-refuse rule live in
 :mod:`vidfluid_cli.store`. Since every sub-step depends only on the state in the last slot (the
 adaptive step is recomputed from it, the neighbour sort is stable and the parallel loops gather
 per particle), a continued run is bit-identical to an uninterrupted one.
@@ -31,8 +32,7 @@ from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed
 from ..sph.solver_dfsph import DFSPHParams
 from ..sph.solvers import make_solver
 from ..sph.state import FluidState
-from ..store import RESUME, SKIP, decide, describe_inputs, open_stage, require_finite, simfile
-from ..store.existing import stage_file_staleness
+from ..store import describe_inputs, open_stage, require_finite, simpartial
 from ..store.simfile import STATE_FIELDS
 from . import StageResult
 
@@ -331,28 +331,26 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     root = dict(params=record, inputs=inputs, fps=info["fps"],
                 meters_per_pixel=info["meters_per_pixel"], rows=info["rows"], cols=info["cols"])
 
-    f, done = _open_output(output_path, record, inputs, root, stage_attrs, overwrite=overwrite,
-                           resume=resume, replace_stale=replace_stale)
-    if f is None:
+    # skip, resume or (re)write (store.existing.decide); frames go to the sidecar SIM.h5.partial/
+    out = simpartial.open_output(output_path, root=root, stage_attrs=stage_attrs,
+                                 solid_attrs=solid_attrs, overwrite=overwrite, resume=resume,
+                                 replace_stale=replace_stale)
+    if out is None:
         return StageResult(output_path, skipped=True, summary=f"{output_path}: current, skipped")
-    resumed_from = done
+    done = resumed_from = out.frames_done
     fps = info["fps"]
-    try:
+    with out:  # left early: the sidecar is kept for --resume (unstable: the frames done kept)
         if done == 0:
             state = FluidState(pos0, vel0, solver.mass)
             solver.compute_forces(state, hook)  # density/pressure of frame 0 for the record
-            _record_frame(f, 0, 0.0, state, hook, {})
-            simfile.write_solid_attrs(f, solid_attrs)
+            _record_frame(out, 0, 0.0, state, hook, {}, 0, 0, np.nan, np.nan)
             done = 1
-            simfile.end_frame(f, done, 0, np.nan, np.nan)
         else:
-            fields, hook_state = simfile.read_slot(f, done - 1)
+            fields, hook_state = out.read_state()
             state = FluidState(**fields)
             if hook is not None and hook_state is not None:
                 hook.restore(hook_state)
-        substeps = int(f.attrs["substeps"])
-        wall_hits = int(np.sum(f["wall_hits"][()])) if "wall_hits" in f else 0
-        dt_lo, dt_hi = float(f.attrs["dt_min"]), float(f.attrs["dt_max"])
+        substeps, wall_hits, dt_lo, dt_hi = out.totals()
         bar = tqdm(total=n_intervals, initial=done - 1, unit="frame", file=sys.stderr,
                    disable=(None if progress else True), desc="simulate")
         for k in range(done - 1, n_intervals):
@@ -374,14 +372,12 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             wall_hits += stats.wall_hits
             dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
             dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
-            _record_frame(f, k + 1, (k + 1) / fps, state, hook, cstats, stats.wall_hits)
-            simfile.end_frame(f, k + 2, substeps, dt_lo, dt_hi)
+            _record_frame(out, k + 1, (k + 1) / fps, state, hook, cstats, stats.wall_hits,
+                          substeps, dt_lo, dt_hi)
             bar.update(1)
             bar.set_postfix(dt=f"{stats.dt_min:.2e}", n=state.n, refresh=False)
         bar.close()
-        simfile.finish(f)
-    finally:
-        f.close()
+        out.finish()  # SIM.h5 assembled from the sidecar, renamed into place
     secs = time.perf_counter() - t_start
     ran = n_intervals - max(resumed_from - 1, 0)
     resumed = (f"resumed at frames_done {resumed_from}: simulated {ran} of {n_intervals} "
@@ -398,27 +394,13 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                                   intervals_simulated=ran))
 
 
-def _record_frame(f, k: int, t: float, state: FluidState, hook, cstats: dict,
-                  wall_hits: int = 0) -> None:
-    """Frame ``k``'s data, then its resume slot (store.simfile's order)."""
+def _record_frame(out: simpartial.SimWriter, k: int, t: float, state: FluidState, hook,
+                  cstats: dict, wall_hits: int, substeps: int, dt_lo: float, dt_hi: float
+                  ) -> None:
+    """Frame ``k``'s data and its resume state, durable in the sidecar (running totals to k)."""
     hook_state = hook.state() if hook is not None else None
-    simfile.append_frame(f, t, state.position, state.velocity, state.origin, hook_state, cstats,
-                         wall_hits=wall_hits)
-    simfile.write_slot(f, k, state, hook_state)
-
-
-def _open_output(path: Path, record: dict, inputs: dict, root: dict, stage_attrs: dict, *,
-                 overwrite: bool, resume: bool, replace_stale: bool):
-    """Open SIM.h5 for writing: (file, frames_done), or (None, 0) when it is current."""
-    action = decide(path, overwrite=overwrite, replace_stale=replace_stale,
-                    staleness=lambda: stage_file_staleness(path, "simulate", record, inputs),
-                    resumable=(lambda: simfile.resume_problem(path, record, inputs))
-                    if resume else None)
-    if action == SKIP:
-        return None, 0
-    if action == RESUME:
-        return simfile.open_for_resume(path, record)
-    return simfile.create(path, root, stage_attrs), 0
+    out.write_frame(k, t, state, hook_state, cstats, wall_hits=wall_hits, substeps=substeps,
+                    dt_min=dt_lo, dt_max=dt_hi)
 
 
 def _correct(state: FluidState, corrector: Callable, video: dict, info: dict, sc, hook,

@@ -5,7 +5,9 @@ Modules:
 * :mod:`.stagefile`: HDF5 stage files (root attributes, provenance digests, gzip chunking,
   atomic :class:`StageWriter`, validating :func:`open_stage`, :func:`find_upstream`);
 * :mod:`.existing`: skip-or-replace-or-resume-or-refuse (:func:`decide`), for every output;
-* :mod:`.simfile`: SIM.h5 appended frame by frame, resume slots, the solids record;
+* :mod:`.simfile`: the SIM.h5 layout, resume slots, the solids record;
+* :mod:`.simpartial`: simulate's crash-safe progress (the ``SIM.h5.partial/`` sidecar, one file
+  per frame) and the assembly of SIM.h5 from it;
 * :mod:`.meshdir`: the mesh stage's folder (``manifest.json``, atomic replacement);
 * :mod:`.scenefile`: the scene YAML and the mesh files solids name.
 

@@ -3,7 +3,8 @@
 Every stage's output (stage files, SIM.h5 with ``--resume``, the mesh folder) goes through
 :func:`decide`; docs/contract.md "Files" and its additions note:
 
-1. no output yet (or an empty folder): write it;
+1. no output yet (or an empty folder) and no unfinished state of one (simulate's sidecar
+   ``SIM.h5.partial/``, :mod:`.simpartial`): write it;
 2. ``overwrite`` (``--overwrite``): write it again, always, current or not;
 3. current (complete, same inputs by content digest, same parameters): skip it;
 4. resumable (simulate's ``--resume``, an interrupted or shorter run of the same inputs and
@@ -31,7 +32,8 @@ WRITE, SKIP, RESUME = "write", "skip", "resume"
 
 def decide(path: str | Path, *, overwrite: bool, staleness: Callable[[], str | None],
            replace_stale: bool = False,
-           resumable: Callable[[], str | None] | None = None) -> str:
+           resumable: Callable[[], str | None] | None = None,
+           partial: str | Path | None = None) -> str:
     """Skip, (re)write, resume or refuse an existing output: the rule every stage follows.
 
     Parameters
@@ -47,6 +49,10 @@ def decide(path: str | Path, *, overwrite: bool, staleness: Callable[[], str | N
         Replace an output that is not current instead of refusing (``vidfluid run``).
     resumable : callable, optional
         For outputs that can be continued: returns None when it can, else why not.
+    partial : path-like, optional
+        Where the output's unfinished state lives, if anywhere (simulate's ``SIM.h5.partial/``
+        sidecar, :mod:`.simpartial`): the output counts as existing when either exists, and
+        ``staleness``/``resumable`` judge both.
 
     Returns
     -------
@@ -60,12 +66,15 @@ def decide(path: str | Path, *, overwrite: bool, staleness: Callable[[], str | N
         ``replace_stale`` is set.
     """
     path = Path(path)
-    if not path.exists() and not path.is_symlink():
-        return WRITE
-    if path.is_dir() and not any(path.iterdir()):
-        return WRITE
+    unfinished = partial is not None and Path(partial).exists()
+    if not unfinished:
+        if not path.exists() and not path.is_symlink():
+            return WRITE
+        if path.is_dir() and not any(path.iterdir()):
+            return WRITE
+    where = path if path.exists() or path.is_symlink() else Path(partial)
     if overwrite:
-        log.info("--overwrite: recomputing %s", path)
+        log.info("--overwrite: recomputing %s", where)
         return WRITE
     reason = staleness()
     if reason is None:
@@ -75,13 +84,14 @@ def decide(path: str | Path, *, overwrite: bool, staleness: Callable[[], str | N
     if resumable is not None:
         why = resumable()
         if why is None:
-            log.warning("%s: resuming (%s)", path, reason)
+            log.warning("%s: resuming (%s)", where, reason)
             return RESUME
         reason = f"{reason}; cannot resume: {why}"
     if replace_stale:
-        log.info("replacing %s (%s)", path, reason)
+        log.info("replacing %s (%s)", where, reason)
         return WRITE
-    raise OutputExistsError(f"{path}: already exists ({reason}); pass --overwrite to replace it")
+    raise OutputExistsError(f"{where}: already exists ({reason}); pass --overwrite to replace "
+                            f"it")
 
 
 # --------------------------------------------------------------------------- staleness

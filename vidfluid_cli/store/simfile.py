@@ -1,11 +1,14 @@
-"""SIM.h5 (docs/contract.md "SIM.h5"): creation, per-frame appending, resume slots, solids.
+"""SIM.h5 (docs/contract.md "SIM.h5"): its layout, resume slots, solids.
 
-The simulate stage appends one output frame at a time, in this order: frame data
-(``position``/``velocity``/``origin`` rows, ``frame_offsets``, ``time``, ``solids/<name>/…``,
-``correction/…`` statistics), then that frame's full-precision solver state into resume slot
-``resume/slot<k % 2>``, then ``frames_done`` and a flush (:func:`append_frame`,
-:func:`write_slot`, :func:`end_frame`). A kill at any point leaves the previous frame's slot
-intact; :func:`open_for_resume` first trims any rows beyond ``frames_done``.
+The functions here write the contract's layout onto an open file: :func:`create` (root and
+stage attributes, empty resizable datasets), then per output frame :func:`append_frame` (frame
+data: ``position``/``velocity``/``origin`` rows, ``frame_offsets``, ``time``, ``wall_hits``,
+``correction/…`` statistics, ``solids/<name>/…``), :func:`write_slot` (that frame's
+full-precision solver state in ``resume/slot<k % 2>``) and :func:`end_frame`, and
+:func:`finish`. The simulate stage does not call them on SIM.h5 while it runs: HDF5 is not
+crash-safe when appended in place, so its frames go to the sidecar ``SIM.h5.partial/``
+(:mod:`.simpartial`, one small file per frame, renamed in), and SIM.h5 is assembled from there
+with these functions when the run ends.
 
 The solids record (``solids/<name>/{position,orientation,velocity,angular_velocity}`` (F, ·)
 float64, ``body_particles`` and the shape attributes) is written by :func:`append_solids_frame`
@@ -22,10 +25,14 @@ from typing import Any, Mapping
 import h5py
 import numpy as np
 
-from ..errors import InputError, StageFileError
+from ..errors import StageFileError
 from .stagefile import _decode, canonical_json, create_dataset, require_finite, write_root_attrs
 from .existing import same_inputs
 
+#: Root attributes that :func:`~vidfluid_cli.store.stagefile.write_root_attrs` writes (the rest
+#: of SIM.h5's root attributes are the stage's own).
+ROOT_ATTR_NAMES = ("vidfluid_stage", "schema_version", "vidfluid_version", "params", "inputs",
+                   "fps", "meters_per_pixel", "rows", "cols", "complete")
 #: Solver state fields of a resume slot (those of ``sph.state.FluidState``).
 STATE_FIELDS = ("position", "velocity", "mass", "density", "pressure", "acceleration", "origin",
                 "active")
@@ -193,18 +200,14 @@ def _read_tree(group: h5py.Group) -> dict[str, Any]:
     return out
 
 
-def write_slot(f: h5py.File, k: int, state: Mapping[str, np.ndarray] | Any,
-               hook_state: Mapping[str, Any] | None) -> None:
-    """Store the full-precision solver state of frame ``k`` in ``resume/slot<k % 2>``.
+def fill_slot(g: h5py.Group, k: int, state: Mapping[str, np.ndarray] | Any,
+              hook_state: Mapping[str, Any] | None) -> None:
+    """Write the solver state of frame ``k`` into the empty group ``g`` (a resume slot).
 
-    ``state`` is anything with the :data:`STATE_FIELDS` as attributes (a ``FluidState``).
-    The ``frame`` attribute is written last: a slot without it (killed mid-write) is never
-    trusted.
+    ``state`` is anything with the :data:`STATE_FIELDS` as attributes (a ``FluidState``);
+    ``hook_state`` goes to ``hook/`` (arrays as datasets, strings as attributes). The ``frame``
+    attribute is written last: a slot without it (killed mid-write) is never trusted.
     """
-    name = f"resume/slot{k % 2}"
-    if name in f:
-        del f[name]
-    g = f.require_group(name)
     for field in STATE_FIELDS:
         g.create_dataset(field, data=getattr(state, field))
     if hook_state is not None:
@@ -212,105 +215,93 @@ def write_slot(f: h5py.File, k: int, state: Mapping[str, np.ndarray] | Any,
     g.attrs["frame"] = k
 
 
-def read_slot(f: h5py.File, k: int) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:
-    """The solver state fields and the hook state (None without solids) of frame ``k``."""
-    g = f[f"resume/slot{k % 2}"]
+def write_slot(f: h5py.File, k: int, state: Mapping[str, np.ndarray] | Any,
+               hook_state: Mapping[str, Any] | None) -> None:
+    """Store the full-precision solver state of frame ``k`` in ``resume/slot<k % 2>``
+    (:func:`fill_slot`)."""
+    name = f"resume/slot{k % 2}"
+    if name in f:
+        del f[name]
+    fill_slot(f.require_group(name), k, state, hook_state)
+
+
+def read_slot_group(g: h5py.Group) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:
+    """The solver state fields and the hook state (None without solids) of a slot group."""
     fields = {field: g[field][()] for field in STATE_FIELDS}
     return fields, (_read_tree(g["hook"]) if "hook" in g else None)
 
 
+def read_slot(f: h5py.File, k: int) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:
+    """The solver state fields and the hook state (None without solids) of frame ``k``."""
+    return read_slot_group(f[f"resume/slot{k % 2}"])
+
+
 # --------------------------------------------------------------------------- resume
+def resume_problem_attrs(attrs: Mapping[str, Any], done: int, params: Mapping[str, Any],
+                         inputs: Mapping[str, Any]) -> str | None:
+    """None when a run with root attributes ``attrs`` and ``done`` frames done can be continued
+    into a run of ``params`` from ``inputs``, else why not.
+
+    It can when it is a simulate run of the same inputs (by digest) and the same parameters
+    except ``frames``, at least one frame is done, and no more frames are done than the new run
+    has (``frames`` + 1: a shorter ``--frames`` than what is done is refused, never truncated).
+    """
+    a = {k: _decode(v) for k, v in attrs.items()}
+    if a.get("vidfluid_stage") != "simulate":
+        return "vidfluid_stage: not a simulate file"
+    try:
+        old = json.loads(a.get("params", "{}"))
+        old_inputs = json.loads(a.get("inputs", "{}"))
+    except (TypeError, ValueError):
+        return "params/inputs: unreadable"
+    if not isinstance(old, dict) or not isinstance(old_inputs, dict):
+        return "params/inputs: unreadable"
+    new = json.loads(canonical_json(params))
+    old.pop("frames", None)
+    frames_new = new.pop("frames", None)
+    if old != new:
+        return "params: made with other parameters"
+    if not same_inputs(old_inputs, json.loads(canonical_json(inputs))):
+        return "inputs: made from other inputs"
+    if done < 1:
+        return "frames_done: 0, nothing to resume"
+    if frames_new is not None and done > int(frames_new) + 1:
+        return (f"frames_done: {done} frames are done, more than the {int(frames_new)} "
+                f"intervals (+1) asked for")
+    return None
+
+
 def resume_problem(path: str | os.PathLike, params: Mapping[str, Any],
                    inputs: Mapping[str, Any]) -> str | None:
     """None when the SIM.h5 at ``path`` can be continued into a run of ``params``, else why not.
 
-    It can when it is a simulate file of the same inputs (by digest) and the same parameters
-    except ``frames``, at least one frame is done, no more frames are done than the new run
-    has (``frames`` + 1: a shorter ``--frames`` than what is done is refused, never truncated),
-    and the resume slot of its last frame is intact.
+    :func:`resume_problem_attrs` on its root attributes and ``frames_done``, and the file holds
+    ``frame_offsets`` for every frame done and the resume slot of its last frame.
     """
     path = Path(path)
     try:
         with h5py.File(path, "r") as f:
-            a = {k: _decode(v) for k, v in f.attrs.items()}
-            if a.get("vidfluid_stage") != "simulate" or "frames_done" not in a:
+            if "frames_done" not in f.attrs:
                 return "vidfluid_stage: not a simulate file"
             try:
-                old = json.loads(a.get("params", "{}"))
-                old_inputs = json.loads(a.get("inputs", "{}"))
-                done = int(a["frames_done"])
+                done = int(_decode(f.attrs["frames_done"]))
             except (TypeError, ValueError):
-                return "params/inputs/frames_done: unreadable"
-            new = json.loads(canonical_json(params))
-            old.pop("frames", None)
-            frames_new = new.pop("frames", None)
-            if old != new:
-                return "params: made with other parameters"
-            if not same_inputs(old_inputs, json.loads(canonical_json(inputs))):
-                return "inputs: made from other inputs"
-            if done < 1:
-                return "frames_done: 0, nothing to resume"
-            if frames_new is not None and done > int(frames_new) + 1:
-                return (f"frames_done: {done} frames are done, more than the {int(frames_new)} "
-                        f"intervals (+1) asked for")
+                return "frames_done: unreadable"
+            why = resume_problem_attrs(f.attrs, done, params, inputs)
+            if why is not None:
+                return why
             off = f.get("frame_offsets")
-            if off is None or off.shape[0] < done + 1:
+            if not isinstance(off, h5py.Dataset) or off.ndim != 1 or off.shape[0] < done + 1:
                 return f"frame_offsets: fewer entries than frames_done {done} + 1"
+            for name in ("position", "velocity", "origin", "time", "correction"):
+                if name not in f:
+                    return f"{name}: missing"
             slot = f.get(f"resume/slot{(done - 1) % 2}")
             if slot is None or int(slot.attrs.get("frame", -1)) != done - 1:
                 return f"resume: no solver state for frame {done - 1}"
     except OSError as e:
         return f"not a readable HDF5 file ({e})"
     return None
-
-
-def open_for_resume(path: str | os.PathLike, params: Mapping[str, Any]) -> tuple[h5py.File, int]:
-    """Open a resumable SIM.h5 (:func:`resume_problem` None) to continue it.
-
-    Records the new ``params`` (the frame count may have grown), marks it incomplete and drops
-    rows written after the last complete frame (a kill mid-frame).
-
-    Returns
-    -------
-    (h5py.File, int)
-        The open file and ``frames_done``.
-    """
-    f = h5py.File(path, "r+")
-    try:
-        f.attrs["params"] = canonical_json(params)
-        f.attrs["complete"] = False
-        done = trim_to_frames_done(f)
-    except BaseException:
-        f.close()
-        raise
-    return f, done
-
-
-def trim_to_frames_done(f: h5py.File) -> int:
-    """Drop rows written after the last complete frame; returns ``frames_done``."""
-    done = int(f.attrs["frames_done"])
-    if done < 1:
-        raise InputError(f"{f.filename}: frames_done: 0, nothing to resume; rerun with "
-                         f"--overwrite")
-    off = f["frame_offsets"]
-    if off.shape[0] < done + 1:
-        raise InputError(f"{f.filename}: frame_offsets: {off.shape[0]} entries for "
-                         f"frames_done {done}; the file is damaged, rerun with --overwrite")
-    off.resize(done + 1, axis=0)
-    n = int(off[done])
-    for name in ("position", "velocity", "origin"):
-        f[name].resize(n, axis=0)
-    f["time"].resize(done, axis=0)
-    if "wall_hits" in f:
-        f["wall_hits"].resize(done, axis=0)
-    for name in CORRECTION_STATS:
-        f["correction"][name].resize(done, axis=0)
-    if "solids" in f:
-        for g in f["solids"].values():
-            for s in SOLID_SERIES:
-                if s in g:
-                    g[s].resize(done, axis=0)
-    return done
 
 
 # --------------------------------------------------------------------------- reading solids

@@ -1,0 +1,631 @@
+"""Crash-safe SIM.h5: progress in the sidecar ``SIM.h5.partial/``, assembled into SIM.h5 at the end.
+
+HDF5 files are not crash-consistent: a process killed while it appends to a file in place can
+leave the file's object headers half written ("bad object header version number"), and every
+frame in it is lost. So ``simulate`` never writes SIM.h5 in place. Each finished output frame
+is a small HDF5 file of its own in the sidecar folder beside SIM.h5, written under a temporary
+name, fsync'ed and renamed (a rename is atomic: the file is there whole or not at all); the
+frame's full-precision solver state likewise. At the end SIM.h5 is assembled from them into
+``.SIM.h5.<pid>.tmp.h5``, fsync'ed and renamed into place, with exactly the layout of
+docs/contract.md (the functions of :mod:`.simfile` write it), and the sidecar is removed.
+
+Sidecar layout (``NAME.partial/`` for an output ``NAME``; docs/contract.md "Additions",
+docs/robustness.md):
+
+``lock``
+    ``flock``-ed by the process writing the sidecar (its pid inside). The kernel drops the lock
+    when that process dies, so a sidecar whose lock is free belongs to no running process.
+``header.h5``
+    The run's root and stage attributes (exactly those SIM.h5 gets), the solids' placement
+    attributes (``solids/<name>``) and ``sidecar.base_frames``.
+``base.h5``
+    Only when the run continues an existing SIM.h5 (``--resume`` of a finished or interrupted
+    file): a hard link to it (a copy where links fail), whose first ``base_frames`` frames are
+    this run's. The SIM.h5 at the output path stays untouched until the new one replaces it.
+``frame_%06d.h5``
+    Output frame k: its rows of ``position``/``velocity``/``origin``, ``time``, ``wall_hits``,
+    the ``correction`` statistics and each solid's series, ``body_particles`` and attributes.
+``state_%06d.h5``
+    The resume slot of frame k (group ``slot``, as :func:`.simfile.write_slot` writes it) and
+    the running totals (``substeps``, ``dt_min``, ``dt_max``, ``wall_hits_total``); only the
+    last two are kept.
+
+``frames_done`` of a sidecar is the largest k + 1 for which frames 0..k all exist (in
+``base.h5`` or as frame files) and frame k's state exists. A kill at any moment leaves the
+sidecar at some ``frames_done`` (a frame file whose state is missing is written again), and
+``--resume`` continues from there; :func:`open_output` applies the one rule for existing
+outputs (:func:`.existing.decide`) with the sidecar counted as the output's unfinished state.
+"""
+from __future__ import annotations
+
+import errno
+import fcntl
+import logging
+import os
+import re
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import h5py
+import numpy as np
+
+from ..errors import InputError, OutputExistsError, RunFailure
+from . import simfile
+from .existing import RESUME, SKIP, decide, same_inputs, stage_file_staleness
+from .stagefile import (_decode, _load_json_attr, canonical_json, remove_dead_temporaries,
+                        temporary_path, write_root_attrs)
+
+log = logging.getLogger(__name__)
+
+#: Suffix of the sidecar folder: ``SIM.h5`` → ``SIM.h5.partial``.
+SUFFIX = ".partial"
+_FRAME, _STATE = "frame_{:06d}.h5", "state_{:06d}.h5"
+_FRAME_RE, _STATE_RE = re.compile(r"^frame_(\d{6,})\.h5$"), re.compile(r"^state_(\d{6,})\.h5$")
+
+
+def partial_path(path: str | os.PathLike) -> Path:
+    """The sidecar folder of the SIM.h5 at ``path``: ``SIM.h5.partial`` beside it."""
+    path = Path(path)
+    return path.with_name(path.name + SUFFIX)
+
+
+# --------------------------------------------------------------------------- durable files
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename in ``folder`` durable (the directory entry itself is data)."""
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_file(path: Path) -> None:
+    with open(path, "rb") as fh:
+        os.fsync(fh.fileno())
+
+
+def _write_h5(path: Path, fill) -> None:
+    """Write ``path`` whole or not at all: ``fill(h5py.File)`` on a temporary, fsync, rename."""
+    tmp = temporary_path(path)
+    try:
+        with h5py.File(tmp, "w", track_order=True) as f:
+            fill(f)
+        _fsync_file(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    _fsync_dir(path.parent)
+
+
+class _Lock:
+    """An exclusive ``flock`` on ``folder/lock``, held while this process writes the sidecar.
+
+    Raises
+    ------
+    OutputExistsError
+        Another running process holds it.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.fd: int | None = os.open(folder / "lock", os.O_RDWR | os.O_CREAT | os.O_CLOEXEC,
+                                      0o644)
+        try:
+            fcntl.flock(self.fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            owner = os.pread(self.fd, 32, 0).decode(errors="replace").strip() or "?"
+            self.release()
+            if e.errno in (errno.EWOULDBLOCK, errno.EACCES):
+                raise OutputExistsError(f"{folder}: being written by another running vidfluid "
+                                        f"(pid {owner}); wait for it to end or stop it") from None
+            raise
+        os.ftruncate(self.fd, 0)
+        os.pwrite(self.fd, f"{os.getpid()}\n".encode(), 0)
+
+    def release(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)  # closing the descriptor drops the flock
+            self.fd = None
+
+
+def _remove_folder(folder: Path) -> None:
+    """Remove a sidecar: renamed first to ``.NAME.<pid>.old`` (atomic), then deleted, so a kill
+    mid-delete leaves a temporary that the next run's dead-temporary cleanup removes."""
+    output = folder.with_name(folder.name[:-len(SUFFIX)])
+    old = output.with_name(f".{output.name}.{os.getpid()}.old")
+    shutil.rmtree(old, ignore_errors=True)
+    os.replace(folder, old)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+# --------------------------------------------------------------------------- reading a sidecar
+@dataclass
+class _Sidecar:
+    folder: Path
+    attrs: dict[str, Any]  # header.h5 root attributes, strings decoded
+    base_frames: int
+    frames_done: int
+    lock: _Lock
+
+
+def _frames_done(folder: Path, base_frames: int) -> int:
+    """Frames whose data (base or frame files) and state are all present, counted from 0."""
+    names = os.listdir(folder)
+    frames = {int(m.group(1)) for m in map(_FRAME_RE.match, names) if m}
+    states = {int(m.group(1)) for m in map(_STATE_RE.match, names) if m}
+    end = base_frames
+    while end in frames:
+        end += 1
+    for k in range(end - 1, base_frames - 1, -1):
+        if k in states:
+            return k + 1
+    return base_frames  # the state of frame base_frames - 1 is base.h5's resume slot
+
+
+def _open_sidecar(path: Path) -> _Sidecar | None:
+    """The sidecar of ``path`` locked by this process, or None where there is none worth keeping.
+
+    A sidecar that holds no complete frame (killed before frame 0 was written, or before
+    ``base.h5`` was linked) or whose frames the SIM.h5 at ``path`` already holds (killed after
+    SIM.h5 was renamed into place, before the sidecar was removed) is removed here.
+    """
+    folder = partial_path(path)
+    if not folder.exists() and not folder.is_symlink():
+        return None
+    if folder.is_symlink() or not folder.is_dir():
+        raise OutputExistsError(f"{folder}: exists and is not a sidecar folder vidfluid wrote; "
+                                f"remove it")
+    lock = _Lock(folder)
+    try:
+        for p in folder.iterdir():  # the lock is ours: any temporary in here is a dead run's
+            if p.name.endswith(".tmp.h5"):
+                p.unlink(missing_ok=True)
+        try:
+            with h5py.File(folder / "header.h5", "r") as f:
+                attrs = {k: _decode(v) for k, v in f.attrs.items()}
+                base_frames = int(f["sidecar"].attrs["base_frames"])
+        except (OSError, KeyError, TypeError, ValueError):
+            attrs, base_frames = {}, -1
+        done = (_frames_done(folder, base_frames)
+                if base_frames == 0 or (base_frames > 0 and (folder / "base.h5").is_file())
+                else 0)
+        if done < 1:
+            log.info("removing %s: it holds no complete frame", folder)
+        elif _holds_frames(path, attrs, done):
+            log.info("removing %s: %s already holds its %d frames", folder, path, done)
+            done = 0
+        if done < 1:
+            _remove_folder(folder)
+            lock.release()
+            return None
+    except BaseException:
+        lock.release()
+        raise
+    return _Sidecar(folder, attrs, base_frames, done, lock)
+
+
+def _holds_frames(path: Path, attrs: Mapping[str, Any], done: int) -> bool:
+    """Whether the SIM.h5 at ``path`` is the sidecar's run with at least ``done`` frames."""
+    try:
+        with h5py.File(path, "r") as f:
+            a = {k: _decode(v) for k, v in f.attrs.items()}
+        return (_load_json_attr(a.get("params")) == _load_json_attr(attrs.get("params"))
+                and same_inputs(_load_json_attr(a.get("inputs")),
+                                _load_json_attr(attrs.get("inputs")))
+                and int(a.get("frames_done", -1)) >= done)
+    except (OSError, TypeError, ValueError):
+        return False
+
+
+def progress(path: str | os.PathLike) -> int | None:
+    """``frames_done`` of the sidecar of ``path`` (another process may be writing it), or None.
+
+    For watching a run (tests, scripts); takes no lock and changes nothing.
+    """
+    folder = partial_path(path)
+    try:
+        with h5py.File(folder / "header.h5", "r", locking=False) as f:
+            base_frames = int(f["sidecar"].attrs["base_frames"])
+        return _frames_done(folder, base_frames)
+    except (OSError, KeyError, TypeError, ValueError):
+        return None
+
+
+# --------------------------------------------------------------------------- the rule
+def open_output(path: str | os.PathLike, *, root: Mapping[str, Any],
+                stage_attrs: Mapping[str, Any], solid_attrs: Mapping[str, Mapping[str, Any]],
+                overwrite: bool, resume: bool, replace_stale: bool) -> "SimWriter | None":
+    """Decide what to do with an existing SIM.h5 and its sidecar, and open the run's writer.
+
+    The rule of :func:`.existing.decide`, with the sidecar counted as the output's unfinished
+    state (it takes precedence over a SIM.h5 at ``path``, which is the previous result, kept
+    until the new one replaces it): no output and no sidecar, or ``overwrite``, start from
+    frame 0 (a stale sidecar is removed); a complete current SIM.h5 without a sidecar is
+    skipped; with ``resume`` a sidecar (or, without one, a SIM.h5) of the same inputs and
+    parameters except the frame count is continued; ``replace_stale`` starts again; anything
+    else is refused (exit 2). Temporaries of dead processes beside ``path`` are removed first.
+
+    Parameters
+    ----------
+    path : path-like
+        SIM.h5.
+    root : mapping
+        Keyword arguments of :func:`~vidfluid_cli.store.stagefile.write_root_attrs`
+        (``params``, ``inputs``, ``fps``, ``meters_per_pixel``, ``rows``, ``cols``).
+    stage_attrs : mapping
+        The simulate stage's own root attributes (as for :func:`.simfile.create`).
+    solid_attrs : mapping
+        ``{name: {attr: value}}`` per-run attributes of the solids (placement).
+    overwrite, resume, replace_stale : bool
+        ``--overwrite``, ``--resume``, and ``vidfluid run``'s replacing of stale outputs.
+
+    Returns
+    -------
+    SimWriter or None
+        None when SIM.h5 is current (skip it).
+
+    Raises
+    ------
+    OutputExistsError
+        The output may not be replaced, or another running process writes its sidecar.
+    """
+    path = Path(path)
+    record, inputs = root["params"], root["inputs"]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    remove_dead_temporaries(path)
+    side = _open_sidecar(path)
+    try:
+        def staleness() -> str | None:
+            if side is not None:
+                return (f"it is incomplete: an interrupted run left {side.frames_done} frames "
+                        f"in {side.folder.name}, which --resume continues")
+            return stage_file_staleness(path, "simulate", record, inputs)
+
+        def resumable() -> str | None:
+            if side is not None:
+                return simfile.resume_problem_attrs(side.attrs, side.frames_done, record,
+                                                    inputs)
+            return simfile.resume_problem(path, record, inputs)
+
+        action = decide(path, overwrite=overwrite, replace_stale=replace_stale,
+                        staleness=staleness, resumable=resumable if resume else None,
+                        partial=side.folder if side is not None else None)
+        if action == SKIP:
+            if side is not None:
+                side.lock.release()
+            return None
+        if action == RESUME and side is not None:
+            return SimWriter._continue(path, side, root, stage_attrs, solid_attrs)
+        if side is not None:  # replaced: start again
+            _remove_folder(side.folder)
+            side.lock.release()
+            side = None
+        if action == RESUME:
+            return SimWriter._extend(path, root, stage_attrs, solid_attrs)
+        return SimWriter._fresh(path, root, stage_attrs, solid_attrs)
+    except BaseException:
+        if side is not None:
+            side.lock.release()
+        raise
+
+
+# --------------------------------------------------------------------------- writing a run
+class SimWriter:
+    """One simulate run's output: durable frames in the sidecar, then SIM.h5. Make it with
+    :func:`open_output`; use as a context manager.
+
+    Leaving the ``with`` block without :meth:`finish` keeps the sidecar for ``--resume``
+    (interrupted: Ctrl-C, a kill, an error while running), except that a
+    :class:`~vidfluid_cli.errors.RunFailure` (the simulation became unstable) assembles the
+    frames done into an incomplete SIM.h5 (``complete`` false, ``frames_done``) at the output
+    path, as the contract says, and an input error on a run that started from frame 0 removes
+    the sidecar (a failed command leaves nothing behind).
+
+    Attributes
+    ----------
+    path : Path
+        SIM.h5.
+    folder : Path
+        The sidecar.
+    frames_done : int
+        Frames complete so far (0 for a fresh run).
+    """
+
+    def __init__(self, path: Path, folder: Path, lock: _Lock, base_frames: int,
+                 frames_done: int, fresh: bool) -> None:
+        self.path, self.folder, self._lock = path, folder, lock
+        self.base_frames, self.frames_done, self._fresh_run = base_frames, frames_done, fresh
+        self._totals = dict(substeps=0, dt_min=np.nan, dt_max=np.nan, wall_hits=0)
+        self._closed = False
+        #: wall seconds spent making frames durable (:meth:`write_frame`) and assembling SIM.h5
+        self.seconds = dict(frames=0.0, assembly=0.0)
+
+    # -- making one -------------------------------------------------------------------------
+    @staticmethod
+    def _header(folder: Path, root: Mapping[str, Any], stage_attrs: Mapping[str, Any],
+                solid_attrs: Mapping[str, Mapping[str, Any]], base_frames: int) -> None:
+        def fill(f: h5py.File) -> None:
+            write_root_attrs(f, "simulate", **root)
+            for k, v in stage_attrs.items():
+                f.attrs[k] = v
+            simfile.write_solid_attrs(f, solid_attrs)
+            f.create_group("sidecar").attrs["base_frames"] = np.int64(base_frames)
+        _write_h5(folder / "header.h5", fill)
+
+    @classmethod
+    def _new_folder(cls, path: Path) -> tuple[Path, _Lock]:
+        folder = partial_path(path)
+        folder.mkdir(exist_ok=True)
+        lock = _Lock(folder)
+        for p in folder.iterdir():  # a folder left empty-handed by a kill before its header
+            if p.name != "lock":
+                shutil.rmtree(p) if p.is_dir() else p.unlink()
+        return folder, lock
+
+    @classmethod
+    def _fresh(cls, path, root, stage_attrs, solid_attrs) -> "SimWriter":
+        folder, lock = cls._new_folder(path)
+        try:
+            cls._header(folder, root, stage_attrs, solid_attrs, 0)
+        except BaseException:
+            lock.release()
+            raise
+        return cls(path, folder, lock, 0, 0, fresh=True)
+
+    @classmethod
+    def _extend(cls, path, root, stage_attrs, solid_attrs) -> "SimWriter":
+        """Continue the SIM.h5 at ``path`` (:func:`.simfile.resume_problem` None): its first
+        ``frames_done`` frames become the base of a new sidecar."""
+        with h5py.File(path, "r") as f:
+            done = int(f.attrs["frames_done"])
+        folder, lock = cls._new_folder(path)
+        try:
+            cls._header(folder, root, stage_attrs, solid_attrs, done)
+            base = folder / "base.h5"
+            try:
+                os.link(path, base)  # same folder, so same file system; O(1), never copied
+            except OSError:
+                tmp = temporary_path(base)
+                shutil.copyfile(path, tmp)
+                _fsync_file(tmp)
+                os.replace(tmp, base)
+            _fsync_dir(folder)
+            w = cls(path, folder, lock, done, done, fresh=False)
+            w._read_totals()
+        except BaseException:
+            lock.release()
+            raise
+        return w
+
+    @classmethod
+    def _continue(cls, path, side: _Sidecar, root, stage_attrs, solid_attrs) -> "SimWriter":
+        """Continue a sidecar (its resume check passed): the header takes the new parameters
+        (only the frame count may differ) and what lies beyond ``frames_done`` is dropped."""
+        done = side.frames_done
+        cls._header(side.folder, root, stage_attrs, solid_attrs, side.base_frames)
+        for name in os.listdir(side.folder):
+            m = _FRAME_RE.match(name)
+            if m and int(m.group(1)) >= done:
+                (side.folder / name).unlink()
+            m = _STATE_RE.match(name)
+            if m and not done - 2 <= int(m.group(1)) < done:
+                (side.folder / name).unlink()
+        w = cls(path, side.folder, side.lock, side.base_frames, done, fresh=False)
+        w._read_totals()
+        return w
+
+    # -- reading the state to continue from -------------------------------------------------
+    def _read_totals(self) -> None:
+        k = self.frames_done - 1
+        if k >= self.base_frames:
+            with h5py.File(self.folder / _STATE.format(k), "r") as f:
+                a = f.attrs
+                self._totals = dict(substeps=int(a["substeps"]), dt_min=float(a["dt_min"]),
+                                    dt_max=float(a["dt_max"]),
+                                    wall_hits=int(a["wall_hits_total"]))
+        else:
+            with h5py.File(self.folder / "base.h5", "r") as f:
+                a = f.attrs
+                self._totals = dict(substeps=int(a["substeps"]), dt_min=float(a["dt_min"]),
+                                    dt_max=float(a["dt_max"]),
+                                    wall_hits=int(np.sum(f["wall_hits"][:self.base_frames]))
+                                    if "wall_hits" in f else 0)
+
+    def totals(self) -> tuple[int, int, float, float]:
+        """(substeps, wall_hits, dt_min, dt_max) over frames 0..frames_done - 1 (s for dt)."""
+        t = self._totals
+        return t["substeps"], t["wall_hits"], t["dt_min"], t["dt_max"]
+
+    def read_state(self) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:
+        """The solver state fields and hook state (None without solids) of the last frame done."""
+        k = self.frames_done - 1
+        if k >= self.base_frames:
+            with h5py.File(self.folder / _STATE.format(k), "r") as f:
+                return simfile.read_slot_group(f["slot"])
+        with h5py.File(self.folder / "base.h5", "r") as f:
+            return simfile.read_slot(f, k)
+
+    # -- one frame ------------------------------------------------------------------------------
+    def write_frame(self, k: int, t: float, state: Any, hook_state: Mapping[str, Any] | None,
+                    correction: Mapping[str, Any], *, wall_hits: int, substeps: int,
+                    dt_min: float, dt_max: float) -> None:
+        """Make output frame ``k`` durable: its data, then its resume state, each renamed in.
+
+        Parameters
+        ----------
+        k : int
+            Output frame, ``frames_done`` (frames are written in order).
+        t : float
+            Simulated time, s.
+        state : FluidState
+            Anything with the :data:`.simfile.STATE_FIELDS` as attributes; ``position``,
+            ``velocity`` (N, 3) m and m/s, ``origin`` (N,) uint8.
+        hook_state : mapping or None
+            :meth:`RigidHook.state` snapshot, None without solids.
+        correction : mapping
+            The frame's correction statistics (:data:`.simfile.CORRECTION_STATS`).
+        wall_hits : int
+            Wall-clamp hits in the interval ending at frame ``k``.
+        substeps : int
+            Sub-steps so far (frames 0..k).
+        dt_min, dt_max : float
+            Smallest and largest sub-step so far, s (NaN at frame 0).
+        """
+        if k != self.frames_done:
+            raise ValueError(f"frame {k} written after {self.frames_done} frames")
+        t_start = time.perf_counter()
+
+        def frame(f: h5py.File) -> None:
+            f.attrs["time"] = float(t)
+            f.attrs["wall_hits"] = np.int64(wall_hits)
+            f.create_dataset("position", data=np.asarray(state.position, dtype=np.float32))
+            f.create_dataset("velocity", data=np.asarray(state.velocity, dtype=np.float32))
+            f.create_dataset("origin", data=np.asarray(state.origin))
+            f.create_dataset("correction", data=np.array(
+                [np.nan if correction.get(n) is None else float(correction[n])
+                 for n in simfile.CORRECTION_STATS]))
+            for name, s in (hook_state or {}).get("solids", {}).items():
+                g = f.require_group(f"solids/{name}")
+                for key in simfile.SOLID_SERIES:
+                    if key in s:
+                        g.create_dataset(key, data=np.asarray(s[key], dtype=np.float64).ravel())
+                if "body_particles" in s:
+                    g.create_dataset("body_particles",
+                                     data=np.asarray(s["body_particles"], dtype=np.float32))
+                for key in simfile.SOLID_ATTRS:
+                    if key in s:
+                        g.attrs[key] = s[key]
+
+        def slot(f: h5py.File) -> None:
+            simfile.fill_slot(f.require_group("slot"), k, state, hook_state)
+            total = self._totals["wall_hits"] + int(wall_hits)
+            f.attrs.update(substeps=np.int64(substeps), dt_min=float(dt_min),
+                           dt_max=float(dt_max), wall_hits_total=np.int64(total))
+
+        _write_h5(self.folder / _FRAME.format(k), frame)
+        _write_h5(self.folder / _STATE.format(k), slot)
+        self.frames_done = k + 1
+        self._totals = dict(substeps=int(substeps), dt_min=float(dt_min), dt_max=float(dt_max),
+                            wall_hits=self._totals["wall_hits"] + int(wall_hits))
+        (self.folder / _STATE.format(k - 2)).unlink(missing_ok=True)  # resume needs 2 at most
+        self.seconds["frames"] += time.perf_counter() - t_start
+
+    # -- the end --------------------------------------------------------------------------------
+    def finish(self) -> None:
+        """Assemble the complete SIM.h5, rename it into place, remove the sidecar."""
+        self._assemble(complete=True)
+
+    def _assemble(self, *, complete: bool) -> None:
+        """SIM.h5 from base.h5 and the frame files, via :mod:`.simfile` (the contract's layout),
+        written to ``.SIM.h5.<pid>.tmp.h5``, fsync'ed and renamed; then the sidecar goes."""
+        done = self.frames_done
+        if done < 1:
+            raise ValueError("no frame to assemble")
+        t_start = time.perf_counter()
+        tmp = temporary_path(self.path)
+        try:
+            with h5py.File(self.folder / "header.h5", "r") as h:
+                a = {k: _decode(v) for k, v in h.attrs.items()}
+                root = dict(params=_load_json_attr(a["params"]),
+                            inputs=_load_json_attr(a["inputs"]), fps=a["fps"],
+                            meters_per_pixel=a["meters_per_pixel"], rows=a["rows"],
+                            cols=a["cols"])
+                stage_attrs = {k: v for k, v in h.attrs.items()
+                               if k not in simfile.ROOT_ATTR_NAMES}
+                solid_attrs = {n: dict(g.attrs) for n, g in h["solids"].items()} \
+                    if "solids" in h else {}
+            f = simfile.create(tmp, root, stage_attrs)
+            try:
+                self._copy_frames(f, solid_attrs)
+                self._copy_slots(f)
+                t = self._totals
+                simfile.end_frame(f, done, t["substeps"], t["dt_min"], t["dt_max"])
+                if complete:
+                    simfile.finish(f)
+            finally:
+                f.close()
+            _fsync_file(tmp)
+            os.replace(tmp, self.path)
+        finally:
+            tmp.unlink(missing_ok=True)
+        _fsync_dir(self.path.parent)
+        _remove_folder(self.folder)
+        self.close()
+        self.seconds["assembly"] = time.perf_counter() - t_start
+        log.info("%s: assembled from %d frames in %.3f s (the sidecar's frame writes took "
+                 "%.3f s)", self.path, done, self.seconds["assembly"], self.seconds["frames"])
+
+    def _copy_frames(self, f: h5py.File, solid_attrs: Mapping[str, Mapping[str, Any]]) -> None:
+        if self.base_frames:
+            with h5py.File(self.folder / "base.h5", "r") as b:
+                if "wall_hits" not in b:  # a file from before wall_hits: resumed without it
+                    del f["wall_hits"]
+                off = b["frame_offsets"][:self.base_frames + 1]
+                for k in range(self.base_frames):
+                    sl = slice(int(off[k]), int(off[k + 1]))
+                    solids = {}
+                    for name, g in (b["solids"].items() if "solids" in b else ()):
+                        s = {key: g[key][k] for key in simfile.SOLID_SERIES if key in g}
+                        if "body_particles" in g:
+                            s["body_particles"] = g["body_particles"][()]
+                        s.update(g.attrs)
+                        solids[name] = s
+                    simfile.append_frame(
+                        f, float(b["time"][k]), b["position"][sl], b["velocity"][sl],
+                        b["origin"][sl], {"solids": solids} if "solids" in b else None,
+                        {n: b["correction"][n][k] for n in simfile.CORRECTION_STATS
+                         if n in b["correction"]},
+                        wall_hits=int(b["wall_hits"][k]) if "wall_hits" in b else 0)
+                    if k == 0:
+                        simfile.write_solid_attrs(f, solid_attrs)
+        for k in range(self.base_frames, self.frames_done):
+            with h5py.File(self.folder / _FRAME.format(k), "r") as fr:
+                solids = {}
+                for name, g in (fr["solids"].items() if "solids" in fr else ()):
+                    s = {key: g[key][()] for key in g}
+                    s.update(g.attrs)
+                    solids[name] = s
+                stats = dict(zip(simfile.CORRECTION_STATS, fr["correction"][()]))
+                simfile.append_frame(f, float(fr.attrs["time"]), fr["position"][()],
+                                     fr["velocity"][()], fr["origin"][()],
+                                     {"solids": solids} if "solids" in fr else None, stats,
+                                     wall_hits=int(fr.attrs["wall_hits"]))
+            if k == 0:
+                simfile.write_solid_attrs(f, solid_attrs)
+
+    def _copy_slots(self, f: h5py.File) -> None:
+        """The resume slots of the last two frames, from their state files or base.h5."""
+        for k in (self.frames_done - 2, self.frames_done - 1):
+            if k < 0:
+                continue
+            name = f"slot{k % 2}"
+            if k >= self.base_frames:
+                with h5py.File(self.folder / _STATE.format(k), "r") as s:
+                    s.copy(s["slot"], f["resume"], name=name)
+            else:
+                with h5py.File(self.folder / "base.h5", "r") as b:
+                    src = b.get(f"resume/{name}")
+                    if src is not None and int(src.attrs.get("frame", -1)) == k:
+                        b.copy(src, f["resume"], name=name)
+
+    def close(self) -> None:
+        """Release the sidecar (kept on disk unless :meth:`finish` removed it)."""
+        if not self._closed:
+            self._lock.release()
+            self._closed = True
+
+    def __enter__(self) -> "SimWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is not None and not self._closed:
+                if issubclass(exc_type, RunFailure) and self.frames_done:
+                    self._assemble(complete=False)  # the frames before the failure, kept
+                elif issubclass(exc_type, InputError) and self._fresh_run:
+                    _remove_folder(self.folder)
+        finally:
+            self.close()
