@@ -69,9 +69,11 @@ def run_cli(args, cwd: Path, *, timeout: float = TIMEOUT, env: dict | None = Non
 
 
 def leftovers(out: Path) -> list[str]:
-    """Temporaries of ``out`` left beside it (``.NAME.<pid>.tmp[.h5]``, ``.old``)."""
+    """Temporaries of ``out`` left beside it (``.NAME.<pid>.tmp[.h5]``, ``.old``) and simulate's
+    sidecar ``NAME.partial`` (store/simpartial.py)."""
     return sorted(p.name for p in out.parent.iterdir()
-                  if p.name.startswith(f".{out.name}.") and not p.name.startswith(".std"))
+                  if (p.name.startswith(f".{out.name}.") and not p.name.startswith(".std"))
+                  or p.name == f"{out.name}.partial")
 
 
 def check_outcome(res: Outcome, out: Path, *, names: tuple[str, ...], stage: str | None,

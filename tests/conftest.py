@@ -55,13 +55,14 @@ def stage_files(tmp_path_factory):
     """RECON/VELOCITY/VOLUME/SIM.h5 of a 16x12, 4-frame clip, made by the CLI in a subprocess.
 
     For the hostile-input tests (tests/test_fuzz_inputs.py, tests/test_interrupted.py), which
-    copy and mutate them; returns ``{"clip": path, stage: path}`` and ``"dir"``.
+    copy and mutate them; returns ``{"clip": path, stage: path}``, ``"dir"`` and ``"seconds"``
+    (``{stage: wall seconds of its command}``).
     """
     from _hostile import run_cli
     d = tmp_path_factory.mktemp("stage_files")
     clip = make_clip(d / "clip", "waves", rows=12, cols=16, frames=4, container="mkv")
     clip_file = next(clip.glob("clip.*")) if clip.is_dir() else clip
-    out = {"clip": clip_file, "dir": d}
+    out = {"clip": clip_file, "dir": d, "seconds": {}}
     steps = [("reconstruct", clip_file, "RECON.h5"), ("velocity", "RECON.h5", "VELOCITY.h5"),
              ("volumize", "VELOCITY.h5", "VOLUME.h5"), ("simulate", "VOLUME.h5", "SIM.h5")]
     for cmd, src, dst in steps:
@@ -69,4 +70,5 @@ def stage_files(tmp_path_factory):
         res = run_cli([cmd, src, "-o", dst, *extra], d)
         assert res.rc == 0, res.stderr
         out[cmd] = d / dst
+        out["seconds"][cmd] = res.seconds
     return out

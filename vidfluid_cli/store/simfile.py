@@ -20,7 +20,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Iterable, Mapping
 
 import h5py
 import numpy as np
@@ -123,6 +123,84 @@ def append_frame(f: h5py.File, t: float, position: np.ndarray, velocity: np.ndar
         _append(f["correction"][name], np.array([float(v) if v is not None else np.nan]))
     if solids is not None:
         append_solids_frame(f, solids)
+
+
+def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]]) -> int:
+    """Append many output frames at once: the same file as :func:`append_frame` per frame.
+
+    For assembling SIM.h5 (:mod:`.simpartial`): the particle rows of each frame are written as
+    they come, through handles held open for the whole call (HDF5 keeps a dataset's chunk cache
+    only while a handle is open, so each gzip chunk is compressed once), and the per-frame
+    scalars and the solids' series are written once at the end.
+
+    Parameters
+    ----------
+    f : h5py.File
+        SIM.h5 made by :func:`create` (without ``wall_hits`` for a file from before it).
+    frames : iterable of mapping
+        Per frame, the arguments of :func:`append_frame`: ``t``, ``position``, ``velocity``,
+        ``origin``, ``solids`` (a :meth:`RigidHook.state`-like snapshot or None),
+        ``correction`` and ``wall_hits``.
+
+    Returns
+    -------
+    int
+        Frames written.
+    """
+    rows = {name: f[name] for name in ("position", "velocity", "origin")}
+    offsets, times, hits = [int(f["frame_offsets"][-1])], [], []
+    stats: list[list[float]] = []
+    series: dict[str, dict[str, list[np.ndarray]]] = {}
+    extra: dict[str, dict[str, Any]] = {}  # body_particles (first frame) and attributes (last)
+    for fr in frames:
+        n0 = offsets[-1]
+        for name, ds in rows.items():
+            data = np.asarray(fr[name], dtype=np.float32 if name != "origin" else None)
+            ds.resize(n0 + len(data), axis=0)
+            ds[n0:] = data
+        offsets.append(n0 + len(fr["position"]))
+        times.append(float(fr["t"]))
+        hits.append(int(fr.get("wall_hits", 0)))
+        c = fr.get("correction") or {}
+        stats.append([float(c[n]) if c.get(n) is not None else np.nan
+                      for n in CORRECTION_STATS])
+        for name, sd in ((fr.get("solids") or {}).get("solids", {})).items():
+            ser, ex = series.setdefault(name, {}), extra.setdefault(name, {})
+            for key in SOLID_SERIES:
+                if key in sd:
+                    ser.setdefault(key, []).append(np.asarray(sd[key], np.float64).reshape(-1))
+            if "body_particles" in sd and "body_particles" not in ex:
+                ex["body_particles"] = np.asarray(sd["body_particles"], dtype=np.float32)
+            ex.update({key: sd[key] for key in SOLID_ATTRS if key in sd})
+    n_new = len(times)
+
+    def extend(ds: h5py.Dataset, data: np.ndarray) -> None:
+        n = ds.shape[0]
+        ds.resize(n + len(data), axis=0)
+        ds[n:] = data
+
+    extend(f["frame_offsets"], np.array(offsets[1:], dtype=np.int64))
+    extend(f["time"], np.array(times, dtype=np.float64))
+    if "wall_hits" in f:
+        extend(f["wall_hits"], np.array(hits, dtype=np.int64))
+    table = np.array(stats, dtype=np.float64).reshape(n_new, len(CORRECTION_STATS))
+    for j, name in enumerate(CORRECTION_STATS):
+        extend(f["correction"][name], table[:, j])
+    for name, ser in series.items():
+        g = f.require_group(f"solids/{name}")
+        for key, values in ser.items():
+            v = np.stack(values)
+            if key not in g:
+                create_dataset(g, key, (0, v.shape[1]), "f8", maxshape=(None, v.shape[1]),
+                               chunks=(1024, v.shape[1]))
+            extend(g[key], v)
+        ex = extra[name]
+        if "body_particles" not in g and "body_particles" in ex:
+            g.create_dataset("body_particles", data=ex.pop("body_particles"))
+        ex.pop("body_particles", None)
+        for key, v in ex.items():
+            g.attrs[key] = v
+    return n_new
 
 
 def append_solids_frame(f: h5py.File | h5py.Group, state: Mapping[str, Any]) -> None:

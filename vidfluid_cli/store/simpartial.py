@@ -38,6 +38,7 @@ outputs (:func:`.existing.decide`) with the sidecar counted as the output's unfi
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import fcntl
 import logging
@@ -87,17 +88,21 @@ def _fsync_file(path: Path) -> None:
         os.fsync(fh.fileno())
 
 
-def _write_h5(path: Path, fill) -> None:
-    """Write ``path`` whole or not at all: ``fill(h5py.File)`` on a temporary, fsync, rename."""
-    tmp = temporary_path(path)
+def _write_h5(*files: tuple[Path, Any]) -> None:
+    """Write each ``(path, fill)`` whole or not at all, in order: ``fill(h5py.File)`` on a
+    temporary, fsync'ed; then the renames, in order, and one fsync of their folder."""
+    tmps = [temporary_path(path) for path, _ in files]
     try:
-        with h5py.File(tmp, "w", track_order=True) as f:
-            fill(f)
-        _fsync_file(tmp)
-        os.replace(tmp, path)
+        for tmp, (_, fill) in zip(tmps, files):
+            with h5py.File(tmp, "w", track_order=True) as f:
+                fill(f)
+            _fsync_file(tmp)
+        for tmp, (path, _) in zip(tmps, files):
+            os.replace(tmp, path)
     finally:
-        tmp.unlink(missing_ok=True)
-    _fsync_dir(path.parent)
+        for tmp in tmps:
+            tmp.unlink(missing_ok=True)
+    _fsync_dir(files[0][0].parent)
 
 
 class _Lock:
@@ -353,7 +358,7 @@ class SimWriter:
                 f.attrs[k] = v
             simfile.write_solid_attrs(f, solid_attrs)
             f.create_group("sidecar").attrs["base_frames"] = np.int64(base_frames)
-        _write_h5(folder / "header.h5", fill)
+        _write_h5((folder / "header.h5", fill))
 
     @classmethod
     def _new_folder(cls, path: Path) -> tuple[Path, _Lock]:
@@ -505,8 +510,9 @@ class SimWriter:
             f.attrs.update(substeps=np.int64(substeps), dt_min=float(dt_min),
                            dt_max=float(dt_max), wall_hits_total=np.int64(total))
 
-        _write_h5(self.folder / _FRAME.format(k), frame)
-        _write_h5(self.folder / _STATE.format(k), slot)
+        # the frame, then its state: a kill between the two renames leaves the frame without
+        # its state, which does not count (frames_done stays k) and is written again
+        _write_h5((self.folder / _FRAME.format(k), frame), (self.folder / _STATE.format(k), slot))
         self.frames_done = k + 1
         self._totals = dict(substeps=int(substeps), dt_min=float(dt_min), dt_max=float(dt_max),
                             wall_hits=self._totals["wall_hits"] + int(wall_hits))
@@ -539,7 +545,7 @@ class SimWriter:
                     if "solids" in h else {}
             f = simfile.create(tmp, root, stage_attrs)
             try:
-                self._copy_frames(f, solid_attrs)
+                self._copy_frames(f, solid_attrs, done)
                 self._copy_slots(f)
                 t = self._totals
                 simfile.end_frame(f, done, t["substeps"], t["dt_min"], t["dt_max"])
@@ -555,46 +561,56 @@ class SimWriter:
         _remove_folder(self.folder)
         self.close()
         self.seconds["assembly"] = time.perf_counter() - t_start
-        log.info("%s: assembled from %d frames in %.3f s (the sidecar's frame writes took "
+        log.debug("%s: assembled from %d frames in %.3f s (the sidecar's frame writes took "
                  "%.3f s)", self.path, done, self.seconds["assembly"], self.seconds["frames"])
 
-    def _copy_frames(self, f: h5py.File, solid_attrs: Mapping[str, Mapping[str, Any]]) -> None:
-        if self.base_frames:
-            with h5py.File(self.folder / "base.h5", "r") as b:
-                if "wall_hits" not in b:  # a file from before wall_hits: resumed without it
-                    del f["wall_hits"]
-                off = b["frame_offsets"][:self.base_frames + 1]
-                for k in range(self.base_frames):
-                    sl = slice(int(off[k]), int(off[k + 1]))
-                    solids = {}
-                    for name, g in (b["solids"].items() if "solids" in b else ()):
-                        s = {key: g[key][k] for key in simfile.SOLID_SERIES if key in g}
-                        if "body_particles" in g:
-                            s["body_particles"] = g["body_particles"][()]
-                        s.update(g.attrs)
-                        solids[name] = s
-                    simfile.append_frame(
-                        f, float(b["time"][k]), b["position"][sl], b["velocity"][sl],
-                        b["origin"][sl], {"solids": solids} if "solids" in b else None,
-                        {n: b["correction"][n][k] for n in simfile.CORRECTION_STATS
-                         if n in b["correction"]},
-                        wall_hits=int(b["wall_hits"][k]) if "wall_hits" in b else 0)
-                    if k == 0:
-                        simfile.write_solid_attrs(f, solid_attrs)
-        for k in range(self.base_frames, self.frames_done):
+    def _copy_frames(self, f: h5py.File, solid_attrs: Mapping[str, Mapping[str, Any]],
+                     done: int) -> None:
+        """Frames 0..done - 1, from base.h5 and the frame files, by :func:`.simfile.write_frames`
+        (the layout of :func:`.simfile.append_frame` per frame), then the solids' placement
+        attributes."""
+        with contextlib.ExitStack() as stack:
+            base = (stack.enter_context(h5py.File(self.folder / "base.h5", "r"))
+                    if self.base_frames else None)
+            if base is not None and "wall_hits" not in base:
+                del f["wall_hits"]  # a file from before wall_hits: resumed without it
+            simfile.write_frames(f, self._frames(base, done))
+        simfile.write_solid_attrs(f, solid_attrs)
+
+    def _frames(self, base: h5py.File | None, done: int):
+        """Each frame's arguments of :func:`.simfile.append_frame`, in order."""
+        if base is not None:
+            off = base["frame_offsets"][:self.base_frames + 1]
+            for k in range(self.base_frames):
+                sl = slice(int(off[k]), int(off[k + 1]))
+                solids = {}
+                for name, g in (base["solids"].items() if "solids" in base else ()):
+                    sd = {key: g[key][k] for key in simfile.SOLID_SERIES if key in g}
+                    if "body_particles" in g:
+                        sd["body_particles"] = g["body_particles"][()]
+                    sd.update(g.attrs)
+                    solids[name] = sd
+                yield dict(t=base["time"][k], position=base["position"][sl],
+                           velocity=base["velocity"][sl], origin=base["origin"][sl],
+                           solids={"solids": solids} if "solids" in base else None,
+                           correction={n: base["correction"][n][k]
+                                       for n in simfile.CORRECTION_STATS
+                                       if n in base["correction"]},
+                           wall_hits=base["wall_hits"][k] if "wall_hits" in base else 0)
+        for k in range(self.base_frames, done):
             with h5py.File(self.folder / _FRAME.format(k), "r") as fr:
                 solids = {}
                 for name, g in (fr["solids"].items() if "solids" in fr else ()):
-                    s = {key: g[key][()] for key in g}
-                    s.update(g.attrs)
-                    solids[name] = s
-                stats = dict(zip(simfile.CORRECTION_STATS, fr["correction"][()]))
-                simfile.append_frame(f, float(fr.attrs["time"]), fr["position"][()],
-                                     fr["velocity"][()], fr["origin"][()],
-                                     {"solids": solids} if "solids" in fr else None, stats,
-                                     wall_hits=int(fr.attrs["wall_hits"]))
-            if k == 0:
-                simfile.write_solid_attrs(f, solid_attrs)
+                    sd = {key: g[key][()] for key in g}
+                    sd.update(g.attrs)
+                    solids[name] = sd
+                frame = dict(t=fr.attrs["time"], position=fr["position"][()],
+                             velocity=fr["velocity"][()], origin=fr["origin"][()],
+                             solids={"solids": solids} if "solids" in fr else None,
+                             correction=dict(zip(simfile.CORRECTION_STATS,
+                                                 fr["correction"][()])),
+                             wall_hits=fr.attrs["wall_hits"])
+            yield frame
 
     def _copy_slots(self, f: h5py.File) -> None:
         """The resume slots of the last two frames, from their state files or base.h5."""
