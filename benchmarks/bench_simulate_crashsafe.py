@@ -5,7 +5,7 @@ change, e.g. ``git archive <commit> | tar -x -C /tmp/before``)::
 
     NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_simulate_crashsafe \\
         --volume demo/work/VOLUME.h5 --config configs/demo.yaml --before /tmp/before \\
-        [--after /tmp/after] [--rounds 3] [--frames N]
+        [--after /tmp/after] [--rounds 3] [--warmup 1] [--frames N]
 
 Each round runs ``vidfluid -v simulate VOLUME -o OUT --config CONFIG --overwrite`` once with the
 old code (``PYTHONPATH=BEFORE``) and once with this tree, alternating which goes first, and
@@ -88,11 +88,18 @@ def main(argv=None) -> None:
                     help="source tree of the new code (default: the installed vidfluid_cli)")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--frames", type=int, default=None)
+    ap.add_argument("--warmup", type=int, default=1,
+                    help="uncounted runs of each code first (numba compiles its cache on the "
+                         "first run of a fresh source tree)")
     ap.add_argument("--out", type=Path, default=Path(tempfile.gettempdir()) / "bench_crashsafe")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
     volume, config = a.volume.resolve(), a.config.resolve()
     rows = []
+    for which, tree in (("before", a.before), ("after", a.after)):
+        for _ in range(a.warmup):
+            run_once(volume, config, a.out / f"{which}.h5", a.frames,
+                     str(tree.resolve()) if tree else None)
     for r in range(a.rounds):
         order = ("before", "after") if r % 2 == 0 else ("after", "before")
         for which in order:

@@ -11,7 +11,8 @@ from .options import config_option, input_argument, output_option, overwrite_opt
 
 @click.command()
 @input_argument("volume")
-@output_option("SIM.h5 to write (appended frame by frame; see --resume).")
+@output_option("SIM.h5 to write (written at the end; finished frames wait in "
+               "SIM.h5.partial/, see --resume).")
 @config_option
 @click.option("--scene", "scene_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Solids YAML, or a CONFIG.yaml whose simulate.scene is used "
@@ -21,7 +22,8 @@ from .options import config_option, input_argument, output_option, overwrite_opt
 @click.option("--no-correction", "no_correction", is_flag=True, default=False,
               help="SPH only, from the first volume frame (no correction toward the video).")
 @click.option("--resume", is_flag=True, default=False,
-              help="Continue an interrupted SIM.h5 from its last complete frame.")
+              help="Continue an interrupted run (its SIM.h5.partial/) from its last complete "
+                   "frame, or extend a finished SIM.h5 to more --frames.")
 @overwrite_option
 @click.pass_context
 def simulate(ctx: click.Context, volume: Path, output: Path, config_path: Path | None,
