@@ -142,6 +142,7 @@ def test_killed_stage_reruns_to_the_same_result(stage_files, references, stage, 
         assert res.rc == 0, (seen, res.stderr)
         assert leftovers(out) == [], (seen, leftovers(out))
         _same_output(out, ref, stage)
+        print(f"{stage}: the kill left {seen}")  # shown with -s (the long variant's record)
         _remove(out)  # the next round starts from nothing: every round a fresh write
 
 
@@ -162,6 +163,7 @@ def test_killed_run_reruns_to_the_same_result(stage_files, references, tmp_path)
         assert stray == [], (seen, stray)
         for o, s in RUN_OUTPUTS:
             _same_output(work / o, references[s][0], s)
+        print(f"run: the kill left {dict(zip([o for o, _ in RUN_OUTPUTS], seen))}")
         shutil.rmtree(work)
 
 

@@ -150,3 +150,21 @@ def test_unstable_run_keeps_its_frames_in_an_incomplete_sim_h5(tmp_path):
         assert f["time"].shape == (done,) and f["frame_offsets"].shape == (done + 1,)
         assert int(f["resume/slot%d" % ((done - 1) % 2)].attrs["frame"]) == done - 1
     assert leftovers(out) == []
+
+
+def test_damaged_sidecar_file_is_a_one_line_error(column, reference, tmp_path, monkeypatch,
+                                                  invoke):
+    """Never left by a kill (each file is renamed in whole), but a disk or a user can: exit 2
+    naming the file, and --overwrite starts again."""
+    out = tmp_path / "SIM.h5"
+    _interrupted(column, out, monkeypatch)
+    frame = partial_path(out) / "frame_000001.h5"
+    frame.write_bytes(frame.read_bytes()[:100])
+    args = ("simulate", column, "-o", out, "--frames", FRAMES, "--no-correction")
+    r = invoke(*args, "--resume")
+    assert r.exit_code == 2 and "frame_000001.h5: unreadable" in r.stderr, r.output
+    errors = [line for line in r.stderr.splitlines() if line.startswith("vidfluid: error:")]
+    assert len(errors) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert invoke(*args, "--overwrite").exit_code == 0
+    same_datasets(out, reference)
+    assert leftovers(out) == []

@@ -53,7 +53,7 @@ from typing import Any, Mapping
 import h5py
 import numpy as np
 
-from ..errors import InputError, OutputExistsError, RunFailure
+from ..errors import InputError, OutputExistsError, RunFailure, StageFileError
 from . import simfile
 from .existing import RESUME, SKIP, decide, same_inputs, stage_file_staleness
 from .stagefile import (_decode, _load_json_attr, canonical_json, remove_dead_temporaries,
@@ -144,6 +144,18 @@ def _remove_folder(folder: Path) -> None:
     shutil.rmtree(old, ignore_errors=True)
     os.replace(folder, old)
     shutil.rmtree(old, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def _reading(path: Path):
+    """A sidecar file open for reading; a damaged one (never by a kill: each is renamed in
+    whole) is an exit-2 error naming it."""
+    try:
+        with h5py.File(path, "r") as f:
+            yield f
+    except (OSError, KeyError, ValueError) as e:
+        raise StageFileError(f"{path}: unreadable ({e}); the sidecar is damaged, rerun with "
+                             f"--overwrite") from None
 
 
 # --------------------------------------------------------------------------- reading a sidecar
@@ -426,13 +438,13 @@ class SimWriter:
     def _read_totals(self) -> None:
         k = self.frames_done - 1
         if k >= self.base_frames:
-            with h5py.File(self.folder / _STATE.format(k), "r") as f:
+            with _reading(self.folder / _STATE.format(k)) as f:
                 a = f.attrs
                 self._totals = dict(substeps=int(a["substeps"]), dt_min=float(a["dt_min"]),
                                     dt_max=float(a["dt_max"]),
                                     wall_hits=int(a["wall_hits_total"]))
         else:
-            with h5py.File(self.folder / "base.h5", "r") as f:
+            with _reading(self.folder / "base.h5") as f:
                 a = f.attrs
                 self._totals = dict(substeps=int(a["substeps"]), dt_min=float(a["dt_min"]),
                                     dt_max=float(a["dt_max"]),
@@ -448,9 +460,9 @@ class SimWriter:
         """The solver state fields and hook state (None without solids) of the last frame done."""
         k = self.frames_done - 1
         if k >= self.base_frames:
-            with h5py.File(self.folder / _STATE.format(k), "r") as f:
+            with _reading(self.folder / _STATE.format(k)) as f:
                 return simfile.read_slot_group(f["slot"])
-        with h5py.File(self.folder / "base.h5", "r") as f:
+        with _reading(self.folder / "base.h5") as f:
             return simfile.read_slot(f, k)
 
     # -- one frame ------------------------------------------------------------------------------
@@ -533,7 +545,7 @@ class SimWriter:
         t_start = time.perf_counter()
         tmp = temporary_path(self.path)
         try:
-            with h5py.File(self.folder / "header.h5", "r") as h:
+            with _reading(self.folder / "header.h5") as h:
                 a = {k: _decode(v) for k, v in h.attrs.items()}
                 root = dict(params=_load_json_attr(a["params"]),
                             inputs=_load_json_attr(a["inputs"]), fps=a["fps"],
@@ -570,8 +582,11 @@ class SimWriter:
         (the layout of :func:`.simfile.append_frame` per frame), then the solids' placement
         attributes."""
         with contextlib.ExitStack() as stack:
-            base = (stack.enter_context(h5py.File(self.folder / "base.h5", "r"))
-                    if self.base_frames else None)
+            base = None
+            if self.base_frames:
+                with _reading(self.folder / "base.h5"):  # readable (checked when resumed)
+                    pass
+                base = stack.enter_context(h5py.File(self.folder / "base.h5", "r"))
             if base is not None and "wall_hits" not in base:
                 del f["wall_hits"]  # a file from before wall_hits: resumed without it
             simfile.write_frames(f, self._frames(base, done))
@@ -598,7 +613,7 @@ class SimWriter:
                                        if n in base["correction"]},
                            wall_hits=base["wall_hits"][k] if "wall_hits" in base else 0)
         for k in range(self.base_frames, done):
-            with h5py.File(self.folder / _FRAME.format(k), "r") as fr:
+            with _reading(self.folder / _FRAME.format(k)) as fr:
                 solids = {}
                 for name, g in (fr["solids"].items() if "solids" in fr else ()):
                     sd = {key: g[key][()] for key in g}
@@ -619,10 +634,10 @@ class SimWriter:
                 continue
             name = f"slot{k % 2}"
             if k >= self.base_frames:
-                with h5py.File(self.folder / _STATE.format(k), "r") as s:
+                with _reading(self.folder / _STATE.format(k)) as s:
                     s.copy(s["slot"], f["resume"], name=name)
             else:
-                with h5py.File(self.folder / "base.h5", "r") as b:
+                with _reading(self.folder / "base.h5") as b:
                     src = b.get(f"resume/{name}")
                     if src is not None and int(src.attrs.get("frame", -1)) == k:
                         b.copy(src, f["resume"], name=name)
