@@ -56,8 +56,8 @@ import numpy as np
 from ..errors import InputError, OutputExistsError, RunFailure, StageFileError
 from . import simfile
 from .existing import RESUME, SKIP, decide, same_inputs, stage_file_staleness
-from .stagefile import (_decode, _load_json_attr, canonical_json, remove_dead_temporaries,
-                        temporary_path, write_root_attrs)
+from .stagefile import (_decode, _load_json_attr, remove_dead_temporaries, temporary_path,
+                        write_root_attrs)
 
 log = logging.getLogger(__name__)
 
