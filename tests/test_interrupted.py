@@ -107,11 +107,18 @@ def _remove(out: Path) -> None:
     shutil.rmtree(out) if out.is_dir() else out.unlink()
 
 
-def _kill_at(args, cwd: Path, seconds: float) -> None:
+def _kill_at(args, cwd: Path, seconds: float, started=lambda: True) -> bool:
+    """Start ``vidfluid ARGS``, wait until ``started()`` (polled), then ``seconds`` more, and
+    SIGKILL it; returns whether it was still running then."""
     p = _start(args, cwd)
+    deadline = time.monotonic() + 300
+    while not started() and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
     time.sleep(seconds)
+    running = p.poll() is None
     p.send_signal(signal.SIGKILL)
     p.wait()
+    return running
 
 
 @pytest.fixture(scope="module")
@@ -147,14 +154,19 @@ def test_killed_stage_reruns_to_the_same_result(stage_files, references, stage, 
 
 
 def test_killed_run_reruns_to_the_same_result(stage_files, references, tmp_path):
-    """`vidfluid run` killed anywhere in its chain; the plain rerun finishes it, with the
-    outputs of the stages run one by one."""
+    """`vidfluid run` killed in a random stage of its chain, at a random moment of it (after
+    the stage's input is in place, within half its time as a command of its own); the plain
+    rerun finishes it, with the outputs of the stages run one by one."""
     work = tmp_path / "work"
     (tmp_path / "work.yaml").write_text(RUN_CONFIG.format(clip=stage_files["clip"], work=work))
-    full = sum(seconds for _, seconds in references.values())
     rng = np.random.default_rng(1800)
     for _ in range(ROUNDS):
-        _kill_at(["run", tmp_path / "work.yaml"], tmp_path, float(rng.uniform(0.1, 1.0)) * full)
+        i = int(rng.integers(len(RUN_OUTPUTS)))
+        before = work / RUN_OUTPUTS[i - 1][0] if i else None
+        delay = float(rng.uniform(0.0, 0.5)) * references[RUN_OUTPUTS[i][1]][1]
+        assert _kill_at(["run", tmp_path / "work.yaml"], tmp_path, delay,
+                        started=lambda: before is None or before.exists()), \
+            f"the run ended before the kill in {RUN_OUTPUTS[i][1]}"
         seen = [_state_after_kill(work / o, s) for o, s in RUN_OUTPUTS if work.exists()]
         res = run_cli(["run", tmp_path / "work.yaml"], tmp_path)
         assert res.rc == 0, (seen, res.stderr)
@@ -163,7 +175,8 @@ def test_killed_run_reruns_to_the_same_result(stage_files, references, tmp_path)
         assert stray == [], (seen, stray)
         for o, s in RUN_OUTPUTS:
             _same_output(work / o, references[s][0], s)
-        print(f"run: the kill left {dict(zip([o for o, _ in RUN_OUTPUTS], seen))}")
+        print(f"run killed in {RUN_OUTPUTS[i][1]} after {delay:.2f} s: it left "
+              f"{dict(zip([o for o, _ in RUN_OUTPUTS], seen))}")
         shutil.rmtree(work)
 
 
