@@ -179,3 +179,19 @@ def test_a_volume_water_mask_that_makes_no_sense_is_refused(runs, invoke, tmp_pa
     r = invoke("simulate", tmp_path / "VOLUME.h5", "-o", tmp_path / "SIM.h5", "--frames", 1)
     assert_one_line_error(r, "VOLUME.h5", "water_mask", needle)
     assert not (tmp_path / "SIM.h5").exists()
+
+
+def test_a_resumed_run_keeps_its_bank_walls(runs, invoke, tmp_path):
+    """The walls are rebuilt from VOLUME.h5 when a run resumes: 3 intervals then 2 more give
+    the uninterrupted 5 intervals' frames, bit for bit."""
+    vol = runs["channel"] / "VOLUME.h5"
+    r = invoke("simulate", vol, "-o", tmp_path / "whole.h5", "--frames", 5)
+    assert r.exit_code == 0, r.output
+    r = invoke("simulate", vol, "-o", tmp_path / "part.h5", "--frames", 3)
+    assert r.exit_code == 0, r.output
+    r = invoke("simulate", vol, "-o", tmp_path / "part.h5", "--frames", 5, "--resume")
+    assert r.exit_code == 0, r.output
+    with h5py.File(tmp_path / "whole.h5", "r") as a, h5py.File(tmp_path / "part.h5", "r") as b:
+        assert int(b.attrs["bank_wall_particles"]) == int(a.attrs["bank_wall_particles"]) > 0
+        for k in ("frame_offsets", "position", "velocity", "origin"):
+            np.testing.assert_array_equal(a[k][()], b[k][()], err_msg=k)
