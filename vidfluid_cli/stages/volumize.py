@@ -153,7 +153,10 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         w.attrs["bed_depth_m"] = d
     seconds = time.perf_counter() - t0
     summary = (f"{T} frames, {min(counts)}-{max(counts)} particles per frame, R = "
-               f"{radius_px:.3g} px = {radius_m:.3g} m, {1000 * seconds / T:.1f} ms/frame")
+               f"{radius_px:.3g} px = {radius_m:.3g} m"
+               + (f", banks empty ({water.mean():.0%} water)" if water is not None
+                  and not water.all() else "")
+               + f", {1000 * seconds / T:.1f} ms/frame")
     log.info("volumize: %s -> %s", summary, output_path)
     return StageResult(output_path, seconds=seconds, summary=summary,
                        extra={"radius_px": radius_px, "particles": counts})
