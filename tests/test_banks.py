@@ -195,3 +195,16 @@ def test_a_resumed_run_keeps_its_bank_walls(runs, invoke, tmp_path):
         assert int(b.attrs["bank_wall_particles"]) == int(a.attrs["bank_wall_particles"]) > 0
         for k in ("frame_offsets", "position", "velocity", "origin"):
             np.testing.assert_array_equal(a[k][()], b[k][()], err_msg=k)
+
+
+def test_volumize_refuses_a_mask_no_lattice_column_stands_on(runs, invoke, tmp_path):
+    """One water pixel between the lattice's column centres: nothing to fill, exit 2."""
+    shutil.copy(runs["channel"] / "VELOCITY.h5", tmp_path / "VELOCITY.h5")
+    with h5py.File(tmp_path / "VELOCITY.h5", "r+") as f:
+        mask = np.zeros(f["water_mask"].shape, bool)
+        mask[0, 0] = True  # the first column centre is pixel (1, 1) at R = 1.5 px
+        del f["water_mask"]
+        f["water_mask"] = mask
+    r = invoke("volumize", tmp_path / "VELOCITY.h5", "-o", tmp_path / "VOLUME.h5")
+    assert_one_line_error(r, "VELOCITY.h5", "water_mask", "no lattice column")
+    assert not (tmp_path / "VOLUME.h5").exists()
