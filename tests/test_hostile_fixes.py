@@ -252,3 +252,15 @@ def test_info_shows_odd_provenance_attributes(stage_files, tmp_path):
         res = CliRunner().invoke(cli, ["info", str(f_path)])
         assert res.exit_code == 0, res.output
         assert attr in res.output
+
+
+def test_control_characters_in_quoted_values_stay_on_one_line(stage_files, tmp_path):
+    # was: `vidfluid_stage = "\x1e"` (found by the long fuzz run) printed the record separator
+    # raw inside the error, and str.splitlines() -- as a script reading stderr -- saw two lines
+    for i, value in enumerate(["\x1e", "a\nb", "x\u2028y", "\r"]):
+        f_path = _copy(stage_files, "reconstruct", tmp_path, f"RECON{i}.h5")
+        with h5py.File(f_path, "r+") as f:
+            f.attrs["vidfluid_stage"] = value
+        res = run_cli(["velocity", f_path.name, "-o", f"out{i}.h5"], tmp_path)
+        _refused(res, tmp_path / f"out{i}.h5", f_path.name, "reconstruct")
+        assert repr(value)[1:-1] in res.stderr, res.stderr

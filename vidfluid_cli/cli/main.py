@@ -39,7 +39,14 @@ class CliError(click.ClickException):
         self.exit_code = exit_code
 
     def show(self, file=None) -> None:
-        click.echo(f"vidfluid: error: {self.format_message()}", err=True)
+        click.echo(f"vidfluid: error: {one_line(self.format_message())}", err=True)
+
+
+def one_line(message: str) -> str:
+    """``message`` with every character that is not printable escaped (``\\n``, ``\\x1e``):
+    an error quotes values from the user's files, and a newline, a record separator or a
+    U+2028 among them would split the one line that scripts parse."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in message)
 
 
 class VidfluidGroup(click.Group):
