@@ -39,9 +39,46 @@ def _limit_memory() -> None:  # runs in the child, before exec
     resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
 
 
+_ZYGOTE: subprocess.Popen | None = None
+
+
+def _zygote() -> subprocess.Popen:
+    """The fork server of tests/_zygote.py, started on first use."""
+    global _ZYGOTE
+    if _ZYGOTE is None or _ZYGOTE.poll() is not None:
+        e = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
+        _ZYGOTE = subprocess.Popen([sys.executable, str(Path(__file__).with_name("_zygote.py"))],
+                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=e,
+                                   text=True, bufsize=1)
+    return _ZYGOTE
+
+
+def _run_forked(args, cwd: Path, timeout: float, env: dict | None) -> Outcome:
+    z = _zygote()
+    z.stdin.write(json.dumps(dict(args=["-qq", *[str(a) for a in args]], cwd=str(cwd),
+                                  env=env or {}, timeout=timeout,
+                                  memory_limit=MEMORY_LIMIT)) + "\n")
+    z.stdin.flush()
+    reply = json.loads(z.stdout.readline())
+    out_f, err_f = cwd / ".stdout", cwd / ".stderr"
+    res = Outcome(reply["rc"], out_f.read_text(errors="replace"),
+                  err_f.read_text(errors="replace"), reply["seconds"], reply["max_rss"])
+    out_f.unlink()
+    err_f.unlink()
+    if reply["timed_out"]:
+        raise AssertionError(f"timed out after {timeout} s: vidfluid {args}")
+    return res
+
+
 def run_cli(args, cwd: Path, *, timeout: float = TIMEOUT, env: dict | None = None) -> Outcome:
-    """``python -m vidfluid_cli.cli -qq ARGS`` in ``cwd`` under the memory limit and timeout."""
+    """``python -m vidfluid_cli.cli -qq ARGS`` in ``cwd`` under the memory limit and timeout.
+
+    With ``VIDFLUID_FUZZ_FORK=1`` (the long fuzz run) the command runs in a child forked from
+    one interpreter that has imported vidfluid once (tests/_zygote.py) instead of a new one.
+    """
     cwd = Path(cwd)
+    if os.environ.get("VIDFLUID_FUZZ_FORK") == "1":
+        return _run_forked(args, cwd, timeout, env)
     out_f, err_f = cwd / ".stdout", cwd / ".stderr"
     e = dict(os.environ, NUMBA_NUM_THREADS="1", OMP_NUM_THREADS="1")
     e.update(env or {})
