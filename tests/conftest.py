@@ -55,13 +55,14 @@ def stage_files(tmp_path_factory):
     """RECON/VELOCITY/VOLUME/SIM.h5 of a 16x12, 4-frame clip, made by the CLI in a subprocess.
 
     For the hostile-input tests (tests/test_fuzz_inputs.py, tests/test_interrupted.py), which
-    copy and mutate them; returns ``{"clip": path, stage: path}`` and ``"dir"``.
+    copy and mutate them; returns ``{"clip": path, stage: path}``, ``"dir"`` and ``"seconds"``
+    (``{stage: wall seconds of its command}``).
     """
     from _hostile import run_cli
     d = tmp_path_factory.mktemp("stage_files")
     clip = make_clip(d / "clip", "waves", rows=12, cols=16, frames=4, container="mkv")
     clip_file = next(clip.glob("clip.*")) if clip.is_dir() else clip
-    out = {"clip": clip_file, "dir": d}
+    out = {"clip": clip_file, "dir": d, "seconds": {}}
     steps = [("reconstruct", clip_file, "RECON.h5"), ("velocity", "RECON.h5", "VELOCITY.h5"),
              ("volumize", "VELOCITY.h5", "VOLUME.h5"), ("simulate", "VOLUME.h5", "SIM.h5")]
     for cmd, src, dst in steps:
@@ -69,4 +70,26 @@ def stage_files(tmp_path_factory):
         res = run_cli([cmd, src, "-o", dst, *extra], d)
         assert res.rc == 0, res.stderr
         out[cmd] = d / dst
+        out["seconds"][cmd] = res.seconds
     return out
+
+
+@pytest.fixture(scope="session")
+def demo_chain(tmp_path_factory):
+    """`make demo` cut to its first 4 frames: the built-in clip (``synth --preset demo``) run
+    through ``simulate`` with configs/demo.yaml by the CLI, in-process (the mesh, USD and
+    Blender tests). Returns ``{"dir", "config", "clip", "SIM.h5"}``."""
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    d = tmp_path_factory.mktemp("demo_chain")
+    run = CliRunner()
+    res = run.invoke(cli, ["synth", str(d / "clip"), "--kind", "waves", "--preset", "demo",
+                           "--frames", "4"], catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    config = root / "configs" / "demo.yaml"
+    res = run.invoke(cli, ["run", str(config), "--input", str(d / "clip" / "clip.mkv"),
+                           "--workdir", str(d / "work"), "--to", "simulate"],
+                     catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    return {"dir": d, "config": config, "clip": d / "clip" / "clip.mkv",
+            "SIM.h5": d / "work" / "SIM.h5"}
