@@ -264,3 +264,42 @@ def test_control_characters_in_quoted_values_stay_on_one_line(stage_files, tmp_p
         res = run_cli(["velocity", f_path.name, "-o", f"out{i}.h5"], tmp_path)
         _refused(res, tmp_path / f"out{i}.h5", f_path.name, "reconstruct")
         assert repr(value)[1:-1] in res.stderr, res.stderr
+
+
+def test_a_string_where_a_stage_number_belongs_is_a_one_line_error(stage_files, tmp_path):
+    # was: `bed_depth_m = ""` in VELOCITY.h5 (found by the long fuzz run) gave exit 1
+    # "internal error: ValueError: could not convert string to float" in volumize
+    for i, (key, name, attr, cmd) in enumerate([
+            ("velocity", "VELOCITY.h5", "bed_depth_m", "volumize"),
+            ("velocity", "VELOCITY.h5", "alpha", "volumize"),
+            ("volumize", "VOLUME.h5", "particle_radius", "simulate"),
+            ("reconstruct", "RECON.h5", "light_slant_deg", "velocity")]):
+        f_path = _copy(stage_files, key, tmp_path, f"{i}{name}")
+        with h5py.File(f_path, "r+") as f:
+            f.attrs[attr] = ""
+        res = run_cli([cmd, f_path.name, "-o", f"out{i}.h5"], tmp_path)
+        _refused(res, tmp_path / f"out{i}.h5", f_path.name, attr)
+
+
+def test_stacked_particles_are_refused_before_the_quadratic_neighbour_loops(stage_files,
+                                                                             tmp_path):
+    # was: a VOLUME.h5 declaring 10^6 particles it never wrote (all read as the origin; found
+    # by the long fuzz run) ran simulate past the fuzzer's 90 s limit
+    f_path = _copy(stage_files, "volumize", tmp_path, "VOLUME.h5")
+    with h5py.File(f_path, "r+") as f:
+        frames = f["frame_offsets"].shape[0] - 1
+        n = 200_000
+        for name in ("position", "velocity", "normal", "surface", "frame_offsets"):
+            if name not in f:
+                continue
+            old = f[name]
+            shape, dtype = old.shape, old.dtype
+            del f[name]
+            if name == "frame_offsets":
+                f[name] = np.linspace(0, n, frames + 1).astype(np.int64)
+            else:
+                f.create_dataset(name, shape=(n,) + shape[1:], dtype=dtype,
+                                 chunks=(64,) + shape[1:])
+    res = run_cli(["simulate", "VOLUME.h5", "-o", "out.h5", "--frames", "1"], tmp_path,
+                  timeout=60)
+    _refused(res, tmp_path / "out.h5", "VOLUME.h5", "position", "one cube")

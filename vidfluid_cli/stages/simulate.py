@@ -72,7 +72,31 @@ def _read_volume(path: Path):
     if outside.any():
         raise InputError(f"{path}: position: {int(outside.sum())} particles of frame 0 lie "
                          f"outside the box domain_min..domain_max")
+    _require_spread(pos, info["particle_radius"], path)
     return info, pos, vel
+
+
+#: most particles of frame 0 that one cube of side 2R (the spacing) may hold: volumize's
+#: lattice puts one there (up to 8 where the cube straddles lattice points) and the blow-up
+#: limit (density 1.5 rho0) about two; more is not a fluid at that spacing but stacked or
+#: unwritten particles (a file declaring 10^6 particles it never wrote reads as 10^6 copies of
+#: the origin), whose neighbour loops are quadratic
+MAX_PER_SPACING_CUBE = 16
+
+
+def _require_spread(pos: np.ndarray, radius: float, path: Path) -> None:
+    """Refuse a frame 0 whose particles (N, 3) m pile up beyond :data:`MAX_PER_SPACING_CUBE`
+    in one cube of side 2 ``radius`` (m)."""
+    if len(pos) <= MAX_PER_SPACING_CUBE:
+        return
+    cubes = np.floor((pos - pos.min(axis=0)) / (2.0 * radius)).astype(np.int64)
+    _, counts = np.unique(cubes, axis=0, return_counts=True)
+    worst = int(counts.max())
+    if worst > MAX_PER_SPACING_CUBE:
+        raise InputError(f"{path}: position: {worst} particles of frame 0 lie in one cube of "
+                         f"side 2 particle_radius = {2 * radius:.4g} m (at most "
+                         f"{MAX_PER_SPACING_CUBE} make a fluid at that spacing): overlapping "
+                         f"or unwritten particles")
 
 
 def _require_finite_frames(vol, block: int = 1 << 18) -> None:

@@ -81,6 +81,13 @@ STAGE_ATTRS: dict[str, tuple[str, ...]] = {
     "simulate": ("frames_done", "substeps", "dt_min", "dt_max"),
 }
 STAGE_OPTIONAL_ATTRS: dict[str, tuple[str, ...]] = {"volumize": ("bed_depth_m",)}
+#: the stage attributes that hold one number (checked by type when the file is opened)
+STAGE_NUMBER_ATTRS: dict[str, tuple[str, ...]] = {
+    "reconstruct": ("light_tilt_deg", "light_slant_deg", "albedo"),
+    "velocity": ("alpha", "bed_depth_m"),
+    "volumize": ("particle_radius", "bed_depth_m"),
+    "simulate": ("frames_done", "substeps", "dt_min", "dt_max"),
+}
 IMAGE_STAGES = ("reconstruct", "velocity")
 PARTICLE_STAGES = ("volumize", "simulate")
 
@@ -467,6 +474,9 @@ def _validate(path: Path, f: h5py.File, stage: str, allow_incomplete: bool) -> N
     for a in STAGE_ATTRS[stage]:
         if a not in attrs and a not in STAGE_OPTIONAL_ATTRS.get(stage, ()):
             raise _fail(path, f"{stage} attribute '{a}' missing")
+    for a in STAGE_NUMBER_ATTRS[stage]:
+        if a in attrs:
+            _number_attr(path, attrs, a)
     for key in ("fps", "meters_per_pixel"):
         val = _number_attr(path, attrs, key)
         if not np.isfinite(val) or val <= 0:
