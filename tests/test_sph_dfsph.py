@@ -169,3 +169,44 @@ def test_simulate_stage_runs_dfsph(tmp_path):
         attrs = dict(s.attrs)
     assert attrs["frames_done"] == 4
     assert attrs["dt_max"] > 1e-3
+
+
+def test_pair_lists_hold_every_neighbour_within_h_and_its_gradient():
+    """The step's pair lists (what the 20-40 sweeps of a step read instead of the 27 cells) are
+    exactly the fluid (j != i) and boundary particles within h of each particle, with the
+    kernel-gradient factor of their distance: checked against a k-d tree on a jittered block
+    that touches the floor and a wall."""
+    from scipy.spatial import cKDTree
+
+    from vidfluid_cli.sph import dfsph_bender2017 as kernels
+    from vidfluid_cli.sph.kernels import gradient_factor
+
+    rng = np.random.default_rng(3)
+    dx = 0.01
+    pos = lattice_block([0, 0, 0], [0.08, 0.06, 0.05], dx)
+    pos = np.clip(pos + rng.normal(0, 0.1 * dx, pos.shape), 1e-4, None)
+    solver = dfsph_solver(pos, dx, [0, 0, 0], [0.2, 0.2, 0.2])
+    state = FluidState(pos, np.zeros_like(pos), solver.mass)
+    boundary, grid, _ = solver._prepare(state, None)
+    factor = np.empty(state.n)
+    count = np.empty(state.n, dtype=np.int64)
+    pairs = kernels.density_factor(solver._fluid(state), boundary, grid, solver.physics,
+                                   factor, count)
+    h = solver.h
+    fluid_tree, wall_tree = cKDTree(state.position), cKDTree(boundary.pos)
+    walls_seen = 0
+    for i in range(state.n):
+        listed = pairs.nbr[pairs.start[i]:pairs.start[i + 1]]
+        x = state.position[i]
+        want_f = set(fluid_tree.query_ball_point(x, h * (1 - 1e-12))) - {i}
+        want_b = set(wall_tree.query_ball_point(x, h * (1 - 1e-12)))
+        assert set(listed[listed >= 0].tolist()) == want_f
+        assert set((-1 - listed[listed < 0]).tolist()) == want_b
+        walls_seen += len(want_b)
+        assert count[i] == len(want_f) + len(want_b)
+        for q, j in zip(range(pairs.start[i], pairs.start[i + 1]), listed):
+            other = state.position[j] if j >= 0 else boundary.pos[-1 - j]
+            r = np.linalg.norm(x - other)
+            assert pairs.grad[q] == pytest.approx(gradient_factor(r, h, solver.kernel),
+                                                  rel=1e-12)
+    assert walls_seen > 0

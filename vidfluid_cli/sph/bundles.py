@@ -39,3 +39,9 @@ GridView = namedtuple("GridView", "cell_start origin inv_cell dims")
 #: gradient correction (1: off)
 Physics = namedtuple("Physics", "h kernel rho0 stiffness mu mu_wall viscosity_model gravity "
                                 "pressure_form av av_wall wall_mode gscale")
+
+#: one step's pair lists of the fluid particles (DFSPH, :func:`.dfsph_bender2017.density_factor`),
+#: CSR: the neighbours within h of fluid particle i are nbr[start[i]:start[i + 1]] (int32; j >= 0
+#: a fluid particle j != i, j < 0 the boundary particle -1 - j) with the kernel-gradient factor
+#: grad = g(r) (1/m^5, grad W = g x_ij); start (N + 1,) int64
+Pairs = namedtuple("Pairs", "start nbr grad")

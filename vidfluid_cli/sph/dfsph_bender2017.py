@@ -34,6 +34,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .bundles import Pairs
 from .kernels import density_kernel, gradient_factor
 from .neighbours import cell_of, offset, row_run
 
@@ -47,12 +48,37 @@ DENSITY, DIVERGENCE = 0, 1
 
 
 @njit(cache=True, parallel=True)
-def density_factor(fluid, boundary, grid, phys, factor_out, count_out):
-    """Density (kg/m^3) into ``fluid.rho``, the DFSPH factor f_i (dimensionless, <= 0) into
-    ``factor_out`` and the fluid + boundary neighbour count into ``count_out`` (N,) int64.
+def _count_pairs(fluid, boundary, grid, phys, count_out):
+    """Fluid (j != i) plus boundary neighbours within h of each fluid particle, into
+    ``count_out`` (N,) int64: the lengths of the pair lists."""
+    pos = fluid.pos
+    cs = grid.cell_start
+    bcs = boundary.cell_start
+    bpos = boundary.pos
+    h = phys.h
+    h2 = h * h
+    for i in prange(pos.shape[0]):
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        cx, cy, cz = cell_of(xi, yi, zi, grid.origin, grid.inv_cell, grid.dims)
+        count = 0
+        for run in range(9):
+            lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
+            for j in range(lo, hi):
+                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
+                if r2 < h2 and j != i:
+                    count += 1
+            lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
+            for b in range(lo, hi):
+                dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
+                if r2 < h2:
+                    count += 1
+        count_out[i] = count
 
-    Bundles as :func:`.wcsph.density_pressure` (``phys``: ``h``, ``kernel``, ``rho0``).
-    """
+
+@njit(cache=True, parallel=True)
+def _fill_pairs(fluid, boundary, grid, phys, start, nbr, grad, factor_out):
+    """The pair lists (layout of :class:`~.bundles.Pairs`), the density into ``fluid.rho``
+    and the DFSPH factor into ``factor_out``, in one pass over the 27 cells."""
     pos = fluid.pos
     mass = fluid.mass
     rho_out = fluid.rho
@@ -72,7 +98,7 @@ def density_factor(fluid, boundary, grid, phys, factor_out, count_out):
         gy = 0.0
         gz = 0.0
         g2 = 0.0
-        count = 0
+        q = start[i]
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for j in range(lo, hi):
@@ -80,8 +106,11 @@ def density_factor(fluid, boundary, grid, phys, factor_out, count_out):
                 if r2 < h2:
                     rho += mass[j] * density_kernel(r2, h, kernel)
                     if j != i:
-                        count += 1
-                        g = mass[j] / rho0 * gradient_factor(math.sqrt(r2), h, kernel)
+                        gr = gradient_factor(math.sqrt(r2), h, kernel)
+                        nbr[q] = j
+                        grad[q] = gr
+                        q += 1
+                        g = mass[j] / rho0 * gr
                         gx += g * dx
                         gy += g * dy
                         gz += g * dz
@@ -91,39 +120,62 @@ def density_factor(fluid, boundary, grid, phys, factor_out, count_out):
                 dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
                 if r2 < h2:
                     rho += rho0 * bpsi[b] * density_kernel(r2, h, kernel)
-                    count += 1
-                    g = bpsi[b] * gradient_factor(math.sqrt(r2), h, kernel)
+                    gr = gradient_factor(math.sqrt(r2), h, kernel)
+                    nbr[q] = -1 - b
+                    grad[q] = gr
+                    q += 1
+                    g = bpsi[b] * gr
                     gx += g * dx
                     gy += g * dy
                     gz += g * dz
         rho_out[i] = rho
         s = gx * gx + gy * gy + gz * gz + g2
         factor_out[i] = -1.0 / s if s > 1e-9 else 0.0
-        count_out[i] = count
+
+
+def density_factor(fluid, boundary, grid, phys, factor_out, count_out):
+    """Density (kg/m^3) into ``fluid.rho``, the DFSPH factor f_i (dimensionless, <= 0) into
+    ``factor_out`` and the fluid + boundary neighbour count into ``count_out`` (N,) int64;
+    returns the step's :class:`~.bundles.Pairs`.
+
+    Bundles as :func:`.wcsph.density_pressure` (``phys``: ``h``, ``kernel``, ``rho0``). The
+    positions do not move during the two solves of a step, so their 20-40 sweeps read the pairs
+    from these lists instead of scanning the 27 cells again, of whose candidates ~84 % lie
+    outside the support (issue 19; benchmarks/bench_solvers.py). The lists cost two scans
+    (count, fill) and 12 bytes per pair (an int32 index, the float64 kernel-gradient factor).
+    They keep the 27-cell loops' order (row by row, a row's fluid then its boundary
+    particles) and the sweeps form each weight from the factor as those loops did, so the
+    results are the same to the bit.
+    """
+    n = fluid.pos.shape[0]
+    _count_pairs(fluid, boundary, grid, phys, count_out)
+    start = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(count_out, out=start[1:])
+    pairs = Pairs(start, np.empty(start[-1], dtype=np.int32), np.empty(start[-1]))
+    _fill_pairs(fluid, boundary, grid, phys, pairs.start, pairs.nbr, pairs.grad, factor_out)
+    return pairs
 
 
 @njit(cache=True, parallel=True)
-def source(fluid, boundary, grid, phys, count, dt, mode, out):
+def source(fluid, boundary, pairs, phys, count, dt, mode, out):
     """Residual s_i (dimensionless for ``DENSITY``, 1/s for ``DIVERGENCE``) into ``out``; returns
     its mean over the particles.
 
-    ``fluid.vel`` and ``boundary.vel`` (m/s) give v_ij, ``fluid.rho`` the density, ``count`` the
-    neighbour counts of :func:`density_factor`, ``dt`` s the step, ``mode`` :data:`DENSITY` or
-    :data:`DIVERGENCE`.
+    ``fluid.vel`` and ``boundary.vel`` (m/s) give v_ij, ``fluid.rho`` the density, ``pairs`` the
+    step's lists, ``phys.rho0`` the rest density, ``count`` the neighbour counts of
+    :func:`density_factor`, ``dt`` s the step, ``mode`` :data:`DENSITY` or :data:`DIVERGENCE`.
     """
     pos = fluid.pos
     vel = fluid.vel
     mass = fluid.mass
     rho = fluid.rho
-    cs = grid.cell_start
-    bcs = boundary.cell_start
     bpos = boundary.pos
     bvel = boundary.vel
     bpsi = boundary.psi
-    h = phys.h
-    kernel = phys.kernel
+    start = pairs.start
+    nbr = pairs.nbr
+    grad = pairs.grad
     rho0 = phys.rho0
-    h2 = h * h
     n = pos.shape[0]
     total = 0.0
     for i in prange(n):
@@ -132,23 +184,20 @@ def source(fluid, boundary, grid, phys, count, dt, mode, out):
             continue
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         vxi, vyi, vzi = vel[i, 0], vel[i, 1], vel[i, 2]
-        cx, cy, cz = cell_of(xi, yi, zi, grid.origin, grid.inv_cell, grid.dims)
         d = 0.0
-        for run in range(9):
-            lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
-            for j in range(lo, hi):
-                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
-                if r2 < h2 and j != i:
-                    g = mass[j] / rho0 * gradient_factor(math.sqrt(r2), h, kernel)
-                    d += g * ((vxi - vel[j, 0]) * dx + (vyi - vel[j, 1]) * dy
-                              + (vzi - vel[j, 2]) * dz)
-            lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
-            for b in range(lo, hi):
-                dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
-                if r2 < h2:
-                    g = bpsi[b] * gradient_factor(math.sqrt(r2), h, kernel)
-                    d += g * ((vxi - bvel[b, 0]) * dx + (vyi - bvel[b, 1]) * dy
-                              + (vzi - bvel[b, 2]) * dz)
+        for q in range(start[i], start[i + 1]):
+            j = nbr[q]
+            if j >= 0:
+                g = mass[j] / rho0 * grad[q]
+                d += g * ((vxi - vel[j, 0]) * (xi - pos[j, 0])
+                          + (vyi - vel[j, 1]) * (yi - pos[j, 1])
+                          + (vzi - vel[j, 2]) * (zi - pos[j, 2]))
+            else:
+                b = -1 - j
+                g = bpsi[b] * grad[q]
+                d += g * ((vxi - bvel[b, 0]) * (xi - bpos[b, 0])
+                          + (vyi - bvel[b, 1]) * (yi - bpos[b, 1])
+                          + (vzi - bvel[b, 2]) * (zi - bpos[b, 2]))
         if mode == DENSITY:
             s = rho[i] / rho0 + dt * d - 1.0
         else:
@@ -160,69 +209,63 @@ def source(fluid, boundary, grid, phys, count, dt, mode, out):
 
 
 @njit(cache=True, parallel=True)
-def pressure_kick(fluid, boundary, grid, phys, src, factor, dt, inv_dtq, kappa):
-    """One Jacobi sweep: k_i = src_i factor_i inv_dtq (m^2/s^2), v_i += dt [sum_j V_j (k_i + k_j)
-    grad W_ij + k_i sum_b psi_b grad W_ib] into ``fluid.vel`` and kappa_i += k_i.
+def kick(fluid, boundary, pairs, phys, k, dt):
+    """v_i += dt [sum_j V_j (k_i + k_j) grad W_ij + k_i sum_b psi_b grad W_ib] into
+    ``fluid.vel`` for the stiffness k (N,) m^2/s^2 of one sweep (or the warm start's kappa).
 
-    ``inv_dtq`` is 1/dt^2 for the density solve and 1/dt for the divergence solve. Every particle
-    reads only the residuals of the sweep before (``src``), never a velocity, so the in-place
-    update is the same in any order.
+    Every particle reads only k, never a velocity, so the in-place update is the same in any
+    order.
     """
     pos = fluid.pos
     vel = fluid.vel
     mass = fluid.mass
-    cs = grid.cell_start
-    bcs = boundary.cell_start
     bpos = boundary.pos
     bpsi = boundary.psi
-    h = phys.h
-    kernel = phys.kernel
+    start = pairs.start
+    nbr = pairs.nbr
+    grad = pairs.grad
     rho0 = phys.rho0
-    h2 = h * h
     for i in prange(pos.shape[0]):
-        ki = src[i] * factor[i] * inv_dtq
+        ki = k[i]
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
-        cx, cy, cz = cell_of(xi, yi, zi, grid.origin, grid.inv_cell, grid.dims)
         ax = 0.0
         ay = 0.0
         az = 0.0
-        for run in range(9):
-            lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
-            for j in range(lo, hi):
-                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
-                if r2 < h2 and j != i:
-                    ksum = ki + src[j] * factor[j] * inv_dtq
-                    if ksum != 0.0:
-                        g = ksum * mass[j] / rho0 * gradient_factor(math.sqrt(r2), h, kernel)
-                        ax += g * dx
-                        ay += g * dy
-                        az += g * dz
-            if ki != 0.0:
-                lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
-                for b in range(lo, hi):
-                    dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
-                    if r2 < h2:
-                        g = ki * bpsi[b] * gradient_factor(math.sqrt(r2), h, kernel)
-                        ax += g * dx
-                        ay += g * dy
-                        az += g * dz
+        for q in range(start[i], start[i + 1]):
+            j = nbr[q]
+            if j >= 0:
+                ksum = ki + k[j]
+                if ksum != 0.0:
+                    g = ksum * mass[j] / rho0 * grad[q]
+                    ax += g * (xi - pos[j, 0])
+                    ay += g * (yi - pos[j, 1])
+                    az += g * (zi - pos[j, 2])
+            elif ki != 0.0:
+                b = -1 - j
+                g = ki * bpsi[b] * grad[q]
+                ax += g * (xi - bpos[b, 0])
+                ay += g * (yi - bpos[b, 1])
+                az += g * (zi - bpos[b, 2])
         vel[i, 0] += dt * ax
         vel[i, 1] += dt * ay
         vel[i, 2] += dt * az
-        kappa[i] += ki
 
 
-def kappa_kick(fluid, boundary, grid, phys, kappa, dt):
-    """v_i += dt [sum_j V_j (kappa_i + kappa_j) grad W_ij + kappa_i sum_b psi_b grad W_ib] into
-    ``fluid.vel`` (the warm start: last step's stiffness kappa (N,) m^2/s^2 applied at once).
+def pressure_kick(fluid, boundary, pairs, phys, src, factor, dt, inv_dtq, kappa):
+    """One Jacobi sweep: k_i = src_i factor_i inv_dtq (m^2/s^2), :func:`kick` with it into
+    ``fluid.vel`` and kappa_i += k_i.
 
-    The sweep of :func:`pressure_kick` with k_i = kappa_i (its ``src`` = kappa, ``factor`` = 1,
-    ``inv_dtq`` = 1: x * 1.0 is exact, so the result is the same to the bit); its kappa
-    accumulator is a scratch array, since kappa is applied, not updated.
+    ``inv_dtq`` is 1/dt^2 for the density solve and 1/dt for the divergence solve.
     """
-    kappa = np.ascontiguousarray(kappa, dtype=np.float64)
-    pressure_kick(fluid, boundary, grid, phys, kappa, np.ones_like(kappa), dt, 1.0,
-                  np.zeros_like(kappa))
+    k = src * factor * inv_dtq
+    kick(fluid, boundary, pairs, phys, k, dt)
+    kappa += k
+
+
+def kappa_kick(fluid, boundary, pairs, phys, kappa, dt):
+    """:func:`kick` with last step's stiffness kappa (N,) m^2/s^2 applied at once (the warm
+    start); kappa is applied, not updated."""
+    kick(fluid, boundary, pairs, phys, np.ascontiguousarray(kappa, dtype=np.float64), dt)
 
 
 @njit(cache=True, parallel=True)

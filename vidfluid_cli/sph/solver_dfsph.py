@@ -126,22 +126,22 @@ class DFSPHSolver(WCSPHSolver):
         dfsph.density_factor(self._fluid(state), boundary, grid, self.physics, factor, count)
         return self._nonpressure(state, boundary, grid, moving)
 
-    def _solve(self, state, boundary, grid, factor, count, dt, mode, kappa):
+    def _solve(self, state, boundary, pairs, factor, count, dt, mode, kappa):
         """Warm-started Jacobi iterations of one solve; kappa (N,) in/out; returns the count."""
         d = self.d
         fluid = self._fluid(state)
         phys = self.physics
-        dfsph.kappa_kick(fluid, boundary, grid, phys, kappa, dt)
+        dfsph.kappa_kick(fluid, boundary, pairs, phys, kappa, dt)
         src = np.empty(state.n)
-        err = dfsph.source(fluid, boundary, grid, phys, count, dt, mode, src)
+        err = dfsph.source(fluid, boundary, pairs, phys, count, dt, mode, src)
         if mode == dfsph.DENSITY:
             eta, inv_dtq, least = 0.01 * d.tolerance, 1.0 / (dt * dt), d.min_iterations
         else:
             eta, inv_dtq, least = 0.01 * d.tolerance_divergence / dt, 1.0 / dt, 1
         it = 0
         while (err > eta or it < least) and it < d.max_iterations:
-            dfsph.pressure_kick(fluid, boundary, grid, phys, src, factor, dt, inv_dtq, kappa)
-            err = dfsph.source(fluid, boundary, grid, phys, count, dt, mode, src)
+            dfsph.pressure_kick(fluid, boundary, pairs, phys, src, factor, dt, inv_dtq, kappa)
+            err = dfsph.source(fluid, boundary, pairs, phys, count, dt, mode, src)
             it += 1
         if err > eta:
             self.unconverged += 1
@@ -165,7 +165,8 @@ class DFSPHSolver(WCSPHSolver):
                          / np.maximum(dens, 1e-30) ** 2, 0.0)
         factor = np.empty(n)
         count = np.empty(n, dtype=np.int64)
-        dfsph.density_factor(self._fluid(state), boundary, grid, self.physics, factor, count)
+        pairs = dfsph.density_factor(self._fluid(state), boundary, grid, self.physics, factor,
+                                     count)
         vmax, _, rmax, bad = wcsph.extremes(state.velocity, state.acceleration, state.density)
         if bad:
             raise BlowUp("non-finite position, velocity or density (NaN/inf): the step was "
@@ -193,11 +194,11 @@ class DFSPHSolver(WCSPHSolver):
         v_old = state.velocity.copy()
         kv = self._kappa_v
         kv *= 0.5
-        self.iterations_divergence += self._solve(state, boundary, grid, factor, count, dt,
+        self.iterations_divergence += self._solve(state, boundary, pairs, factor, count, dt,
                                                   dfsph.DIVERGENCE, kv)
         reaction = self._nonpressure(state, boundary, grid, moving)
         wcsph.kick(state.velocity, state.acceleration, state.active, dt)
-        self.iterations += self._solve(state, boundary, grid, factor, count, dt,
+        self.iterations += self._solve(state, boundary, pairs, factor, count, dt,
                                        dfsph.DENSITY, kappa)
         state.pressure = np.ascontiguousarray(-kappa * state.density ** 2 / rho0)
         if moving is not None:
