@@ -256,6 +256,60 @@ def test_single_contact_cancels_normal_keeps_beta_tangential(beta):
         assert np.allclose(vr_new, beta * tan_old, atol=1e-10 * (1 + np.linalg.norm(vr)))
 
 
+@pytest.mark.parametrize("beta", [0.0, 0.5, 1.0])
+def test_speculative_contact_stops_the_approach_at_the_gap_and_leaves_slower_ones(beta):
+    """With ``dt`` and ``min_gap``: a contact whose approach would cross ``min_gap`` within dt
+    is brought to exactly that approach (normal relative velocity -(d - min_gap)/dt, to 1e-10),
+    its tangential part to beta times the old one, momentum balanced; one that would not
+    cross it is left alone."""
+    rng = np.random.default_rng(11 + int(beta * 10))
+    R, dt, gap = 0.01, 1e-3, 1.5 * 0.01
+    corrected = skipped = 0
+    for trial in range(80):
+        bd = _random_body(rng)
+        xs = bd["pos"] + rng.normal(size=(1, 3)) * 0.05
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        d = rng.uniform(1.0, 1.95) * R
+        xa = xs + n * d
+        ma = rng.uniform(0.2, 2.0)
+        xc = xs[0] + R * n
+        r = xc - bd["pos"][0]
+        vc = bd["vel"][0] + np.cross(bd["omega"][0], r)
+        allowed = max(d - gap, 0.0) / dt
+        vn_want = -rng.uniform(0.0, 2.0) * max(allowed, 1.0)   # either side of the bound
+        tan = rng.normal(size=3)
+        tan -= (tan @ n) * n
+        va = vc + vn_want * n + tan
+        vr = va - vc
+        fv = va[None].copy()
+        imp, ang, cnt = direct_forcing(xa, fv, np.array([ma]), xs, np.zeros(1, np.int64),
+                                       bd["pos"], bd["vel"], bd["omega"], bd["mass"], bd["iinv"],
+                                       radius=R, beta=beta, dt=dt, min_gap=gap)
+        assert np.allclose(ma * (fv[0] - va) + imp[0], 0, atol=1e-12)
+        if vr @ n >= -allowed:
+            skipped += 1
+            assert cnt[0] == 0 and np.array_equal(fv[0], va) and not imp.any()
+            continue
+        corrected += 1
+        assert cnt[0] == 1
+        v_new = bd["vel"][0] + imp[0] / bd["mass"][0]
+        w_new = bd["omega"][0] + bd["iinv"][0] @ ang[0]
+        vr_new = fv[0] - (v_new + np.cross(w_new, r))
+        scale = 1e-10 * (1 + np.linalg.norm(vr) + allowed)
+        assert abs(vr_new @ n + allowed) < scale
+        assert np.allclose(vr_new - (vr_new @ n) * n, beta * tan, atol=scale)
+    assert corrected >= 10 and skipped >= 10
+
+
+def test_speculative_contact_needs_both_dt_and_gap():
+    with pytest.raises(ValueError, match="both dt and min_gap"):
+        direct_forcing(np.zeros((1, 3)), np.zeros((1, 3)), np.array([1.0]), np.ones((1, 3)),
+                       np.zeros(1, np.int64), np.zeros((1, 3)), np.zeros((1, 3)),
+                       np.zeros((1, 3)), np.array([1.0]), np.eye(3)[None], radius=0.01,
+                       beta=0.5, dt=1e-3)
+
+
 def test_forcing_skips_separating_and_distant_particles():
     R = 0.01
     body = dict(pos=np.zeros((1, 3)), vel=np.zeros((1, 3)), omega=np.zeros((1, 3)),

@@ -56,11 +56,14 @@ def _solve3(k, b):
 
 @njit(cache=True)
 def _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
-              origin, inv_cell, dims, cs, split, a0, a1, out_imp, out_ang, out_cnt, apply):
+              min_gap, inv_dt, origin, inv_cell, dims, cs, split, a0, a1, out_imp, out_ang,
+              out_cnt, apply):
     """Contacts of fluid particles a0..a1 (one chunk). With ``apply`` False only counts them.
 
     ``spos``, ``sbody`` are the solid particles sorted by cell of the grid (origin, inv_cell,
-    dims) with cell starts ``cs``; the cell is >= 2R.
+    dims) with cell starts ``cs``; the cell is >= 2R. A contact at distance d is corrected when
+    its normal relative velocity vn < -max(d - min_gap, 0) inv_dt, to exactly that bound
+    (``inv_dt`` = 0: every approaching contact, to vn = 0).
     """
     two_r = 2.0 * radius
     two_r2 = two_r * two_r
@@ -100,16 +103,18 @@ def _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, 
                 vry = fvel[a, 1] - vcy
                 vrz = fvel[a, 2] - vcz
                 vn = vrx * nx + vry * ny + vrz * nz
-                if vn >= 0.0:
+                # the approach the gap down to min_gap allows in this sub-step (0: none)
+                allowed = max(d - min_gap, 0.0) * inv_dt
+                if vn >= -allowed:
                     continue
                 if not apply:
                     out_cnt[o] += 1
                     continue
                 ns = split[o]
-                # v_t = beta (v_r - vn n) - v_r
-                vt[0] = beta * (vrx - vn * nx) - vrx
-                vt[1] = beta * (vry - vn * ny) - vry
-                vt[2] = beta * (vrz - vn * nz) - vrz
+                # v_t = beta (v_r - vn n) - allowed n - v_r
+                vt[0] = beta * (vrx - vn * nx) - allowed * nx - vrx
+                vt[1] = beta * (vry - vn * ny) - allowed * ny - vry
+                vt[2] = beta * (vrz - vn * nz) - allowed * nz - vrz
                 # K = (1/mA + ns/M) E - ns [r]x Iinv [r]x
                 inv_m = 1.0 / ma + ns / bmass[o]
                 sk[0, 1] = -rz
@@ -147,7 +152,7 @@ def _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, 
 
 @njit(cache=True, parallel=True)
 def _direct_forcing(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius,
-                    beta, origin, inv_cell, dims, cs, nchunk):
+                    beta, min_gap, inv_dt, origin, inv_cell, dims, cs, nchunk):
     nb = bpos.shape[0]
     n = fpos.shape[0]
     imp = np.zeros((nchunk, nb, 3))
@@ -158,20 +163,21 @@ def _direct_forcing(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, b
     # pass 1: count the approaching contacts per body (for the mass splitting)
     for t in prange(nchunk):
         _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
-                  origin, inv_cell, dims, cs, ones, t * size, min(n, (t + 1) * size), imp[t], ang[t],
+                  min_gap, inv_dt, origin, inv_cell, dims, cs, ones, t * size, min(n, (t + 1) * size), imp[t], ang[t],
                   cnt[t], False)
     split = np.maximum(cnt.sum(axis=0), 1).astype(np.float64)
     cnt[:] = 0
     for t in prange(nchunk):
         _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
-                  origin, inv_cell, dims, cs, split, t * size, min(n, (t + 1) * size), imp[t], ang[t],
+                  min_gap, inv_dt, origin, inv_cell, dims, cs, split, t * size, min(n, (t + 1) * size), imp[t], ang[t],
                   cnt[t], True)
     return imp.sum(axis=0), ang.sum(axis=0), cnt.sum(axis=0)
 
 
 def direct_forcing(fluid_position, fluid_velocity, fluid_mass, solid_position, solid_body,
                    body_position, body_velocity, body_omega, body_mass, body_inertia_inv, *,
-                   radius: float, beta: float):
+                   radius: float, beta: float, dt: float | None = None,
+                   min_gap: float | None = None):
     """Apply the contact impulses of method.md §6 to the fluid, return the bodies' reaction.
 
     Parameters
@@ -196,6 +202,12 @@ def direct_forcing(fluid_position, fluid_velocity, fluid_mass, solid_position, s
         Particle radius R, m (contact distance 2R).
     beta : float
         Share of the tangential relative velocity kept, in [0, 1] (paper 0.5).
+    dt, min_gap : float, optional
+        The sub-step (s) and the closest centre distance (m) a fluid particle may come to a
+        solid particle: a contact at distance d is corrected only when its normal approach would
+        take it below ``min_gap`` within ``dt``, and then to exactly that bound (a speculative
+        contact). Both None (default): the paper's rule, every approaching contact within 2R is
+        brought to zero normal relative velocity.
 
     Returns
     -------
@@ -208,6 +220,10 @@ def direct_forcing(fluid_position, fluid_velocity, fluid_mass, solid_position, s
     """
     if radius <= 0:
         raise ValueError(f"radius = {radius} must be > 0")
+    if (dt is None) != (min_gap is None):
+        raise ValueError("direct_forcing: give both dt and min_gap, or neither")
+    inv_dt = 0.0 if dt is None else 1.0 / float(dt)
+    gap = 0.0 if min_gap is None else float(min_gap)
     fm = np.atleast_1d(np.asarray(fluid_mass, dtype=np.float64))
     nb = len(body_mass)
     if len(solid_position) == 0 or len(fluid_position) == 0:
@@ -225,5 +241,5 @@ def direct_forcing(fluid_position, fluid_velocity, fluid_mass, solid_position, s
                            np.ascontiguousarray(body_omega, dtype=np.float64),
                            np.ascontiguousarray(body_mass, dtype=np.float64),
                            np.ascontiguousarray(body_inertia_inv, dtype=np.float64),
-                           float(radius), float(beta), grid.origin, grid.inv_cell, grid.dims,
+                           float(radius), float(beta), gap, inv_dt, grid.origin, grid.inv_cell, grid.dims,
                            cs, nchunk)

@@ -93,6 +93,11 @@ class RigidHook:
     forcing : bool
         Apply the direct forcing contact impulses (False: the fluid acts on the bodies through
         the boundary particles' pressure and viscosity only; an ablation for validation).
+    forcing_gap : float or None
+        Closest centre distance a fluid particle may reach to a solid particle, in particle
+        radii R: direct forcing corrects only the approach that would cross it within the
+        sub-step, to exactly that bound (a speculative contact, docs/rigid.md "Direct
+        forcing"). None: the paper's rule, every approaching contact within 2R to zero.
     open_top : bool
         The box's top face is no wall for the solids (the SPH box is closed on all six faces,
         so by default neither is the solids').
@@ -102,7 +107,7 @@ class RigidHook:
                  smoothing_length: float, domain_min, domain_max, rho0: float = 1000.0,
                  beta: float = 0.5, kernel: str = "muller2003", gravity=GRAVITY,
                  friction: float = 0.4, restitution: float = 0.0, open_top: bool = False,
-                 forcing: bool = True):
+                 forcing: bool = True, forcing_gap: float | None = None):
         self.radius = float(particle_radius)
         self.h = float(smoothing_length)
         self.domain_min = np.asarray(domain_min, dtype=np.float64)
@@ -114,6 +119,7 @@ class RigidHook:
         self.restitution = float(restitution)
         self.open_top = bool(open_top)
         self.forcing = bool(forcing)
+        self.forcing_gap = None if forcing_gap is None else float(forcing_gap)
         self.last_contacts = np.zeros(len(solids), np.int64)
         kid = KERNEL_IDS[kernel]
         spacing = 2.0 * self.radius
@@ -216,9 +222,12 @@ class RigidHook:
         bmass = np.array([np.inf if s.body.kinematic else s.body.mass for s in self.solids])
         biinv = np.array([s.body.contact_inertia_inv() for s in self.solids])
         if self.forcing:
+            gap = ({} if self.forcing_gap is None
+                   else dict(dt=dt, min_gap=self.forcing_gap * self.radius))
             imp, ang, cnt = direct_forcing(fluid.position, fluid.velocity, fluid.mass,
                                            self._pos, self._body_of, bpos, bvel, bome, bmass,
-                                           biinv, radius=self.radius, beta=self.beta)
+                                           biinv, radius=self.radius, beta=self.beta,
+                                           **gap)
             self.last_contacts = cnt
             force += imp / dt
             torque += ang / dt

@@ -144,11 +144,13 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
     pos = pos[placed.keep]
     hi = placed.domain_max
     hook.domain_max = hi.copy()
-    if sound_speed is None:  # the stage's rule (stages/simulate.py)
-        sound_speed = sim.sound_speed or 10.0 * max(
-            expected_speed(pos, np.zeros_like(pos), 0.0), placed.max_speed)
-    params = dataclasses.replace(solver_params(sim, spacing=spacing, sound_speed=sound_speed),
-                                 gravity=g_vec)
+    # the stage's rule (stages/simulate.py): the solids raise c, the artificial viscosity
+    # keeps the fluid's own c_flow
+    c_flow = 10.0 * expected_speed(pos, np.zeros_like(pos), 0.0)
+    if sound_speed is None:
+        sound_speed = sim.sound_speed or max(c_flow, 10.0 * placed.max_speed)
+    params = dataclasses.replace(solver_params(sim, spacing=spacing, sound_speed=sound_speed,
+                                               av_sound_speed=c_flow), gravity=g_vec)
     solver = make_solver(sim.solver, lo, hi, params, dfsph_params(sim))
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     run = TankRun()
@@ -260,6 +262,8 @@ class StageTankRun:
     seconds: float = 0.0
     last_position: np.ndarray | None = None   # (N, 3) m, the last frame's resume slot
     last_pressure: np.ndarray | None = None   # (N,) Pa, the same slot
+    sound_speed: float = 0.0                   # m/s, the run's (SIM.h5 attribute)
+    simulate: dict | None = None               # the ``simulate`` overrides it ran with
 
     def surface(self, k: int, name: str) -> float:
         """Free surface (m) of frame ``k`` away from solid ``name``: :func:`water_level`."""
@@ -297,6 +301,60 @@ class StageTankRun:
         level = hydrostatic_level(self.last_position, self.last_pressure, self.spacing,
                                   s["position"][k], half)
         return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
+
+    def pressure(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(position (N_k, 3) m, pressure (N_k,) Pa), both in the solver's cell order: frame
+        ``k``'s fluid and its pressure recomputed from the recorded positions
+        with the stage's solver (the run's sound speed and ``simulate`` settings, the box walls
+        and every solid's particles at their recorded pose as boundary particles).
+
+        WCSPH's density is a kernel sum over positions, so this is the pressure the run had
+        at that frame (to the float32 rounding of SIM.h5's positions); it gives
+        :func:`hydrostatic_level` at every frame, not only at the resume slot's last one.
+        """
+        from ..config import load_config
+        from ..rigid.body import quat_to_matrix
+        from ..sph.kernels import KERNEL_IDS, lattice_mass
+        from ..sph.solver import WCSPHSolver
+        from ..sph.state import FluidState
+
+        sim = load_config(None, {f"simulate.{key}": v for key, v in
+                                 (self.simulate or {}).items()}).simulate
+        params = solver_params(sim, spacing=self.spacing, sound_speed=self.sound_speed)
+        solver = WCSPHSolver(np.zeros(3), self.domain_max, params)
+        parts = []
+        for s in self.solids.values():
+            rot = quat_to_matrix(s["orientation"][k])
+            parts.append(s["position"][k] + np.asarray(s["body_particles"], np.float64) @ rot.T)
+        spos = np.concatenate(parts) if parts else np.zeros((0, 3))
+        # a body particle stands for one lattice cell, as in the hook (psi = V0)
+        psi = np.full(len(spos), lattice_mass(self.spacing, solver.h, KERNEL_IDS[sim.kernel],
+                                              1.0))
+
+        class _Pose:
+            def boundary_particles(self):
+                return spos, np.zeros_like(spos), psi
+
+        state = FluidState(self.fluid[k].copy(), np.zeros_like(self.fluid[k]), solver.mass)
+        solver.compute_forces(state, _Pose())
+        return state.position, state.pressure
+
+    def fraction_hydrostatic_at(self, k: int, name: str) -> float:
+        """As :meth:`fraction` at frame ``k``, against :func:`hydrostatic_level` of the pressure
+        recomputed at that frame (:meth:`pressure`)."""
+        from ..rigid.body import quat_to_matrix
+        s = self.solids[name]
+        rot = quat_to_matrix(s["orientation"][k])
+        z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
+        level = self.hydrostatic_line(k, name)
+        return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
+
+    def hydrostatic_line(self, k: int, name: str) -> float:
+        """:func:`hydrostatic_level` (m) of frame ``k`` away from solid ``name``."""
+        s = self.solids[name]
+        half = (0.5 * np.asarray(s["size"]) if "size" in s
+                else np.full(3, float(s.get("radius", 0.0))))
+        return hydrostatic_level(*self.pressure(k), self.spacing, s["position"][k], half)
 
     def tilt(self, k: int, name: str) -> float:
         """Angle (degrees) between solid ``name``'s body z axis and the vertical at frame ``k``."""
@@ -375,7 +433,8 @@ def simulate_tank(folder, solids: dict | list, *, spacing: float = 0.01, width=0
         run = StageTankRun(time=np.asarray(f["time"][()], dtype=np.float64), solids=out,
                            fluid=fluid, spacing=spacing,
                            domain_max=np.asarray(f.attrs["domain_max"], dtype=np.float64),
-                           result=res, seconds=secs)
+                           result=res, seconds=secs,
+                           sound_speed=float(f.attrs["sound_speed"]), simulate=simulate)
         fields, _ = simfile.read_slot(f, len(off) - 2)
         run.last_position = np.asarray(fields["position"], dtype=np.float64)
         run.last_pressure = np.asarray(fields["pressure"], dtype=np.float64)

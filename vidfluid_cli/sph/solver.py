@@ -112,6 +112,17 @@ class SolverParams:
     rho0: float = RHO0
     gravity: tuple = GRAVITY
     max_grid_cells: int | None = None  # cap on the neighbour grid (the stage's memory budget)
+    #: the sound speed alpha refers to, m/s (None: ``sound_speed``); the stage passes the fluid's
+    #: own 10 x expected speed, so solids that raise ``sound_speed`` do not thicken the water
+    av_sound_speed: float | None = None
+
+    @property
+    def av_reference(self) -> float:
+        """Sound speed (m/s) in the artificial viscosity's alpha c h_s: ``av_sound_speed``
+        capped at ``sound_speed`` (never more dissipation than alpha at the run's own c)."""
+        if self.av_sound_speed is None:
+            return self.sound_speed
+        return min(self.av_sound_speed, self.sound_speed)
 
     @property
     def h(self) -> float:
@@ -147,7 +158,9 @@ class WCSPHSolver:
         self.wall_mode = WALL_PRESSURE[params.wall_pressure]
         self.h = params.h
         self.stiffness = tait_stiffness(params.rho0, params.sound_speed)
-        self.av = av_coefficient(params.artificial_viscosity, params.sound_speed, params.h)
+        # Monaghan's Pi_ij is a viscosity nu ~ alpha c h_s / 10: referred to the fluid's own
+        # sound speed, not to one a fast solid raised (docs/simulate.md "Artificial viscosity")
+        self.av = av_coefficient(params.artificial_viscosity, params.av_reference, params.h)
         gamma = (gradient_normalisation(params.spacing, self.h, self.kernel)
                  if params.gradient_correction else 1.0)
         # gamma = 0 when no lattice neighbour lies inside the support (h <= spacing, the

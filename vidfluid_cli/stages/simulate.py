@@ -157,7 +157,8 @@ def _video_frame(path: Path, k: int) -> dict[str, np.ndarray]:
 
 
 # --------------------------------------------------------------------------- the stage
-def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
+def solver_params(sc, *, spacing: float, sound_speed: float,
+                  av_sound_speed: float | None = None) -> SolverParams:
     """The solver's parameters from the ``simulate`` config section.
 
     Parameters
@@ -167,6 +168,9 @@ def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
         Particle spacing 2R, m.
     sound_speed : float
         m/s.
+    av_sound_speed : float, optional
+        The sound speed the artificial viscosity's alpha refers to, m/s (the fluid's own
+        10 x expected speed, before solids raise ``sound_speed``); default ``sound_speed``.
     """
     return SolverParams(spacing=spacing, smoothing=sc.smoothing_length, kernel=sc.kernel,
                         boundary=sc.boundary, cfl=sc.cfl, dt_max=sc.dt_max,
@@ -176,7 +180,7 @@ def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
                         wall_pressure=sc.wall_pressure,
                         gradient_correction=sc.gradient_correction,
                         wall_viscosity=sc.wall_viscosity,
-                        max_density_ratio=sc.max_density_ratio,
+                        max_density_ratio=sc.max_density_ratio, av_sound_speed=av_sound_speed,
                         max_grid_cells=max(int(memory_budget() // BYTES_PER_GRID_CELL), 1))
 
 
@@ -307,11 +311,14 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             log.debug("domain top raised from %.4g m to %.4g m to hold the solids",
                      info["volume_top"], placed.domain_max[2])
     # ---------------------------------------------------------------------------------------
-    c = sc.sound_speed or 10.0 * max(expected_speed(pos0, vel0, bed_z), solid_speed)
-    params = solver_params(sc, spacing=spacing, sound_speed=c)
+    # the artificial viscosity keeps the fluid's own c_flow: a fast solid raises c, not nu
+    c_flow = 10.0 * expected_speed(pos0, vel0, bed_z)
+    c = sc.sound_speed or max(c_flow, 10.0 * solid_speed)
+    params = solver_params(sc, spacing=spacing, sound_speed=c, av_sound_speed=c_flow)
     record = to_dict(sc)
     record.update(frames=int(n_intervals), correction=bool(correct_on),
-                  scene=[s.as_params() for s in solids], sound_speed_used=c)
+                  scene=[s.as_params() for s in solids], sound_speed_used=c,
+                  av_sound_speed_used=params.av_reference)
     # a solid's mesh file is an input: editing it reruns the stage
     inputs = describe_inputs({"volume": input_path, "scene": scene_path, **mesh_inputs(solids)})
     # the box may have grown to hold the solids: its walls and grid are checked again
