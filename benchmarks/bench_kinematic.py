@@ -46,7 +46,7 @@ def _setup(n_side: int, kind: str, spacing: float = 0.01):
     params = solver_params(sc, spacing=spacing, sound_speed=10.0)
     hook = RigidHook(parse_scene({"solids": [solid]}), particle_radius=spacing / 2,
                      smoothing_length=params.h, domain_min=np.zeros(3), domain_max=hi,
-                     kernel=sc.kernel, beta=sc.beta)
+                     kernel=sc.kernel, beta=sc.beta, forcing_gap=sc.forcing_gap)
     # the stage's placement removes the fluid the cube displaces
     pos = pos[place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids], pos,
                            particle_radius=spacing / 2, smoothing_length=params.h,

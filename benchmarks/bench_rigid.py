@@ -45,7 +45,7 @@ def _setup(n_side: int, spacing: float = 0.01):
     params = solver_params(SIMULATE, spacing=spacing, sound_speed=10.0)
     hook = RigidHook(parse_scene({"solids": [solid]}), particle_radius=spacing / 2,
                      smoothing_length=params.h, domain_min=np.zeros(3), domain_max=hi,
-                     kernel=KERNEL, beta=SIMULATE.beta)
+                     kernel=KERNEL, beta=SIMULATE.beta, forcing_gap=SIMULATE.forcing_gap)
     # the stage's placement removes the fluid the box displaces
     pos = pos[place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids], pos,
                            particle_radius=spacing / 2, smoothing_length=params.h,

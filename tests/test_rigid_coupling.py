@@ -114,21 +114,23 @@ def test_archimedes_box_placed_half_immersed_keeps_its_half_draft(tmp_path):
 
 
 @pytest.mark.slow
-def test_light_sphere_dropped_from_above_lands_and_floats(tmp_path):
+def test_light_sphere_dropped_from_above_plunges_rises_back_and_floats(tmp_path):
     """Density 400, r = 3 cm, its bottom 0.3 m above 8 cm of water: the stage grows the box to
-    hold it, it falls freely, lands, and floats with its centre within r of the water line; the
-    issue's "rises back" (a plunge under the surface first) is an expected failure for now.
+    hold it, it falls freely, lands fast, plunges with its centre more than r/2 under the water
+    line, rises back by more than r/2, and floats with its centre within r of the water line, at
+    rest.
 
-    Measured (spacing 1 cm, 2048 fluid particles): impact at 2.35 m/s, stopped within 2 frames
-    (0.04 s) and 1 cm, centre 3 mm above the water line at its lowest, floating at 4 mm above
-    it. It does not plunge and rise back as a real ball would: the default artificial viscosity
-    (alpha 1, scaled by the sound speed the drop raises to 28 m/s) makes the water a syrup
-    for the impact (docs/rigid.md "Acceptance").
+    Measured (spacing 1 cm, 2048 fluid particles, the defaults of 9e2c702+: the artificial
+    viscosity referred to the fluid's own sound speed, speculative direct forcing with
+    forcing_gap 1): impact at 2.35 m/s, lowest centre 0.057 m against a water line of 0.080 m
+    (0.76 r under), floating at 0.080 m. Before (alpha referred to the c = 25 m/s the drop
+    raised, the paper's forcing rule) it stopped within 1 cm: lowest centre 0.3 r above the
+    water line; with only the viscosity fixed, 0.31 r under (docs/rigid.md "Acceptance").
     """
     r, w, d = 0.03, 0.16, 0.08
     solid = dict(name="ball", shape="sphere", radius=r, density=400,
                  center=[w / 2, w / 2, d + 0.3 + r])
-    run = simulate_tank(tmp_path, solid, width=w, depth=d, height=d + 0.05, duration=0.6, fps=50)
+    run = simulate_tank(tmp_path, solid, width=w, depth=d, height=d + 0.05, duration=0.8, fps=50)
     assert run.domain_max[2] > d + 0.3 + 2 * r          # placement grew the box to hold it
     z = run.solids["ball"]["position"][:, 2]
     vz = run.solids["ball"]["velocity"][:, 2]
@@ -137,14 +139,11 @@ def test_light_sphere_dropped_from_above_lands_and_floats(tmp_path):
     assert k > 5 and abs(vz[k] - (-9.81 * run.time[k])) < 0.02 * 9.81 * run.time[k]
     assert vz.min() < -2.0                              # landed fast
     level = run.surface(len(z) - 1, "ball")
+    low = k + 1 + int(np.argmin(z[k + 1:]))
+    assert z[low] < level - 0.5 * r, (z[low], level)    # plunged under the water line
+    assert z[low:].max() > z[low] + 0.5 * r             # and rose back
     assert level - r < z[-1] < level + r                # floating, partly emerged
-    assert abs(vz[-1]) < 0.05 and np.ptp(z[run.time >= 0.4]) < 0.005
-    # A real ball plunges under the surface and rises back; at the defaults it does not (see
-    # the docstring). With artificial_viscosity 0.1 the same scene plunged to z = 0.051 m (its
-    # top 2 cm under the water line) and came back to float: measured, docs/rigid.md.
-    if not z[k + 1:].min() < level - 0.5 * r:
-        pytest.xfail(f"no plunge at the defaults: lowest centre {z[k + 1:].min():.3f} m, "
-                     f"water line {level:.3f} m (alpha 1 damps the impact)")
+    assert abs(vz[-1]) < 0.05 and np.ptp(z[run.time >= 0.6]) < 0.005
 
 
 @pytest.mark.slow

@@ -83,6 +83,29 @@ def hydrostatic_level(position: np.ndarray, pressure: np.ndarray, spacing: float
     return float(np.median(position[band, 2] + pressure[band] / (rho0 * g)))
 
 
+def mass_level(position: np.ndarray, spacing: float, particle_volume: float,
+               exclude_center: np.ndarray, exclude_half: np.ndarray, *,
+               bed_z: float = 0.0) -> float:
+    """Water line (m) from the far field's mass: bed + (particles x V0) / (their floor area).
+
+    ``particle_volume`` is m / rho0 (m^3, :func:`~vidfluid_cli.sph.kernels.lattice_mass` / rho0).
+    Far field as :func:`water_level` (lattice columns of ``spacing`` whose centres lie more than
+    ``exclude_half`` + 2 spacings from ``exclude_center`` in x or y), the area their columns
+    cover. The bed carries the weight of the water above it, so in the time mean the far
+    field's pressure extrapolates to 0 here (:func:`hydrostatic_level`, which one frame of
+    WCSPH scatters by c dv / g, centimetres, with the acoustic noise); unlike the top particles
+    + R it does not sag with the free-surface layer. Measured on the 12 x 12 x 8 cm box runs:
+    within 0.7 mm of the mean of 25 frames' hydrostatic line, 3-4.5 mm above the top line.
+    """
+    col = np.floor(position[:, :2] / spacing).astype(np.int64)
+    centre = (col + 0.5) * spacing
+    far = np.any(np.abs(centre - exclude_center[:2]) > exclude_half[:2] + 2 * spacing, axis=1)
+    if not far.any():
+        return float("nan")
+    columns = len(np.unique(col[far], axis=0))
+    return float(bed_z + far.sum() * particle_volume / (columns * spacing * spacing))
+
+
 def immersed_fraction(level: float, body_z: float, height: float) -> float:
     """Share of a box of ``height`` (m, axis-aligned, centre ``body_z``) below ``level``."""
     return float(np.clip((level - (body_z - 0.5 * height)) / height, 0.0, 1.0))
@@ -136,8 +159,8 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
     g_vec = tuple(float(g) for g in gravity) if gravity is not None else GRAVITY
     h = sim.smoothing_length * spacing
     hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=h,
-                     domain_min=lo, domain_max=hi, beta=sim.beta, gravity=g_vec,
-                     kernel=sim.kernel, **(hook_options or {}))
+                     domain_min=lo, domain_max=hi, beta=sim.beta, forcing_gap=sim.forcing_gap,
+                     gravity=g_vec, kernel=sim.kernel, **(hook_options or {}))
     placed = place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids], pos,
                           particle_radius=0.5 * spacing, smoothing_length=h,
                           domain_min=lo, domain_max=hi)
@@ -271,6 +294,28 @@ class StageTankRun:
         half = (0.5 * np.asarray(s["size"]) if "size" in s
                 else np.full(3, float(s.get("radius", 0.0))))
         return water_level(self.fluid[k], self.spacing, s["position"][k], half)
+
+    def mass_line(self, k: int, name: str) -> float:
+        """:func:`mass_level` (m) of frame ``k`` away from solid ``name`` (bed at z = 0)."""
+        from ..config import load_config
+        from ..sph.kernels import KERNEL_IDS, lattice_mass
+        sim = load_config(None, {f"simulate.{key}": v for key, v in
+                                 (self.simulate or {}).items()}).simulate
+        v0 = lattice_mass(self.spacing, sim.smoothing_length * self.spacing,
+                          KERNEL_IDS[sim.kernel], 1.0)
+        s = self.solids[name]
+        half = (0.5 * np.asarray(s["size"]) if "size" in s
+                else np.full(3, float(s.get("radius", 0.0))))
+        return mass_level(self.fluid[k], self.spacing, v0, s["position"][k], half)
+
+    def fraction_below(self, k: int, name: str, level: float) -> float:
+        """Immersed share of solid ``name``'s volume at frame ``k`` below ``level`` (m), as
+        :meth:`fraction`."""
+        from ..rigid.body import quat_to_matrix
+        s = self.solids[name]
+        rot = quat_to_matrix(s["orientation"][k])
+        z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
+        return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
 
     def fraction(self, k: int, name: str) -> float:
         """Immersed share of solid ``name``'s volume at frame ``k`` below the water line of

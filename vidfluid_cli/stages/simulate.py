@@ -277,7 +277,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         hook = load_scene(solids, particle_radius=info["particle_radius"],
                           smoothing_length=sc.smoothing_length * spacing,
                           domain_min=info["domain_min"], domain_max=info["domain_max"],
-                          rho0=RHO0, beta=sc.beta, kernel=sc.kernel)
+                          rho0=RHO0, beta=sc.beta, kernel=sc.kernel,
+                          forcing_gap=sc.forcing_gap)
     # ---- placement of the solids (rigid/placement.py, docs/rigid.md "Placement") ----------
     # Before the first step: refuse solids outside the footprint, across a wall or into each
     # other; grow the box upward to hold them; remove the fluid they displace; and let the
