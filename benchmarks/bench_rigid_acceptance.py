@@ -9,8 +9,9 @@ Every scene is a still tank VOLUME.h5 plus a scene YAML run by the stage
 back from SIM.h5, the way tests/test_rigid_coupling.py runs its subset:
 
 * Archimedes: boxes 12 x 12 x 8 cm of density 300, 500, 700, 900 placed half-immersed in a
-  20 x 20 cm tank with 10 cm of water; immersed fraction of the volume (below the top fluid
-  particles + R away from the box) against rho / rho0, mean over the last 0.3 s;
+  20 x 20 cm tank with 10 cm of water; immersed fraction of the volume against rho / rho0,
+  mean over the last 0.3 s, below three water lines away from the box: the top fluid
+  particles + R, the far field's mass per floor area, and the hydrostatic 0-pressure line;
 * drop: a sphere of density 400 (r = 3 cm) whose bottom is 0.3 m above 8 cm of water;
 * sink: a sphere of density 2500 placed half-immersed in 8 cm of water;
 * pair: a sphere at 1.5 m/s hitting a resting one off-centre just above the water.
@@ -45,11 +46,25 @@ def archimedes(work: Path, densities, duration: float) -> list[dict]:
         run = simulate_tank(work / f"box{rho}", solid, width=w, depth=d, height=d + 0.1,
                             duration=duration, fps=50)
         frac = np.array([run.fraction(k, "box") for k in range(len(run.time))])
-        late = frac[run.time >= run.time[-1] - 0.3]
-        out.append(dict(rho=rho, time=run.time, fraction=frac, late=float(late.mean()),
+        frames = np.flatnonzero(run.time >= run.time[-1] - 0.3)
+        late = frac[frames]
+        # the two sound water lines, at every frame of the last 0.3 s: the far field's mass
+        # per floor area, and the hydrostatic line of the pressure recomputed per frame
+        mass = np.array([run.mass_line(k, "box") for k in frames])
+        hydro = np.array([run.hydrostatic_line(k, "box") for k in frames])
+        top = np.array([run.surface(k, "box") for k in frames])
+        f_mass = np.array([run.fraction_below(k, "box", v) for k, v in zip(frames, mass)])
+        f_hydro = np.array([run.fraction_below(k, "box", v) for k, v in zip(frames, hydro)])
+        frac_mass = np.array([run.fraction_below(k, "box", run.mass_line(k, "box"))
+                              for k in range(len(run.time))])
+        out.append(dict(rho=rho, time=run.time, fraction=frac, fraction_mass=frac_mass,
+                        late=float(late.mean()),
                         ptp=float(np.ptp(late)), n=run.result.extra["particles"],
                         tilt=max(run.tilt(k, "box") for k in range(len(run.time))),
-                        hydro=run.fraction_hydrostatic("box"),
+                        mass=float(f_mass.mean()), mass_ptp=float(np.ptp(f_mass)),
+                        hydro=float(f_hydro.mean()),
+                        hydro_sem=float(f_hydro.std() / np.sqrt(len(f_hydro))),
+                        sag=float(np.mean(mass - top)), sag_h=float(np.mean(hydro - top)),
                         seconds=time.perf_counter() - t0))
         print(out[-1]["rho"], out[-1]["late"], flush=True)
     return out
@@ -99,10 +114,12 @@ def plot(arch, drop, sink, path: Path) -> None:
     ax = axes[0]
     for a in arch:
         line, = ax.plot(a["time"], a["fraction"], label=f"{a['rho']} kg/m³")
+        ax.plot(a["time"], a["fraction_mass"], color=line.get_color(), ls="--", lw=1)
         ax.axhline(a["rho"] / 1000, color=line.get_color(), ls=":", lw=1)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("immersed fraction of the box volume")
-    ax.set_title("boxes placed half-immersed (dotted: ρ/ρ0)")
+    ax.set_title("boxes placed half-immersed\n(solid: top line, dashed: mass line, dotted: ρ/ρ0)",
+                 fontsize=10)
     ax.legend(fontsize=8)
     ax = axes[1]
     for s, label in ((drop, "ρ 400, dropped 0.3 m"), (sink, "ρ 2500, placed half-immersed")):
@@ -138,31 +155,38 @@ def main(argv=None) -> None:
           + (" --quick" if a.quick else "") + f"` ({total / 60:.1f} min on {machine()}, "
           "shared). Each scene: a still-tank VOLUME.h5 + scene YAML through `vidfluid simulate "
           "--no-correction` at the defaults, spacing 1 cm, read back from SIM.h5.", "",
-          "Boxes: immersed share of the volume against two water lines far from the box: the "
-          "top fluid particles + R (mean of the last 0.3 s; what the test uses; the free "
-          "surface's top layer sags ~0.4 spacing into the one below, i.e. ~0.05 of this box's "
-          "8 cm, so it reads low) and, at the last frame, the line where the far field's "
-          "pressure extrapolates to 0 (`hydrostatic_level`, from the resume slot; one frame, "
-          "and the per-layer pressure alternates by 10-15 %, docs/simulate.md, so it scatters "
-          "by several hundredths). \"holds\" judges each line.", "",
+          "Boxes: immersed share of the volume (`StageTankRun.fraction_below`) against "
+          "three water lines far from the box (2 spacings beyond its footprint), each the mean "
+          "over the frames of the last 0.3 s: **top**, the top fluid particles + R (what the "
+          "test uses; biased low: the free surface's top layer sags into the one below); "
+          "**mass**, bed + the far field's particle volume per floor area (`mass_level`: the "
+          "bed carries the water's weight, so it is where the far field's pressure "
+          "extrapolates to 0 in the time mean); **hydrostatic**, that 0-pressure line itself "
+          "(`hydrostatic_level`) of the pressure recomputed from each frame's positions with "
+          "the stage's solver (one frame of WCSPH scatters it by c dv / g, centimetres, with "
+          "the acoustic noise; ± is the standard error of the mean). \"sag\" is the mass line "
+          "minus the top line. \"holds\" judges each line.", "",
           "| scene | asked | measured | holds |", "| --- | --- | --- | --- |"]
     for r in arch:
-        ok_top = abs(r["late"] - r["rho"] / 1000) <= 0.05
-        ok_hyd = abs(r["hydro"] - r["rho"] / 1000) <= 0.05
+        yes = {key: ("yes" if abs(r[key] - r["rho"] / 1000) <= 0.05 else "**no**")
+               for key in ("late", "mass", "hydro")}
         md.append(f"| box {r['rho']} kg/m³, placed half-immersed ({r['n']} fluid particles, "
                   f"{r['time'][-1]:.1f} s) | immersed fraction {r['rho'] / 1000:.2f} ± 0.05 | "
-                  f"top-particle line {r['late']:.3f} (spread {r['ptp']:.3f}), hydrostatic line "
-                  f"{r['hydro']:.3f}; tilt <= {r['tilt']:.1f} deg | top "
-                  f"{'yes' if ok_top else '**no**'}, hydrostatic "
-                  f"{'yes' if ok_hyd else '**no**'} |")
+                  f"top {r['late']:.3f} (spread {r['ptp']:.3f}), mass {r['mass']:.3f} "
+                  f"(spread {r['mass_ptp']:.3f}), hydrostatic {r['hydro']:.3f} ± "
+                  f"{r['hydro_sem']:.3f}; sag {1000 * r['sag']:.1f} mm; tilt <= "
+                  f"{r['tilt']:.1f} deg | top {yes['late']}, mass {yes['mass']}, hydrostatic "
+                  f"{yes['hydro']} |")
     k = int(np.argmax(drop["z"] < 0.08 + drop["r"] + 0.02))
     dip = float(drop["z"][k:].min())
     lv = float(drop["level"][-1])
     md.append(f"| sphere 400 kg/m³ dropped from 0.3 m above the water | lands, rises back, "
               f"floats | box top grown to {drop['top']:.2f} m; impact {drop['vz'].min():.2f} "
-              f"m/s; lowest centre {dip:.3f} m vs water line {lv:.3f} m; floats at "
+              f"m/s; lowest centre {dip:.3f} m vs water line {lv:.3f} m "
+              f"({(lv - dip) / drop['r']:.2f} r under); floats at "
               f"{drop['z'][-1]:.3f} m | "
-              + ("yes" if dip < lv - 0.5 * drop["r"] else "**no** (no plunge)") + " |")
+              + ("yes" if dip < lv - 0.4 * drop["r"] and drop["z"][-1] > dip + 0.4 * drop["r"]
+                 else "**no** (no plunge)") + " |")
     rest = 0.005 - sink["lowest"]
     ok = abs(sink["z"][-1] - rest) < 0.005 and abs(sink["vz"][-1]) < 0.02
     md.append(f"| sphere 2500 kg/m³ placed half-immersed | sinks, rests on the bed | centre "

@@ -84,7 +84,7 @@ simulate:
     fill_protected: true    # refill a solid's protection zone from the video where the fluid has a hole of more than one particle spacing (and no solid within one spacing), so the water a body displaces or throws out is replaced and no crater forms around it
     icp_apply: near    # which fluid particles the ICP transform moves before pairing: those within drop_radius of the video data and away from solids (near), every fluid particle as in the paper (all), or none
   beta: 0.5    # direct forcing: share of the tangential relative velocity kept at a fluid-solid contact
-  forcing_gap: 1.0    # [R] direct forcing: closest distance, in particle radii, a fluid particle may come to a solid's particle; only the approach that would cross it within the sub-step is stopped (null: the paper's rule, every approaching contact within 2R; docs/rigid.md)
+  forcing_gap: 1.75    # [R] direct forcing: closest distance, in particle radii, a fluid particle may come to a solid's particle; only the approach that would cross it within the sub-step is stopped (>= sqrt 3 keeps fluid centres out of a face; null: the paper's rule, every approaching contact within 2R; docs/rigid.md)
   frames: null    # video-frame intervals to simulate; default: all
   scene: {}    # solids, see docs/contract.md 'Scene'
 

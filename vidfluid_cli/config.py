@@ -241,11 +241,12 @@ class SimulateConfig:
     correct: CorrectionConfig = field(default_factory=CorrectionConfig)
     beta: float = opt(0.5, lo=0, hi=1, help="direct forcing: share of the tangential relative "
                                             "velocity kept at a fluid-solid contact")
-    forcing_gap: float | None = opt(1.0, unit="R", lo=0, hi=2,
+    forcing_gap: float | None = opt(1.75, unit="R", lo=0, hi=2,
                                     help="direct forcing: closest distance, in particle radii, "
                                          "a fluid particle may come to a solid's particle; "
                                          "only the approach that would cross it within the "
-                                         "sub-step is stopped (null: the paper's rule, every "
+                                         "sub-step is stopped (>= sqrt 3 keeps fluid centres "
+                                         "out of a face; null: the paper's rule, every "
                                          "approaching contact within 2R; docs/rigid.md)")
     frames: int | None = opt(None, lo=1, hi=10000000,
                              help="video-frame intervals to simulate; default: all")

@@ -97,7 +97,7 @@ class RigidHook:
         Closest centre distance a fluid particle may reach to a solid particle, in particle
         radii R: direct forcing corrects only the approach that would cross it within the
         sub-step, to exactly that bound (a speculative contact, docs/rigid.md "Direct
-        forcing"; ``simulate.forcing_gap``, default 1). None: the paper's rule, every
+        forcing"; ``simulate.forcing_gap``, default 1.75). None: the paper's rule, every
         approaching contact within 2R to zero.
     open_top : bool
         The box's top face is no wall for the solids (the SPH box is closed on all six faces,
@@ -108,7 +108,7 @@ class RigidHook:
                  smoothing_length: float, domain_min, domain_max, rho0: float = 1000.0,
                  beta: float = 0.5, kernel: str = "muller2003", gravity=GRAVITY,
                  friction: float = 0.4, restitution: float = 0.0, open_top: bool = False,
-                 forcing: bool = True, forcing_gap: float | None = 1.0):
+                 forcing: bool = True, forcing_gap: float | None = 1.75):
         self.radius = float(particle_radius)
         self.h = float(smoothing_length)
         self.domain_min = np.asarray(domain_min, dtype=np.float64)
