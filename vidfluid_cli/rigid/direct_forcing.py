@@ -23,6 +23,13 @@ Two choices that the paper leaves open, made here and tested:
   n_o full impulses computed each as if it were alone and overshoot when it is light; each contact
   therefore sees the body's mass and inertia split n_o ways (K with n_o/M and n_o I⁻¹, "mass
   splitting", Tonge et al. 2012). With one contact this is exactly the formula above.
+
+And one departure, the stage's default (``dt`` and ``min_gap``, ``simulate.forcing_gap``): a
+speculative contact. Only an approach that would bring the pair closer than ``min_gap`` within
+the sub-step is corrected, and only down to that bound, v_t = β [v_r − (v_r·n) n] − a n − v_r
+with a = (d − min_gap)/Δt ≥ 0. The paper's rule (a = 0 for every approaching pair within 2R)
+makes every fluid particle beside a body, at rest included, a perfectly inelastic contact:
+measured, it damped a dropped ball's plunge and pushed floating bodies up (docs/rigid.md).
 """
 from __future__ import annotations
 
@@ -160,17 +167,17 @@ def _direct_forcing(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, b
     cnt = np.zeros((nchunk, nb), np.int64)
     size = (n + nchunk - 1) // nchunk
     ones = np.ones(nb)
-    # pass 1: count the approaching contacts per body (for the mass splitting)
+    # pass 1: count the contacts to correct per body (for the mass splitting)
     for t in prange(nchunk):
         _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
-                  min_gap, inv_dt, origin, inv_cell, dims, cs, ones, t * size, min(n, (t + 1) * size), imp[t], ang[t],
-                  cnt[t], False)
+                  min_gap, inv_dt, origin, inv_cell, dims, cs, ones, t * size,
+                  min(n, (t + 1) * size), imp[t], ang[t], cnt[t], False)
     split = np.maximum(cnt.sum(axis=0), 1).astype(np.float64)
     cnt[:] = 0
     for t in prange(nchunk):
         _contacts(fpos, fvel, fmass, spos, sbody, bpos, bvel, bomega, bmass, biinv, radius, beta,
-                  min_gap, inv_dt, origin, inv_cell, dims, cs, split, t * size, min(n, (t + 1) * size), imp[t], ang[t],
-                  cnt[t], True)
+                  min_gap, inv_dt, origin, inv_cell, dims, cs, split, t * size,
+                  min(n, (t + 1) * size), imp[t], ang[t], cnt[t], True)
     return imp.sum(axis=0), ang.sum(axis=0), cnt.sum(axis=0)
 
 
@@ -241,5 +248,5 @@ def direct_forcing(fluid_position, fluid_velocity, fluid_mass, solid_position, s
                            np.ascontiguousarray(body_omega, dtype=np.float64),
                            np.ascontiguousarray(body_mass, dtype=np.float64),
                            np.ascontiguousarray(body_inertia_inv, dtype=np.float64),
-                           float(radius), float(beta), gap, inv_dt, grid.origin, grid.inv_cell, grid.dims,
-                           cs, nchunk)
+                           float(radius), float(beta), gap, inv_dt, grid.origin,
+                           grid.inv_cell, grid.dims, cs, nchunk)

@@ -94,8 +94,9 @@ def mass_level(position: np.ndarray, spacing: float, particle_volume: float,
     cover. The bed carries the weight of the water above it, so in the time mean the far
     field's pressure extrapolates to 0 here (:func:`hydrostatic_level`, which one frame of
     WCSPH scatters by c dv / g, centimetres, with the acoustic noise); unlike the top particles
-    + R it does not sag with the free-surface layer. Measured on the 12 x 12 x 8 cm box runs:
-    within 0.7 mm of the mean of 25 frames' hydrostatic line, 3-4.5 mm above the top line.
+    + R it does not sag with the free-surface layer. Measured on the 12 x 12 x 8 cm box runs
+    of docs/rigid.md "Acceptance": within 0.7 mm of the time-mean hydrostatic line for the
+    500-900 boxes (3 mm above it for 300), 3.7-5.6 mm above the top line.
     """
     col = np.floor(position[:, :2] / spacing).astype(np.int64)
     centre = (col + 0.5) * spacing
@@ -353,9 +354,10 @@ class StageTankRun:
         with the stage's solver (the run's sound speed and ``simulate`` settings, the box walls
         and every solid's particles at their recorded pose as boundary particles).
 
-        WCSPH's density is a kernel sum over positions, so this is the pressure the run had
-        at that frame (to the float32 rounding of SIM.h5's positions); it gives
-        :func:`hydrostatic_level` at every frame, not only at the resume slot's last one.
+        WCSPH's density is a kernel sum over positions, so this is the run's pressure at those
+        positions (the resume slot's is that of the sub-step before: measured 0.35 % apart at
+        most, the hydrostatic line 0.2 mm); it gives :func:`hydrostatic_level` at every frame,
+        not only at the last one.
         """
         from ..config import load_config
         from ..rigid.body import quat_to_matrix
@@ -385,14 +387,8 @@ class StageTankRun:
         return state.position, state.pressure
 
     def fraction_hydrostatic_at(self, k: int, name: str) -> float:
-        """As :meth:`fraction` at frame ``k``, against :func:`hydrostatic_level` of the pressure
-        recomputed at that frame (:meth:`pressure`)."""
-        from ..rigid.body import quat_to_matrix
-        s = self.solids[name]
-        rot = quat_to_matrix(s["orientation"][k])
-        z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
-        level = self.hydrostatic_line(k, name)
-        return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
+        """As :meth:`fraction` at frame ``k``, against :meth:`hydrostatic_line`."""
+        return self.fraction_below(k, name, self.hydrostatic_line(k, name))
 
     def hydrostatic_line(self, k: int, name: str) -> float:
         """:func:`hydrostatic_level` (m) of frame ``k`` away from solid ``name``."""
