@@ -115,6 +115,24 @@ def test_archimedes_box_placed_half_immersed_settles_at_its_draft(tmp_path, dens
     assert max(run.tilt(k, "box") for k in range(len(run.time))) < 5.0   # floats upright
 
 
+def test_a_dropped_solid_raises_the_sound_speed_but_not_the_artificial_viscosity(tmp_path):
+    """The stage's sound speed covers the drop's impact speed; the artificial viscosity's alpha
+    keeps the fluid's own 10 sqrt(2 g H) (SIM.h5 ``params``), so the water is not thickened."""
+    import json
+
+    import h5py
+    r, w, d = 0.03, 0.16, 0.08
+    solid = dict(name="ball", shape="sphere", radius=r, density=400,
+                 center=[w / 2, w / 2, d + 0.3 + r])
+    simulate_tank(tmp_path, solid, width=w, depth=d, height=d + 0.05, duration=0.02, fps=50)
+    with h5py.File(tmp_path / "SIM.h5") as f:
+        params = json.loads(f.attrs["params"])
+        top = f["position"][()][:, 2].max()
+    c_flow = 10 * np.sqrt(2 * 9.81 * top)
+    assert params["sound_speed_used"] > 1.8 * c_flow        # the 0.3 m drop: 25 m/s
+    assert abs(params["av_sound_speed_used"] - c_flow) < 1e-3 * c_flow
+
+
 @pytest.mark.slow
 def test_light_sphere_dropped_from_above_plunges_rises_back_and_floats(tmp_path):
     """Density 400, r = 3 cm, its bottom 0.3 m above 8 cm of water: the stage grows the box to

@@ -79,3 +79,22 @@ def test_solver_params_cannot_be_built_without_the_scheme():
             p.kernel, p.boundary) == (sc.artificial_viscosity, sc.wall_pressure,
                                       sc.gradient_correction, sc.viscosity_model, sc.kernel,
                                       sc.boundary)
+
+
+def test_artificial_viscosity_refers_to_the_fluid_sound_speed():
+    """alpha c h_s takes ``av_sound_speed`` (the fluid's own c), capped at the run's c; without
+    it the run's c, as before."""
+    from vidfluid_cli.sph.artificial_viscosity_monaghan1992 import av_coefficient
+    sc = SimulateConfig()
+    lo, hi = np.zeros(3), np.full(3, 0.1)
+    plain = WCSPHSolver(lo, hi, solver_params(sc, spacing=0.01, sound_speed=25.0))
+    fluid = WCSPHSolver(lo, hi, solver_params(sc, spacing=0.01, sound_speed=25.0,
+                                              av_sound_speed=12.0))
+    capped = WCSPHSolver(lo, hi, solver_params(sc, spacing=0.01, sound_speed=10.0,
+                                               av_sound_speed=12.0))
+    h = plain.h
+    assert plain.av == av_coefficient(sc.artificial_viscosity, 25.0, h)
+    assert fluid.av == av_coefficient(sc.artificial_viscosity, 12.0, h)
+    assert capped.av == av_coefficient(sc.artificial_viscosity, 10.0, h)
+    # the pressure's stiffness keeps the run's c
+    assert fluid.stiffness == plain.stiffness
