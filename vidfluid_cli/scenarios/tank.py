@@ -95,8 +95,9 @@ def mass_level(position: np.ndarray, spacing: float, particle_volume: float,
     field's pressure extrapolates to 0 here (:func:`hydrostatic_level`, which one frame of
     WCSPH scatters by c dv / g, centimetres, with the acoustic noise); unlike the top particles
     + R it does not sag with the free-surface layer. Measured on the 12 x 12 x 8 cm box runs
-    of docs/rigid.md "Acceptance": within 0.7 mm of the time-mean hydrostatic line for the
-    500-900 boxes (3 mm above it for 300), 3.7-5.6 mm above the top line.
+    of docs/rigid.md "Acceptance": within the standard error of the time-mean hydrostatic
+    line for the 500-900 boxes (0.4-2.4 mm apart; 3 mm above it for 300), 3.7-5.6 mm above
+    the top line.
     """
     col = np.floor(position[:, :2] / spacing).astype(np.int64)
     centre = (col + 0.5) * spacing
