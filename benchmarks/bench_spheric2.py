@@ -100,6 +100,7 @@ def water_depth(pos: np.ndarray, probe, spacing: float) -> float:
 def probe_pressures(sim: Path, scene: Path, probe: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(time (F,), pressure at ``probe`` (F,) Pa) recomputed with the stage's solver."""
     from vidfluid_cli.config import SimulateConfig
+    from vidfluid_cli.config_scene import load_scene_file
     from vidfluid_cli.rigid import load_scene
     from vidfluid_cli.sph.kernels import density_kernel
     from vidfluid_cli.sph.solver import RHO0, WCSPHSolver
@@ -117,7 +118,7 @@ def probe_pressures(sim: Path, scene: Path, probe: np.ndarray) -> tuple[np.ndarr
     sc = SimulateConfig()
     solver = WCSPHSolver(np.zeros(3), TANK, solver_params(sc, spacing=2 * radius,
                                                           sound_speed=c))
-    hook = load_scene(str(scene), particle_radius=radius, smoothing_length=solver.h,
+    hook = load_scene(load_scene_file(scene), particle_radius=radius, smoothing_length=solver.h,
                       domain_min=np.zeros(3), domain_max=TANK, rho0=RHO0, beta=sc.beta,
                       kernel=sc.kernel)
     h = solver.h
