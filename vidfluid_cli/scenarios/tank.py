@@ -285,8 +285,6 @@ class StageTankRun:
     domain_max: np.ndarray
     result: object
     seconds: float = 0.0
-    last_position: np.ndarray | None = None   # (N, 3) m, the last frame's resume slot
-    last_pressure: np.ndarray | None = None   # (N,) Pa, the same slot
     sound_speed: float = 0.0                   # m/s, the run's (SIM.h5 attribute)
     simulate: dict | None = None               # the ``simulate`` overrides it ran with
 
@@ -332,21 +330,6 @@ class StageTankRun:
         rot = quat_to_matrix(s["orientation"][k])
         z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
         level = self.surface(k, name)
-        return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
-
-    def fraction_hydrostatic(self, name: str) -> float:
-        """As :meth:`fraction` at the last frame, against :func:`hydrostatic_level` (the line
-        where the far field's pressure extrapolates to 0, from the last frame's resume slot):
-        free of the top layer's sag that biases the top-particle line low by ~0.4 spacing."""
-        from ..rigid.body import quat_to_matrix
-        s = self.solids[name]
-        k = len(self.time) - 1
-        rot = quat_to_matrix(s["orientation"][k])
-        z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
-        half = (0.5 * np.asarray(s["size"]) if "size" in s
-                else np.full(3, float(s.get("radius", 0.0))))
-        level = hydrostatic_level(self.last_position, self.last_pressure, self.spacing,
-                                  s["position"][k], half)
         return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
 
     def pressure(self, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -442,7 +425,6 @@ def simulate_tank(folder, solids: dict | list, *, spacing: float = 0.01, width=0
 
     from ..config import load_config
     from ..stages.simulate import run as simulate_run
-    from ..store import simfile
     from .volumes import write_volume
 
     folder = Path(folder)
@@ -477,7 +459,4 @@ def simulate_tank(folder, solids: dict | list, *, spacing: float = 0.01, width=0
                            domain_max=np.asarray(f.attrs["domain_max"], dtype=np.float64),
                            result=res, seconds=secs,
                            sound_speed=float(f.attrs["sound_speed"]), simulate=simulate)
-        fields, _ = simfile.read_slot(f, len(off) - 2)
-        run.last_position = np.asarray(fields["position"], dtype=np.float64)
-        run.last_pressure = np.asarray(fields["pressure"], dtype=np.float64)
     return run
