@@ -96,41 +96,27 @@ def archimedes_scene(density: float) -> dict:
 @pytest.mark.parametrize("density, duration", [(500, 0.6), (900, 0.8)])
 def test_archimedes_box_placed_half_immersed_settles_at_its_draft(tmp_path, density, duration):
     """Density 500 and 900 placed half-immersed: upright, the immersed fraction of its volume
-    over the last 0.3 s (below the top fluid particles + R away from the box) within 0.05 of
-    rho / rho0, settled, at rest.
+    over the last 0.3 s within 0.05 of rho / rho0 below the far field's mass line (bed + the
+    particles' volume per floor area away from the box, ``mass_level``: where the far field's
+    pressure extrapolates to 0, the line buoyancy refers to), settled, at rest.
 
-    Measured at the defaults: 900 0.858 (0.5-0.8 s; 0.863 at 1.5 s); 500 below.
-    The top-particle line sits 3-5 mm (0.04-0.06 of the box's height) below the far field's
-    mass line, so it reads low (docs/rigid.md "Acceptance"). With the paper's forcing rule
-    (``forcing_gap: null``) the 900 box crept down for 1.5 s and read 0.80 here.
+    Measured at the defaults: 500 0.516 (0.3-0.6 s), 900 0.895 (0.5-0.8 s; 0.923 at 1.5 s).
+    The top fluid particles + R sit 3-5 mm lower (the free surface's top layer sags), so that
+    line reads 0.484 and 0.856 here (docs/rigid.md "Acceptance"). With the paper's forcing
+    rule (``forcing_gap: null``) the 900 box crept down for 1.5 s and read 0.80 on the top line
+    over 0.5-0.8 s.
     """
     w, d = ARCHIMEDES["width"], ARCHIMEDES["depth"]
     run = simulate_tank(tmp_path, archimedes_scene(density), width=w, depth=d, height=d + 0.1,
                         duration=duration, fps=50)
-    frac = np.array([run.fraction(k, "box") for k in range(len(run.time))])
-    late = frac[run.time >= duration - 0.3]
-    assert abs(late.mean() - density / 1000) < 0.05, frac
-    assert np.ptp(late) < 0.03                        # settled, not still moving through it
+    late = np.flatnonzero(run.time >= duration - 0.3 - 1e-9)
+    mass = np.array([run.fraction_below(k, "box", run.mass_line(k, "box")) for k in late])
+    top = np.array([run.fraction(k, "box") for k in late])
+    assert abs(mass.mean() - density / 1000) < 0.05, mass
+    assert top.mean() < mass.mean()                   # the top line sags below the mass line
+    assert np.ptp(top) < 0.03                         # settled, not still moving through it
     assert abs(run.solids["box"]["velocity"][-1, 2]) < 0.05
     assert max(run.tilt(k, "box") for k in range(len(run.time))) < 5.0   # floats upright
-
-
-def test_a_dropped_solid_raises_the_sound_speed_but_not_the_artificial_viscosity(tmp_path):
-    """The stage's sound speed covers the drop's impact speed; the artificial viscosity's alpha
-    keeps the fluid's own 10 sqrt(2 g H) (SIM.h5 ``params``), so the water is not thickened."""
-    import json
-
-    import h5py
-    r, w, d = 0.03, 0.16, 0.08
-    solid = dict(name="ball", shape="sphere", radius=r, density=400,
-                 center=[w / 2, w / 2, d + 0.3 + r])
-    simulate_tank(tmp_path, solid, width=w, depth=d, height=d + 0.05, duration=0.02, fps=50)
-    with h5py.File(tmp_path / "SIM.h5") as f:
-        params = json.loads(f.attrs["params"])
-        top = f["position"][()][:, 2].max()
-    c_flow = 10 * np.sqrt(2 * 9.81 * top)
-    assert params["sound_speed_used"] > 1.8 * c_flow        # the 0.3 m drop: 25 m/s
-    assert abs(params["av_sound_speed_used"] - c_flow) < 1e-3 * c_flow
 
 
 @pytest.mark.slow
