@@ -130,7 +130,7 @@ def test_light_sphere_dropped_from_above_plunges_rises_back_and_floats(tmp_path)
     referred to the fluid's own sound speed, speculative direct forcing with forcing_gap 1.75):
     impact at 2.35 m/s, lowest centre 0.065 m against a water line of 0.080 m (0.50 r under),
     floating at 0.079 m. Before, alpha referred to the c = 25 m/s the drop raises and the
-    paper's forcing rule: stopped within 1 cm, lowest centre 0.3 r above the water line (this
+    paper's forcing rule: stopped within 1 cm, lowest centre 3 mm (0.1 r) above the water line (this
     test's xfail); the viscosity fix alone: 0.31 r under (docs/rigid.md "Acceptance").
     """
     r, w, d = 0.03, 0.16, 0.08
