@@ -83,6 +83,31 @@ def hydrostatic_level(position: np.ndarray, pressure: np.ndarray, spacing: float
     return float(np.median(position[band, 2] + pressure[band] / (rho0 * g)))
 
 
+def mass_level(position: np.ndarray, spacing: float, particle_volume: float,
+               exclude_center: np.ndarray, exclude_half: np.ndarray, *,
+               bed_z: float = 0.0) -> float:
+    """Water line (m) from the far field's mass: bed + (particles x V0) / (their floor area).
+
+    ``particle_volume`` is m / rho0 (m^3, :func:`~vidfluid_cli.sph.kernels.lattice_mass` / rho0).
+    Far field as :func:`water_level` (lattice columns of ``spacing`` whose centres lie more than
+    ``exclude_half`` + 2 spacings from ``exclude_center`` in x or y), the area their columns
+    cover. The bed carries the weight of the water above it, so in the time mean the far
+    field's pressure extrapolates to 0 here (:func:`hydrostatic_level`, which one frame of
+    WCSPH scatters by c dv / g, centimetres, with the acoustic noise); unlike the top particles
+    + R it does not sag with the free-surface layer. Measured on the 12 x 12 x 8 cm box runs
+    of docs/rigid.md "Acceptance": within the standard error of the time-mean hydrostatic
+    line for the 500-900 boxes (0.4-2.4 mm apart; 3 mm above it for 300), 3.7-5.6 mm above
+    the top line.
+    """
+    col = np.floor(position[:, :2] / spacing).astype(np.int64)
+    centre = (col + 0.5) * spacing
+    far = np.any(np.abs(centre - exclude_center[:2]) > exclude_half[:2] + 2 * spacing, axis=1)
+    if not far.any():
+        return float("nan")
+    columns = len(np.unique(col[far], axis=0))
+    return float(bed_z + far.sum() * particle_volume / (columns * spacing * spacing))
+
+
 def immersed_fraction(level: float, body_z: float, height: float) -> float:
     """Share of a box of ``height`` (m, axis-aligned, centre ``body_z``) below ``level``."""
     return float(np.clip((level - (body_z - 0.5 * height)) / height, 0.0, 1.0))
@@ -136,19 +161,21 @@ def tank_with_solid(solid: dict | list, *, simulate: SimulateConfig | None = Non
     g_vec = tuple(float(g) for g in gravity) if gravity is not None else GRAVITY
     h = sim.smoothing_length * spacing
     hook = RigidHook(specs, particle_radius=0.5 * spacing, smoothing_length=h,
-                     domain_min=lo, domain_max=hi, beta=sim.beta, gravity=g_vec,
-                     kernel=sim.kernel, **(hook_options or {}))
+                     domain_min=lo, domain_max=hi, beta=sim.beta, forcing_gap=sim.forcing_gap,
+                     gravity=g_vec, kernel=sim.kernel, **(hook_options or {}))
     placed = place_solids([s.spec for s in hook.solids], [s.body for s in hook.solids], pos,
                           particle_radius=0.5 * spacing, smoothing_length=h,
                           domain_min=lo, domain_max=hi)
     pos = pos[placed.keep]
     hi = placed.domain_max
     hook.domain_max = hi.copy()
-    if sound_speed is None:  # the stage's rule (stages/simulate.py)
-        sound_speed = sim.sound_speed or 10.0 * max(
-            expected_speed(pos, np.zeros_like(pos), 0.0), placed.max_speed)
-    params = dataclasses.replace(solver_params(sim, spacing=spacing, sound_speed=sound_speed),
-                                 gravity=g_vec)
+    # the stage's rule (stages/simulate.py): the solids raise c, the artificial viscosity
+    # keeps the fluid's own c_flow
+    c_flow = 10.0 * expected_speed(pos, np.zeros_like(pos), 0.0)
+    if sound_speed is None:
+        sound_speed = sim.sound_speed or max(c_flow, 10.0 * placed.max_speed)
+    params = dataclasses.replace(solver_params(sim, spacing=spacing, sound_speed=sound_speed,
+                                               av_sound_speed=c_flow), gravity=g_vec)
     solver = make_solver(sim.solver, lo, hi, params, dfsph_params(sim))
     fluid = FluidState(pos, np.zeros_like(pos), solver.mass)
     run = TankRun()
@@ -258,8 +285,8 @@ class StageTankRun:
     domain_max: np.ndarray
     result: object
     seconds: float = 0.0
-    last_position: np.ndarray | None = None   # (N, 3) m, the last frame's resume slot
-    last_pressure: np.ndarray | None = None   # (N,) Pa, the same slot
+    sound_speed: float = 0.0                   # m/s, the run's (SIM.h5 attribute)
+    simulate: dict | None = None               # the ``simulate`` overrides it ran with
 
     def surface(self, k: int, name: str) -> float:
         """Free surface (m) of frame ``k`` away from solid ``name``: :func:`water_level`."""
@@ -267,6 +294,28 @@ class StageTankRun:
         half = (0.5 * np.asarray(s["size"]) if "size" in s
                 else np.full(3, float(s.get("radius", 0.0))))
         return water_level(self.fluid[k], self.spacing, s["position"][k], half)
+
+    def mass_line(self, k: int, name: str) -> float:
+        """:func:`mass_level` (m) of frame ``k`` away from solid ``name`` (bed at z = 0)."""
+        from ..config import load_config
+        from ..sph.kernels import KERNEL_IDS, lattice_mass
+        sim = load_config(None, {f"simulate.{key}": v for key, v in
+                                 (self.simulate or {}).items()}).simulate
+        v0 = lattice_mass(self.spacing, sim.smoothing_length * self.spacing,
+                          KERNEL_IDS[sim.kernel], 1.0)
+        s = self.solids[name]
+        half = (0.5 * np.asarray(s["size"]) if "size" in s
+                else np.full(3, float(s.get("radius", 0.0))))
+        return mass_level(self.fluid[k], self.spacing, v0, s["position"][k], half)
+
+    def fraction_below(self, k: int, name: str, level: float) -> float:
+        """Immersed share of solid ``name``'s volume at frame ``k`` below ``level`` (m), as
+        :meth:`fraction`."""
+        from ..rigid.body import quat_to_matrix
+        s = self.solids[name]
+        rot = quat_to_matrix(s["orientation"][k])
+        z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
+        return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
 
     def fraction(self, k: int, name: str) -> float:
         """Immersed share of solid ``name``'s volume at frame ``k`` below the water line of
@@ -283,20 +332,54 @@ class StageTankRun:
         level = self.surface(k, name)
         return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
 
-    def fraction_hydrostatic(self, name: str) -> float:
-        """As :meth:`fraction` at the last frame, against :func:`hydrostatic_level` (the line
-        where the far field's pressure extrapolates to 0, from the last frame's resume slot):
-        free of the top layer's sag that biases the top-particle line low by ~0.4 spacing."""
+    def pressure(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(position (N_k, 3) m, pressure (N_k,) Pa), both in the solver's cell order: frame
+        ``k``'s fluid and its pressure recomputed from the recorded positions
+        with the stage's solver (the run's sound speed and ``simulate`` settings, the box walls
+        and every solid's particles at their recorded pose as boundary particles).
+
+        WCSPH's density is a kernel sum over positions, so this is the run's pressure at those
+        positions (the resume slot's is that of the sub-step before: measured 0.35 % apart at
+        most, the hydrostatic line 0.2 mm); it gives :func:`hydrostatic_level` at every frame,
+        not only at the last one.
+        """
+        from ..config import load_config
         from ..rigid.body import quat_to_matrix
+        from ..sph.kernels import KERNEL_IDS, lattice_mass
+        from ..sph.solver import WCSPHSolver
+        from ..sph.state import FluidState
+
+        sim = load_config(None, {f"simulate.{key}": v for key, v in
+                                 (self.simulate or {}).items()}).simulate
+        params = solver_params(sim, spacing=self.spacing, sound_speed=self.sound_speed)
+        solver = WCSPHSolver(np.zeros(3), self.domain_max, params)
+        parts = []
+        for s in self.solids.values():
+            rot = quat_to_matrix(s["orientation"][k])
+            parts.append(s["position"][k] + np.asarray(s["body_particles"], np.float64) @ rot.T)
+        spos = np.concatenate(parts) if parts else np.zeros((0, 3))
+        # a body particle stands for one lattice cell, as in the hook (psi = V0)
+        psi = np.full(len(spos), lattice_mass(self.spacing, solver.h, KERNEL_IDS[sim.kernel],
+                                              1.0))
+
+        class _Pose:
+            def boundary_particles(self):
+                return spos, np.zeros_like(spos), psi
+
+        state = FluidState(self.fluid[k].copy(), np.zeros_like(self.fluid[k]), solver.mass)
+        solver.compute_forces(state, _Pose())
+        return state.position, state.pressure
+
+    def fraction_hydrostatic_at(self, k: int, name: str) -> float:
+        """As :meth:`fraction` at frame ``k``, against :meth:`hydrostatic_line`."""
+        return self.fraction_below(k, name, self.hydrostatic_line(k, name))
+
+    def hydrostatic_line(self, k: int, name: str) -> float:
+        """:func:`hydrostatic_level` (m) of frame ``k`` away from solid ``name``."""
         s = self.solids[name]
-        k = len(self.time) - 1
-        rot = quat_to_matrix(s["orientation"][k])
-        z = (s["position"][k] + np.asarray(s["body_particles"], dtype=np.float64) @ rot.T)[:, 2]
         half = (0.5 * np.asarray(s["size"]) if "size" in s
                 else np.full(3, float(s.get("radius", 0.0))))
-        level = hydrostatic_level(self.last_position, self.last_pressure, self.spacing,
-                                  s["position"][k], half)
-        return float(np.clip((level - z) / self.spacing + 0.5, 0.0, 1.0).mean())
+        return hydrostatic_level(*self.pressure(k), self.spacing, s["position"][k], half)
 
     def tilt(self, k: int, name: str) -> float:
         """Angle (degrees) between solid ``name``'s body z axis and the vertical at frame ``k``."""
@@ -342,7 +425,6 @@ def simulate_tank(folder, solids: dict | list, *, spacing: float = 0.01, width=0
 
     from ..config import load_config
     from ..stages.simulate import run as simulate_run
-    from ..store import simfile
     from .volumes import write_volume
 
     folder = Path(folder)
@@ -375,8 +457,6 @@ def simulate_tank(folder, solids: dict | list, *, spacing: float = 0.01, width=0
         run = StageTankRun(time=np.asarray(f["time"][()], dtype=np.float64), solids=out,
                            fluid=fluid, spacing=spacing,
                            domain_max=np.asarray(f.attrs["domain_max"], dtype=np.float64),
-                           result=res, seconds=secs)
-        fields, _ = simfile.read_slot(f, len(off) - 2)
-        run.last_position = np.asarray(fields["position"], dtype=np.float64)
-        run.last_pressure = np.asarray(fields["pressure"], dtype=np.float64)
+                           result=res, seconds=secs,
+                           sound_speed=float(f.attrs["sound_speed"]), simulate=simulate)
     return run
