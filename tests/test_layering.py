@@ -1,6 +1,6 @@
 """The layering rule: the numeric packages import only numeric libraries and each other.
 
-vidfluid's numeric packages (vision, volume, sph, rigid, correct, surface, grid) are plain
+vidfluid's numeric packages (vision, volume, sph, rigid, correct, surface, grid, region) are plain
 functions on arrays (docs/style.md, "What vidfluid takes"): no config objects, no stage files, no
 YAML, no mesh or video files, no CLI. What reads and writes files lives in store/ and io/, what
 turns config into parameters lives in stages/, and the validation scenes live in scenarios/. The
@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "vidfluid_cli"
-NUMERIC = ("vision", "volume", "sph", "rigid", "correct", "surface", "grid")
+NUMERIC = ("vision", "volume", "sph", "rigid", "correct", "surface", "grid", "region")
 #: third-party libraries a numeric package may use: array in, array out.
 #: scikit-image stands beside scipy: its marching cubes is the 'skimage' mesher.
 NUMERIC_LIBRARIES = {"numpy", "numba", "scipy", "skimage"}

@@ -24,6 +24,7 @@ import yaml
 
 from .correct.params import ICP_APPLY, MERGE_POSITIONS
 from .errors import ConfigError
+from .region import REGION_MODES
 from .sph.boundary_akinci2012 import WALL_PRESSURE
 from .sph.kernels import KERNEL_IDS
 from .sph.solver import BOUNDARY_MODELS
@@ -238,6 +239,20 @@ class SimulateConfig:
                                    help="blow-up detection: stop when a density exceeds this "
                                         "many rho0")
     correction: bool = opt(True, help="correct the fluid toward the video every frame")
+    region: str = opt("auto", choices=REGION_MODES,
+                      help="where the SPH runs: auto = only in the water columns within "
+                           "region_margin of a solid or a splash particle, the rest of each "
+                           "frame is the video's particles (no solids: the video copied, no "
+                           "SPH); full = the whole box (the paper's). Without correction "
+                           "(--no-correction) or past the video's last frame there is nothing "
+                           "to take from the video and auto simulates the whole box too "
+                           "(docs/region.md)")
+    region_margin: float = opt(12.0, unit="R", lo=0, hi=1e6,
+                               help="auto region: columns within this distance of a solid's "
+                                    "boundary particles or a splash particle (now and along "
+                                    "its velocity over the next frame) are simulated, in "
+                                    "particle radii R; at least correct.protect_radius keeps "
+                                    "the solid's wake inside the region (docs/region.md)")
     correct: CorrectionConfig = field(default_factory=CorrectionConfig)
     beta: float = opt(0.5, lo=0, hi=1, help="direct forcing: share of the tangential relative "
                                             "velocity kept at a fluid-solid contact")

@@ -25,6 +25,7 @@ from ..correct import CorrectionParams, correct_toward_video
 from ..errors import ConfigError, InputError, RunFailure
 from ..grid.cellgrid import GridTooLarge
 from ..limits import check_allocation, memory_budget
+from ..region import advance_interval, label_frame, margin_metres
 from ..rigid import load_scene
 from ..rigid.placement import PlacementError, place_solids
 from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed  # noqa: F401
@@ -261,6 +262,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     if n_intervals < 1:
         raise InputError(f"--frames: {n_intervals}, expected >= 1")
     correct_on = (sc.correction if correction is None else correction) and info["n_frames"] > 1
+    # without correction there is no video to take the water outside the region from: the
+    # auto region is then the whole box, which is the full mode (docs/region.md)
+    region_auto = sc.region == "auto" and correct_on
     corrector = corrector or correct_toward_video
 
     spacing = 2.0 * info["particle_radius"]
@@ -327,7 +331,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                        dt_max=np.nan, particle_radius=info["particle_radius"],
                        smoothing_length=solver.h, sound_speed=c, particle_mass=solver.mass,
                        correction_applied=bool(correct_on), domain_min=info["domain_min"],
-                       domain_max=info["domain_max"])
+                       domain_max=info["domain_max"],
+                       region="auto" if region_auto else "full",
+                       region_margin=float(sc.region_margin))
     root = dict(params=record, inputs=inputs, fps=info["fps"],
                 meters_per_pixel=info["meters_per_pixel"], rows=info["rows"], cols=info["cols"])
 
@@ -337,10 +343,16 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         return StageResult(output_path, skipped=True, summary=f"{output_path}: current, skipped")
     resumed_from = done
     fps = info["fps"]
+    margin = margin_metres(sc.region_margin, info["particle_radius"])
+    region_sph = region_frames = particle_steps = 0
     try:
         if done == 0:
             state = FluidState(pos0, vel0, solver.mass)
-            solver.compute_forces(state, hook)  # density/pressure of frame 0 for the record
+            if region_auto:
+                # frame 0 is the video's: outside the first region it stays the video's
+                label_frame(solver, state, hook, 1.0 / fps, margin)
+            else:
+                solver.compute_forces(state, hook)  # density/pressure of frame 0 for the record
             _record_frame(f, 0, 0.0, state, hook, {})
             simfile.write_solid_attrs(f, solid_attrs)
             done = 1
@@ -355,29 +367,51 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         dt_lo, dt_hi = float(f.attrs["dt_min"]), float(f.attrs["dt_max"])
         bar = tqdm(total=n_intervals, initial=done - 1, unit="frame", file=sys.stderr,
                    disable=(None if progress else True), desc="simulate")
+        video_now = None
         for k in range(done - 1, n_intervals):
             t0 = k / fps
             if hook is not None and hasattr(hook, "set_time"):
                 hook.set_time(t0)  # scripted solids exact at frame times; per-frame force mean
+            cstats: dict = {}
             try:
-                stats = solver.advance(state, 1.0 / fps, hook, time=t0)
+                if region_auto:
+                    # the region's one call per frame (vidfluid_cli/region, docs/region.md)
+                    video_now = video_now or _video_frame(input_path, k)
+                    video_next = (_video_frame(input_path, k + 1) if k + 1 < info["n_frames"]
+                                  else None)
+                    state, stats, cstats, rstats = advance_interval(
+                        solver, state, hook, video_now, video_next, duration=1.0 / fps,
+                        time=t0, margin=margin, mass=solver.mass,
+                        correct=lambda fluid, video: _correct(fluid, corrector, video, info, sc,
+                                                              hook, solver.mass))
+                    video_now = video_next
+                    region_sph += rstats.sph
+                    region_frames += 1
+                    particle_steps += rstats.particle_steps
+                else:
+                    n_sph = state.n
+                    stats = solver.advance(state, 1.0 / fps, hook, time=t0)
+                    particle_steps += n_sph * stats.substeps
+                    if correct_on and k + 1 < info["n_frames"]:
+                        cstats = _correct(state, corrector, _video_frame(input_path, k + 1),
+                                          info, sc, hook, solver.mass)
             except BlowUp as e:
                 raise RunFailure(
                     f"{output_path}: frame {k + 1}: simulation became unstable at "
                     f"t = {e.time:.4f} s: {e.cause}; frames 0..{k} are kept (frames_done "
                     f"{k + 1})") from None
-            cstats: dict = {}
-            if correct_on and k + 1 < info["n_frames"]:
-                cstats = _correct(state, corrector, _video_frame(input_path, k + 1), info, sc,
-                                  hook, solver.mass)
-            substeps += stats.substeps
-            wall_hits += stats.wall_hits
-            dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
-            dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
-            _record_frame(f, k + 1, (k + 1) / fps, state, hook, cstats, stats.wall_hits)
+            hits = 0
+            if stats is not None:  # None: nothing simulated (the region was empty)
+                substeps += stats.substeps
+                hits = stats.wall_hits
+                wall_hits += hits
+                dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
+                dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
+            _record_frame(f, k + 1, (k + 1) / fps, state, hook, cstats, hits)
             simfile.end_frame(f, k + 2, substeps, dt_lo, dt_hi)
             bar.update(1)
-            bar.set_postfix(dt=f"{stats.dt_min:.2e}", n=state.n, refresh=False)
+            if stats is not None:
+                bar.set_postfix(dt=f"{stats.dt_min:.2e}", n=state.n, refresh=False)
         bar.close()
         simfile.finish(f)
     finally:
@@ -386,16 +420,25 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     ran = n_intervals - max(resumed_from - 1, 0)
     resumed = (f"resumed at frames_done {resumed_from}: simulated {ran} of {n_intervals} "
                f"intervals, " if resumed_from else "")
+    if not region_auto:
+        region_note = ""
+    elif substeps == 0:
+        region_note = ", no solids: the video's particles copied, no SPH (region auto)"
+    else:
+        region_note = (f", region auto: SPH on {region_sph / max(region_frames, 1):.0f} "
+                       f"particles per frame (margin {sc.region_margin:g} R)")
     return StageResult(output_path, seconds=secs,
                        summary=f"{resumed}{n_intervals + 1} frames ({n_intervals} intervals), "
                                f"{state.n} particles, {substeps} sub-steps, dt "
-                               f"{dt_lo:.2e}..{dt_hi:.2e} s{placed_note}"
+                               f"{dt_lo:.2e}..{dt_hi:.2e} s{placed_note}{region_note}"
                                + (f", {wall_hits} wall hits (particles clamped at the box; "
                                   f"see SIM.h5 wall_hits)" if wall_hits else ""),
                        extra=dict(frames=n_intervals, particles=state.n, substeps=substeps,
                                   wall_hits=wall_hits,
                                   dt_min=dt_lo, dt_max=dt_hi, resumed_from=resumed_from,
-                                  intervals_simulated=ran))
+                                  intervals_simulated=ran, region="auto" if region_auto
+                                  else "full", particle_steps=particle_steps,
+                                  region_sph_mean=region_sph / max(region_frames, 1)))
 
 
 def _record_frame(f, k: int, t: float, state: FluidState, hook, cstats: dict,

@@ -1,0 +1,121 @@
+"""The active region as a set of water columns on the video's lattice (docs/region.md).
+
+The region is a 2D mask over columns of width one particle spacing 2R, aligned with the
+volumize lattice (``domain_min`` is half a spacing outside the first column of particles, so a
+lattice column's particles sit at the centre of a mask cell). A column in the mask is SPH from
+the bed to the top of the box; a column outside it is the video's. Columns, not 3D cells:
+a solid's waves and wake reach the bed in shallow water, and a column is what the correction
+and the mesher compare (the highest particle per column of width 2R).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+
+@dataclass(frozen=True)
+class ColumnGrid:
+    """Columns of width ``spacing`` (m) over the box's footprint.
+
+    Attributes
+    ----------
+    origin : (2,) float64
+        x, y of the lower corner of column (0, 0), m (the box's ``domain_min[:2]``).
+    spacing : float
+        Column width 2R, m.
+    shape : (int, int)
+        Columns along x and y.
+    """
+
+    origin: np.ndarray
+    spacing: float
+    shape: tuple[int, int]
+
+    @classmethod
+    def covering(cls, domain_min, domain_max, spacing: float) -> "ColumnGrid":
+        """The columns of the box ``domain_min..domain_max`` ((3,) m) at ``spacing`` m."""
+        lo = np.asarray(domain_min, dtype=np.float64)[:2]
+        hi = np.asarray(domain_max, dtype=np.float64)[:2]
+        if not spacing > 0.0:
+            raise ValueError(f"spacing = {spacing!r} m, expected > 0")
+        n = np.maximum(np.ceil((hi - lo) / spacing - 1e-9), 1).astype(np.int64)
+        return cls(lo.copy(), float(spacing), (int(n[0]), int(n[1])))
+
+    def index(self, points: np.ndarray) -> np.ndarray:
+        """(N,) int64 flat column index (x-major, ``ix * ny + iy``) of each point ((N, 3) or
+        (N, 2), m); points outside the footprint go to the border column."""
+        p = np.asarray(points, dtype=np.float64).reshape(len(points), -1)
+        ij = np.floor((p[:, :2] - self.origin) / self.spacing).astype(np.int64)
+        np.clip(ij[:, 0], 0, self.shape[0] - 1, out=ij[:, 0])
+        np.clip(ij[:, 1], 0, self.shape[1] - 1, out=ij[:, 1])
+        return ij[:, 0] * self.shape[1] + ij[:, 1]
+
+    def centres(self) -> np.ndarray:
+        """(nx, ny, 2) x, y of every column's centre, m."""
+        ax = [self.origin[d] + (np.arange(self.shape[d]) + 0.5) * self.spacing for d in (0, 1)]
+        X, Y = np.meshgrid(ax[0], ax[1], indexing="ij")
+        return np.stack([X, Y], axis=-1)
+
+
+def mark(grid: ColumnGrid, points: np.ndarray) -> np.ndarray:
+    """(nx, ny) bool: the columns holding at least one of ``points`` ((N, 3) m)."""
+    out = np.zeros(grid.shape[0] * grid.shape[1], dtype=bool)
+    if len(points):
+        out[grid.index(points)] = True
+    return out.reshape(grid.shape)
+
+
+def swept_points(position: np.ndarray, velocity: np.ndarray, duration: float,
+                 samples: int = 3) -> np.ndarray:
+    """Points along each particle's straight path over ``duration`` s: x + v t for ``samples``
+    times t evenly in [0, duration] ((N, 3) m and m/s in, (samples N, 3) out).
+
+    Why a few samples and not the segment: the margin added afterwards is many columns wide,
+    so a path between samples never leaves it (the gap is v duration / (samples - 1), a few
+    millimetres at the speeds of floating bodies).
+    """
+    p = np.asarray(position, dtype=np.float64).reshape(-1, 3)
+    v = np.asarray(velocity, dtype=np.float64).reshape(-1, 3)
+    if len(p) == 0:
+        return p
+    ts = np.linspace(0.0, float(duration), max(int(samples), 1))
+    return np.concatenate([p + t * v for t in ts])
+
+
+def region_mask(grid: ColumnGrid, seeds: np.ndarray, *, margin: float) -> np.ndarray:
+    """(nx, ny) bool: the columns whose centre lies within ``margin`` (m) of a seed column.
+
+    Parameters
+    ----------
+    grid : ColumnGrid
+    seeds : (nx, ny) bool
+        Columns that hold a solid's boundary particle or a splash particle, now or over the
+        next frame (:func:`mark` of :func:`swept_points`).
+    margin : float
+        m; the Euclidean distance between column centres, so the region around a small body
+        is round, not square.
+    """
+    seeds = np.asarray(seeds, dtype=bool)
+    if not seeds.any():
+        return np.zeros(grid.shape, dtype=bool)
+    dist = ndimage.distance_transform_edt(~seeds) * grid.spacing
+    return dist <= margin + 1e-9 * grid.spacing
+
+
+def shell_band(region: np.ndarray, spacing: float, support: float) -> np.ndarray:
+    """(nx, ny) bool: the columns outside ``region`` within ``support`` (m) of it (Chebyshev,
+    whole columns), the shell of video particles the region's SPH sees as its boundary.
+
+    ``ceil(support / spacing)`` columns all round: every fluid particle inside the region then
+    has its whole kernel support (radius ``support`` h) covered by the region or the shell,
+    wherever it sits in its column.
+    """
+    region = np.asarray(region, dtype=bool)
+    if not region.any():
+        return np.zeros_like(region)
+    n = max(int(math.ceil(support / spacing - 1e-9)), 1)
+    grown = ndimage.binary_dilation(region, structure=np.ones((2 * n + 1, 2 * n + 1), bool))
+    return grown & ~region
