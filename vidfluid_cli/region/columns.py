@@ -35,19 +35,33 @@ class ColumnGrid:
     shape: tuple[int, int]
 
     @classmethod
-    def covering(cls, domain_min, domain_max, spacing: float) -> "ColumnGrid":
-        """The columns of the box ``domain_min..domain_max`` ((3,) m) at ``spacing`` m."""
+    def covering(cls, domain_min, domain_max, spacing: float, anchor=None) -> "ColumnGrid":
+        """The columns of the box ``domain_min..domain_max`` ((3,) m) at ``spacing`` m.
+
+        ``anchor`` ((2,) m, optional) is a point that must sit at a column's centre, e.g. the
+        lowest x, y of the video's particles: a lattice column then falls in the middle of a
+        mask column, never on an edge where round-off would split it between two. Without it
+        the columns start at ``domain_min`` (volumize's box, half a pixel outside its first
+        lattice column).
+        """
         lo = np.asarray(domain_min, dtype=np.float64)[:2]
         hi = np.asarray(domain_max, dtype=np.float64)[:2]
         if not spacing > 0.0:
             raise ValueError(f"spacing = {spacing!r} m, expected > 0")
-        n = np.maximum(np.ceil((hi - lo) / spacing - 1e-9), 1).astype(np.int64)
-        return cls(lo.copy(), float(spacing), (int(n[0]), int(n[1])))
+        origin = lo.copy()
+        if anchor is not None:
+            a = np.asarray(anchor, dtype=np.float64)[:2] - 0.5 * spacing
+            origin = a - np.ceil((a - lo) / spacing - 1e-9) * spacing
+        n = np.maximum(np.ceil((hi - origin) / spacing - 1e-9), 1).astype(np.int64)
+        return cls(origin, float(spacing), (int(n[0]), int(n[1])))
 
     def index(self, points: np.ndarray) -> np.ndarray:
         """(N,) int64 flat column index (x-major, ``ix * ny + iy``) of each point ((N, 3) or
         (N, 2), m); points outside the footprint go to the border column."""
-        p = np.asarray(points, dtype=np.float64).reshape(len(points), -1)
+        p = np.asarray(points, dtype=np.float64)
+        if p.shape[0] == 0:
+            return np.zeros(0, dtype=np.int64)
+        p = p.reshape(len(p), -1)
         ij = np.floor((p[:, :2] - self.origin) / self.spacing).astype(np.int64)
         np.clip(ij[:, 0], 0, self.shape[0] - 1, out=ij[:, 0])
         np.clip(ij[:, 1], 0, self.shape[1] - 1, out=ij[:, 1])
@@ -119,3 +133,24 @@ def shell_band(region: np.ndarray, spacing: float, support: float) -> np.ndarray
     n = max(int(math.ceil(support / spacing - 1e-9)), 1)
     grown = ndimage.binary_dilation(region, structure=np.ones((2 * n + 1, 2 * n + 1), bool))
     return grown & ~region
+
+
+def band_normals(region: np.ndarray) -> np.ndarray:
+    """(nx, ny, 3) unit outward normal of the region at every column outside it: the
+    horizontal direction from the nearest region column's centre to the column's centre
+    (zero inside the region, and everywhere when the region is empty).
+
+    The shell's particles take it as their wall normal, so the normal part of the artificial
+    viscosity damps the region's fluid against the shell as it does against a box wall.
+    """
+    region = np.asarray(region, dtype=bool)
+    out = np.zeros(region.shape + (3,))
+    if not region.any() or region.all():
+        return out
+    _, (ix, iy) = ndimage.distance_transform_edt(~region, return_indices=True)
+    gx, gy = np.meshgrid(np.arange(region.shape[0]), np.arange(region.shape[1]), indexing="ij")
+    d = np.stack([gx - ix, gy - iy], axis=-1).astype(np.float64)
+    norm = np.linalg.norm(d, axis=-1)
+    ok = norm > 0
+    out[ok, :2] = d[ok] / norm[ok, None]
+    return out

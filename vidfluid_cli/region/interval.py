@@ -34,8 +34,8 @@ import numpy as np
 
 from ..correct.merge import ORIGIN_SPLASH, ORIGIN_VIDEO
 from ..sph.state import FluidState
-from .columns import ColumnGrid, mark, region_mask, shell_band, swept_points
-from .shell import ShellHook, VideoShell
+from .columns import ColumnGrid, band_normals, mark, region_mask, shell_band, swept_points
+from .shell import ShellHook, VideoShell, fill_gaps
 
 STATE_FIELDS = ("position", "velocity", "mass", "density", "pressure", "acceleration", "origin",
                 "active")
@@ -85,6 +85,12 @@ def _video_state(video: dict, mass: np.ndarray | float) -> FluidState:
 def _concat(a: FluidState, b: FluidState) -> FluidState:
     return FluidState(**{f: np.concatenate([getattr(a, f), getattr(b, f)])
                          for f in STATE_FIELDS})
+
+
+def _columns(solver, video_position: np.ndarray) -> ColumnGrid:
+    """The region's columns over the solver's box, centred on the video's lattice columns."""
+    anchor = video_position[:, :2].min(axis=0) if len(video_position) else None
+    return ColumnGrid.covering(solver.lo, solver.hi, solver.p.spacing, anchor=anchor)
 
 
 def seeds(grid: ColumnGrid, state: FluidState, hook, duration: float) -> np.ndarray:
@@ -139,7 +145,7 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
         The whole fluid of frame k + 1, the solver's statistics (``None`` when nothing was
         simulated), the correction's statistics, and the region's.
     """
-    grid = ColumnGrid.covering(solver.lo, solver.hi, solver.p.spacing)
+    grid = _columns(solver, video_now["position"])
     rs = RegionStats()
     if video_next is None:
         # nothing to take from the video: the whole box is simulated, as in the full mode
@@ -167,11 +173,16 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
     fluid = _subset(state, inside)
     fluid.active[:] = True
     band = shell_band(region, grid.spacing, solver.h).ravel()
-    in_band = band[grid.index(video_now["position"])]
-    shell = VideoShell.from_frames(video_now["position"][in_band], video_now["velocity"][in_band],
-                                   video_next["position"], video_next["velocity"],
+    cols_now = grid.index(video_now["position"])
+    in_band = band[cols_now]
+    spos, svel = video_now["position"][in_band], video_now["velocity"][in_band]
+    extra_p, extra_v = fill_gaps(spos, svel, cols_now[in_band], spacing=solver.p.spacing,
+                                 bed_z=float(solver.lo[2]))
+    spos, svel = np.concatenate([spos, extra_p]), np.concatenate([svel, extra_v])
+    shell = VideoShell.from_frames(spos, svel, video_next["position"], video_next["velocity"],
                                    psi=mass / solver.p.rho0, duration=duration,
-                                   search=2.0 * solver.p.spacing)
+                                   search=2.0 * solver.p.spacing,
+                                   normal=band_normals(region).reshape(-1, 3)[grid.index(spos)])
     rs.sph, rs.shell = fluid.n, len(shell)
     stats = solver.advance(fluid, duration, ShellHook(hook, shell), time=time)
     rs.particle_steps = int(rs.sph) * int(stats.substeps)
@@ -202,7 +213,7 @@ def label_frame(solver, state: FluidState, hook, duration: float, margin: float)
     """Flag output frame 0 for the auto region (in place): particles outside the first
     interval's region get origin 1 (the video's), those inside keep theirs (0, the SPH's
     start). Returns the region mask (nx, ny) bool."""
-    grid = ColumnGrid.covering(solver.lo, solver.hi, solver.p.spacing)
+    grid = _columns(solver, state.position)
     region = region_mask(grid, seeds(grid, state, hook, duration), margin=margin)
     outside = ~region.ravel()[grid.index(state.position)]
     state.origin[outside] = ORIGIN_VIDEO

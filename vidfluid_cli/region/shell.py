@@ -33,6 +33,55 @@ import numpy as np
 from ..grid import BinnedPoints, nearest
 
 
+def fill_gaps(position: np.ndarray, velocity: np.ndarray, column: np.ndarray, *,
+              spacing: float, bed_z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Extra shell particles (positions m, velocities m/s) where a video column has a vertical
+    gap wider than the lattice spacing.
+
+    Volumize (like ``synthetic.lattice``) puts the interior layers at the lattice heights and
+    the surface particle at the surface, at least 1.5 R above the last layer: the gap under
+    the surface particle is up to 3 R, and the region's settled surface particles slip
+    sideways through it into the shell's columns (measured: 6 % of a still region's water
+    in 1 s without correction). Each gap wider than 1.25 spacings gets evenly spaced
+    particles at no more than one spacing apart, with the velocities interpolated linearly in
+    height; a gap between the bed and a column's lowest particle likewise.
+
+    Parameters
+    ----------
+    position, velocity : (K, 3) array
+        The shell's video particles, m and m/s.
+    column : (K,) int
+        Each particle's column.
+    spacing : float
+        Lattice spacing 2R, m.
+    bed_z : float
+        Height of the bed, m.
+    """
+    if len(position) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    order = np.lexsort((position[:, 2], column))
+    p, v, c = position[order], velocity[order], np.asarray(column)[order]
+    first = np.r_[True, c[1:] != c[:-1]]
+    # the point each particle's gap starts from: the particle below, or the bed
+    below_p = np.empty_like(p)
+    below_p[1:] = p[:-1]
+    below_v = np.empty_like(v)
+    below_v[1:] = v[:-1]
+    below_p[first] = p[first]
+    below_p[first, 2] = bed_z - 0.5 * spacing  # a bed layer half a spacing below the first
+    below_v[first] = 0.0
+    gap = p[:, 2] - below_p[:, 2]
+    n_new = np.where(gap > 1.25 * spacing, np.ceil(gap / spacing - 1e-9).astype(np.int64) - 1, 0)
+    if not n_new.any():
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    idx = np.repeat(np.arange(len(p)), n_new)
+    k = np.arange(idx.size) - np.repeat(np.cumsum(n_new) - n_new, n_new) + 1
+    frac = (k / (n_new[idx] + 1.0))[:, None]
+    new_p = below_p[idx] + frac * (p[idx] - below_p[idx])
+    new_v = below_v[idx] + frac * (v[idx] - below_v[idx])
+    return new_p, new_v
+
+
 class VideoShell:
     """Shell particles of one interval with their interpolated motion.
 
@@ -46,14 +95,19 @@ class VideoShell:
         Akinci volume of every shell particle, m^3 (m / rho0).
     duration : float
         tau, the interval, s.
+    normal : (K, 3) array, optional
+        Outward unit normal of the region at each shell particle (horizontal); default 0.
     """
 
-    def __init__(self, position, velocity, velocity_next, *, psi: float, duration: float):
+    def __init__(self, position, velocity, velocity_next, *, psi: float, duration: float,
+                 normal=None):
         self.x0 = np.ascontiguousarray(position, dtype=np.float64).reshape(-1, 3)
         self.v0 = np.ascontiguousarray(velocity, dtype=np.float64).reshape(-1, 3)
         self.v1 = np.ascontiguousarray(velocity_next, dtype=np.float64).reshape(-1, 3)
         self.dv = self.v1 - self.v0
         self.psi = np.full(len(self.x0), float(psi))
+        self.normal = (np.zeros_like(self.x0) if normal is None
+                       else np.ascontiguousarray(normal, dtype=np.float64).reshape(-1, 3))
         self.tau = float(duration)
         self.t = 0.0
         self._top_speed = float(np.sqrt(max((self.v0 ** 2).sum(axis=1).max(initial=0.0),
@@ -62,7 +116,7 @@ class VideoShell:
 
     @classmethod
     def from_frames(cls, position, velocity, next_position, next_velocity, *, psi: float,
-                    duration: float, search: float) -> "VideoShell":
+                    duration: float, search: float, normal=None) -> "VideoShell":
         """A shell from video frame k's particles and the whole frame k + 1.
 
         ``search`` (m) bounds the nearest-particle search in frame k + 1; a shell particle with
@@ -76,7 +130,7 @@ class VideoShell:
             j, _ = nearest(BinnedPoints.build(nxt, search), x0 + duration * v0, search)
             hit = j >= 0
             v1[hit] = np.asarray(next_velocity, dtype=np.float64).reshape(-1, 3)[j[hit]]
-        return cls(x0, v0, v1, psi=psi, duration=duration)
+        return cls(x0, v0, v1, psi=psi, duration=duration, normal=normal)
 
     def __len__(self) -> int:
         return int(self.x0.shape[0])
@@ -120,6 +174,12 @@ class ShellHook:
         return (np.concatenate([np.asarray(pos, np.float64).reshape(-1, 3), s.position]),
                 np.concatenate([np.asarray(vel, np.float64).reshape(-1, 3), s.velocity]),
                 np.concatenate([np.asarray(psi, np.float64).reshape(-1), s.psi]))
+
+    def boundary_normals(self) -> np.ndarray:
+        """(K + Ks, 3) wall normals of :meth:`boundary_particles`: 0 for the solids', the
+        region's outward normal for the shell's (read by the solver, ``sph.solver``)."""
+        k = len(self._inner_particles()[0])
+        return np.concatenate([np.zeros((k, 3)), self.shell.normal])
 
     def apply(self, fluid, boundary_force, dt: float) -> None:
         k = len(self._inner_particles()[0])

@@ -29,13 +29,14 @@ from .viscosity import VISCOSITY_MODELS
 
 
 @njit(cache=True)
-def _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, m_pos, m_vel, m_psi, m_order, m_cs,
+def _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, m_pos, m_vel, m_psi, m_nrm, m_order, m_cs,
                    out_pos, out_vel, out_psi, out_nrm, out_cs):
     """Merge the cell-sorted static walls (velocity 0) and the moving particles into one
     cell-sorted boundary: per cell the walls' particles, then the moving ones in ``m_order``.
 
-    ``s_cs`` / ``m_cs`` are the cell starts of the two sets; the moving particles carry no
-    wall normal (0). Writes ``out_*`` (len(s) + len(m) rows) and ``out_cs`` = s_cs + m_cs.
+    ``s_cs`` / ``m_cs`` are the cell starts of the two sets; ``m_nrm`` the moving particles'
+    wall normals (0 for solids). Writes ``out_*`` (len(s) + len(m) rows) and ``out_cs`` =
+    s_cs + m_cs.
     """
     n_cells = s_cs.shape[0] - 1
     d = 0
@@ -53,7 +54,7 @@ def _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, m_pos, m_vel, m_psi, m_order, m_cs
             for a in range(3):
                 out_pos[d, a] = m_pos[k, a]
                 out_vel[d, a] = m_vel[k, a]
-                out_nrm[d, a] = 0.0
+                out_nrm[d, a] = m_nrm[k, a]
             out_psi[d] = m_psi[k]
             d += 1
     out_cs[n_cells] = d
@@ -200,6 +201,12 @@ class WCSPHSolver:
         mpos = np.ascontiguousarray(mpos, dtype=np.float64).reshape(-1, 3)
         mvel = np.ascontiguousarray(mvel, dtype=np.float64).reshape(-1, 3)
         mpsi = np.ascontiguousarray(mpsi, dtype=np.float64).reshape(-1)
+        # a hook may give its particles a wall normal (the active region's video shell, whose
+        # normal part of the artificial viscosity damps the fluid against it like a box wall);
+        # a solid's particles have none (0)
+        normals = getattr(hook, "boundary_normals", None)
+        mnrm = (np.zeros_like(mpos) if normals is None
+                else np.ascontiguousarray(normals(), dtype=np.float64).reshape(-1, 3))
         # The box walls were sorted once in __init__; only the solids' particles move. Sort
         # those alone and merge them cell by cell behind the walls' (O(walls + solids + cells)
         # copies): re-sorting walls + solids together every sub-step cost 0.16 ms at 1.9k
@@ -214,7 +221,7 @@ class WCSPHSolver:
         bnrm = np.empty((n, 3))
         cs = np.empty_like(self._static_cs)
         _merge_by_cell(self.static_pos, self.static_psi, self.static_nrm, self._static_cs,
-                       mpos, mvel, mpsi, order, mcs, bpos, bvel, bpsi, bnrm, cs)
+                       mpos, mvel, mpsi, mnrm, order, mcs, bpos, bvel, bpsi, bnrm, cs)
         return bpos, bvel, bpsi, bnrm, cs, (mpos, mvel, mpsi)
 
     def compute_forces(self, state: FluidState, hook: StepHook | None = None):

@@ -1,0 +1,146 @@
+"""The active region through the simulate stage at its shipped defaults (issue 13).
+
+Footage: exact linear waves (tests/_region_scenes.py), 40 x 40 px at R = 1 px (20 x 20 columns,
+about 1.6k particles per frame). Every run is ``stages.simulate.run`` with the default config
+plus the scene, as a user's ``vidfluid simulate --scene`` would be.
+"""
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from tests._region_scenes import (FPS, DEPTH, R, S, column_counts, column_tops, frames_of,
+                                  wave_footage)
+from vidfluid_cli.config import from_dict, load_config
+from vidfluid_cli.stages import simulate as stage
+from vidfluid_cli.store import open_stage
+
+GRID = (20, 20)
+LO = np.array([-R, 0.0, 0.0])  # half a spacing below the first lattice column in x and y
+
+
+@pytest.fixture(scope="module")
+def footage(tmp_path_factory):
+    """2 s of waves (51 frames)."""
+    return wave_footage(tmp_path_factory.mktemp("region") / "VOLUME.h5", frames=51)
+
+
+def _cfg(solids=None, **simulate):
+    sim = dict(simulate)
+    if solids is not None:
+        sim["scene"] = {"solids": solids}
+    return from_dict({"simulate": sim} if sim else {})
+
+
+#: a tiny fixed ball high above the water, farther than the correction's protect_radius (6 R)
+#: from the highest wave crest: it never touches the water and protects none of it, so the
+#: region around it has no solid effect and must reproduce the footage
+TINY = [dict(name="probe", shape="sphere", radius=1.5 * R, center=[0.2, 0.2, DEPTH + 0.09],
+             density=1000, fixed=True)]
+#: a floating box, dropped from just above the surface
+BOX = [dict(name="box", shape="box", size=[0.06, 0.06, 0.04],
+            center=[0.2, 0.2, DEPTH + 0.021], density=500)]
+
+
+def test_defaults_are_auto():
+    assert load_config(None).simulate.region == "auto"
+
+
+def test_no_solids_copies_the_video(footage, tmp_path):
+    out = tmp_path / "SIM.h5"
+    res = stage.run(footage, out, _cfg(), frames=10, progress=False)
+    assert "no solids: the video's particles copied, no SPH" in res.summary
+    assert res.extra["substeps"] == 0 and res.extra["particle_steps"] == 0
+    video = frames_of(footage)
+    sim = frames_of(out)
+    origin = frames_of(out, "origin")
+    assert len(sim) == 11
+    for k in range(11):
+        np.testing.assert_array_equal(sim[k], video[k])
+        assert np.all(origin[k] == 1)
+    with open_stage(out, "simulate") as f:
+        assert f.attrs["complete"] and f.attrs["region"] == "auto"
+    # resume: 4 intervals, then extended to 10, equals the uninterrupted file
+    part = tmp_path / "part.h5"
+    stage.run(footage, part, _cfg(), frames=4, progress=False)
+    stage.run(footage, part, _cfg(), frames=10, resume=True, progress=False)
+    with h5py.File(out) as a, h5py.File(part) as b:
+        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
+            np.testing.assert_array_equal(a[name][()], b[name][()])
+
+
+def test_no_correction_simulates_the_whole_box(footage, tmp_path):
+    """--no-correction: nothing to take from the video, so auto is the full mode."""
+    a, b = tmp_path / "a.h5", tmp_path / "b.h5"
+    ra = stage.run(footage, a, _cfg(), frames=2, correction=False, progress=False)
+    rb = stage.run(footage, b, _cfg(region="full"), frames=2, correction=False, progress=False)
+    assert ra.extra["region"] == "full" and ra.extra["substeps"] > 0
+    with h5py.File(a) as fa, h5py.File(b) as fb:
+        np.testing.assert_array_equal(fa["position"][()], fb["position"][()])
+        assert fa.attrs["region"] == "full"
+
+
+@pytest.fixture(scope="module")
+def probe_run(footage, tmp_path_factory):
+    out = tmp_path_factory.mktemp("probe") / "SIM.h5"
+    res = stage.run(footage, out, _cfg(TINY), progress=False)
+    return out, res
+
+
+def test_region_without_solid_effect_reproduces_the_video(footage, probe_run):
+    """Over 2 s the region's surface (top particle per column) follows the footage within
+    0.5 R RMS, and every frame holds the whole scene's water."""
+    out, res = probe_run
+    assert res.extra["region"] == "auto" and res.extra["substeps"] > 0
+    video = frames_of(footage)
+    sim = frames_of(out)
+    origin = frames_of(out, "origin")
+    assert len(sim) == len(video) == 51
+    errs, region_cols = [], []
+    for k in range(1, 51):
+        sph_cols = column_counts(sim[k][origin[k] != 1], LO, GRID) > 0
+        region_cols.append(sph_cols.sum())
+        d = column_tops(sim[k], LO, GRID) - column_tops(video[k], LO, GRID)
+        errs.append(d[sph_cols])
+        # outside the region the frame is the video's, particle for particle
+        vc, sc = column_counts(video[k], LO, GRID), column_counts(sim[k], LO, GRID)
+        outside = column_counts(sim[k][origin[k] != 1], LO, GRID) == 0
+        np.testing.assert_array_equal(sc[outside], vc[outside])
+        # the whole scene's water inside the region too: the footage's volume within 2 %, no
+        # column of the footage left empty
+        assert abs(sc[~outside].sum() - vc[~outside].sum()) <= 0.02 * vc[~outside].sum(), k
+        assert np.all(sc[vc > 0] > 0), k
+    rms = float(np.sqrt(np.mean(np.concatenate(errs) ** 2)))
+    # the region around the probe: a disc of margin 12 R = 6 columns (113 column centres)
+    assert 90 <= np.median(region_cols) <= 130, region_cols
+    assert rms <= 0.5 * R, rms / R
+
+
+def test_sim_file_contract_in_auto(probe_run):
+    out, _ = probe_run
+    with open_stage(out, "simulate") as f:
+        assert f.attrs["complete"] and f.attrs["frames_done"] == 51
+        assert f.attrs["region"] == "auto" and f.attrs["region_margin"] == 12.0
+        off = f["frame_offsets"][()]
+        assert off[0] == 0 and np.all(np.diff(off) > 0) and off[-1] == f["position"].shape[0]
+        pos = f["position"][()]
+        lo, hi = f.attrs["domain_min"], f.attrs["domain_max"]
+        assert np.all(np.isfinite(pos)) and np.all(np.isfinite(f["velocity"][()]))
+        assert np.all(pos >= lo - 1e-6) and np.all(pos <= hi + 1e-6)
+        assert set(np.unique(f["origin"][()])) <= {0, 1, 2}
+        assert f["time"].shape == (51,) and f["solids/probe/position"].shape == (51, 3)
+
+
+def test_resume_in_auto_is_bit_identical(footage, tmp_path):
+    cfg = _cfg(BOX)
+    whole, part = tmp_path / "whole.h5", tmp_path / "part.h5"
+    stage.run(footage, whole, cfg, frames=6, progress=False)
+    stage.run(footage, part, cfg, frames=3, progress=False)
+    stage.run(footage, part, cfg, frames=6, resume=True, progress=False)
+    with h5py.File(whole) as a, h5py.File(part) as b:
+        assert b.attrs["complete"] and b.attrs["frames_done"] == 7
+        for name in ("frame_offsets", "position", "velocity", "origin", "time",
+                     "solids/box/position", "solids/box/orientation"):
+            np.testing.assert_array_equal(a[name][()], b[name][()])
+        assert a.attrs["substeps"] == b.attrs["substeps"]
