@@ -144,3 +144,69 @@ def test_resume_in_auto_is_bit_identical(footage, tmp_path):
                      "solids/box/position", "solids/box/orientation"):
             np.testing.assert_array_equal(a[name][()], b[name][()])
         assert a.attrs["substeps"] == b.attrs["substeps"]
+
+
+@pytest.fixture(scope="module")
+def floating_pair(footage, tmp_path_factory):
+    """A floating box in the waves for 1 s, auto (the default) and full."""
+    d = tmp_path_factory.mktemp("float")
+    auto, full = d / "auto.h5", d / "full.h5"
+    ra = stage.run(footage, auto, _cfg(BOX), frames=25, progress=False)
+    rf = stage.run(footage, full, _cfg(BOX, region="full"), frames=25, progress=False)
+    return auto, full, ra, rf
+
+
+def test_floating_body_in_auto_follows_full(floating_pair):
+    """The box's trajectory with SPH only in the region is the full simulation's within 1 R RMS
+    (positions) over 1 s, for a fraction of the particle-steps."""
+    auto, full, ra, rf = floating_pair
+    with h5py.File(auto) as a, h5py.File(full) as b:
+        pa, pb = a["solids/box/position"][()], b["solids/box/position"][()]
+        qa, qb = a["solids/box/orientation"][()], b["solids/box/orientation"][()]
+    rms = float(np.sqrt(np.mean(np.sum((pa - pb) ** 2, axis=1))))
+    dots = np.clip(np.abs(np.sum(qa * qb, axis=1)), 0, 1)
+    angle = float(np.degrees(2 * np.arccos(dots)).max())
+    assert rms <= 1.0 * R, rms / R
+    assert angle <= 5.0, angle
+    # the body moved (fell onto the water and rides the waves): the comparison is not idle
+    assert np.ptp(pb[:, 2]) > 1.0 * R
+    assert ra.extra["particle_steps"] < 0.8 * rf.extra["particle_steps"]
+
+
+def test_no_seam_at_the_region_edge(floating_pair, footage, tmp_path):
+    """The fluid mesh (the mesh stage at its defaults) has no step larger than 0.5 R where the
+    region meets the video: across every edge between a region column and a video column, the
+    mesh's height difference is the footage's within 0.5 R."""
+    from vidfluid_cli.region import ColumnGrid, mark, region_mask
+    from vidfluid_cli.stages import mesh as mesh_stage
+    import trimesh
+    auto = floating_pair[0]
+    out = tmp_path / "mesh"
+    mesh_stage.run(auto, out, load_config(None), overwrite=True, render_frames=False)
+    video = frames_of(footage)
+    steps = []
+    with h5py.File(auto) as f:
+        box = f["solids/box/position"][()]
+        sim_origin = frames_of(auto, "origin")
+    for k in (5, 15, 25):
+        verts = np.asarray(trimesh.load(out / f"fluid_{k:05d}.ply", process=False).vertices)
+        m = column_tops(verts, LO, GRID)
+        v = column_tops(video[k], LO, GRID)
+        region = column_counts(frames_of(auto)[k][sim_origin[k] != 1], LO, GRID) > 0
+        edges = []
+        for ax in (0, 1):
+            a, b = region, np.roll(region, -1, axis=ax)
+            cut = (a != b)
+            if ax == 0:
+                cut[-1, :] = False
+            else:
+                cut[:, -1] = False
+            dm = np.roll(m, -1, axis=ax) - m
+            dv = np.roll(v, -1, axis=ax) - v
+            edges.append((dm - dv)[cut])
+        e = np.concatenate(edges)
+        assert len(e) > 20, k  # a region with an edge inside the clip
+        steps.append(e[np.isfinite(e)])
+        assert box[k][2] > 0  # noqa: the box exists in that frame
+    steps = np.abs(np.concatenate(steps))
+    assert steps.max() <= 0.5 * R, (steps.max() / R, np.percentile(steps, 95) / R)

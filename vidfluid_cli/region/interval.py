@@ -176,11 +176,12 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
     cols_now = grid.index(video_now["position"])
     in_band = band[cols_now]
     spos, svel = video_now["position"][in_band], video_now["velocity"][in_band]
-    extra_p, extra_v = fill_gaps(spos, svel, cols_now[in_band], spacing=solver.p.spacing,
-                                 bed_z=float(solver.lo[2]))
+    extra_p, extra_v, extra_w = fill_gaps(spos, svel, cols_now[in_band],
+                                          spacing=solver.p.spacing, bed_z=float(solver.lo[2]))
+    psi = (mass / solver.p.rho0) * np.concatenate([np.ones(len(spos)), extra_w])
     spos, svel = np.concatenate([spos, extra_p]), np.concatenate([svel, extra_v])
     shell = VideoShell.from_frames(spos, svel, video_next["position"], video_next["velocity"],
-                                   psi=mass / solver.p.rho0, duration=duration,
+                                   psi=psi, duration=duration,
                                    search=2.0 * solver.p.spacing,
                                    normal=band_normals(region).reshape(-1, 3)[grid.index(spos)])
     rs.sph, rs.shell = fluid.n, len(shell)

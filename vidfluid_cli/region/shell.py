@@ -34,9 +34,9 @@ from ..grid import BinnedPoints, nearest
 
 
 def fill_gaps(position: np.ndarray, velocity: np.ndarray, column: np.ndarray, *,
-              spacing: float, bed_z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Extra shell particles (positions m, velocities m/s) where a video column has a vertical
-    gap wider than the lattice spacing.
+              spacing: float, bed_z: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Extra shell particles (positions m, velocities m/s, volume weights) where a video column
+    has a vertical gap wider than the lattice spacing.
 
     Volumize (like ``synthetic.lattice``) puts the interior layers at the lattice heights and
     the surface particle at the surface, at least 1.5 R above the last layer: the gap under
@@ -44,7 +44,11 @@ def fill_gaps(position: np.ndarray, velocity: np.ndarray, column: np.ndarray, *,
     sideways through it into the shell's columns (measured: 6 % of a still region's water
     in 1 s without correction). Each gap wider than 1.25 spacings gets evenly spaced
     particles at no more than one spacing apart, with the velocities interpolated linearly in
-    height; a gap between the bed and a column's lowest particle likewise.
+    height; a gap between the bed and a column's lowest particle likewise. The new particles
+    of a gap g share the volume the gap lacks, g / spacing - 1 lattice particles, so the
+    shell's density stays the lattice's (full-volume particles 1.5 R from the surface
+    particle made a density spike that threw the region's edge up as spray: 64 splash
+    particle-frames in 2 s of waves against none in the full mode).
 
     Parameters
     ----------
@@ -58,7 +62,7 @@ def fill_gaps(position: np.ndarray, velocity: np.ndarray, column: np.ndarray, *,
         Height of the bed, m.
     """
     if len(position) == 0:
-        return np.zeros((0, 3)), np.zeros((0, 3))
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
     order = np.lexsort((position[:, 2], column))
     p, v, c = position[order], velocity[order], np.asarray(column)[order]
     first = np.r_[True, c[1:] != c[:-1]]
@@ -73,13 +77,14 @@ def fill_gaps(position: np.ndarray, velocity: np.ndarray, column: np.ndarray, *,
     gap = p[:, 2] - below_p[:, 2]
     n_new = np.where(gap > 1.25 * spacing, np.ceil(gap / spacing - 1e-9).astype(np.int64) - 1, 0)
     if not n_new.any():
-        return np.zeros((0, 3)), np.zeros((0, 3))
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)
     idx = np.repeat(np.arange(len(p)), n_new)
     k = np.arange(idx.size) - np.repeat(np.cumsum(n_new) - n_new, n_new) + 1
     frac = (k / (n_new[idx] + 1.0))[:, None]
     new_p = below_p[idx] + frac * (p[idx] - below_p[idx])
     new_v = below_v[idx] + frac * (v[idx] - below_v[idx])
-    return new_p, new_v
+    weight = (gap[idx] / spacing - 1.0) / n_new[idx]
+    return new_p, new_v, weight
 
 
 class VideoShell:
@@ -91,8 +96,8 @@ class VideoShell:
         Video frame k: m, m/s.
     velocity_next : (K, 3) array
         v_{k+1} of each shell particle, m/s.
-    psi : float
-        Akinci volume of every shell particle, m^3 (m / rho0).
+    psi : float or (K,) array
+        Akinci volume of each shell particle, m^3 (m / rho0 for a video particle).
     duration : float
         tau, the interval, s.
     normal : (K, 3) array, optional
@@ -105,7 +110,8 @@ class VideoShell:
         self.v0 = np.ascontiguousarray(velocity, dtype=np.float64).reshape(-1, 3)
         self.v1 = np.ascontiguousarray(velocity_next, dtype=np.float64).reshape(-1, 3)
         self.dv = self.v1 - self.v0
-        self.psi = np.full(len(self.x0), float(psi))
+        self.psi = np.ascontiguousarray(np.broadcast_to(np.asarray(psi, np.float64),
+                                                        (len(self.x0),)))
         self.normal = (np.zeros_like(self.x0) if normal is None
                        else np.ascontiguousarray(normal, dtype=np.float64).reshape(-1, 3))
         self.tau = float(duration)
@@ -115,7 +121,7 @@ class VideoShell:
         self._update()
 
     @classmethod
-    def from_frames(cls, position, velocity, next_position, next_velocity, *, psi: float,
+    def from_frames(cls, position, velocity, next_position, next_velocity, *, psi,
                     duration: float, search: float, normal=None) -> "VideoShell":
         """A shell from video frame k's particles and the whole frame k + 1.
 
