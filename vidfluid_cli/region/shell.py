@@ -33,6 +33,10 @@ import numpy as np
 from ..grid import BinnedPoints, nearest
 
 
+#: least volume of a gap-filling shell particle, in lattice particles (see :func:`fill_gaps`)
+GAP_WEIGHT_MIN = 0.75
+
+
 def fill_gaps(position: np.ndarray, velocity: np.ndarray, column: np.ndarray, *,
               spacing: float, bed_z: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Extra shell particles (positions m, velocities m/s, volume weights) where a video column
@@ -45,10 +49,14 @@ def fill_gaps(position: np.ndarray, velocity: np.ndarray, column: np.ndarray, *,
     in 1 s without correction). Each gap wider than 1.25 spacings gets evenly spaced
     particles at no more than one spacing apart, with the velocities interpolated linearly in
     height; a gap between the bed and a column's lowest particle likewise. The new particles
-    of a gap g share the volume the gap lacks, g / spacing - 1 lattice particles, so the
-    shell's density stays the lattice's (full-volume particles 1.5 R from the surface
-    particle made a density spike that threw the region's edge up as spray: 64 splash
-    particle-frames in 2 s of waves against none in the full mode).
+    of a gap g share the volume the gap lacks, g / spacing - 1 lattice particles, but each
+    carries at least :data:`GAP_WEIGHT_MIN` of a lattice particle's volume psi. Measured
+    (tests/_region_scenes.py footage, 2 s of waves with correction, and 1 s of still water
+    without): full-volume particles 1.5 R from the surface particle made a density spike that
+    threw the region's edge up as spray (64 splash particle-frames, the full mode none);
+    the exact missing volume (0.5 psi in a 3 R gap) let 1.5 % of a still region leak in 1 s
+    at up to 0.12 m/s; a floor of 0.75 kept all of it, top speed 0.05 m/s, and one splash
+    particle-frame; 0.9 gave 30.
 
     Parameters
     ----------
@@ -83,7 +91,7 @@ def fill_gaps(position: np.ndarray, velocity: np.ndarray, column: np.ndarray, *,
     frac = (k / (n_new[idx] + 1.0))[:, None]
     new_p = below_p[idx] + frac * (p[idx] - below_p[idx])
     new_v = below_v[idx] + frac * (v[idx] - below_v[idx])
-    weight = (gap[idx] / spacing - 1.0) / n_new[idx]
+    weight = np.maximum((gap[idx] / spacing - 1.0) / n_new[idx], GAP_WEIGHT_MIN)
     return new_p, new_v, weight
 
 
