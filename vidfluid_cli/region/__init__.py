@@ -12,12 +12,12 @@ Plain functions on arrays (no files, no config): the simulate stage builds the m
 ``simulate.region_margin`` and calls :func:`advance_interval` once per frame.
 """
 from .columns import ColumnGrid, mark, region_mask, shell_band, swept_points
-from .interval import RegionStats, advance_interval, label_frame, margin_metres, seeds
+from .interval import RegionStats, advance_interval, label_frame, margin_metres, region_of, seeds
 from .shell import ShellHook, VideoShell
 
 #: values of ``simulate.region``
 REGION_MODES = ("auto", "full")
 
 __all__ = ["REGION_MODES", "ColumnGrid", "RegionStats", "ShellHook", "VideoShell",
-           "advance_interval", "label_frame", "margin_metres", "mark", "region_mask", "seeds", "shell_band",
+           "advance_interval", "label_frame", "margin_metres", "mark", "region_mask", "region_of", "seeds", "shell_band",
            "swept_points"]

@@ -93,19 +93,41 @@ def _columns(solver, video_position: np.ndarray) -> ColumnGrid:
     return ColumnGrid.covering(solver.lo, solver.hi, solver.p.spacing, anchor=anchor)
 
 
-def seeds(grid: ColumnGrid, state: FluidState, hook, duration: float) -> np.ndarray:
-    """(nx, ny) bool: the columns a solid boundary particle or a splash particle (origin 2)
-    occupies now or along its velocity over the next ``duration`` s."""
-    pts = []
+def seeds(grid: ColumnGrid, state: FluidState, hook, duration: float
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """The columns that seed the region: ((nx, ny) bool, (nx, ny) bool) for the solids'
+    boundary particles and for the splash particles (origin 2), each now and along its
+    velocity over the next ``duration`` s."""
+    solid = np.zeros(grid.shape, dtype=bool)
     if hook is not None:
         bpos, bvel, _ = hook.boundary_particles()
-        pts.append(swept_points(bpos, bvel, duration))
+        solid = mark(grid, swept_points(bpos, bvel, duration))
     splash = state.origin == ORIGIN_SPLASH
+    drops = np.zeros(grid.shape, dtype=bool)
     if splash.any():
-        pts.append(swept_points(state.position[splash], state.velocity[splash], duration))
-    if not pts:
-        return np.zeros(grid.shape, dtype=bool)
-    return mark(grid, np.concatenate(pts))
+        drops = mark(grid, swept_points(state.position[splash], state.velocity[splash],
+                                        duration))
+    return solid, drops
+
+
+def region_of(grid: ColumnGrid, state: FluidState, hook, duration: float, margin: float,
+              support: float) -> np.ndarray:
+    """(nx, ny) bool: the region's columns for the next interval.
+
+    The columns within ``margin`` (m) of a solid, and within ``min(margin, support)`` of a
+    splash particle. Origin 2 also flags the fluid the correction protects near a solid
+    (within ``protect_radius``); those particles lie inside the solid's margin when the
+    margin is at least the protect radius, so a splash particle adds columns only where it
+    flies beyond it, and there one kernel support around it is enough: the SPH that catches
+    the drop when it lands (with the full margin, the protected water alone grew the region
+    by the protect radius all round: 172 columns instead of 113 around a probe in waves).
+    """
+    solid, drops = seeds(grid, state, hook, duration)
+    region = region_mask(grid, solid, margin=margin)
+    drops &= ~region
+    if drops.any():
+        region |= region_mask(grid, drops, margin=min(margin, support))
+    return region
 
 
 def advance_interval(solver, state: FluidState, hook, video_now: dict, video_next: dict | None,
@@ -158,7 +180,7 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
         rs.mask = np.ones(grid.shape, dtype=bool)
         return fluid, stats, {}, rs
 
-    region = region_mask(grid, seeds(grid, state, hook, duration), margin=margin)
+    region = region_of(grid, state, hook, duration, margin, solver.h)
     rs.mask = region
     rs.columns = int(region.sum())
     flat = region.ravel()
@@ -215,7 +237,7 @@ def label_frame(solver, state: FluidState, hook, duration: float, margin: float)
     interval's region get origin 1 (the video's), those inside keep theirs (0, the SPH's
     start). Returns the region mask (nx, ny) bool."""
     grid = _columns(solver, state.position)
-    region = region_mask(grid, seeds(grid, state, hook, duration), margin=margin)
+    region = region_of(grid, state, hook, duration, margin, solver.h)
     outside = ~region.ravel()[grid.index(state.position)]
     state.origin[outside] = ORIGIN_VIDEO
     return region
