@@ -1,0 +1,277 @@
+"""The active region at paper scale: ``simulate.region: auto`` against ``full`` in the same run.
+
+``.venv/bin/python -m benchmarks.bench_region [--frames 50] [--sweep-frames 10]
+[--margins 4,8,12,24,48] [--workdir DIR] [--no-full]``
+
+The clip is the issue's: ``vidfluid synth --kind waves --preset paper`` (352 x 288 px, 50 frames
+at 25 fps, 1 cm/px over 10 cm of water), run through reconstruct, velocity and volumize at
+R = 1.5 px (``volumize.radius_px: 1.5``); the scene holds a floating box (20 x 20 x 10 cm,
+density 500, at its floating level) and a ball (radius 5 cm, density 800) dropped from 10 cm
+above the water. Each simulate run is a child process (``simulate.run`` at the stage's
+defaults plus the scene, correction on), so its peak RSS is its own. Measured per mode:
+wall time per frame, particle-steps (SPH particles x sub-steps, summed over the intervals),
+peak RSS, and for auto the solids' trajectory difference from full (RMS position in R, largest
+orientation difference in degrees) and the fluid surface's difference inside the region
+(highest particle per column of width 2R, RMS over the region's columns, in R); the same
+clip with no solid (the video copied) against volumize's time per frame. A margin sweep (auto
+at several ``simulate.region_margin`` values, fewer frames) gives the speed-against-accuracy
+chart. Writes the ``region`` section of docs/performance.md and docs/region_tradeoff.png.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks._common import DOCS, ROOT, machine, write_section
+
+PAPER_GPU_MS = 94.7  # the paper's simulate time per frame, GPU, 223k particles
+
+SCENE = {"solids": [
+    dict(name="box", shape="box", size=[0.2, 0.2, 0.1], center=[1.1, 1.5, 0.1], density=500),
+    dict(name="ball", shape="sphere", radius=0.05, center=[2.4, 1.3, 0.25], density=800),
+]}
+
+
+def upstream(workdir: Path) -> tuple[Path, dict]:
+    """The clip and its VOLUME.h5 (made once, then reused); (path, stage seconds)."""
+    vol = workdir / "work" / "VOLUME.h5"
+    times_path = workdir / "upstream.json"
+    if vol.exists() and times_path.exists():
+        return vol, json.loads(times_path.read_text())
+    workdir.mkdir(parents=True, exist_ok=True)
+    vf = [str(ROOT / ".venv" / "bin" / "vidfluid")]
+    subprocess.run(vf + ["synth", str(workdir / "clip"), "--kind", "waves", "--preset", "paper"],
+                   check=True, stdout=subprocess.DEVNULL)
+    cfg = workdir / "upstream.yaml"
+    cfg.write_text("scene:\n  meters_per_pixel: 0.01\n  bed_depth_m: 0.1\n"
+                   "  light_tilt_deg: 30.0\n  light_slant_deg: 45.0\n"
+                   "volumize:\n  radius_px: 1.5\n  headroom: 2.0\n")
+    p = subprocess.run(vf + ["run", str(cfg), "--input", str(workdir / "clip" / "clip.mkv"),
+                            "--workdir", str(workdir / "work"), "--to", "volumize"],
+                       check=True, capture_output=True, text=True)
+    # the stages' own per-frame figures, from `vidfluid run`'s summary table
+    import re
+    m = re.search(r"^volumize\s+done\s+([\d.]+)\s.*?([\d.]+) ms/frame", p.stdout + p.stderr,
+                  re.M)
+    times = {"volumize_s": float(m.group(1)), "volumize_ms_per_frame": float(m.group(2))}
+    times_path.write_text(json.dumps(times))
+    return vol, times
+
+
+def child(args) -> None:
+    """One simulate run (in its own process): prints a JSON line with its measures."""
+    from vidfluid_cli.config import from_dict
+    from vidfluid_cli.stages import simulate
+    sim = {"region": args.child}
+    if args.margin is not None:
+        sim["region_margin"] = args.margin
+    if not args.no_solids:
+        sim["scene"] = SCENE
+    cfg = from_dict({"simulate": sim})
+    t0 = time.perf_counter()
+    res = simulate.run(Path(args.volume), Path(args.out), cfg, overwrite=True, progress=False,
+                       frames=args.frames)
+    wall = time.perf_counter() - t0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MiB (Linux: KiB)
+    print(json.dumps(dict(wall=wall, rss_mib=rss, summary=res.summary,
+                          particle_steps=int(res.extra["particle_steps"]),
+                          substeps=int(res.extra["substeps"]),
+                          sph_mean=float(res.extra.get("region_sph_mean", 0.0)),
+                          particles=int(res.extra["particles"]))))
+
+
+def run_child(volume: Path, out: Path, mode: str, frames: int, margin: float | None = None,
+              no_solids: bool = False) -> dict:
+    cmd = [sys.executable, "-m", "benchmarks.bench_region", "--child", mode, "--volume",
+           str(volume), "--out", str(out), "--frames", str(frames)]
+    if margin is not None:
+        cmd += ["--margin", str(margin)]
+    if no_solids:
+        cmd += ["--no-solids"]
+    p = subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True,
+                       env={**os.environ, "PYTHONPATH": str(ROOT)})
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def compare(auto: Path, full: Path) -> dict:
+    """Solids' trajectory and the region's surface, auto against full."""
+    import h5py
+    out = {}
+    with h5py.File(auto) as a, h5py.File(full) as b:
+        R = float(a.attrs["particle_radius"])
+        for name in a["solids"]:
+            pa, pb = a[f"solids/{name}/position"][()], b[f"solids/{name}/position"][()]
+            qa, qb = a[f"solids/{name}/orientation"][()], b[f"solids/{name}/orientation"][()]
+            n = min(len(pa), len(pb))
+            out[f"{name}_pos_R"] = float(np.sqrt(np.mean(np.sum((pa[:n] - pb[:n]) ** 2, 1)))) / R
+            dots = np.clip(np.abs(np.sum(qa[:n] * qb[:n], axis=1)), 0, 1)
+            out[f"{name}_rot_deg"] = float(np.degrees(2 * np.arccos(dots)).max())
+        lo = np.asarray(a.attrs["domain_min"], float)
+        hi = np.asarray(a.attrs["domain_max"], float)
+        shape = tuple(np.maximum(np.ceil((hi[:2] - lo[:2]) / (2 * R)), 1).astype(int))
+        oa, ob = a["frame_offsets"][()], b["frame_offsets"][()]
+        errs = []
+        for k in range(1, min(len(oa), len(ob)) - 1):
+            pa = a["position"][oa[k]:oa[k + 1]].astype(float)
+            org = a["origin"][oa[k]:oa[k + 1]]
+            pb = b["position"][ob[k]:ob[k + 1]].astype(float)
+            ta, ca = _tops(pa, lo, shape, 2 * R), _tops(pa[org != 1], lo, shape, 2 * R)
+            tb = _tops(pb, lo, shape, 2 * R)
+            m = np.isfinite(ca) & np.isfinite(tb)
+            errs.append((ta - tb)[m])
+        e = np.concatenate(errs) if errs else np.zeros(0)
+        out["surface_R"] = float(np.sqrt(np.mean(e ** 2))) / R if len(e) else float("nan")
+    return out
+
+
+def _tops(p, lo, shape, cell):
+    ij = np.floor((p[:, :2] - lo[:2]) / cell).astype(int)
+    ij[:, 0] = np.clip(ij[:, 0], 0, shape[0] - 1)
+    ij[:, 1] = np.clip(ij[:, 1], 0, shape[1] - 1)
+    top = np.full(shape[0] * shape[1], -np.inf)
+    np.maximum.at(top, ij[:, 0] * shape[1] + ij[:, 1], p[:, 2])
+    top[~np.isfinite(top)] = np.nan
+    return top
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=50, help="intervals of the auto/full pair")
+    ap.add_argument("--sweep-frames", type=int, default=10, help="intervals per sweep run")
+    ap.add_argument("--margins", default="4,8,12,24,48", help="region margins (R) to sweep")
+    ap.add_argument("--workdir", type=Path, default=Path("/tmp/vidfluid_bench_region"))
+    ap.add_argument("--no-full", action="store_true", help="skip the full runs (auto only)")
+    ap.add_argument("--no-write", action="store_true", help="print, do not write docs/")
+    # child mode (internal)
+    ap.add_argument("--child", choices=["auto", "full"])
+    ap.add_argument("--volume")
+    ap.add_argument("--out")
+    ap.add_argument("--margin", type=float)
+    ap.add_argument("--no-solids", action="store_true")
+    args = ap.parse_args()
+    if args.child:
+        return child(args)
+
+    w = args.workdir
+    vol, up = upstream(w)
+    import h5py
+    with h5py.File(vol) as f:
+        n_vol_frames = len(f["frame_offsets"]) - 1
+        n_particles = int(np.diff(f["frame_offsets"][()]).mean())
+    frames = min(args.frames, n_vol_frames - 1)
+    t_start = time.perf_counter()
+    res = {}
+    res["nosolid"] = run_child(vol, w / "nosolid.h5", "auto", frames, no_solids=True)
+    res["auto"] = run_child(vol, w / "auto.h5", "auto", frames)
+    print("auto", res["auto"], flush=True)
+    if not args.no_full:
+        res["full"] = run_child(vol, w / "full.h5", "full", frames)
+        print("full", res["full"], flush=True)
+        res["cmp"] = compare(w / "auto.h5", w / "full.h5")
+        print("cmp", res["cmp"], flush=True)
+    sweep = []
+    sf = min(args.sweep_frames, frames)
+    ref = None
+    if not args.no_full:
+        ref = w / "full_sweep.h5"
+        r = run_child(vol, ref, "full", sf)
+        sweep.append(dict(margin="full", **r, box_pos_R=0.0, ball_pos_R=0.0))
+    for m in [float(x) for x in args.margins.split(",") if x]:
+        out = w / f"auto_m{m:g}.h5"
+        r = run_child(vol, out, "auto", sf, margin=m)
+        c = compare(out, ref) if ref is not None else {}
+        sweep.append(dict(margin=m, **r, **c))
+        print("sweep", m, r["wall"], c, flush=True)
+    total = time.perf_counter() - t_start
+    report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args)
+
+
+def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -> None:
+    per = lambda r, n: 1000.0 * r["wall"] / n  # noqa: E731  ms per frame
+    a = res["auto"]
+    lines = [f"Machine: {machine()}; `python -m benchmarks.bench_region --frames {args.frames} "
+             f"--sweep-frames {args.sweep_frames} --margins {args.margins}` "
+             f"(total {total / 60:.1f} min). Clip: `vidfluid synth --kind waves --preset paper` "
+             f"(352 x 288 px, 1 cm/px, 10 cm deep), R = 1.5 px: {n_particles} particles per "
+             f"frame; a floating box 20 x 20 x 10 cm (density 500) and a ball r = 5 cm "
+             f"(density 800) dropped from 10 cm above the water. {frames} intervals per mode "
+             f"(the issue asks 50), correction on, stage defaults. Wall times include the "
+             f"stage's set-up and SIM.h5 writes; peak RSS is the simulate process's.", "",
+             "| mode | ms per frame | particle-steps | SPH particles per frame | peak RSS MiB |",
+             "| --- | --- | --- | --- | --- |"]
+    rows = [("auto (default, margin 12 R)", a)]
+    if "full" in res:
+        rows.append(("full", res["full"]))
+    for name, r in rows:
+        sph = r["sph_mean"] if name.startswith("auto") else r["particles"]
+        lines.append(f"| {name} | {per(r, frames):.0f} | {r['particle_steps']:.3g} | {sph:.0f} "
+                     f"| {r['rss_mib']:.0f} |")
+    ns = res["nosolid"]
+    lines.append(f"| no solid (auto: the video copied) | {per(ns, frames):.1f} | 0 | 0 | "
+                 f"{ns['rss_mib']:.0f} |")
+    lines.append("")
+    if "full" in res:
+        f = res["full"]
+        c = res["cmp"]
+        lines.append(f"auto against full: {f['particle_steps'] / max(a['particle_steps'], 1):.1f}x "
+                     f"fewer particle-steps, {f['wall'] / a['wall']:.1f}x less wall time; "
+                     f"box {c['box_pos_R']:.2f} R RMS / {c['box_rot_deg']:.1f} deg, ball "
+                     f"{c['ball_pos_R']:.2f} R RMS / {c['ball_rot_deg']:.1f} deg; surface "
+                     f"inside the region {c['surface_R']:.2f} R RMS.")
+    lines.append(f"Target 1 s per frame on 2 cores: auto {per(a, frames) / 1000:.2f} s per frame "
+                 f"(the paper's GPU: {PAPER_GPU_MS} ms per frame for 223k particles). No solid: "
+                 f"simulate {per(ns, frames):.1f} ms per frame against volumize "
+                 f"{up['volumize_ms_per_frame']:.1f} ms per frame (this clip, same machine, "
+                 f"its own figure from `vidfluid run`).")
+    lines += ["", f"Margin sweep ({sf} intervals each; trajectory difference from full over "
+              f"those frames):", "",
+              "| margin R | ms per frame | particle-steps | box R RMS | ball R RMS | "
+              "surface R RMS |", "| --- | --- | --- | --- | --- | --- |"]
+    for s in sweep:
+        lines.append(f"| {s['margin']} | {per(s, sf):.0f} | {s['particle_steps']:.3g} | "
+                     f"{s.get('box_pos_R', float('nan')):.2f} | "
+                     f"{s.get('ball_pos_R', float('nan')):.2f} | "
+                     f"{s.get('surface_R', float('nan')):.2f} |")
+    lines += ["", "![speed against accuracy](region_tradeoff.png)"]
+    text = "\n".join(lines)
+    print(text)
+    if args.no_write:
+        return
+    write_section("region", text)
+    chart(sweep, sf)
+
+
+def chart(sweep, sf) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    pts = [s for s in sweep if s["margin"] != "full" and "box_pos_R" in s]
+    if not pts:
+        return
+    fig, ax = plt.subplots(figsize=(6, 4))
+    t = [1000 * s["wall"] / sf for s in pts]
+    err = [max(s["box_pos_R"], s["ball_pos_R"]) for s in pts]
+    ax.plot(t, err, "o-")
+    for s, x, y in zip(pts, t, err):
+        ax.annotate(f"{s['margin']:g} R", (x, y), textcoords="offset points", xytext=(4, 4))
+    full = [s for s in sweep if s["margin"] == "full"]
+    if full:
+        ax.axvline(1000 * full[0]["wall"] / sf, color="k", ls="--", label="full")
+        ax.legend()
+    ax.set_xlabel("simulate wall time per frame, ms")
+    ax.set_ylabel("largest solid trajectory difference from full, R RMS")
+    ax.set_title("auto region: margin, speed and accuracy")
+    fig.tight_layout()
+    fig.savefig(DOCS / "region_tradeoff.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main()
