@@ -72,6 +72,8 @@ simulate:
   adaptive_dt: true    # CFL-adaptive step capped at dt_max; false: the paper's fixed step dt_max
   max_density_ratio: 1.5    # blow-up detection: stop when a density exceeds this many rho0
   correction: true    # correct the fluid toward the video every frame
+  region: auto    # where the SPH runs: auto = only in the water columns within region_margin of a solid or a splash particle, the rest of each frame is the video's particles (no solids: the video copied, no SPH); full = the whole box (the paper's). Without correction (--no-correction) or past the video's last frame there is nothing to take from the video and auto simulates the whole box too (docs/region.md)
+  region_margin: 12.0    # [R] auto region: columns within this distance of a solid's boundary particles or a splash particle (now and along its velocity over the next frame) are simulated, in particle radii R; at least correct.protect_radius keeps the solid's wake inside the region (docs/region.md)
   correct:
     match_radius: 1.0    # pair an SPH and a video particle closer than this, in particle radii R
     drop_radius: 3.0    # unmatched SPH particles closer than this to the video data are dropped, farther ones kept as splash, in radii R

@@ -153,7 +153,9 @@ def test_correction_call_site_with_injected_corrector(tmp_path):
                                                 skipped=False, reason=""))
 
     out = tmp_path / "SIM.h5"
-    stage.run(vol, out, load_config(None), corrector=fake, progress=False)
+    # the full mode's call site (no solids: the auto region copies the video, no correction)
+    stage.run(vol, out, load_config(None, {"simulate.region": "full"}), corrector=fake,
+              progress=False)
     assert len(calls) == 2
     np.testing.assert_allclose(calls[0], frames[1], atol=1e-6)
     with open_stage(out, "simulate") as s:
