@@ -66,6 +66,11 @@ class StepHook(Protocol):
         """Largest speed of any moving boundary particle, m/s (for the CFL step)."""
         ...
 
+    # Optional: ``boundary_normals() -> (K, 3)`` unit wall normals of the particles of
+    # :meth:`boundary_particles` (0 where none), read by the solver when the hook has it. The
+    # normal part of the wall artificial viscosity then acts against them as against the box
+    # walls (the active region's video shell, vidfluid_cli/region/shell.py); solids have none.
+
     def state(self) -> dict:
         """What SIM.h5 needs per frame (``{"solids": {name: {...}}}``, see module doc)."""
         ...
