@@ -15,7 +15,8 @@ orientation difference in degrees) and the fluid surface's difference inside the
 (highest particle per column of width 2R, RMS over the region's columns, in R); the same
 clip with no solid (the video copied) against volumize's time per frame. A margin sweep (auto
 at several ``simulate.region_margin`` values, fewer frames) gives the speed-against-accuracy
-chart. Writes the ``region`` section of docs/performance.md and docs/region_tradeoff.png.
+chart. Writes the ``region`` section of docs/performance.md, ``region-summary`` of
+docs/simulate.md and docs/region_tradeoff.png.
 """
 from __future__ import annotations
 
@@ -246,6 +247,10 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
     if args.no_write:
         return
     write_section("region", text)
+    # the mode table and its conclusions, also in docs/simulate.md
+    head = text.split("\n\nMargin sweep")[0]
+    write_section("region-summary", head + "\n\nMargin sweep and chart: docs/performance.md, "
+                  "section `region`.", DOCS / "simulate.md")
     chart(sweep, sf)
 
 

@@ -25,7 +25,8 @@ FPS = 25.0
 def wave_footage(path: Path, *, cols: int = 40, rows: int = 40, frames: int = 51,
                  amplitude_px: float = 0.6, headroom: float = 1.5) -> Path:
     """VOLUME.h5 of ``frames`` frames of two crossing linear waves (1 cm/px, R = 1 px)."""
-    waves = LinearWaves([Wave(amplitude_px, 32.0, 20.0), Wave(0.5 * amplitude_px, 22.0, 115.0, 1.0)],
+    waves = LinearWaves([Wave(amplitude_px, 32.0, 20.0),
+                         Wave(0.5 * amplitude_px, 22.0, 115.0, 1.0)],
                         depth_px=DEPTH / S, g_px=9.81 / S)
     out = []
     for k in range(frames):

@@ -19,5 +19,5 @@ from .shell import ShellHook, VideoShell
 REGION_MODES = ("auto", "full")
 
 __all__ = ["REGION_MODES", "ColumnGrid", "RegionStats", "ShellHook", "VideoShell",
-           "advance_interval", "label_frame", "margin_metres", "mark", "region_mask", "region_of", "seeds", "shell_band",
-           "swept_points"]
+           "advance_interval", "label_frame", "margin_metres", "mark", "region_mask",
+           "region_of", "seeds", "shell_band", "swept_points"]
