@@ -226,3 +226,13 @@ def test_no_seam_at_the_region_edge(floating_pair, footage, tmp_path):
         assert box[k][2] > 0  # noqa: the box exists in that frame
     steps = np.abs(np.concatenate(steps))
     assert steps.max() <= 0.5 * R, (steps.max() / R, np.percentile(steps, 95) / R)
+
+
+@pytest.mark.parametrize("key, value, needle", [("region", "half", "simulate.region"),
+                                                ("region_margin", -1.0,
+                                                 "simulate.region_margin")])
+def test_bad_region_config_is_a_one_line_error(key, value, needle):
+    from vidfluid_cli.errors import ConfigError
+    with pytest.raises(ConfigError, match=needle) as e:
+        from_dict({"simulate": {key: value}})
+    assert "\n" not in str(e.value)
