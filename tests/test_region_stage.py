@@ -236,3 +236,14 @@ def test_bad_region_config_is_a_one_line_error(key, value, needle):
     with pytest.raises(ConfigError, match=needle) as e:
         from_dict({"simulate": {key: value}})
     assert "\n" not in str(e.value)
+
+
+def test_auto_with_dfsph(footage, tmp_path):
+    """The region's shell and handover work with the other pressure solver too."""
+    out = tmp_path / "SIM.h5"
+    res = stage.run(footage, out, _cfg(BOX, solver="dfsph"), frames=3, progress=False)
+    assert res.extra["region"] == "auto" and 0 < res.extra["region_sph_mean"] < 1500
+    sim, video = frames_of(out), frames_of(footage)
+    for k in range(4):
+        # the whole scene's water, within the box's displaced volume (36 lattice particles)
+        assert abs(len(sim[k]) - len(video[k])) <= 0.05 * len(video[k])
