@@ -151,6 +151,9 @@ def main() -> None:
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/vidfluid_bench_region"))
     ap.add_argument("--no-full", action="store_true", help="skip the full runs (auto only)")
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/")
+    ap.add_argument("--nosolid-only", action="store_true",
+                    help="only the no-solid figure: simulate's marginal cost per frame (runs of "
+                         "1 and --frames intervals) against volumize rerun beside it")
     # child mode (internal)
     ap.add_argument("--child", choices=["auto", "full"])
     ap.add_argument("--volume")
@@ -168,6 +171,8 @@ def main() -> None:
         n_vol_frames = len(f["frame_offsets"]) - 1
         n_particles = int(np.diff(f["frame_offsets"][()]).mean())
     frames = min(args.frames, n_vol_frames - 1)
+    if args.nosolid_only:
+        return nosolid_only(w, vol, frames)
     t_start = time.perf_counter()
     res = {}
     res["nosolid"] = run_child(vol, w / "nosolid.h5", "auto", frames, no_solids=True)
@@ -193,6 +198,27 @@ def main() -> None:
         print("sweep", m, r["wall"], c, flush=True)
     total = time.perf_counter() - t_start
     report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args)
+
+
+def nosolid_only(w: Path, vol: Path, frames: int) -> None:
+    """No solid: simulate's cost per frame beyond its set-up (the stage reads and checks the
+    whole VOLUME.h5 and builds the solver once), against volumize's own per-frame figure,
+    rerun on the same VELOCITY.h5 beside it."""
+    one = run_child(vol, w / "nosolid1.h5", "auto", 1, no_solids=True)
+    many = run_child(vol, w / "nosolidN.h5", "auto", frames, no_solids=True)
+    marginal = 1000.0 * (many["wall"] - one["wall"]) / (frames - 1)
+    line = (f"no solid, {frames} intervals: simulate {1000 * many['wall'] / frames:.0f} ms per "
+            f"frame with its set-up, {marginal:.0f} ms per frame beyond it")
+    velocity = vol.parent / "VELOCITY.h5"
+    if velocity.exists():
+        import re
+        p = subprocess.run([str(ROOT / ".venv" / "bin" / "vidfluid"), "volumize", str(velocity),
+                            "-o", str(w / "volumize_again.h5"), "--config",
+                            str(w / "upstream.yaml"), "--overwrite"],
+                           capture_output=True, text=True, check=True)
+        m = re.search(r"([\d.]+) ms/frame", p.stdout + p.stderr)
+        line += f"; volumize beside it {m.group(1)} ms per frame (its own figure)"
+    print(line)
 
 
 def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -> None:
@@ -255,25 +281,32 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
 
 
 def chart(sweep, sf) -> None:
+    """Trajectory difference from full against wall time per frame (left) and against
+    particle-steps per frame (right: the work, which the shared machine's load does not blur)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     pts = [s for s in sweep if s["margin"] != "full" and "box_pos_R" in s]
     if not pts:
         return
-    fig, ax = plt.subplots(figsize=(6, 4))
-    t = [1000 * s["wall"] / sf for s in pts]
-    err = [max(s["box_pos_R"], s["ball_pos_R"]) for s in pts]
-    ax.plot(t, err, "o-")
-    for s, x, y in zip(pts, t, err):
-        ax.annotate(f"{s['margin']:g} R", (x, y), textcoords="offset points", xytext=(4, 4))
     full = [s for s in sweep if s["margin"] == "full"]
-    if full:
-        ax.axvline(1000 * full[0]["wall"] / sf, color="k", ls="--", label="full")
-        ax.legend()
-    ax.set_xlabel("simulate wall time per frame, ms")
-    ax.set_ylabel("largest solid trajectory difference from full, R RMS")
-    ax.set_title("auto region: margin, speed and accuracy")
+    err = [max(s["box_pos_R"], s["ball_pos_R"]) for s in pts]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, key, label, scale in ((axes[0], "wall", "simulate wall time per frame, ms", 1000.0),
+                                  (axes[1], "particle_steps", "SPH particle-steps per frame",
+                                   1.0)):
+        x = [scale * s[key] / sf for s in pts]
+        ax.plot(x, err, "o-")
+        for s, xi, y in zip(pts, x, err):
+            ax.annotate(f"{s['margin']:g} R", (xi, y), textcoords="offset points",
+                        xytext=(4, 4))
+        if full:
+            ax.axvline(scale * full[0][key] / sf, color="k", ls="--", label="full")
+            ax.legend(loc="upper center")
+        ax.set_xscale("log")
+        ax.set_xlabel(label)
+    axes[0].set_ylabel("largest solid trajectory difference from full, R RMS")
+    fig.suptitle(f"auto region: margin against speed and accuracy ({sf} intervals)")
     fig.tight_layout()
     fig.savefig(DOCS / "region_tradeoff.png", dpi=110)
 

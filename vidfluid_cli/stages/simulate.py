@@ -144,12 +144,16 @@ def _check_memory(path: Path, info: dict, spacing: float, support: float, solids
                              f"{path.name}); make it smaller, or fixed: true")
 
 
-def _video_frame(path: Path, k: int) -> dict[str, np.ndarray]:
+def _video_frame(path: Path, k: int, *, surface: bool = True) -> dict[str, np.ndarray]:
+    """Frame ``k`` of VOLUME.h5: position, velocity and, with ``surface``, normal and surface
+    flags (the correction's; copying the footage needs only the first two)."""
     with open_stage(path, "volumize") as vol:
         sl = vol.frame_slice(k)
         out = {"position": vol["position"][sl].astype(np.float64),
                "velocity": vol["velocity"][sl].astype(np.float64)}
         n = len(out["position"])
+        if not surface:
+            return out
         out["normal"] = (vol["normal"][sl].astype(np.float64) if "normal" in vol
                          else np.zeros((n, 3)))
         out["surface"] = (vol["surface"][sl].astype(bool) if "surface" in vol
@@ -376,9 +380,10 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             try:
                 if region_auto:
                     # the region's one call per frame (vidfluid_cli/region, docs/region.md)
-                    video_now = video_now or _video_frame(input_path, k)
-                    video_next = (_video_frame(input_path, k + 1) if k + 1 < info["n_frames"]
-                                  else None)
+                    # no solid, no splash: the next frame is only copied
+                    video_now = video_now or _video_frame(input_path, k, surface=hook is not None)
+                    video_next = (_video_frame(input_path, k + 1, surface=hook is not None)
+                                  if k + 1 < info["n_frames"] else None)
                     state, stats, cstats, rstats = advance_interval(
                         solver, state, hook, video_now, video_next, duration=1.0 / fps,
                         time=t0, margin=margin, mass=solver.mass,
