@@ -247,3 +247,19 @@ def test_auto_with_dfsph(footage, tmp_path):
     for k in range(4):
         # the whole scene's water, within the box's displaced volume (36 lattice particles)
         assert abs(len(sim[k]) - len(video[k])) <= 0.05 * len(video[k])
+
+
+def test_auto_past_the_footage_simulates_the_whole_box(tmp_path):
+    """--frames beyond the volume's frames: after the last video frame there is nothing to
+    take from the video, so the whole box is simulated (and the run does not fail)."""
+    short = wave_footage(tmp_path / "VOLUME.h5", frames=3)
+    out = tmp_path / "SIM.h5"
+    res = stage.run(short, out, _cfg(BOX), frames=4, progress=False)
+    sim, origin = frames_of(out), frames_of(out, "origin")
+    assert len(sim) == 5 and res.extra["substeps"] > 0
+    # frames 1, 2 are auto (the video outside the region); intervals 3, 4 simulate every
+    # particle (at least 40 sub-steps of 1 ms each per 40 ms interval)
+    assert np.any(origin[2] == 1)
+    assert res.extra["particle_steps"] >= 2 * 40 * 0.9 * len(sim[4])
+    with h5py.File(out) as f:
+        assert np.all(np.isnan(f["correction/matched"][()][3:]))

@@ -144,8 +144,9 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
         The whole fluid of output frame k (not modified).
     hook : StepHook or None
         The solids; None without solids.
-    video_now : dict
-        Video frame k: ``position``, ``velocity`` (M, 3) m, m/s (VOLUME.h5 frame k).
+    video_now : dict or None
+        Video frame k: ``position``, ``velocity`` (M, 3) m, m/s (VOLUME.h5 frame k); unused
+        (may be None) when ``video_next`` is None.
     video_next : dict or None
         Video frame k + 1 (``position``, ``velocity``, ``normal``, ``surface``), or None
         when there is none (then the region is the whole box).
@@ -167,12 +168,12 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
         The whole fluid of frame k + 1, the solver's statistics (``None`` when nothing was
         simulated), the correction's statistics, and the region's.
     """
-    grid = _columns(solver, video_now["position"])
     rs = RegionStats()
     if video_next is None:
         # nothing to take from the video: the whole box is simulated, as in the full mode
         fluid = state.copy()
         stats = solver.advance(fluid, duration, hook, time=time)
+        grid = _columns(solver, fluid.position)
         rs.columns = grid.shape[0] * grid.shape[1]
         rs.sph = rs.fluid = fluid.n
         rs.particle_steps = int(fluid.n) * int(stats.substeps)
@@ -180,6 +181,7 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
         rs.mask = np.ones(grid.shape, dtype=bool)
         return fluid, stats, {}, rs
 
+    grid = _columns(solver, video_now["position"])
     region = region_of(grid, state, hook, duration, margin, solver.h)
     rs.mask = region
     rs.columns = int(region.sum())

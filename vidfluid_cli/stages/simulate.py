@@ -380,10 +380,13 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             try:
                 if region_auto:
                     # the region's one call per frame (vidfluid_cli/region, docs/region.md)
-                    # no solid, no splash: the next frame is only copied
-                    video_now = video_now or _video_frame(input_path, k, surface=hook is not None)
+                    # past the footage's last frame there is no video: the whole box is
+                    # simulated (video_next None); no solid: the next frame is only copied
+                    more = k + 1 < info["n_frames"]
+                    if more and video_now is None:
+                        video_now = _video_frame(input_path, k, surface=hook is not None)
                     video_next = (_video_frame(input_path, k + 1, surface=hook is not None)
-                                  if k + 1 < info["n_frames"] else None)
+                                  if more else None)
                     state, stats, cstats, rstats = advance_interval(
                         solver, state, hook, video_now, video_next, duration=1.0 / fps,
                         time=t0, margin=margin, mass=solver.mass,
