@@ -188,7 +188,9 @@ def test_wall_hits_are_recorded_per_frame_and_reported(stage_files, tmp_path, mo
 
     monkeypatch.setattr(WCSPHSolver, "advance", advance)
     out = tmp_path / "SIM.h5"
-    res = simulate_stage.run(stage_files["volumize"], out, load_config(None), progress=False)
+    # the whole box simulated: with no solid the auto region only copies the footage
+    res = simulate_stage.run(stage_files["volumize"], out,
+                             load_config(None, {"simulate.region": "full"}), progress=False)
     with h5py.File(out, "r") as f:
         hits = f["wall_hits"][()]
         n = f["time"].shape[0]
