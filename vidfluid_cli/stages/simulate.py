@@ -6,6 +6,11 @@ file layout, the resume slots and the skip-or-resume-or-refuse rule live in
 :mod:`vidfluid_cli.store`. Since every sub-step depends only on the state in the last slot (the
 adaptive step is recomputed from it, the neighbour sort is stable and the parallel loops gather
 per particle), a continued run is bit-identical to an uninterrupted one.
+
+``simulate.region: auto`` (the default, with correction on) runs the SPH only in the columns
+near the solids and splash and takes the rest of every frame from the video: one call per
+frame to :func:`vidfluid_cli.region.advance_interval` (docs/region.md); ``full``, and any run
+without correction, simulates the whole box.
 """
 from __future__ import annotations
 
@@ -250,8 +255,10 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     -------
     StageResult
         ``extra`` holds ``frames``, ``particles``, ``substeps``, ``dt_min``, ``dt_max`` and
-        ``resumed_from`` (frames_done found in a resumed SIM.h5, 0 for a fresh run) and
-        ``intervals_simulated`` (by this call).
+        ``resumed_from`` (frames_done found in a resumed SIM.h5, 0 for a fresh run),
+        ``intervals_simulated`` (by this call), ``region`` ("auto" or "full", the mode that
+        ran), ``particle_steps`` (SPH particles x sub-steps over this call's intervals) and
+        ``region_sph_mean`` (auto: SPH particles per interval).
     """
     t_start = time.perf_counter()
     input_path, output_path = Path(input_path), Path(output_path)
@@ -437,8 +444,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                        f"particles per frame (margin {sc.region_margin:g} R)")
     return StageResult(output_path, seconds=secs,
                        summary=f"{resumed}{n_intervals + 1} frames ({n_intervals} intervals), "
-                               f"{state.n} particles, {substeps} sub-steps, dt "
-                               f"{dt_lo:.2e}..{dt_hi:.2e} s{placed_note}{region_note}"
+                               f"{state.n} particles, {substeps} sub-steps"
+                               + (f", dt {dt_lo:.2e}..{dt_hi:.2e} s" if substeps else "")
+                               + f"{placed_note}{region_note}"
                                + (f", {wall_hits} wall hits (particles clamped at the box; "
                                   f"see SIM.h5 wall_hits)" if wall_hits else ""),
                        extra=dict(frames=n_intervals, particles=state.n, substeps=substeps,
