@@ -151,6 +151,9 @@ def main() -> None:
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/vidfluid_bench_region"))
     ap.add_argument("--no-full", action="store_true", help="skip the full runs (auto only)")
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/")
+    ap.add_argument("--marginal", action="store_true",
+                    help="only auto against full, each run for 1 and --frames intervals: the "
+                         "cost per frame beyond the stage's set-up, and the trajectories")
     ap.add_argument("--nosolid-only", action="store_true",
                     help="only the no-solid figure: simulate's marginal cost per frame (runs of "
                          "1 and --frames intervals) against volumize rerun beside it")
@@ -173,6 +176,8 @@ def main() -> None:
     frames = min(args.frames, n_vol_frames - 1)
     if args.nosolid_only:
         return nosolid_only(w, vol, frames)
+    if args.marginal:
+        return marginal(w, vol, frames)
     t_start = time.perf_counter()
     res = {}
     res["nosolid"] = run_child(vol, w / "nosolid.h5", "auto", frames, no_solids=True)
@@ -198,6 +203,29 @@ def main() -> None:
         print("sweep", m, r["wall"], c, flush=True)
     total = time.perf_counter() - t_start
     report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args)
+
+
+def marginal(w: Path, vol: Path, frames: int) -> None:
+    """auto and full, each for 1 and ``frames`` intervals back to back: wall time per frame
+    beyond the set-up (the stage's input checks, the solver and the scene), particle-steps,
+    peak RSS, and the solids' trajectories over the long runs."""
+    out = {}
+    for mode in ("auto", "full"):
+        one = run_child(vol, w / f"{mode}_1.h5", mode, 1)
+        many = run_child(vol, w / f"{mode}_N.h5", mode, frames)
+        out[mode] = dict(gross=1000 * many["wall"] / frames,
+                         marginal=1000 * (many["wall"] - one["wall"]) / (frames - 1),
+                         steps=many["particle_steps"], rss=many["rss_mib"])
+        print(mode, out[mode], flush=True)
+    c = compare(w / "auto_N.h5", w / "full_N.h5")
+    a, f = out["auto"], out["full"]
+    print(f"{frames} intervals: auto {a['marginal']:.0f} ms per frame beyond set-up "
+          f"({a['gross']:.0f} with it), full {f['marginal']:.0f} ({f['gross']:.0f}); "
+          f"{f['marginal'] / a['marginal']:.1f}x less wall time per frame, "
+          f"{f['steps'] / a['steps']:.1f}x fewer particle-steps; peak RSS auto {a['rss']:.0f}, "
+          f"full {f['rss']:.0f} MiB; box {c['box_pos_R']:.2f} R RMS / {c['box_rot_deg']:.1f} "
+          f"deg, ball {c['ball_pos_R']:.2f} R RMS / {c['ball_rot_deg']:.1f} deg, surface in "
+          f"the region {c['surface_R']:.2f} R RMS")
 
 
 def nosolid_only(w: Path, vol: Path, frames: int) -> None:
