@@ -131,8 +131,10 @@ def test_bad_input_found_mid_run_leaves_nothing(tmp_path):
         return correct_toward_video(*args, **kwargs)
 
     out = tmp_path / "SIM.h5"
+    # the full region: with no solid the auto region copies the footage and never corrects
+    cfg = load_config(None, {"simulate.region": "full"})
     with pytest.raises(InputError, match="bad frame 2"):
-        stage.run(vol, out, load_config(None), frames=2, corrector=corrector, progress=False)
+        stage.run(vol, out, cfg, frames=2, corrector=corrector, progress=False)
     assert len(calls) == 2 and not out.exists() and leftovers(out) == []
 
 
