@@ -7,6 +7,11 @@ continues it; the file layout, the resume slots and the skip-or-resume-or-refuse
 :mod:`vidfluid_cli.store`. Since every sub-step depends only on the state in the last slot (the
 adaptive step is recomputed from it, the neighbour sort is stable and the parallel loops gather
 per particle), a continued run is bit-identical to an uninterrupted one.
+
+``simulate.region: auto`` (the default, with correction on) runs the SPH only in the columns
+near the solids and splash and takes the rest of every frame from the video: one call per
+frame to :func:`vidfluid_cli.region.advance_interval` (docs/region.md); ``full``, and any run
+without correction, simulates the whole box.
 """
 from __future__ import annotations
 
@@ -26,6 +31,7 @@ from ..correct import CorrectionParams, correct_toward_video
 from ..errors import ConfigError, InputError, RunFailure
 from ..grid.cellgrid import GridTooLarge
 from ..limits import check_allocation, memory_budget
+from ..region import advance_interval, label_frame, margin_metres
 from ..rigid import load_scene
 from ..rigid.placement import PlacementError, place_solids
 from ..sph.solver import RHO0, BlowUp, SolverParams, WCSPHSolver, expected_speed  # noqa: F401
@@ -169,12 +175,16 @@ def _check_memory(path: Path, info: dict, spacing: float, support: float, solids
                              f"{path.name}); make it smaller, or fixed: true")
 
 
-def _video_frame(path: Path, k: int) -> dict[str, np.ndarray]:
+def _video_frame(path: Path, k: int, *, surface: bool = True) -> dict[str, np.ndarray]:
+    """Frame ``k`` of VOLUME.h5: position, velocity and, with ``surface``, normal and surface
+    flags (the correction's; copying the footage needs only the first two)."""
     with open_stage(path, "volumize") as vol:
         sl = vol.frame_slice(k)
         out = {"position": vol["position"][sl].astype(np.float64),
                "velocity": vol["velocity"][sl].astype(np.float64)}
         n = len(out["position"])
+        if not surface:
+            return out
         out["normal"] = (vol["normal"][sl].astype(np.float64) if "normal" in vol
                          else np.zeros((n, 3)))
         out["surface"] = (vol["surface"][sl].astype(bool) if "surface" in vol
@@ -308,8 +318,10 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     -------
     StageResult
         ``extra`` holds ``frames``, ``particles``, ``substeps``, ``dt_min``, ``dt_max`` and
-        ``resumed_from`` (frames_done found in a resumed SIM.h5, 0 for a fresh run) and
-        ``intervals_simulated`` (by this call).
+        ``resumed_from`` (frames_done found in a resumed SIM.h5, 0 for a fresh run),
+        ``intervals_simulated`` (by this call), ``region`` ("auto" or "full", the mode that
+        ran), ``particle_steps`` (SPH particles x sub-steps over this call's intervals) and
+        ``region_sph_mean`` (auto: SPH particles per interval).
     """
     t_start = time.perf_counter()
     input_path, output_path = Path(input_path), Path(output_path)
@@ -324,6 +336,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     if n_intervals < 1:
         raise InputError(f"--frames: {n_intervals}, expected >= 1")
     correct_on = (sc.correction if correction is None else correction) and info["n_frames"] > 1
+    # without correction there is no video to take the water outside the region from: the
+    # auto region is then the whole box, which is the full mode (docs/region.md)
+    region_auto = sc.region == "auto" and correct_on
     corrector = corrector or correct_toward_video
 
     spacing = 2.0 * info["particle_radius"]
@@ -403,7 +418,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                        dt_max=np.nan, particle_radius=info["particle_radius"],
                        smoothing_length=solver.h, sound_speed=c, particle_mass=solver.mass,
                        correction_applied=bool(correct_on), domain_min=info["domain_min"],
-                       domain_max=info["domain_max"], bank_wall_particles=np.int64(bank_walls))
+                       domain_max=info["domain_max"], bank_wall_particles=np.int64(bank_walls),
+                       region="auto" if region_auto else "full",
+                       region_margin=float(sc.region_margin))
     root = dict(params=record, inputs=inputs, fps=info["fps"],
                 meters_per_pixel=info["meters_per_pixel"], rows=info["rows"], cols=info["cols"])
 
@@ -415,10 +432,25 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         return StageResult(output_path, skipped=True, summary=f"{output_path}: current, skipped")
     done = resumed_from = out.frames_done
     fps = info["fps"]
+    margin = margin_metres(sc.region_margin, info["particle_radius"])
+    region_sph = region_frames = particle_steps = 0
+
+    def video_frame(k: int, surface: bool = True) -> dict:
+        """VOLUME.h5 frame k, its velocities bounded (the correction's input)."""
+        video = _video_frame(input_path, k, surface=surface)
+        video["velocity"] = _bounded_velocity(video["velocity"], speed_cap,
+                                              what=f"{input_path}: frame {k}",
+                                              warned=cap_warned)
+        return video
+
     with out:  # left early: the sidecar is kept for --resume (unstable: the frames done kept)
         if done == 0:
             state = FluidState(pos0, vel0, solver.mass)
-            solver.compute_forces(state, hook)  # density/pressure of frame 0 for the record
+            if region_auto:
+                # frame 0 is the video's: outside the first region it stays the video's
+                label_frame(solver, state, hook, 1.0 / fps, margin)
+            else:
+                solver.compute_forces(state, hook)  # density/pressure of frame 0 for the record
             _record_frame(out, 0, 0.0, state, hook, {}, 0, 0, np.nan, np.nan)
             done = 1
         else:
@@ -429,49 +461,81 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         substeps, wall_hits, dt_lo, dt_hi = out.totals()
         bar = tqdm(total=n_intervals, initial=done - 1, unit="frame", file=sys.stderr,
                    disable=(None if progress else True), desc="simulate")
+        video_now = None
         for k in range(done - 1, n_intervals):
             t0 = k / fps
             if hook is not None and hasattr(hook, "set_time"):
                 hook.set_time(t0)  # scripted solids exact at frame times; per-frame force mean
+            cstats: dict = {}
             try:
-                stats = solver.advance(state, 1.0 / fps, hook, time=t0)
+                if region_auto:
+                    # the region's one call per frame (vidfluid_cli/region, docs/region.md)
+                    # past the footage's last frame there is no video: the whole box is
+                    # simulated (video_next None); no solid: the next frame is only copied
+                    more = k + 1 < info["n_frames"]
+                    if more and video_now is None:
+                        video_now = video_frame(k, surface=hook is not None)
+                    video_next = video_frame(k + 1, surface=hook is not None) if more else None
+                    state, stats, cstats, rstats = advance_interval(
+                        solver, state, hook, video_now, video_next, duration=1.0 / fps,
+                        time=t0, margin=margin, mass=solver.mass,
+                        correct=lambda fluid, video: _correct(fluid, corrector, video, info, sc,
+                                                              hook, solver.mass))
+                    video_now = video_next
+                    region_sph += rstats.sph
+                    region_frames += 1
+                    particle_steps += rstats.particle_steps
+                else:
+                    n_sph = state.n
+                    stats = solver.advance(state, 1.0 / fps, hook, time=t0)
+                    particle_steps += n_sph * stats.substeps
+                    if correct_on and k + 1 < info["n_frames"]:
+                        cstats = _correct(state, corrector, video_frame(k + 1), info, sc,
+                                          hook, solver.mass)
             except BlowUp as e:
                 raise RunFailure(
                     f"{output_path}: frame {k + 1}: simulation became unstable at "
                     f"t = {e.time:.4f} s: {e.cause}; frames 0..{k} are kept (frames_done "
                     f"{k + 1})") from None
-            cstats: dict = {}
-            if correct_on and k + 1 < info["n_frames"]:
-                video = _video_frame(input_path, k + 1)
-                video["velocity"] = _bounded_velocity(video["velocity"], speed_cap,
-                                                      what=f"{input_path}: frame {k + 1}",
-                                                      warned=cap_warned)
-                cstats = _correct(state, corrector, video, info, sc, hook, solver.mass)
-            substeps += stats.substeps
-            wall_hits += stats.wall_hits
-            dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
-            dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
-            _record_frame(out, k + 1, (k + 1) / fps, state, hook, cstats, stats.wall_hits,
-                          substeps, dt_lo, dt_hi)
+            hits = 0
+            if stats is not None:  # None: nothing simulated (the region was empty)
+                substeps += stats.substeps
+                hits = stats.wall_hits
+                wall_hits += hits
+                dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
+                dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
+            _record_frame(out, k + 1, (k + 1) / fps, state, hook, cstats, hits, substeps,
+                          dt_lo, dt_hi)
             bar.update(1)
-            bar.set_postfix(dt=f"{stats.dt_min:.2e}", n=state.n, refresh=False)
+            if stats is not None:
+                bar.set_postfix(dt=f"{stats.dt_min:.2e}", n=state.n, refresh=False)
         bar.close()
         out.finish()  # SIM.h5 assembled from the sidecar, renamed into place
     secs = time.perf_counter() - t_start
     ran = n_intervals - max(resumed_from - 1, 0)
     resumed = (f"resumed at frames_done {resumed_from}: simulated {ran} of {n_intervals} "
                f"intervals, " if resumed_from else "")
+    if not region_auto:
+        region_note = ""
+    elif substeps == 0:
+        region_note = ", no solids: the video's particles copied, no SPH (region auto)"
+    else:
+        region_note = (f", region auto: SPH on {region_sph / max(region_frames, 1):.0f} "
+                       f"particles per frame (margin {sc.region_margin:g} R)")
     return StageResult(output_path, seconds=secs,
                        summary=f"{resumed}{n_intervals + 1} frames ({n_intervals} intervals), "
-                               f"{state.n} particles, {substeps} sub-steps, dt "
-                               f"{dt_lo:.2e}..{dt_hi:.2e} s{placed_note}"
+                               f"{state.n} particles, {substeps} sub-steps"
+                               + (f", dt {dt_lo:.2e}..{dt_hi:.2e} s" if substeps else "")
+                               + f"{placed_note}{region_note}"
                                + (f", {bank_walls} bank wall particles" if bank_walls else "")
                                + (f", {wall_hits} wall hits (particles clamped at the box; "
                                   f"see SIM.h5 wall_hits)" if wall_hits else ""),
                        extra=dict(frames=n_intervals, particles=state.n, substeps=substeps,
                                   wall_hits=wall_hits, bank_wall_particles=bank_walls,
                                   dt_min=dt_lo, dt_max=dt_hi, resumed_from=resumed_from,
-                                  intervals_simulated=ran))
+                                  intervals_simulated=ran, region="auto" if region_auto
+                                  else "full", particle_steps=particle_steps,
+                                  region_sph_mean=region_sph / max(region_frames, 1)))
 
 
 def _record_frame(out: simpartial.SimWriter, k: int, t: float, state: FluidState, hook,
