@@ -105,6 +105,11 @@ def _mutation(stage: str):
     )
 
 
+#: the most elements a mutation may hold in the test process (the commands under test have
+#: their own 2 GB limit; the harness must stay far below the machine's memory too)
+HARNESS_ELEMENTS = 10 ** 7
+
+
 def _replace(f: h5py.File, name: str, data=None, **kw) -> None:
     del f[name]
     if data is not None:
@@ -149,17 +154,23 @@ def _apply(path: Path, stage: str, op: tuple) -> tuple[str, ...]:
                 row = int(off[k] + (op[2] * 7919) % (off[k + 1] - off[k]))
             else:
                 row = op[2] % ds.shape[0]
-            a = ds[row]
-            a.flat[op[2] % a.size] = op[3]
-            ds[row] = a
+            # one element, never the whole row: after a "huge" mutation a row of the declared
+            # dataset may be gigabytes, which the test process must not read (the OOM killer
+            # took the first 2,000-case run at 23 GB)
+            rest = ds.shape[1:]
+            cell = np.unravel_index(op[2] % max(int(np.prod(rest)), 1), rest) if rest else ()
+            ds[(row,) + tuple(int(i) for i in cell)] = op[3]
             return (name,)
         if kind == "reshape":
             data = np.zeros(tuple(op[2]), f[name].dtype)
             _replace(f, name, data=data)
             return (name,)
         if kind == "dtype":
-            old = f[name][()]
-            _replace(f, name, data=np.zeros(old.shape, op[2]))
+            shape = f[name].shape
+            if np.prod(shape) > HARNESS_ELEMENTS:  # declared huge: the new dtype, still unwritten
+                _replace(f, name, shape=shape, dtype=op[2], chunks=True)
+            else:
+                _replace(f, name, data=np.zeros(shape, op[2]))
             return (name,)
         if kind == "huge":  # a tiny file declaring 10^op[1]-sized data (chunked, never written)
             n = 10 ** op[1]
