@@ -112,6 +112,17 @@ class SolverParams:
     rho0: float = RHO0
     gravity: tuple = GRAVITY
     max_grid_cells: int | None = None  # cap on the neighbour grid (the stage's memory budget)
+    #: the sound speed alpha refers to, m/s (None: ``sound_speed``); the stage passes the fluid's
+    #: own 10 x expected speed, so solids that raise ``sound_speed`` do not thicken the water
+    av_sound_speed: float | None = None
+
+    @property
+    def av_reference(self) -> float:
+        """Sound speed (m/s) in the artificial viscosity's alpha c h_s: ``av_sound_speed``
+        capped at ``sound_speed`` (never more dissipation than alpha at the run's own c)."""
+        if self.av_sound_speed is None:
+            return self.sound_speed
+        return min(self.av_sound_speed, self.sound_speed)
 
     @property
     def h(self) -> float:
@@ -147,7 +158,9 @@ class WCSPHSolver:
         self.wall_mode = WALL_PRESSURE[params.wall_pressure]
         self.h = params.h
         self.stiffness = tait_stiffness(params.rho0, params.sound_speed)
-        self.av = av_coefficient(params.artificial_viscosity, params.sound_speed, params.h)
+        # Monaghan's Pi_ij is a viscosity nu ~ alpha c h_s / 10: referred to the fluid's own
+        # sound speed, not to one a fast solid raised (docs/simulate.md "Artificial viscosity")
+        self.av = av_coefficient(params.artificial_viscosity, params.av_reference, params.h)
         gamma = (gradient_normalisation(params.spacing, self.h, self.kernel)
                  if params.gradient_correction else 1.0)
         # gamma = 0 when no lattice neighbour lies inside the support (h <= spacing, the
@@ -190,6 +203,24 @@ class WCSPHSolver:
         eps = 1e-6 * params.spacing
         self.box_lo = self.lo + eps
         self.box_hi = self.hi - eps
+
+    def add_static_walls(self, position: np.ndarray, normal: np.ndarray, psi: np.ndarray) -> None:
+        """Add still boundary particles (the banks' walls, :mod:`.boundary_banks`) to the box's.
+
+        ``position`` (K, 3) m, ``normal`` (K, 3) outward unit normals, ``psi`` (K,) m^3. They
+        are sorted with the box walls once, here, and then cost nothing per sub-step beyond
+        their neighbours; K = 0 leaves the solver exactly as it was.
+        """
+        if len(position) == 0:
+            return
+        b = np.concatenate([self.static_pos, np.asarray(position, np.float64).reshape(-1, 3)])
+        psi = np.concatenate([self.static_psi, np.asarray(psi, np.float64).reshape(-1)])
+        nrm = np.concatenate([self.static_nrm, np.asarray(normal, np.float64).reshape(-1, 3)])
+        order, self._static_cs = sort_by_cell(b, self.grid)
+        self.static_pos = np.ascontiguousarray(b[order])
+        self.static_psi = np.ascontiguousarray(psi[order])
+        self.static_vel = np.zeros_like(self.static_pos)
+        self.static_nrm = np.ascontiguousarray(nrm[order])
 
     # ------------------------------------------------------------------ one sub-step pieces
     def _boundary(self, hook: StepHook | None):

@@ -35,6 +35,7 @@ from ..sph.state import FluidState
 from ..store import describe_inputs, open_stage, require_finite, simpartial
 from ..store.simfile import STATE_FIELDS
 from . import StageResult
+from .banks import add_bank_walls, read_volume_mask
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,7 @@ def _read_volume(path: Path):
                     domain_max=np.asarray(a["domain_max"], dtype=np.float64),
                     bed_depth_m=float(a.get("bed_depth_m", np.nan)))
         info["volume_top"] = float(info["domain_max"][2])
+        info["water_mask"], info["particle_radius_px"] = read_volume_mask(vol, path, info)
         sl = vol.frame_slice(0)
         pos = vol["position"][sl].astype(np.float64)
         vel = vol["velocity"][sl].astype(np.float64)
@@ -181,7 +183,8 @@ def _video_frame(path: Path, k: int) -> dict[str, np.ndarray]:
 
 
 # --------------------------------------------------------------------------- the stage
-def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
+def solver_params(sc, *, spacing: float, sound_speed: float,
+                  av_sound_speed: float | None = None) -> SolverParams:
     """The solver's parameters from the ``simulate`` config section.
 
     Parameters
@@ -191,6 +194,9 @@ def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
         Particle spacing 2R, m.
     sound_speed : float
         m/s.
+    av_sound_speed : float, optional
+        The sound speed the artificial viscosity's alpha refers to, m/s (the fluid's own
+        10 x expected speed, before solids raise ``sound_speed``); default ``sound_speed``.
     """
     return SolverParams(spacing=spacing, smoothing=sc.smoothing_length, kernel=sc.kernel,
                         boundary=sc.boundary, cfl=sc.cfl, dt_max=sc.dt_max,
@@ -200,7 +206,7 @@ def solver_params(sc, *, spacing: float, sound_speed: float) -> SolverParams:
                         wall_pressure=sc.wall_pressure,
                         gradient_correction=sc.gradient_correction,
                         wall_viscosity=sc.wall_viscosity,
-                        max_density_ratio=sc.max_density_ratio,
+                        max_density_ratio=sc.max_density_ratio, av_sound_speed=av_sound_speed,
                         max_grid_cells=max(int(memory_budget() // BYTES_PER_GRID_CELL), 1))
 
 
@@ -330,7 +336,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         hook = load_scene(solids, particle_radius=info["particle_radius"],
                           smoothing_length=sc.smoothing_length * spacing,
                           domain_min=info["domain_min"], domain_max=info["domain_max"],
-                          rho0=RHO0, beta=sc.beta, kernel=sc.kernel)
+                          rho0=RHO0, beta=sc.beta, kernel=sc.kernel,
+                          forcing_gap=sc.forcing_gap)
     # ---- placement of the solids (rigid/placement.py, docs/rigid.md "Placement") ----------
     # Before the first step: refuse solids outside the footprint, across a wall or into each
     # other; grow the box upward to hold them; remove the fluid they displace; and let the
@@ -371,11 +378,14 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     if correct_on:
         vel0 = _bounded_velocity(vel0, speed_cap, what=f"{input_path}: frame 0",
                                  warned=cap_warned)
-    c = sc.sound_speed or 10.0 * max(expected_speed(pos0, vel0, bed_z), solid_speed)
-    params = solver_params(sc, spacing=spacing, sound_speed=c)
+    # the artificial viscosity keeps the fluid's own c_flow: a fast solid raises c, not nu
+    c_flow = 10.0 * expected_speed(pos0, vel0, bed_z)
+    c = sc.sound_speed or max(c_flow, 10.0 * solid_speed)
+    params = solver_params(sc, spacing=spacing, sound_speed=c, av_sound_speed=c_flow)
     record = to_dict(sc)
     record.update(frames=int(n_intervals), correction=bool(correct_on),
-                  scene=[s.as_params() for s in solids], sound_speed_used=c)
+                  scene=[s.as_params() for s in solids], sound_speed_used=c,
+                  av_sound_speed_used=params.av_reference)
     # a solid's mesh file is an input: editing it reruns the stage
     inputs = describe_inputs({"volume": input_path, "scene": scene_path, **mesh_inputs(solids)})
     # the box may have grown to hold the solids: its walls and grid are checked again
@@ -386,12 +396,14 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     except GridTooLarge as e:
         raise InputError(f"{input_path}: domain_min/domain_max: SPH neighbour grid: {e} "
                          f"(the cell is the kernel support, from particle_radius)") from None
+    # the banks (water_mask false) are static walls up to the box top (docs/footage.md)
+    bank_walls = add_bank_walls(solver, info, input_path)
 
     stage_attrs = dict(frames_done=np.int64(0), substeps=np.int64(0), dt_min=np.nan,
                        dt_max=np.nan, particle_radius=info["particle_radius"],
                        smoothing_length=solver.h, sound_speed=c, particle_mass=solver.mass,
                        correction_applied=bool(correct_on), domain_min=info["domain_min"],
-                       domain_max=info["domain_max"])
+                       domain_max=info["domain_max"], bank_wall_particles=np.int64(bank_walls))
     root = dict(params=record, inputs=inputs, fps=info["fps"],
                 meters_per_pixel=info["meters_per_pixel"], rows=info["rows"], cols=info["cols"])
 
@@ -453,10 +465,11 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                        summary=f"{resumed}{n_intervals + 1} frames ({n_intervals} intervals), "
                                f"{state.n} particles, {substeps} sub-steps, dt "
                                f"{dt_lo:.2e}..{dt_hi:.2e} s{placed_note}"
+                               + (f", {bank_walls} bank wall particles" if bank_walls else "")
                                + (f", {wall_hits} wall hits (particles clamped at the box; "
                                   f"see SIM.h5 wall_hits)" if wall_hits else ""),
                        extra=dict(frames=n_intervals, particles=state.n, substeps=substeps,
-                                  wall_hits=wall_hits,
+                                  wall_hits=wall_hits, bank_wall_particles=bank_walls,
                                   dt_min=dt_lo, dt_max=dt_hi, resumed_from=resumed_from,
                                   intervals_simulated=ran))
 
