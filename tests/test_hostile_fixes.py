@@ -303,3 +303,44 @@ def test_stacked_particles_are_refused_before_the_quadratic_neighbour_loops(stag
     res = run_cli(["simulate", "VOLUME.h5", "-o", "out.h5", "--frames", "1"], tmp_path,
                   timeout=60)
     _refused(res, tmp_path / "out.h5", "VOLUME.h5", "position", "one cube")
+
+
+def test_a_far_particle_in_a_later_volume_frame_is_refused(stage_files, tmp_path):
+    # was: one particle of a later frame 2.8e17 m away (found by the long fuzz run) overflowed
+    # the correction grid's int64 cell count: exit 1 "internal error: ValueError: dims must be
+    # >= 1 along every axis, got [-9223372036854775807, 4, 3]"
+    f_path = _copy(stage_files, "volumize", tmp_path, "VOLUME.h5")
+    with h5py.File(f_path, "r+") as f:
+        last = int(f["frame_offsets"][-2])
+        f["position"][last] = [2.8e17, 0.0, 0.0]
+    res = run_cli(["simulate", "VOLUME.h5", "-o", "out.h5"], tmp_path)
+    _refused(res, tmp_path / "out.h5", "VOLUME.h5", "position", "outside the box")
+
+
+def test_far_points_do_not_overflow_the_cell_grid():
+    from vidfluid_cli.grid.cellgrid import CellGrid, GridTooLarge
+    pts = np.array([[0.0, 0.0, 0.0], [2.8e17, 1.0, 1.0]])
+    grid = CellGrid.around(pts, 0.01, grow=True)
+    assert np.all(grid.dims >= 1)
+    for build in (lambda: CellGrid.around(pts, 0.01, grow=False),
+                  lambda: CellGrid.covering(pts[0], pts[1], 0.01)):
+        try:
+            build()
+        except GridTooLarge as e:
+            assert "cells" in str(e)
+        else:
+            raise AssertionError("a 10^17 m span must not fit the cell cap")
+
+
+def test_opencv_warnings_stay_off_stderr(tmp_path):
+    # was: a 1x1 four-channel TIFF frame folder (found by the long fuzz run) put OpenCV's
+    # "[ WARN:0@...] TIFFReadDirectory: ..." line on stderr before vidfluid's one-line error
+    import cv2
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(4):
+        cv2.imwrite(str(frames / f"f{i}.tif"), np.full((1, 1, 4), 100 + i, np.uint8))
+    res = run_cli(["reconstruct", "frames", "-o", "out.h5"], tmp_path)
+    assert "WARN" not in res.stderr, res.stderr
+    assert check_outcome(res, tmp_path / "out.h5", names=("frames",), stage="reconstruct") \
+        in ("exit 0", "exit 2")

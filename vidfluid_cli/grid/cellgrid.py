@@ -96,14 +96,16 @@ class CellGrid:
         hi = np.asarray(hi, dtype=np.float64).reshape(3)
         if not cell > 0:
             raise ValueError(f"cell must be positive, got {cell}")
-        dims = np.maximum(np.ceil((hi - lo) / cell).astype(np.int64), 1)
-        grid = cls(origin=lo.copy(), cell=float(cell), dims=dims)
-        if max_cells is not None and grid.n_cells > max_cells:
+        # counted in floats first: a box 10^17 m wide would overflow an int64 cast
+        cells = np.maximum(np.ceil((hi - lo) / cell), 1.0)
+        n = float(np.prod(cells))
+        cap = float(max_cells) if max_cells is not None else 2.0 ** 62
+        if not n <= cap:
             raise GridTooLarge(
-                f"a grid of {grid.n_cells} cells of {cell:g} over the box {lo.tolist()} to "
-                f"{hi.tolist()} exceeds the cap of {max_cells} cells: use a larger cell or a "
+                f"a grid of {n:.3g} cells of {cell:g} over the box {lo.tolist()} to "
+                f"{hi.tolist()} exceeds the cap of {cap:.3g} cells: use a larger cell or a "
                 f"smaller box")
-        return grid
+        return cls(origin=lo.copy(), cell=float(cell), dims=cells.astype(np.int64))
 
     @classmethod
     def around(cls, points: np.ndarray, cell: float, *, grow: bool = False,
@@ -128,13 +130,14 @@ class CellGrid:
             raise ValueError("points must be finite")
         max_cells = max(int(max_cells_per_point) * pts.shape[0], 64)
         while True:
-            dims = np.floor(extent / cell).astype(np.int64) + 1
-            n = int(np.prod(dims.astype(np.float64)))
+            # counted in floats: one point 10^17 m away would overflow an int64 cast
+            cells = np.floor(extent / cell) + 1.0
+            n = float(np.prod(cells))
             if n <= max_cells:
-                return cls(origin=lo, cell=cell, dims=dims)
+                return cls(origin=lo, cell=cell, dims=cells.astype(np.int64))
             if not grow:
                 raise GridTooLarge(
-                    f"{pts.shape[0]} points spanning {extent.tolist()} need {n} cells of "
+                    f"{pts.shape[0]} points spanning {extent.tolist()} need {n:.3g} cells of "
                     f"{cell:g}, more than the cap of {max_cells} ({max_cells_per_point} per "
                     f"point): use a larger cell, drop the far-away points, or allow the cell "
                     f"to grow")

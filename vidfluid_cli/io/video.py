@@ -21,6 +21,11 @@ from ..errors import InputError
 
 log = logging.getLogger(__name__)
 
+# OpenCV's own logger writes decoder and codec warnings ("[ WARN:0@...] TIFFReadDirectory: ...")
+# straight to stderr, beside vidfluid's one-line errors; a file it cannot read is reported by
+# vidfluid, naming the file, so OpenCV keeps to its errors
+cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 #: FourCC per container suffix for writing, all encoded by the FFmpeg inside OpenCV: MPEG-4 Part 2
 #: (lossy) for mp4/mov, FFV1 (lossless, compressed) for mkv, Motion JPEG (lossy) for avi.

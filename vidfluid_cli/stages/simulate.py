@@ -62,7 +62,7 @@ def _read_volume(path: Path):
         sl = vol.frame_slice(0)
         pos = vol["position"][sl].astype(np.float64)
         vel = vol["velocity"][sl].astype(np.float64)
-        _require_finite_frames(vol)
+        _require_finite_frames(vol, info["domain_min"], info["domain_max"])
     finally:
         vol.close()
     if len(pos) == 0:
@@ -101,14 +101,20 @@ def _require_spread(pos: np.ndarray, radius: float, path: Path) -> None:
                          f"or unwritten particles")
 
 
-def _require_finite_frames(vol, block: int = 1 << 18) -> None:
-    """Refuse NaN/inf in any frame of VOLUME.h5, naming the first bad frame and dataset.
+def _require_finite_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 << 18) -> None:
+    """Refuse NaN/inf in any frame of VOLUME.h5, and positions outside the box ``lo``..``hi``
+    (m), naming the first bad frame and dataset.
 
     Checked once when the file is opened, before any work: the correction reads frame k + 1
     only after k intervals were simulated, so a bad late frame would otherwise fail minutes in
-    (or feed NaN into ICP). Read in blocks of rows, so memory stays bounded.
+    (or feed NaN into ICP, or one particle 10^17 m away into its grid). Read in blocks of rows,
+    so memory stays bounded.
     """
     offsets = np.asarray(vol["frame_offsets"][()], dtype=np.int64)
+
+    def frame_of(row: int) -> int:
+        return int(np.searchsorted(offsets, row, side="right")) - 1
+
     for name in ("position", "velocity", "normal"):
         if name not in vol:
             continue
@@ -117,9 +123,14 @@ def _require_finite_frames(vol, block: int = 1 << 18) -> None:
             rows = ds[start:start + block]
             bad = ~np.isfinite(rows).reshape(len(rows), -1).all(axis=1)
             if bad.any():
-                row = start + int(np.argmax(bad))
-                frame = int(np.searchsorted(offsets, row, side="right")) - 1
-                require_finite(np.array([np.nan]), vol.path, name, frame)
+                require_finite(np.array([np.nan]), vol.path, name,
+                               frame_of(start + int(np.argmax(bad))))
+            if name == "position":
+                out = np.any((rows < lo) | (rows > hi), axis=1)
+                if out.any():
+                    k = frame_of(start + int(np.argmax(out)))
+                    raise InputError(f"{vol.path}: position: particles of frame {k} lie "
+                                     f"outside the box domain_min..domain_max")
 
 
 def _check_memory(path: Path, info: dict, spacing: float, support: float, solids,
