@@ -33,8 +33,11 @@ reconstruct:
   workers: 0    # frames reconstructed in parallel (threads); 0 = one per CPU core
   cleanup: true    # outlier removal, hole filling and smoothing (method.md §2)
   highlight_sigma: 4.0    # mask specular highlights brighter than median + this many robust standard deviations of E before SFS, and fill them (0 = off; only with cleanup)
-  outlier_k: 30    # statistical outlier removal: neighbours k
-  outlier_std: 2.0    # outlier threshold: mean + this many standard deviations
+  outlier_method: local    # height outliers: local = residual against the median of a window, in robust sigmas; knn = method.md's statistical outlier removal in (x, y, h) (flags mostly the border)
+  outlier_window: 5    # [px] local outliers: median window (odd)
+  outlier_sigma: 6.0    # local outliers: threshold in robust standard deviations (1.4826 MAD) of the residual
+  outlier_k: 30    # knn outliers: neighbours k
+  outlier_std: 2.0    # knn outliers: threshold mean + this many standard deviations
   fill_window: 3    # hole-filling window (odd), px
   smooth_window: 3    # box smoothing window (odd; 1 = off), px
 

@@ -120,9 +120,18 @@ class ReconstructConfig:
                                  help="mask specular highlights brighter than median + this many "
                                       "robust standard deviations of E before SFS, and fill "
                                       "them (0 = off; only with cleanup)")
-    outlier_k: int = opt(30, lo=1, hi=200, help="statistical outlier removal: neighbours k")
+    outlier_method: str = opt("local", choices=("local", "knn"),
+                              help="height outliers: local = residual against the median of a "
+                                   "window, in robust sigmas; knn = method.md's statistical "
+                                   "outlier removal in (x, y, h) (flags mostly the border)")
+    outlier_window: int = opt(5, unit="px", lo=3, hi=31,
+                              help="local outliers: median window (odd)")
+    outlier_sigma: float = opt(6.0, lo=0, lo_open=True, hi=1000,
+                               help="local outliers: threshold in robust standard deviations "
+                                    "(1.4826 MAD) of the residual")
+    outlier_k: int = opt(30, lo=1, hi=200, help="knn outliers: neighbours k")
     outlier_std: float = opt(2.0, lo=0, lo_open=True, hi=100,
-                             help="outlier threshold: mean + this many standard deviations")
+                             help="knn outliers: threshold mean + this many standard deviations")
     fill_window: int = opt(3, lo=3, hi=31, help="hole-filling window (odd), px")
     smooth_window: int = opt(3, lo=1, hi=31, help="box smoothing window (odd; 1 = off), px")
 

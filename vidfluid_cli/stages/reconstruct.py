@@ -1,7 +1,7 @@
 """``reconstruct`` stage: video -> RECON.h5, a height field per frame (method.md §1-2).
 
 Per frame: grey level -> normalised intensity E -> shape from shading (``reconstruct.method``) ->
-height_raw -> statistical outliers -> hole filling -> box smoothing -> mean removal -> height,
+height_raw -> height outliers (``clean_height``) -> hole filling -> box smoothing -> mean removal -> height,
 plus the colour remap. Frames are decoded and written in order on the main thread and processed on a
 pool of ``reconstruct.workers`` threads (the numba kernels release the GIL); at most two frames per
 worker are in flight, so memory is a few frames whatever the clip's length. Parallelism is over
@@ -39,7 +39,7 @@ from ..store import StageWriter, describe_inputs, should_write
 from ..vision.cleanup import box_smooth, fill_holes, remove_mean
 from ..vision.light import LOW_SLANT_DEG, estimate_light
 from ..vision.methods import SFS_METHODS
-from ..vision.outliers import highlight_mask, statistical_outliers
+from ..vision.outliers import highlight_mask, local_outliers, statistical_outliers
 from ..vision.quality import shading_agreement
 from ..vision.rectify import (Rectification, bounding_box, plan_rectification, polygon_mask,
                               roi_mask, warp_to_grid)
@@ -258,8 +258,8 @@ class FrameResult:
     remap: np.ndarray
     ambient: float
     timings: dict[str, float]
-    #: pixels whose SFS height was NaN/inf and was repaired (set to 0 before clean-up, which then
-    #: treats them like any other pixel); counted per frame into RECON.h5 ``nonfinite_pixels``
+    #: pixels whose SFS height was NaN/inf and was repaired (set to 0, then filled as holes by the
+    #: clean-up and marked in ``outlier_mask``); counted per frame into RECON.h5 ``nonfinite_pixels``
     nonfinite: int = 0
     #: the quality figure: correlation and RMS of E against the re-rendered surface, std(E)
     quality: tuple[float, float, float] = (math.nan, math.nan, math.nan)
@@ -302,15 +302,9 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
     t["sfs"] = t2 - t1
     t["normalise"] = t1 - t0
     if rc.cleanup:
-        mask = statistical_outliers(h_raw, k=rc.outlier_k, n_std=rc.outlier_std)
-        if glints is not None:
-            mask |= glints
-        t3 = time.perf_counter()
-        filled = fill_holes(h_raw, mask, window=rc.fill_window)
-        t4 = time.perf_counter()
-        height = _water_mean_zero(box_smooth(filled, window=rc.smooth_window), land)
+        holes = bad if glints is None else (bad | glints)
+        mask, height = clean_height(h_raw, rc, holes=holes, land=land, timings=t)
         t5 = time.perf_counter()
-        t.update(outliers=t3 - t2, fill=t4 - t3, smooth=t5 - t4)
     else:
         mask = np.zeros(h_raw.shape, dtype=bool)
         height = h_raw
@@ -328,6 +322,50 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
     t["quality"] = time.perf_counter() - t6
     return FrameResult(E32, _finite32(h_raw), mask, height32, remap,
                        float(ambient), t, nonfinite, quality)
+
+
+def clean_height(h_raw: np.ndarray, rc, *, holes: np.ndarray | None = None,
+                 land: np.ndarray | None = None, timings: dict[str, float] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The stage's height clean-up (method.md §2): outliers, hole filling, smoothing, mean.
+
+    Parameters
+    ----------
+    h_raw : (H, W) array
+        SFS height, px.
+    rc : ReconstructConfig
+        ``outlier_method`` and its settings, ``fill_window``, ``smooth_window``.
+    holes : (H, W) bool, optional
+        Pixels already known to be bad (highlights masked before SFS, non-finite SFS output):
+        filled, not used as neighbours by the outlier test, and part of the returned mask.
+    land : (H, W) bool, optional
+        Pixels that are not water: set to 0 in the result, mean taken over the water.
+    timings : dict, optional
+        Receives ``outliers``, ``fill`` and ``smooth`` in s.
+
+    Returns
+    -------
+    mask : (H, W) bool
+        Outliers and holes (the file's ``outlier_mask`` before it is limited to the water).
+    height : (H, W) float64
+        Cleaned height, px, mean zero over the water.
+    """
+    t2 = time.perf_counter()
+    known = np.zeros(h_raw.shape, dtype=bool) if holes is None else np.asarray(holes, bool)
+    if rc.outlier_method == "knn":
+        mask = statistical_outliers(h_raw, k=rc.outlier_k, n_std=rc.outlier_std) | known
+    else:
+        # land is flattened to the water mean: no outliers there, and not a neighbour either
+        valid = ~known if land is None else (~known & ~land)
+        mask = local_outliers(h_raw, window=rc.outlier_window, n_sigma=rc.outlier_sigma,
+                              valid=valid) | known
+    t3 = time.perf_counter()
+    filled = fill_holes(h_raw, mask, window=rc.fill_window)
+    t4 = time.perf_counter()
+    height = _water_mean_zero(box_smooth(filled, window=rc.smooth_window), land)
+    if timings is not None:
+        timings.update(outliers=t3 - t2, fill=t4 - t3, smooth=time.perf_counter() - t4)
+    return mask, height
 
 
 def _water_mean_zero(height: np.ndarray, land: np.ndarray | None) -> np.ndarray:

@@ -1,4 +1,12 @@
-"""Statistical outlier removal on a height field's points (x, y, h) (method.md §2, step 1).
+"""Outlier removal on a height field (method.md §2, step 1), and the highlight mask.
+
+:func:`local_outliers` (the stage's default, ``reconstruct.outlier_method: local``) tests each
+pixel's residual against the median of its window in robust standard deviations.
+:func:`statistical_outliers` is method.md's statistical outlier removal on the points (x, y, h),
+kept as ``outlier_method: knn``: with sub-pixel heights the 1 px grid spacing dominates the
+distances, so it flags mainly the frame border (whose points have farther neighbours).
+
+Statistical outlier removal (knn):
 
 For each pixel the mean 3D distance to its k nearest other points; pixels whose mean exceeds
 mu + n_std sigma (global mean and standard deviation of those means) are outliers. This is PCL's
@@ -217,6 +225,117 @@ def statistical_outliers_kdtree(height: np.ndarray, *, k: int = 30, n_std: float
     d, _ = cKDTree(pts).query(pts, k=k + 1)
     md = d[:, 1:].mean(axis=1)
     return (md > md.mean() + n_std * md.std()).reshape(H, W)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _neighbour(h, valid, i, j, ii, jj):
+    """(ok, value) of neighbour (ii, jj) of the centre (i, j); see :func:`_median_residual`."""
+    H, W = h.shape
+    ci = min(max(ii, 0), H - 1)
+    cj = min(max(jj, 0), W - 1)
+    if ii == ci and jj == cj:
+        return valid[ii, jj], h[ii, jj]
+    ri = min(max(2 * ci - ii, 0), H - 1)
+    rj = min(max(2 * cj - jj, 0), W - 1)
+    # a reflection through, or onto, the centre would copy a spike into its own window
+    if (ci == i and cj == j) or (ri == i and rj == j):
+        return False, 0.0
+    if not (valid[ci, cj] and valid[ri, rj]):
+        return False, 0.0
+    return True, 2.0 * h[ci, cj] - h[ri, rj]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _insert(buf, n, v):
+    """Insert v into the ascending ``buf[:n]``; returns n + 1 (at most 48 values: insertion is
+    cheaper than a selection)."""
+    m = n
+    while m > 0 and buf[m - 1] > v:
+        buf[m] = buf[m - 1]
+        m -= 1
+    buf[m] = v
+    return n + 1
+
+
+@njit(cache=True, nogil=True)
+def _median_residual(h, valid, half, out):
+    """Height minus the median of its (2 half + 1)^2 window, centre left out.
+
+    Neighbours outside the frame are taken from the point reflection through the nearest border
+    pixel (2 h[border] - h[mirror]): that continues a plane exactly, where an even (mirror) or
+    one-sided window would report the slope of a sloping surface as an outlier at the border.
+    Neighbours enter in point-symmetric pairs (offset d and -d): when one of the pair is missing
+    (invalid, or a reflection that would involve the centre) both are left out, so the window
+    stays symmetric and the median of a plane is exactly its centre value. A pixel with no
+    neighbour pair gets residual 0.
+    """
+    H, W = h.shape
+    n_max = (2 * half + 1) * (2 * half + 1) - 1
+    buf = np.empty(n_max, dtype=np.float64)
+    for i in range(H):
+        for j in range(W):
+            n = 0
+            for di in range(0, half + 1):
+                for dj in range(-half, half + 1):
+                    if di == 0 and dj <= 0:
+                        continue  # each pair once: di > 0, or di == 0 and dj > 0
+                    ok_a, a = _neighbour(h, valid, i, j, i + di, j + dj)
+                    if not ok_a:
+                        continue
+                    ok_b, b = _neighbour(h, valid, i, j, i - di, j - dj)
+                    if not ok_b:
+                        continue
+                    n = _insert(buf, n, a)
+                    n = _insert(buf, n, b)
+            if n == 0:
+                out[i, j] = 0.0
+            else:
+                out[i, j] = h[i, j] - 0.5 * (buf[n // 2 - 1] + buf[n // 2])
+
+
+def local_outliers(height: np.ndarray, *, window: int = 5, n_sigma: float = 6.0,
+                   valid: np.ndarray | None = None) -> np.ndarray:
+    """Outliers of a height field: residuals against a robust local fit, in robust sigmas.
+
+    Each pixel's residual r = h - median of its ``window`` x ``window`` neighbours (centre left
+    out; a plane is continued exactly across the frame border). Smooth water leaves only a small
+    curvature residual; a spike, or a pit of up to about (window - 2)^2 pixels, stands out by its
+    full height because fewer than half the neighbours share it. The noise scale is robust and
+    global: sigma = 1.4826 median |r| over the valid pixels (the median is blind to the outliers
+    it is meant to find), floored at 1e-3 std(h) so that a noise-free field does not flag its own
+    rounding. Pixels with |r| > n_sigma sigma are outliers. Unlike the mean k-NN distance in
+    (x, y, h) (:func:`statistical_outliers`), whose in-plane spacing of 1 px swamps sub-pixel
+    heights, the test is in height units and does not flag the frame border.
+
+    Parameters
+    ----------
+    height : (H, W) array
+        Height, px.
+    window : int
+        Odd window size, px (>= 3).
+    n_sigma : float
+        Threshold in robust standard deviations of the residual.
+    valid : (H, W) bool, optional
+        Pixels that may serve as neighbours and be tested (default all); the others are not
+        flagged (the caller already holds them as holes).
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    h = np.ascontiguousarray(height, dtype=np.float64)
+    if h.ndim != 2:
+        raise ValueError(f"height must be 2-D, got shape {h.shape}")
+    if window < 3 or window % 2 == 0:
+        raise ValueError(f"outlier window must be odd and >= 3, got {window}")
+    ok = np.ones(h.shape, dtype=bool) if valid is None else np.ascontiguousarray(valid, bool)
+    if not ok.any():
+        return np.zeros(h.shape, dtype=bool)
+    r = np.empty_like(h)
+    _median_residual(h, ok, window // 2, r)
+    a = np.abs(r[ok])
+    sigma = max(1.4826 * float(np.median(a)), 1e-3 * float(h[ok].std()), 1e-300)
+    return ok & (np.abs(r) > n_sigma * sigma)
 
 
 def highlight_mask(intensity: np.ndarray, *, n_sigma: float = 4.0) -> np.ndarray:

@@ -1,0 +1,135 @@
+"""Height outliers (issue 15, item 4): planted spikes and holes through the stage's clean-up.
+
+The field is the synthetic waves' true height plus a little noise; spikes and 3x3 pits ("holes")
+are planted at known positions, the border included, and the stage's own ``clean_height`` runs at
+the shipped defaults.
+"""
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+from scipy.ndimage import binary_dilation
+
+from vidfluid_cli.config import load_config
+from vidfluid_cli.stages.reconstruct import clean_height
+from vidfluid_cli.synthetic.scenes import _truth_waves, default_waves
+from vidfluid_cli.vision.outliers import local_outliers
+
+H, W = 144, 176
+
+
+def _waves(seed: int, noise: float = 0.01) -> np.ndarray:
+    eta = next(_truth_waves(H, W, [0.37 * seed], 10.0, 981.0, default_waves(H, W)))[0]
+    eta = np.asarray(eta, np.float64)
+    rng = np.random.default_rng(seed)
+    return eta + noise * eta.std() * rng.normal(size=eta.shape)
+
+
+def _plant(h: np.ndarray, seed: int):
+    """300 one-pixel spikes (0.3-1 std of the field, either sign; 40 of them on the frame's
+    outer two rows/columns) and eight 3x3 pits one std deep. Returns field, spikes, holes."""
+    rng = np.random.default_rng(100 + seed)
+    s = float(h.std())
+    spikes = np.zeros(h.shape, bool)
+    border = np.zeros(h.shape, bool)
+    border[:2], border[-2:], border[:, :2], border[:, -2:] = True, True, True, True
+    # spikes at least 3 px apart, so that each one's window holds no other
+    cand = rng.permutation(np.flatnonzero(~border))
+    cand_b = rng.permutation(np.flatnonzero(border))
+    taken = np.zeros(h.shape, bool)
+    for pool, want in ((cand_b, 40), (cand, 260)):
+        n = 0
+        for idx in pool:
+            i, j = divmod(int(idx), W)
+            if taken[max(i - 3, 0):i + 4, max(j - 3, 0):j + 4].any():
+                continue
+            spikes[i, j] = taken[i, j] = True
+            n += 1
+            if n == want:
+                break
+    holes = np.zeros(h.shape, bool)
+    for i, j in [(20, 30), (50, 100), (80, 40), (100, 150), (120, 70), (30, 160), (70, 10),
+                 (130, 120)]:
+        holes[i - 1:i + 2, j - 1:j + 2] = True
+    # no spike inside a pit's window: a pit and a spike together are a different test
+    spikes &= ~binary_dilation(holes, iterations=3)
+    out = h.copy()
+    k = int(spikes.sum())
+    out[spikes] += s * rng.uniform(0.3, 1.0, k) * rng.choice([-1.0, 1.0], k)
+    out[holes] -= s
+    return out, spikes, holes
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_planted_spikes_and_holes_are_found_and_filled(seed):
+    rc = load_config(None).reconstruct  # the shipped defaults
+    clean = _waves(seed)
+    dirty, spikes, holes = _plant(clean, seed)
+    mask, height = clean_height(dirty, rc)
+    planted = spikes | holes
+    assert mask[spikes].mean() >= 0.90
+    assert mask[holes].mean() >= 0.90
+    assert mask[~planted].mean() <= 0.01
+    # the border is neither discarded nor blind
+    edge = np.zeros(mask.shape, bool)
+    edge[:2], edge[-2:], edge[:, :2], edge[:, -2:] = True, True, True, True
+    assert mask[edge & ~planted].mean() <= 0.01
+    assert mask[edge & spikes].mean() >= 0.90
+    # filling and smoothing work on the new mask: the result is close to the clean field's
+    _, ref = clean_height(clean, rc)
+    amp = np.sqrt(np.mean((dirty - clean)[planted] ** 2))
+    assert np.sqrt(np.mean((height - ref)[planted] ** 2)) < 0.1 * amp
+    assert np.sqrt(np.mean((height - ref) ** 2)) < 0.02 * float(clean.std())
+
+
+def test_clean_field_flags_almost_nothing():
+    rc = load_config(None).reconstruct
+    for seed in range(3):
+        for noise in (0.0, 0.01, 0.05):
+            mask, _ = clean_height(_waves(seed, noise), rc)
+            assert mask.mean() <= 0.005, (seed, noise, mask.mean())
+
+
+def test_a_tilted_plane_has_no_outliers_even_at_the_corners():
+    y, x = np.mgrid[0:40, 0:50].astype(float)
+    plane = 0.15 * x - 0.1 * y + 3.0
+    rng = np.random.default_rng(0)
+    noisy = plane + 1e-3 * rng.normal(size=plane.shape)
+    assert local_outliers(noisy).mean() <= 0.002
+    assert not local_outliers(plane).any()
+    noisy[0, 0] += 0.1
+    noisy[39, 25] -= 0.1
+    m = local_outliers(noisy)
+    assert m[0, 0] and m[39, 25]
+
+
+def test_known_holes_are_kept_out_of_the_test_and_returned():
+    rc = load_config(None).reconstruct
+    h = _waves(0)
+    known = np.zeros(h.shape, bool)
+    known[60:70, 60:70] = True
+    h[known] = 1e6  # garbage inside a known hole must not make its rim look like outliers
+    mask, height = clean_height(h, rc, holes=known)
+    assert mask[known].all()
+    assert mask[~known].mean() <= 0.005
+    assert np.abs(height).max() < 10 * float(_waves(0).std())
+
+
+def test_bad_outlier_window_is_refused():
+    with pytest.raises(ValueError, match="odd"):
+        local_outliers(np.zeros((8, 8)), window=4)
+
+
+def test_outlier_mask_of_clean_waves_is_near_empty_and_not_the_border(small_waves, tmp_path):
+    """Through the stage at its defaults on a clean clip: the old (x, y, h) k-NN removal flagged
+    ~5 % of the pixels, all of them on the border, on every frame."""
+    from vidfluid_cli.stages.reconstruct import run
+    cfg = load_config(small_waves / "config.yaml", {"scene.albedo": 0.7})
+    run(small_waves / "clip.mkv", tmp_path / "r.h5", cfg)
+    with h5py.File(tmp_path / "r.h5") as f:
+        m = f["outlier_mask"][()]
+    edge = np.zeros(m.shape[1:], bool)
+    edge[:2], edge[-2:], edge[:, :2], edge[:, -2:] = True, True, True, True
+    assert m.mean() <= 0.005
+    assert m[:, edge].mean() <= 0.01
