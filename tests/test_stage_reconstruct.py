@@ -103,7 +103,15 @@ def test_outlier_removal_lowers_the_error_on_glints(tmp_path):
         run(clip / "clip.mkv", tmp_path / f"r{cleanup}.h5", cfg)
         errs[cleanup] = _scores(tmp_path / f"r{cleanup}.h5", truth)
         with h5py.File(tmp_path / f"r{cleanup}.h5") as f:
-            assert f["outlier_mask"][()].any() == cleanup
+            m = f["outlier_mask"][()]
+        if cleanup:
+            # the 2 % glints are masked (not the frame border, and not the whole frame)
+            edge = np.zeros(m.shape[1:], bool)
+            edge[:2], edge[-2:], edge[:, :2], edge[:, -2:] = True, True, True, True
+            assert 0.01 <= m.mean() <= 0.04, m.mean()
+            assert m[:, edge].mean() <= 2 * m[:, ~edge].mean()
+        else:
+            assert not m.any()
     assert errs[True][1] < 0.7 * errs[False][1]
     assert errs[True][0] > errs[False][0]
 
@@ -183,6 +191,8 @@ def test_nonfinite_sfs_heights_are_repaired_counted_and_reported(small_waves, tm
         counts = r["nonfinite_pixels"][()]
         assert np.all(np.isfinite(r["height"][()]))
         T = r.n_frames
+        # the repaired pixels are holes: filled, and marked as outliers
+        assert r["outlier_mask"][:, :3, :4].all() and r["outlier_mask"][:, 5, 5].all()
     assert counts.tolist() == [13] * T
     assert res.extra["nonfinite_pixels"] == 13 * T
     assert f"{13 * T} non-finite SFS heights repaired" in res.summary
