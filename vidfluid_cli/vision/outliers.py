@@ -257,8 +257,60 @@ def _insert(buf, n, v):
     return n + 1
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _median_even(buf, n):
+    """Median of ``buf[:n]`` (n even, > 0): mean of the two middle values. Reorders buf.
+
+    Quickselect (Hoare partition, middle pivot) for the upper middle value, then the largest of
+    the lower part: about 3n compares against n^2 / 4 for a sort.
+    """
+    k = n // 2
+    lo, hi = 0, n - 1
+    while lo < hi:
+        pivot = buf[(lo + hi) // 2]
+        a, b = lo, hi
+        while a <= b:
+            while buf[a] < pivot:
+                a += 1
+            while buf[b] > pivot:
+                b -= 1
+            if a <= b:
+                buf[a], buf[b] = buf[b], buf[a]
+                a += 1
+                b -= 1
+        if k <= b:
+            hi = b
+        elif k >= a:
+            lo = a
+        else:
+            break
+    upper = buf[k]
+    lower = buf[0]
+    for m in range(1, k):
+        if buf[m] > lower:
+            lower = buf[m]
+    return 0.5 * (lower + upper)
+
+
 @njit(cache=True, nogil=True)
-def _median_residual(h, valid, half, out):
+def _median_residual_interior(h, half, out):
+    """:func:`_median_residual` on the interior pixels of a field with every pixel valid: the
+    window is gathered with no checks (the common case, most of the time spent)."""
+    H, W = h.shape
+    n = (2 * half + 1) * (2 * half + 1) - 1
+    buf = np.empty(n, dtype=np.float64)
+    for i in range(half, H - half):
+        for j in range(half, W - half):
+            m = 0
+            for ii in range(i - half, i + half + 1):
+                for jj in range(j - half, j + half + 1):
+                    buf[m] = h[ii, jj]
+                    m += 1 if (ii != i or jj != j) else 0
+            out[i, j] = h[i, j] - _median_even(buf, n)
+
+
+@njit(cache=True, nogil=True)
+def _median_residual(h, valid, half, all_valid, out):
     """Height minus the median of its (2 half + 1)^2 window, centre left out.
 
     Neighbours outside the frame are taken from the point reflection through the nearest border
@@ -267,13 +319,31 @@ def _median_residual(h, valid, half, out):
     Neighbours enter in point-symmetric pairs (offset d and -d): when one of the pair is missing
     (invalid, or a reflection that would involve the centre) both are left out, so the window
     stays symmetric and the median of a plane is exactly its centre value. A pixel with no
-    neighbour pair gets residual 0.
+    neighbour pair gets residual 0. With ``all_valid`` the interior pixels are skipped (left to
+    :func:`_median_residual_interior`).
     """
     H, W = h.shape
     n_max = (2 * half + 1) * (2 * half + 1) - 1
     buf = np.empty(n_max, dtype=np.float64)
     for i in range(H):
+        inner_row = half <= i < H - half
         for j in range(W):
+            if inner_row and half <= j < W - half and all_valid:
+                continue  # done by _median_residual_interior
+            if inner_row and half <= j < W - half and valid[i, j]:
+                # interior: every neighbour in the frame; left out only if invalid (then with
+                # its partner). Gathered without the reflection logic: most of the frame.
+                n = 0
+                for di in range(0, half + 1):
+                    for dj in range(-half, half + 1):
+                        if di == 0 and dj <= 0:
+                            continue
+                        if valid[i + di, j + dj] and valid[i - di, j - dj]:
+                            buf[n] = h[i + di, j + dj]
+                            buf[n + 1] = h[i - di, j - dj]
+                            n += 2
+                out[i, j] = 0.0 if n == 0 else h[i, j] - _median_even(buf, n)
+                continue
             n = 0
             for di in range(0, half + 1):
                 for dj in range(-half, half + 1):
@@ -332,7 +402,10 @@ def local_outliers(height: np.ndarray, *, window: int = 5, n_sigma: float = 6.0,
     if not ok.any():
         return np.zeros(h.shape, dtype=bool)
     r = np.empty_like(h)
-    _median_residual(h, ok, window // 2, r)
+    all_valid = bool(ok.all())
+    if all_valid:
+        _median_residual_interior(h, window // 2, r)
+    _median_residual(h, ok, window // 2, all_valid, r)
     a = np.abs(r[ok])
     sigma = max(1.4826 * float(np.median(a)), 1e-3 * float(h[ok].std()), 1e-300)
     return ok & (np.abs(r) > n_sigma * sigma)
