@@ -52,10 +52,15 @@ PRESETS = {
               default="mkv", show_default=True,
               help="Video container: mkv (FFV1, lossless), mp4/mov (MPEG-4, lossy), avi "
                    "(MJPEG, lossy), or a folder of PNGs.")
+@click.option("--codec", type=click.Choice(["h264", "mpeg4"]), default=None,
+              help="Encode with the ffmpeg program instead of the container's OpenCV codec: "
+                   "h264 (libx264) or mpeg4 (MPEG-4 Part 2); container mp4/mkv/mov/avi.")
+@click.option("--bitrate", "bitrate_kbps", type=click.FloatRange(0, 1e6, min_open=True),
+              default=None, help="Target bitrate of --codec, kbit/s (default: the encoder's).")
 @click.option("--seed", type=int, default=0, show_default=True)
 def synth(outdir: Path, kind: str, preset: str, rows, cols, frames, fps, meters_per_pixel,
           bed_depth, light_tilt, light_slant, albedo, ambient, noise, glints, shadows,
-          max_slope, container, seed) -> None:
+          max_slope, container, codec, bitrate_kbps, seed) -> None:
     """Write a synthetic water clip with its exact truth into OUTDIR.
 
     OUTDIR gets clip.mkv (or clip.mp4, ..., or frames/), truth.h5 (height px, u/v px/s, light) and config.yaml,
@@ -68,7 +73,7 @@ def synth(outdir: Path, kind: str, preset: str, rows, cols, frames, fps, meters_
                     bed_depth_m=bed_depth, tilt_deg=light_tilt, slant_deg=light_slant,
                     albedo=albedo, ambient=ambient, noise=noise, glint_fraction=glints,
                     shadows=shadows, max_slope=max_slope, container=container, seed=seed,
-                    **size)
+                    codec=codec, bitrate_kbps=bitrate_kbps, **size)
     log.info("wrote %s (%s, %dx%d, %d frames)", out, kind, size["cols"], size["rows"],
              size["frames"])
     click.echo(str(out))

@@ -4,7 +4,8 @@
 
 * ``clip.mkv`` (FFV1, lossless; or lossy ``.mp4``/``.mov``/``.avi``, or ``frames/`` of PNGs): the
   rendered video, encoded by OpenCV's FFmpeg, so every test and benchmark goes through real
-  decoding;
+  decoding; with ``codec`` (``h264``/``mpeg4``) and ``bitrate_kbps`` encoded by the ffmpeg program
+  instead (:mod:`~vidfluid_cli.synthetic.encode`);
 * ``truth.h5``: ``height`` (T, H, W) px, ``u``, ``v`` (T, H, W) px/s (depth-averaged, +col/+row),
   ``height_t`` (T, H, W) px/s, ``intensity`` (T, H, W) the noiseless grey level, and attributes
   ``kind``, ``fps``, ``meters_per_pixel``, ``bed_depth_m``, ``light_tilt_deg``,
@@ -18,6 +19,7 @@ and ``hump`` (a released Gaussian hump in a closed box, nonlinear, from
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,7 @@ import yaml
 
 from ..errors import InputError
 from ..io.video import VideoWriter
+from .encode import FFMPEG_CODECS, FFMPEG_CONTAINERS, ffmpeg_available, ffmpeg_encode
 from .render import ShadingParams, render_frame
 from .shallow_water import simulate_shallow_water
 from .waves import G, LinearWaves, Wave
@@ -76,7 +79,8 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
               albedo: float = 0.7, ambient: float = 0.1, noise: float = 0.0,
               glint_fraction: float = 0.0, shadows: bool = False, max_slope: float = 0.15,
               container: str = "mkv", seed: int = 0,
-              waves: list[Wave] | None = None) -> Path:
+              waves: list[Wave] | None = None, codec: str | None = None,
+              bitrate_kbps: float | None = None) -> Path:
     """Generate a synthetic clip with its truth; returns the folder.
 
     Parameters
@@ -100,9 +104,26 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
         Seed of the sensor noise and of the hump's position.
     waves : list of Wave, optional
         Plane waves (amplitude and wavelength in px) for ``kind="waves"``.
+    codec : {"h264", "mpeg4"}, optional
+        Encode with the ffmpeg program (:mod:`~vidfluid_cli.synthetic.encode`) instead of
+        OpenCV's codec for the container: the frames go through lossless PNGs first. Needs a
+        container of mp4/mkv/mov/avi.
+    bitrate_kbps : float, optional
+        Target bitrate of ``codec``, kbit/s (default: the encoder's own).
     """
     if kind not in KINDS:
         raise InputError(f"--kind {kind!r}: expected one of {', '.join(KINDS)}")
+    if codec is None and bitrate_kbps is not None:
+        raise InputError("a bitrate needs a codec (h264 or mpeg4)")
+    if codec is not None:
+        if codec not in FFMPEG_CODECS:
+            raise InputError(f"codec {codec!r}: expected one of {', '.join(FFMPEG_CODECS)}")
+        if container not in FFMPEG_CONTAINERS:
+            raise InputError(f"codec {codec} needs a container of "
+                             f"{', '.join(FFMPEG_CONTAINERS)}, not {container!r}")
+        if not ffmpeg_available():  # before minutes of rendering, not after
+            raise InputError(f"codec {codec} needs the ffmpeg program, which is not on PATH "
+                             f"(install it, e.g. apt-get install ffmpeg)")
     out = Path(outdir)
     out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
@@ -124,10 +145,17 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
     params = dict(kind=kind, rows=rows, cols=cols, frames=frames, fps=fps,
                   meters_per_pixel=meters_per_pixel, bed_depth_m=bed_depth_m,
                   shading=asdict(shading), max_slope=max_slope, container=container, seed=seed,
-                  **scene_params)
+                  codec=codec, bitrate_kbps=bitrate_kbps, **scene_params)
+    png_dir = None  # where PNG frames go: the clip itself, or ffmpeg's input
     if container == "folder":
-        video_path = out / "frames"
+        video_path = png_dir = out / "frames"
         video_path.mkdir(exist_ok=True)
+        writer = None
+    elif codec is not None:
+        video_path = out / f"clip.{container}"
+        png_dir = out / ".frames.tmp"
+        shutil.rmtree(png_dir, ignore_errors=True)
+        png_dir.mkdir()
         writer = None
     else:
         video_path = out / f"clip.{container}"
@@ -144,7 +172,7 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
                 ds["height"][k], ds["u"][k], ds["v"][k] = eta, u, v
                 ds["height_t"][k], ds["intensity"][k] = h_t, intensity
                 if writer is None:
-                    cv2.imwrite(str(video_path / f"{k:05d}.png"), bgr)
+                    cv2.imwrite(str(png_dir / f"{k:05d}.png"), bgr)
                 else:
                     writer.write(bgr)
             f.attrs.update(kind=kind, fps=float(fps), meters_per_pixel=float(meters_per_pixel),
@@ -154,12 +182,17 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
                            glint_fraction=float(glint_fraction), params=json.dumps(params))
         if writer is not None:
             writer.__exit__(None, None, None)
+        if codec is not None:
+            ffmpeg_encode(png_dir, video_path, fps, codec, bitrate_kbps)
         truth_tmp.replace(out / "truth.h5")
     except BaseException as e:
         if writer is not None:
             writer.__exit__(type(e), e, None)
         truth_tmp.unlink(missing_ok=True)
         raise
+    finally:
+        if codec is not None and png_dir is not None:
+            shutil.rmtree(png_dir, ignore_errors=True)
     config = {
         "input": {"path": video_path.name},
         "workdir": "work",
