@@ -293,24 +293,39 @@ def _median_even(buf, n):
 
 
 @njit(cache=True, nogil=True)
-def _median_residual_interior(h, half, out):
-    """:func:`_median_residual` on the interior pixels of a field with every pixel valid: the
-    window is gathered with no checks (the common case, most of the time spent)."""
+def _median_residual_interior(h, valid, all_valid, half, out):
+    """:func:`_median_residual` on the interior pixels (window inside the frame): no
+    reflection logic, and with ``all_valid`` no checks either (most of the time spent)."""
     H, W = h.shape
-    n = (2 * half + 1) * (2 * half + 1) - 1
-    buf = np.empty(n, dtype=np.float64)
+    n_max = (2 * half + 1) * (2 * half + 1) - 1
+    buf = np.empty(n_max, dtype=np.float64)
     for i in range(half, H - half):
         for j in range(half, W - half):
+            if all_valid:
+                m = 0
+                for ii in range(i - half, i + half + 1):
+                    for jj in range(j - half, j + half + 1):
+                        buf[m] = h[ii, jj]
+                        m += 1 if (ii != i or jj != j) else 0
+                out[i, j] = h[i, j] - _median_even(buf, n_max)
+                continue
+            if not valid[i, j]:
+                out[i, j] = 0.0
+                continue
             m = 0
-            for ii in range(i - half, i + half + 1):
-                for jj in range(j - half, j + half + 1):
-                    buf[m] = h[ii, jj]
-                    m += 1 if (ii != i or jj != j) else 0
-            out[i, j] = h[i, j] - _median_even(buf, n)
+            for di in range(0, half + 1):
+                for dj in range(-half, half + 1):
+                    if di == 0 and dj <= 0:
+                        continue  # pairs d, -d: a missing one drops its partner too
+                    if valid[i + di, j + dj] and valid[i - di, j - dj]:
+                        buf[m] = h[i + di, j + dj]
+                        buf[m + 1] = h[i - di, j - dj]
+                        m += 2
+            out[i, j] = 0.0 if m == 0 else h[i, j] - _median_even(buf, m)
 
 
 @njit(cache=True, nogil=True)
-def _median_residual(h, valid, half, all_valid, out):
+def _median_residual(h, valid, half, out):
     """Height minus the median of its (2 half + 1)^2 window, centre left out.
 
     Neighbours outside the frame are taken from the point reflection through the nearest border
@@ -319,8 +334,8 @@ def _median_residual(h, valid, half, all_valid, out):
     Neighbours enter in point-symmetric pairs (offset d and -d): when one of the pair is missing
     (invalid, or a reflection that would involve the centre) both are left out, so the window
     stays symmetric and the median of a plane is exactly its centre value. A pixel with no
-    neighbour pair gets residual 0. With ``all_valid`` the interior pixels are skipped (left to
-    :func:`_median_residual_interior`).
+    neighbour pair gets residual 0. Only the band of ``half`` pixels along the border is done
+    here; the interior is :func:`_median_residual_interior`'s.
     """
     H, W = h.shape
     n_max = (2 * half + 1) * (2 * half + 1) - 1
@@ -328,22 +343,8 @@ def _median_residual(h, valid, half, all_valid, out):
     for i in range(H):
         inner_row = half <= i < H - half
         for j in range(W):
-            if inner_row and half <= j < W - half and all_valid:
+            if inner_row and half <= j < W - half:
                 continue  # done by _median_residual_interior
-            if inner_row and half <= j < W - half and valid[i, j]:
-                # interior: every neighbour in the frame; left out only if invalid (then with
-                # its partner). Gathered without the reflection logic: most of the frame.
-                n = 0
-                for di in range(0, half + 1):
-                    for dj in range(-half, half + 1):
-                        if di == 0 and dj <= 0:
-                            continue
-                        if valid[i + di, j + dj] and valid[i - di, j - dj]:
-                            buf[n] = h[i + di, j + dj]
-                            buf[n + 1] = h[i - di, j - dj]
-                            n += 2
-                out[i, j] = 0.0 if n == 0 else h[i, j] - _median_even(buf, n)
-                continue
             n = 0
             for di in range(0, half + 1):
                 for dj in range(-half, half + 1):
@@ -402,10 +403,8 @@ def local_outliers(height: np.ndarray, *, window: int = 5, n_sigma: float = 6.0,
     if not ok.any():
         return np.zeros(h.shape, dtype=bool)
     r = np.empty_like(h)
-    all_valid = bool(ok.all())
-    if all_valid:
-        _median_residual_interior(h, window // 2, r)
-    _median_residual(h, ok, window // 2, all_valid, r)
+    _median_residual_interior(h, ok, bool(ok.all()), window // 2, r)
+    _median_residual(h, ok, window // 2, r)
     a = np.abs(r[ok])
     sigma = max(1.4826 * float(np.median(a)), 1e-3 * float(h[ok].std()), 1e-300)
     return ok & (np.abs(r) > n_sigma * sigma)
