@@ -30,7 +30,7 @@ from vidfluid_cli.synthetic.render import ShadingParams, render_frame
 from vidfluid_cli.synthetic.scenes import _truth_waves, default_waves
 from vidfluid_cli.vision.cleanup import box_smooth, fill_holes
 from vidfluid_cli.vision.methods import SFS_METHODS
-from vidfluid_cli.vision.outliers import (highlight_mask, statistical_outliers,
+from vidfluid_cli.vision.outliers import (highlight_mask, local_outliers, statistical_outliers,
                                           statistical_outliers_kdtree)
 from vidfluid_cli.vision.reflectance import light_gradient
 from vidfluid_cli.vision.remap import colour_remap
@@ -61,7 +61,7 @@ def speed(repeats: int) -> tuple[str, dict]:
     sfs = FourierSFS((H, W), ps, qs)
     sfs_ref = FourierSFS((H, W), ps, qs, refine=2)
     z = sfs(E)
-    mask = statistical_outliers(z)
+    mask = local_outliers(z)
     filled = fill_holes(z, mask)
     light = Light(30.0, 45.0, 0.7, False)
     rows = []
@@ -81,7 +81,9 @@ def speed(repeats: int) -> tuple[str, dict]:
     t_np1 = median_time(lambda: tsai_shah_numpy(E, ps, qs, iterations=10),
                         repeats=max(3, repeats // 2)) * 1e3 / 10
     rows.append(("tsai-shah, per iteration (vectorised numpy)", t_np1))
-    t_o = t("outlier removal, grid k-NN (k 30)", lambda: statistical_outliers(z))
+    t("outlier removal, local median 5x5 (the default)", lambda: local_outliers(z))
+    t_o = t("outlier removal, grid k-NN (k 30; outlier_method knn)",
+            lambda: statistical_outliers(z))
     t_kd = median_time(lambda: statistical_outliers_kdtree(z), repeats=3, warmup=0) * 1e3
     rows.append(("outlier removal, scipy cKDTree (k 30), same points", t_kd))
     t("hole filling (3x3, until none left)", lambda: fill_holes(z, mask))

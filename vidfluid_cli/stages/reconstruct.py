@@ -302,8 +302,10 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
     t["sfs"] = t2 - t1
     t["normalise"] = t1 - t0
     if rc.cleanup:
-        holes = bad if glints is None else (bad | glints)
-        mask, height = clean_height(h_raw, rc, holes=holes, land=land, timings=t)
+        # glints were filled in E before SFS, so their heights are fair neighbours (and keep the
+        # outlier test on its check-free path); the repaired non-finite pixels are not
+        mask, height = clean_height(h_raw, rc, holes=bad if nonfinite else None, refill=glints,
+                                    land=land, timings=t)
         t5 = time.perf_counter()
     else:
         mask = np.zeros(h_raw.shape, dtype=bool)
@@ -325,8 +327,8 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
 
 
 def clean_height(h_raw: np.ndarray, rc, *, holes: np.ndarray | None = None,
-                 land: np.ndarray | None = None, timings: dict[str, float] | None = None
-                 ) -> tuple[np.ndarray, np.ndarray]:
+                 refill: np.ndarray | None = None, land: np.ndarray | None = None,
+                 timings: dict[str, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The stage's height clean-up (method.md §2): outliers, hole filling, smoothing, mean.
 
     Parameters
@@ -336,8 +338,11 @@ def clean_height(h_raw: np.ndarray, rc, *, holes: np.ndarray | None = None,
     rc : ReconstructConfig
         ``outlier_method`` and its settings, ``fill_window``, ``smooth_window``.
     holes : (H, W) bool, optional
-        Pixels already known to be bad (highlights masked before SFS, non-finite SFS output):
-        filled, not used as neighbours by the outlier test, and part of the returned mask.
+        Pixels known to be bad (non-finite SFS output): filled, neither tested nor used as
+        neighbours by the outlier test, and part of the returned mask.
+    refill : (H, W) bool, optional
+        Pixels to fill and mark whose heights are nonetheless fair neighbours (the highlights,
+        already filled in E before SFS).
     land : (H, W) bool, optional
         Pixels that are not water: set to 0 in the result, mean taken over the water.
     timings : dict, optional
@@ -358,7 +363,9 @@ def clean_height(h_raw: np.ndarray, rc, *, holes: np.ndarray | None = None,
         # land is flattened to the water mean: no outliers there, and not a neighbour either
         valid = ~known if land is None else (~known & ~land)
         mask = local_outliers(h_raw, window=rc.outlier_window, n_sigma=rc.outlier_sigma,
-                              valid=valid) | known
+                              valid=None if valid.all() else valid) | known
+    if refill is not None:
+        mask |= refill
     t3 = time.perf_counter()
     filled = fill_holes(h_raw, mask, window=rc.fill_window)
     t4 = time.perf_counter()
