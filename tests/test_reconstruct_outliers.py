@@ -133,3 +133,37 @@ def test_outlier_mask_of_clean_waves_is_near_empty_and_not_the_border(small_wave
     edge[:2], edge[-2:], edge[:, :2], edge[:, -2:] = True, True, True, True
     assert m.mean() <= 0.005
     assert m[:, edge].mean() <= 0.01
+
+
+def _reference_residual(h, valid, half):
+    """Brute force: h minus the median of the valid point-symmetric neighbour pairs (interior)."""
+    H, W = h.shape
+    out = np.zeros_like(h)
+    for i in range(half, H - half):
+        for j in range(half, W - half):
+            vals = []
+            for di in range(0, half + 1):
+                for dj in range(-half, half + 1):
+                    if di == 0 and dj <= 0:
+                        continue
+                    if valid[i + di, j + dj] and valid[i - di, j - dj]:
+                        vals += [h[i + di, j + dj], h[i - di, j - dj]]
+            if vals and valid[i, j]:
+                out[i, j] = h[i, j] - np.median(vals)
+    return out
+
+
+@pytest.mark.parametrize("window,holes", [(5, 0.0), (5, 0.1), (3, 0.0), (7, 0.05)])
+def test_median_network_is_the_exact_median(window, holes):
+    from vidfluid_cli.vision import outliers
+    rng = np.random.default_rng(window)
+    h = rng.normal(size=(23, 31))
+    h[rng.random(h.shape) < 0.2] = 0.5  # ties
+    valid = rng.random(h.shape) >= holes
+    half = window // 2
+    P, pa, pb = outliers._median_network(window * window - 1)
+    r = np.zeros_like(h)
+    outliers._median_residual_interior(h, valid, bool(valid.all()), half, P, pa, pb, r)
+    ref = _reference_residual(h, valid, half)
+    np.testing.assert_allclose(r[half:-half, half:-half], ref[half:-half, half:-half],
+                               rtol=0, atol=1e-12)

@@ -257,71 +257,113 @@ def _insert(buf, n, v):
     return n + 1
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _median_even(buf, n):
-    """Median of ``buf[:n]`` (n even, > 0): mean of the two middle values. Reorders buf.
+def _batcher_pairs(n: int) -> list[tuple[int, int]]:
+    """Comparators (a, b), a < b, of Batcher's odd-even merge sort of n (a power of 2) inputs."""
+    pairs = []
+    p = 1
+    while p < n:
+        k = p
+        while k >= 1:
+            for j in range(k % p, n - k, 2 * k):
+                for i in range(min(k, n - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    return pairs
 
-    Quickselect (Hoare partition, middle pivot) for the upper middle value, then the largest of
-    the lower part: about 3n compares against n^2 / 4 for a sort.
+
+_NETWORKS: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
+
+
+def _median_network(n_values: int) -> tuple[int, np.ndarray, np.ndarray]:
+    """(P, a, b): a comparator network whose outputs P/2 - 1 and P/2 are the two middle values
+    of n_values (even) inputs padded to P = 2^m with equally many -big and +big values (padding
+    both ends alike leaves the middle unchanged). Batcher's network pruned to the comparators
+    those two outputs depend on: 157 of 191 for the 24 neighbours of a 5x5 window."""
+    if n_values not in _NETWORKS:
+        P = 1
+        while P < n_values:
+            P *= 2
+        need = {P // 2 - 1, P // 2}
+        kept = []
+        for a, b in reversed(_batcher_pairs(P)):
+            if a in need or b in need:
+                kept.append((a, b))
+                need.update((a, b))
+        kept.reverse()
+        _NETWORKS[n_values] = (P, np.array([a for a, _ in kept], np.int64),
+                               np.array([b for _, b in kept], np.int64))
+    return _NETWORKS[n_values]
+
+
+_BIG = 1e300  # padding: beyond any height, finite so that min/max stay fast
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _median_residual_interior(h, valid, all_valid, half, P, pa, pb, out):
+    """:func:`_median_residual` on the interior pixels (window inside the frame).
+
+    A whole row at a time through a comparator network (:func:`_median_network`): branch-free
+    min/max over the row, which the compiler vectorises; a quickselect per pixel mispredicts its
+    branches on noisy heights and took 4-8x longer. A missing pair (invalid neighbour or partner)
+    enters as one -big and one +big, which leaves the middle of the rest unchanged.
     """
-    k = n // 2
-    lo, hi = 0, n - 1
-    while lo < hi:
-        pivot = buf[(lo + hi) // 2]
-        a, b = lo, hi
-        while a <= b:
-            while buf[a] < pivot:
-                a += 1
-            while buf[b] > pivot:
-                b -= 1
-            if a <= b:
-                buf[a], buf[b] = buf[b], buf[a]
-                a += 1
-                b -= 1
-        if k <= b:
-            hi = b
-        elif k >= a:
-            lo = a
-        else:
-            break
-    upper = buf[k]
-    lower = buf[0]
-    for m in range(1, k):
-        if buf[m] > lower:
-            lower = buf[m]
-    return 0.5 * (lower + upper)
-
-
-@njit(cache=True, nogil=True)
-def _median_residual_interior(h, valid, all_valid, half, out):
-    """:func:`_median_residual` on the interior pixels (window inside the frame): no
-    reflection logic, and with ``all_valid`` no checks either (most of the time spent)."""
     H, W = h.shape
-    n_max = (2 * half + 1) * (2 * half + 1) - 1
-    buf = np.empty(n_max, dtype=np.float64)
+    n = (2 * half + 1) * (2 * half + 1) - 1
+    pad = (P - n) // 2
+    Wi = W - 2 * half
+    if Wi <= 0:
+        return
+    B = np.empty((P, Wi), dtype=np.float64)
+    pairs = np.empty(Wi, dtype=np.int64)
+    for s in range(pad):
+        for j in range(Wi):
+            B[s, j] = -_BIG
+            B[P - 1 - s, j] = _BIG
     for i in range(half, H - half):
-        for j in range(half, W - half):
-            if all_valid:
-                m = 0
-                for ii in range(i - half, i + half + 1):
-                    for jj in range(j - half, j + half + 1):
-                        buf[m] = h[ii, jj]
-                        m += 1 if (ii != i or jj != j) else 0
-                out[i, j] = h[i, j] - _median_even(buf, n_max)
-                continue
-            if not valid[i, j]:
-                out[i, j] = 0.0
-                continue
-            m = 0
-            for di in range(0, half + 1):
-                for dj in range(-half, half + 1):
-                    if di == 0 and dj <= 0:
-                        continue  # pairs d, -d: a missing one drops its partner too
-                    if valid[i + di, j + dj] and valid[i - di, j - dj]:
-                        buf[m] = h[i + di, j + dj]
-                        buf[m + 1] = h[i - di, j - dj]
-                        m += 2
-            out[i, j] = 0.0 if m == 0 else h[i, j] - _median_even(buf, m)
+        s = pad
+        for j in range(Wi):
+            pairs[j] = 0
+        for di in range(0, half + 1):
+            for dj in range(-half, half + 1):
+                if di == 0 and dj <= 0:
+                    continue  # each pair (d, -d) once
+                ra = h[i + di]
+                rb = h[i - di]
+                xa = B[s]
+                xb = B[s + 1]
+                if all_valid:
+                    for j in range(Wi):
+                        xa[j] = ra[j + half + dj]
+                        xb[j] = rb[j + half - dj]
+                else:
+                    va = valid[i + di]
+                    vb = valid[i - di]
+                    for j in range(Wi):
+                        if va[j + half + dj] and vb[j + half - dj]:
+                            xa[j] = ra[j + half + dj]
+                            xb[j] = rb[j + half - dj]
+                            pairs[j] += 1
+                        else:
+                            xa[j] = -_BIG
+                            xb[j] = _BIG
+                s += 2
+        for c in range(pa.shape[0]):
+            x = B[pa[c]]
+            y = B[pb[c]]
+            for j in range(Wi):
+                u = x[j]
+                v = y[j]
+                x[j] = min(u, v)
+                y[j] = max(u, v)
+        lo = B[P // 2 - 1]
+        hi = B[P // 2]
+        for j in range(Wi):
+            if all_valid or (pairs[j] > 0 and valid[i, j + half]):
+                out[i, j + half] = h[i, j + half] - 0.5 * (lo[j] + hi[j])
+            else:
+                out[i, j + half] = 0.0
 
 
 @njit(cache=True, nogil=True)
@@ -400,10 +442,15 @@ def local_outliers(height: np.ndarray, *, window: int = 5, n_sigma: float = 6.0,
     if window < 3 or window % 2 == 0:
         raise ValueError(f"outlier window must be odd and >= 3, got {window}")
     ok = np.ones(h.shape, dtype=bool) if valid is None else np.ascontiguousarray(valid, bool)
+    finite = np.isfinite(h)
+    if not finite.all():  # NaN/inf are holes, not values (and would break the min/max network)
+        ok = ok & finite
+        h = np.where(finite, h, 0.0)
     if not ok.any():
         return np.zeros(h.shape, dtype=bool)
     r = np.empty_like(h)
-    _median_residual_interior(h, ok, bool(ok.all()), window // 2, r)
+    P, pa, pb = _median_network(window * window - 1)
+    _median_residual_interior(h, ok, bool(ok.all()), window // 2, P, pa, pb, r)
     _median_residual(h, ok, window // 2, r)
     a = np.abs(r[ok])
     sigma = max(1.4826 * float(np.median(a)), 1e-3 * float(h[ok].std()), 1e-300)
