@@ -34,6 +34,7 @@ from vidfluid_cli.config import load_config
 from vidfluid_cli.stages.reconstruct import clean_height, run
 from vidfluid_cli.synthetic import make_clip, read_truth
 from vidfluid_cli.synthetic.encode import ffmpeg_available, ffmpeg_encode
+from vidfluid_cli.vision.outliers import median_residual
 from vidfluid_cli.io.video import write_video
 
 H, W = 288, 352
@@ -107,19 +108,26 @@ def outliers(tmp: Path, frames: int, quick: bool) -> str:
                 dirty, spikes, holes = _plant(h_raw[k], rng)
                 mask, _ = clean_height(dirty, cfg.reconstruct)
                 clean = ~(spikes | holes)
+                # the spikes measured against the frame's own residual noise (robust sigma)
+                _, _, r = median_residual(h_raw[k], window=cfg.reconstruct.outlier_window)
+                sig = 1.4826 * float(np.median(np.abs(r)))
+                big = spikes & (np.abs(dirty - h_raw[k]) > 8 * sig)
                 planted.setdefault((tilt, slant, noise, glints, method), []).append(
-                    (mask[spikes].mean(), mask[holes].mean(), mask[clean].mean()))
+                    (mask[spikes].mean(), mask[holes].mean(), mask[clean].mean(),
+                     mask[big].mean() if big.any() else np.nan, big.sum() / spikes.sum()))
             print(lines[-1], flush=True)
     lines += ["", "Planted into the SFS heights of every frame above (300 spikes of 0.3-1 std, "
               "eight 3x3 pits of 1 std), stage clean-up at its defaults but the outlier method; "
-              "median over frames (worst frame in brackets):", "",
-              "| tilt | slant | noise | glints | outliers | spikes found | pit pixels found | "
-              "clean pixels flagged |",
-              "| ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: |"]
+              "median over frames (worst frame in brackets); sigma = 1.4826 MAD of the frame's "
+              "residual against its 5x5 median:", "",
+              "| tilt | slant | noise | glints | outliers | spikes found | spikes > 8 sigma "
+              "found (share of spikes) | pit pixels found | clean pixels flagged |",
+              "| ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: |"]
     for (tilt, slant, noise, glints, method), rows in planted.items():
         a = np.array(rows)
         lines.append(f"| {tilt} | {slant} | {noise} | {glints} | {method} | "
                      f"{np.median(a[:, 0]):.3f} ({a[:, 0].min():.3f}) | "
+                     f"{np.nanmedian(a[:, 3]):.3f} ({np.median(a[:, 4]):.0%}) | "
                      f"{np.median(a[:, 1]):.3f} ({a[:, 1].min():.3f}) | "
                      f"{100 * np.median(a[:, 2]):.3f} % ({100 * a[:, 2].max():.3f} %) |")
     return "\n".join(lines)

@@ -406,6 +406,40 @@ def _median_residual(h, valid, half, out):
                 out[i, j] = h[i, j] - 0.5 * (buf[n // 2 - 1] + buf[n // 2])
 
 
+def median_residual(height: np.ndarray, *, window: int = 5, valid: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residual of each pixel against the median of its window (see :func:`local_outliers`).
+
+    Returns
+    -------
+    h : (H, W) float64
+        The height, non-finite values set to 0.
+    ok : (H, W) bool
+        ``valid`` (default all) and finite.
+    r : (H, W) float64
+        h - window median, px; 0 where not ``ok`` or no neighbour pair is.
+    """
+    h = np.ascontiguousarray(height, dtype=np.float64)
+    if h.ndim != 2:
+        raise ValueError(f"height must be 2-D, got shape {h.shape}")
+    if window < 3 or window % 2 == 0:
+        raise ValueError(f"outlier window must be odd and >= 3, got {window}")
+    ok = np.ones(h.shape, dtype=bool) if valid is None else np.ascontiguousarray(valid, bool)
+    if ok.shape != h.shape:
+        raise ValueError(f"valid mask shape {ok.shape} != height shape {h.shape}")
+    finite = np.isfinite(h)
+    if not finite.all():  # NaN/inf are holes, not values (and would break the min/max network)
+        ok = ok & finite
+        h = np.where(finite, h, 0.0)
+    r = np.zeros_like(h)
+    if ok.any():
+        P, pa, pb = _median_network(window * window - 1)
+        _median_residual_interior(h, ok, bool(ok.all()), window // 2, P, pa, pb, r)
+        _median_residual(h, ok, window // 2, r)
+        r[~ok] = 0.0
+    return h, ok, r
+
+
 def local_outliers(height: np.ndarray, *, window: int = 5, n_sigma: float = 6.0,
                    valid: np.ndarray | None = None) -> np.ndarray:
     """Outliers of a height field: residuals against a robust local fit, in robust sigmas.
@@ -436,22 +470,9 @@ def local_outliers(height: np.ndarray, *, window: int = 5, n_sigma: float = 6.0,
     -------
     (H, W) bool
     """
-    h = np.ascontiguousarray(height, dtype=np.float64)
-    if h.ndim != 2:
-        raise ValueError(f"height must be 2-D, got shape {h.shape}")
-    if window < 3 or window % 2 == 0:
-        raise ValueError(f"outlier window must be odd and >= 3, got {window}")
-    ok = np.ones(h.shape, dtype=bool) if valid is None else np.ascontiguousarray(valid, bool)
-    finite = np.isfinite(h)
-    if not finite.all():  # NaN/inf are holes, not values (and would break the min/max network)
-        ok = ok & finite
-        h = np.where(finite, h, 0.0)
+    h, ok, r = median_residual(height, window=window, valid=valid)
     if not ok.any():
         return np.zeros(h.shape, dtype=bool)
-    r = np.empty_like(h)
-    P, pa, pb = _median_network(window * window - 1)
-    _median_residual_interior(h, ok, bool(ok.all()), window // 2, P, pa, pb, r)
-    _median_residual(h, ok, window // 2, r)
     a = np.abs(r[ok])
     sigma = max(1.4826 * float(np.median(a)), 1e-3 * float(h[ok].std()), 1e-300)
     return ok & (np.abs(r) > n_sigma * sigma)
