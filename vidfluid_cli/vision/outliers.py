@@ -1,4 +1,12 @@
-"""Statistical outlier removal on a height field's points (x, y, h) (method.md §2, step 1).
+"""Outlier removal on a height field (method.md §2, step 1), and the highlight mask.
+
+:func:`local_outliers` (the stage's default, ``reconstruct.outlier_method: local``) tests each
+pixel's residual against the median of its window in robust standard deviations.
+:func:`statistical_outliers` is method.md's statistical outlier removal on the points (x, y, h),
+kept as ``outlier_method: knn``: with sub-pixel heights the 1 px grid spacing dominates the
+distances, so it flags mainly the frame border (whose points have farther neighbours).
+
+Statistical outlier removal (knn):
 
 For each pixel the mean 3D distance to its k nearest other points; pixels whose mean exceeds
 mu + n_std sigma (global mean and standard deviation of those means) are outliers. This is PCL's
@@ -217,6 +225,257 @@ def statistical_outliers_kdtree(height: np.ndarray, *, k: int = 30, n_std: float
     d, _ = cKDTree(pts).query(pts, k=k + 1)
     md = d[:, 1:].mean(axis=1)
     return (md > md.mean() + n_std * md.std()).reshape(H, W)
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _neighbour(h, valid, i, j, ii, jj):
+    """(ok, value) of neighbour (ii, jj) of the centre (i, j); see :func:`_median_residual`."""
+    H, W = h.shape
+    ci = min(max(ii, 0), H - 1)
+    cj = min(max(jj, 0), W - 1)
+    if ii == ci and jj == cj:
+        return valid[ii, jj], h[ii, jj]
+    ri = min(max(2 * ci - ii, 0), H - 1)
+    rj = min(max(2 * cj - jj, 0), W - 1)
+    # a reflection through, or onto, the centre would copy a spike into its own window
+    if (ci == i and cj == j) or (ri == i and rj == j):
+        return False, 0.0
+    if not (valid[ci, cj] and valid[ri, rj]):
+        return False, 0.0
+    return True, 2.0 * h[ci, cj] - h[ri, rj]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _insert(buf, n, v):
+    """Insert v into the ascending ``buf[:n]``; returns n + 1 (at most 48 values: insertion is
+    cheaper than a selection)."""
+    m = n
+    while m > 0 and buf[m - 1] > v:
+        buf[m] = buf[m - 1]
+        m -= 1
+    buf[m] = v
+    return n + 1
+
+
+def _batcher_pairs(n: int) -> list[tuple[int, int]]:
+    """Comparators (a, b), a < b, of Batcher's odd-even merge sort of n (a power of 2) inputs."""
+    pairs = []
+    p = 1
+    while p < n:
+        k = p
+        while k >= 1:
+            for j in range(k % p, n - k, 2 * k):
+                for i in range(min(k, n - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    return pairs
+
+
+_NETWORKS: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
+
+
+def _median_network(n_values: int) -> tuple[int, np.ndarray, np.ndarray]:
+    """(P, a, b): a comparator network whose outputs P/2 - 1 and P/2 are the two middle values
+    of n_values (even) inputs padded to P = 2^m with equally many -big and +big values (padding
+    both ends alike leaves the middle unchanged). Batcher's network pruned to the comparators
+    those two outputs depend on: 157 of 191 for the 24 neighbours of a 5x5 window."""
+    if n_values not in _NETWORKS:
+        P = 1
+        while P < n_values:
+            P *= 2
+        need = {P // 2 - 1, P // 2}
+        kept = []
+        for a, b in reversed(_batcher_pairs(P)):
+            if a in need or b in need:
+                kept.append((a, b))
+                need.update((a, b))
+        kept.reverse()
+        _NETWORKS[n_values] = (P, np.array([a for a, _ in kept], np.int64),
+                               np.array([b for _, b in kept], np.int64))
+    return _NETWORKS[n_values]
+
+
+_BIG = 1e300  # padding: beyond any height, finite so that min/max stay fast
+
+
+@njit(cache=True, nogil=True, fastmath=True)
+def _median_residual_interior(h, valid, all_valid, half, P, pa, pb, out):
+    """:func:`_median_residual` on the interior pixels (window inside the frame).
+
+    A whole row at a time through a comparator network (:func:`_median_network`): branch-free
+    min/max over the row, which the compiler vectorises; a quickselect per pixel mispredicts its
+    branches on noisy heights and took 4-8x longer. A missing pair (invalid neighbour or partner)
+    enters as one -big and one +big, which leaves the middle of the rest unchanged.
+    """
+    H, W = h.shape
+    n = (2 * half + 1) * (2 * half + 1) - 1
+    pad = (P - n) // 2
+    Wi = W - 2 * half
+    if Wi <= 0:
+        return
+    B = np.empty((P, Wi), dtype=np.float64)
+    pairs = np.empty(Wi, dtype=np.int64)
+    for s in range(pad):
+        for j in range(Wi):
+            B[s, j] = -_BIG
+            B[P - 1 - s, j] = _BIG
+    for i in range(half, H - half):
+        s = pad
+        for j in range(Wi):
+            pairs[j] = 0
+        for di in range(0, half + 1):
+            for dj in range(-half, half + 1):
+                if di == 0 and dj <= 0:
+                    continue  # each pair (d, -d) once
+                ra = h[i + di]
+                rb = h[i - di]
+                xa = B[s]
+                xb = B[s + 1]
+                if all_valid:
+                    for j in range(Wi):
+                        xa[j] = ra[j + half + dj]
+                        xb[j] = rb[j + half - dj]
+                else:
+                    va = valid[i + di]
+                    vb = valid[i - di]
+                    for j in range(Wi):
+                        if va[j + half + dj] and vb[j + half - dj]:
+                            xa[j] = ra[j + half + dj]
+                            xb[j] = rb[j + half - dj]
+                            pairs[j] += 1
+                        else:
+                            xa[j] = -_BIG
+                            xb[j] = _BIG
+                s += 2
+        for c in range(pa.shape[0]):
+            x = B[pa[c]]
+            y = B[pb[c]]
+            for j in range(Wi):
+                u = x[j]
+                v = y[j]
+                x[j] = min(u, v)
+                y[j] = max(u, v)
+        lo = B[P // 2 - 1]
+        hi = B[P // 2]
+        for j in range(Wi):
+            if all_valid or (pairs[j] > 0 and valid[i, j + half]):
+                out[i, j + half] = h[i, j + half] - 0.5 * (lo[j] + hi[j])
+            else:
+                out[i, j + half] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def _median_residual(h, valid, half, out):
+    """Height minus the median of its (2 half + 1)^2 window, centre left out.
+
+    Neighbours outside the frame are taken from the point reflection through the nearest border
+    pixel (2 h[border] - h[mirror]): that continues a plane exactly, where an even (mirror) or
+    one-sided window would report the slope of a sloping surface as an outlier at the border.
+    Neighbours enter in point-symmetric pairs (offset d and -d): when one of the pair is missing
+    (invalid, or a reflection that would involve the centre) both are left out, so the window
+    stays symmetric and the median of a plane is exactly its centre value. A pixel with no
+    neighbour pair gets residual 0. Only the band of ``half`` pixels along the border is done
+    here; the interior is :func:`_median_residual_interior`'s.
+    """
+    H, W = h.shape
+    n_max = (2 * half + 1) * (2 * half + 1) - 1
+    buf = np.empty(n_max, dtype=np.float64)
+    for i in range(H):
+        inner_row = half <= i < H - half
+        for j in range(W):
+            if inner_row and half <= j < W - half:
+                continue  # done by _median_residual_interior
+            n = 0
+            for di in range(0, half + 1):
+                for dj in range(-half, half + 1):
+                    if di == 0 and dj <= 0:
+                        continue  # each pair once: di > 0, or di == 0 and dj > 0
+                    ok_a, a = _neighbour(h, valid, i, j, i + di, j + dj)
+                    if not ok_a:
+                        continue
+                    ok_b, b = _neighbour(h, valid, i, j, i - di, j - dj)
+                    if not ok_b:
+                        continue
+                    n = _insert(buf, n, a)
+                    n = _insert(buf, n, b)
+            if n == 0:
+                out[i, j] = 0.0
+            else:
+                out[i, j] = h[i, j] - 0.5 * (buf[n // 2 - 1] + buf[n // 2])
+
+
+def median_residual(height: np.ndarray, *, window: int = 5, valid: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Residual of each pixel against the median of its window (see :func:`local_outliers`).
+
+    Returns
+    -------
+    h : (H, W) float64
+        The height, non-finite values set to 0.
+    ok : (H, W) bool
+        ``valid`` (default all) and finite.
+    r : (H, W) float64
+        h - window median, px; 0 where not ``ok`` or no neighbour pair is.
+    """
+    h = np.ascontiguousarray(height, dtype=np.float64)
+    if h.ndim != 2:
+        raise ValueError(f"height must be 2-D, got shape {h.shape}")
+    if window < 3 or window % 2 == 0:
+        raise ValueError(f"outlier window must be odd and >= 3, got {window}")
+    ok = np.ones(h.shape, dtype=bool) if valid is None else np.ascontiguousarray(valid, bool)
+    if ok.shape != h.shape:
+        raise ValueError(f"valid mask shape {ok.shape} != height shape {h.shape}")
+    finite = np.isfinite(h)
+    if not finite.all():  # NaN/inf are holes, not values (and would break the min/max network)
+        ok = ok & finite
+        h = np.where(finite, h, 0.0)
+    r = np.zeros_like(h)
+    if ok.any():
+        P, pa, pb = _median_network(window * window - 1)
+        _median_residual_interior(h, ok, bool(ok.all()), window // 2, P, pa, pb, r)
+        _median_residual(h, ok, window // 2, r)
+        r[~ok] = 0.0
+    return h, ok, r
+
+
+def local_outliers(height: np.ndarray, *, window: int = 5, n_sigma: float = 6.0,
+                   valid: np.ndarray | None = None) -> np.ndarray:
+    """Outliers of a height field: residuals against a robust local fit, in robust sigmas.
+
+    Each pixel's residual r = h - median of its ``window`` x ``window`` neighbours (centre left
+    out; a plane is continued exactly across the frame border). Smooth water leaves only a small
+    curvature residual; a spike, or a pit of up to about (window - 2)^2 pixels, stands out by its
+    full height because fewer than half the neighbours share it. The noise scale is robust and
+    global: sigma = 1.4826 median |r| over the valid pixels (the median is blind to the outliers
+    it is meant to find), floored at 1e-3 std(h) so that a noise-free field does not flag its own
+    rounding. Pixels with |r| > n_sigma sigma are outliers. Unlike the mean k-NN distance in
+    (x, y, h) (:func:`statistical_outliers`), whose in-plane spacing of 1 px swamps sub-pixel
+    heights, the test is in height units and does not flag the frame border.
+
+    Parameters
+    ----------
+    height : (H, W) array
+        Height, px.
+    window : int
+        Odd window size, px (>= 3).
+    n_sigma : float
+        Threshold in robust standard deviations of the residual.
+    valid : (H, W) bool, optional
+        Pixels that may serve as neighbours and be tested (default all); the others are not
+        flagged (the caller already holds them as holes).
+
+    Returns
+    -------
+    (H, W) bool
+    """
+    h, ok, r = median_residual(height, window=window, valid=valid)
+    if not ok.any():
+        return np.zeros(h.shape, dtype=bool)
+    a = np.abs(r[ok])
+    sigma = max(1.4826 * float(np.median(a)), 1e-3 * float(h[ok].std()), 1e-300)
+    return ok & (np.abs(r) > n_sigma * sigma)
 
 
 def highlight_mask(intensity: np.ndarray, *, n_sigma: float = 4.0) -> np.ndarray:
