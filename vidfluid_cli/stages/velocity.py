@@ -10,6 +10,12 @@ bank (the solve sees them as still water, eta = 0). The result is then checked a
 shallow-water physics (:mod:`~vidfluid_cli.vision.plausibility`: Froude number, speed against
 sqrt(g d), mass-balance residual), recorded per frame, and a warning names the frames where it is
 implausible.
+
+The current (``velocity.current: velocimetry``, docs/current.md): the steady surface current is
+measured from RECON.h5's ``intensity`` (the frames reconstruct used, rectified and masked) by
+:mod:`~vidfluid_cli.vision.velocimetry`; its depth average (7/8 of the surface value, the 1/7
+power law) is added to the waves' velocity of every frame, and the surface value is written as
+``current_u``, ``current_v`` for volumize's depth profile.
 """
 from __future__ import annotations
 
@@ -28,8 +34,16 @@ from ..store.stagefile import check_clip_memory, read_water_mask
 from ..vision.cleanup import fill_holes
 from ..vision.methods import VELOCITY_METHODS
 from ..vision.plausibility import MAX_FROUDE, MAX_MASS_RESIDUAL, flow_plausibility, frame_ranges
+from ..vision.velocimetry import speed_direction, surface_current
 from ..vision.velocity_operators import time_derivative
 from . import StageResult
+
+#: depth profile of the current: the 1/7 power law u(z) = u_s (z / H)^(1/7) (bed at z = 0),
+#: whose depth average is 7/8 of the surface speed u_s that velocimetry measures
+CURRENT_PROFILE_EXPONENT = 1.0 / 7.0
+CURRENT_DEPTH_MEAN = 1.0 / (1.0 + CURRENT_PROFILE_EXPONENT)
+#: fewest frames velocimetry is run on (its frequency resolution is fps / T)
+MIN_CURRENT_FRAMES = 8
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +101,18 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         water = None
         if "water_mask" in r:
             water = read_water_mask(r, input_path, rows, cols)
+        grey = None
+        if vc.current == "velocimetry":
+            if "intensity" not in r:
+                raise InputError(f"{input_path}: intensity: missing; velocity.current: "
+                                 f"velocimetry needs the frames' intensity (or set "
+                                 f"velocity.current: none)")
+            grey = r["intensity"][()].astype(np.float32, copy=False)
+            if grey.shape != height.shape:
+                raise InputError(f"{input_path}: intensity is {grey.shape}, expected "
+                                 f"{height.shape} like height")
+            for k in range(grey.shape[0]):
+                require_finite(grey[k], input_path, "intensity", k)
     if min(rows, cols) < 3:
         raise InputError(f"{input_path}: height: frames are {rows}x{cols} px, expected at least "
                          f"3x3")
@@ -109,6 +135,16 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(v))):
         raise InputError(f"{input_path}: height: the velocity solve diverged (NaN); check the "
                          f"bed depth and the heights")
+    current = None
+    if grey is not None and T >= MIN_CURRENT_FRAMES:
+        current = surface_current(grey, fps=fps, celerity_px=float(np.sqrt(g_px * depth_px)),
+                                  water=water, window=vc.current_window,
+                                  min_texture=vc.current_min_texture)
+        u += CURRENT_DEPTH_MEAN * current.u[None]
+        v += CURRENT_DEPTH_MEAN * current.v[None]
+    elif grey is not None:
+        log.warning("%s: %d frames: too few to measure the current (velocimetry needs %d); "
+                    "no current added", input_path, T, MIN_CURRENT_FRAMES)
     if water is not None and not water.all():
         u[:, ~water] = 0.0
         v[:, ~water] = 0.0
@@ -129,6 +165,17 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         w.create_dataset("implausible", (T,), "bool", data=check["implausible"])
         if water is not None:
             w.create_dataset("water_mask", (rows, cols), "bool", data=water)
+        w.attrs["current"] = vc.current
+        if current is not None:
+            w.create_dataset("current_u", (rows, cols), "f4", data=current.u)
+            w.create_dataset("current_v", (rows, cols), "f4", data=current.v)
+            w.create_dataset("current_windows", current.windows.shape, "f8",
+                             data=current.windows)
+            w.attrs["current_measured"] = bool(current.measured)
+            w.attrs["current_mean_u"] = current.mean_u
+            w.attrs["current_mean_v"] = current.mean_v
+            w.attrs["current_texture"] = current.texture
+            w.attrs["current_profile_exponent"] = CURRENT_PROFILE_EXPONENT
         w.attrs["froude_p99_max"] = float(np.max(check["froude_p99"]))
         w.attrs["mass_residual_max"] = (float(np.nanmax(check["mass_residual"]))
                                         if np.isfinite(check["mass_residual"]).any()
@@ -149,6 +196,10 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     summary = (f"{T} frames {cols}x{rows}, method {vc.method}, mean |u| "
                f"{mean_speed * s:.3g} m/s (sqrt(g d) = {c0:.3g} m/s, Froude <= {froude:.2g}, "
                f"mass residual <= {resid_max:.2g}), {1000 * seconds / T:.1f} ms/frame")
+    if current is not None:
+        speed_c, dir_c = speed_direction(current.mean_u * s, current.mean_v * s)
+        summary += (f"; surface current {speed_c:.3g} m/s toward {dir_c:.0f} deg"
+                    if current.measured else "; no current measured (no moving texture)")
     if bad.size:
         summary += f"; implausible in {bad.size} of {T} frames"
         fast = np.flatnonzero(check["froude_p99"] > MAX_FROUDE)
@@ -171,4 +222,6 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     return StageResult(output_path, seconds=seconds, summary=summary,
                        extra={"iterations": int(np.sum(info["iterations"])),
                               "implausible_frames": bad.tolist(), "froude_p99_max": froude,
+                              "current": (None if current is None else
+                                          (current.mean_u * s, current.mean_v * s)),
                               "mass_residual_max": resid_max})

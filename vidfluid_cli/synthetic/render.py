@@ -103,7 +103,8 @@ def glint_map(p: np.ndarray, q: np.ndarray, params: ShadingParams) -> np.ndarray
 
 
 def render_frame(height_px: np.ndarray, p: np.ndarray, q: np.ndarray, params: ShadingParams,
-                 rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+                 rng: np.random.Generator,
+                 albedo_factor: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Shade one frame.
 
     Parameters
@@ -115,6 +116,8 @@ def render_frame(height_px: np.ndarray, p: np.ndarray, q: np.ndarray, params: Sh
     params : ShadingParams
     rng : numpy Generator
         Source of sensor noise.
+    albedo_factor : (R, C) array, optional
+        Multiplies the albedo per pixel (surface texture: foam, debris carried by a current).
 
     Returns
     -------
@@ -127,7 +130,8 @@ def render_frame(height_px: np.ndarray, p: np.ndarray, q: np.ndarray, params: Sh
     shade = lambertian(p, q, ps, qs)
     if params.shadows:
         shade = shade * (1.0 - shadow_mask(height_px, params))
-    intensity = params.ambient + params.albedo * shade + glint_map(p, q, params)
+    albedo = params.albedo if albedo_factor is None else params.albedo * albedo_factor
+    intensity = params.ambient + albedo * shade + glint_map(p, q, params)
     noisy = intensity + (rng.normal(0.0, params.noise, intensity.shape) if params.noise > 0
                          else 0.0)
     bgr = np.clip(noisy[..., None] * WATER_TINT_BGR * 255.0 + 0.5, 0, 255).astype(np.uint8)

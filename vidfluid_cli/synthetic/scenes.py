@@ -44,8 +44,8 @@ def default_waves(rows: int, cols: int, max_slope: float = 0.15) -> list[Wave]:
                  direction_deg=d, phase=ph) for lam, d, ph in specs]
 
 
-def _truth_waves(rows, cols, times, depth_px, g_px, waves):
-    model = LinearWaves(waves=waves, depth_px=depth_px, g_px=g_px)
+def _truth_waves(rows, cols, times, depth_px, g_px, waves, current_px=(0.0, 0.0)):
+    model = LinearWaves(waves=waves, depth_px=depth_px, g_px=g_px, current=current_px)
     x, y = model.grid(rows, cols)
     for t in times:
         p, q = model.slopes(t, x, y)
@@ -76,7 +76,8 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
               albedo: float = 0.7, ambient: float = 0.1, noise: float = 0.0,
               glint_fraction: float = 0.0, shadows: bool = False, max_slope: float = 0.15,
               container: str = "mkv", seed: int = 0,
-              waves: list[Wave] | None = None) -> Path:
+              waves: list[Wave] | None = None,
+              current_m_s: tuple[float, float] = (0.0, 0.0), texture: float = 0.0) -> Path:
     """Generate a synthetic clip with its truth; returns the folder.
 
     Parameters
@@ -100,6 +101,13 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
         Seed of the sensor noise and of the hump's position.
     waves : list of Wave, optional
         Plane waves (amplitude and wavelength in px) for ``kind="waves"``.
+    current_m_s : (2,) float
+        ``kind="waves"``: a uniform current (along +column, +row; m/s) carrying the waves
+        (Doppler-shifted) and the texture; the truth's u, v include it.
+    texture : float
+        Contrast (standard deviation) of a surface texture multiplying the albedo (smooth
+        random pattern, 2 px correlation length), carried by the current: the foam and debris
+        surface velocimetry follows. 0: none.
     """
     if kind not in KINDS:
         raise InputError(f"--kind {kind!r}: expected one of {', '.join(KINDS)}")
@@ -114,9 +122,12 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
                             shadows=shadows)
     if kind == "waves":
         waves = waves if waves is not None else default_waves(rows, cols, max_slope)
-        truth = _truth_waves(rows, cols, times, depth_px, g_px, waves)
-        scene_params: dict[str, Any] = {"waves": [asdict(w) for w in waves]}
+        current_px = (current_m_s[0] / meters_per_pixel, current_m_s[1] / meters_per_pixel)
+        truth = _truth_waves(rows, cols, times, depth_px, g_px, waves, current_px)
+        scene_params: dict[str, Any] = {"waves": [asdict(w) for w in waves],
+                                        "current_m_s": [float(c) for c in current_m_s]}
     else:
+        current_px = (0.0, 0.0)
         amplitude = 0.3 * depth_px
         truth = _truth_hump(rows, cols, times, depth_px, g_px, amplitude, rng)
         scene_params = {"hump_amplitude_px": amplitude}
@@ -139,8 +150,13 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
             ds = {n: f.create_dataset(n, shape, "f4", chunks=(1, rows, cols), compression="gzip",
                                       compression_opts=1)
                   for n in ("height", "u", "v", "height_t", "intensity")}
+            pattern = _texture(rows, cols, frames / fps * np.abs(current_px), seed) \
+                if texture > 0 else None
             for k, (eta, p, q, u, v, h_t) in enumerate(truth):
-                intensity, bgr = render_frame(eta, p, q, shading, rng)
+                factor = None
+                if pattern is not None:
+                    factor = _carried(pattern, rows, cols, times[k], current_px, texture)
+                intensity, bgr = render_frame(eta, p, q, shading, rng, factor)
                 ds["height"][k], ds["u"][k], ds["v"][k] = eta, u, v
                 ds["height_t"][k], ds["intensity"][k] = h_t, intensity
                 if writer is None:
@@ -172,6 +188,26 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
         f"(vidfluid synth); the light is the one it was rendered with.\n"
         + yaml.safe_dump(config, sort_keys=False))
     return out
+
+
+def _texture(rows: int, cols: int, travel_px: np.ndarray, seed: int) -> np.ndarray:
+    """A smooth random pattern (unit std, 2 px correlation) larger than the frame by the
+    distance the current carries it over the clip, (rows + 2m, cols + 2m)."""
+    from scipy.ndimage import gaussian_filter
+    margin = int(np.ceil(float(np.max(travel_px)))) + 8
+    rng = np.random.default_rng(seed + 7919)  # its own stream: the sensor noise stays the same
+    f = gaussian_filter(rng.standard_normal((rows + 2 * margin, cols + 2 * margin)), 2.0)
+    return f / f.std()
+
+
+def _carried(pattern: np.ndarray, rows: int, cols: int, t: float, current_px, contrast: float):
+    """The albedo factor 1 + contrast x pattern(x - U t), clipped at 0.2 (cubic sampling)."""
+    from scipy.ndimage import map_coordinates
+    margin = (pattern.shape[0] - rows) // 2
+    y, x = np.mgrid[0:rows, 0:cols].astype(np.float64)
+    f = map_coordinates(pattern, [y + margin - current_px[1] * t, x + margin - current_px[0] * t],
+                        order=3, mode="nearest")
+    return np.clip(1.0 + contrast * f, 0.2, None)
 
 
 def read_truth(folder_or_file: str | Path) -> dict[str, Any]:

@@ -4,10 +4,14 @@ For still-water depth d and gravity g, the linearised shallow-water equations
 
     eta_t + d (u_x + v_y) = 0,        u_t + g eta_x = 0,        v_t + g eta_y = 0
 
-are solved exactly by any sum of plane waves
+are solved exactly by any sum of plane waves (on a uniform current U, below)
 
     eta = sum_i a_i cos(k_i . x - omega_i t + phi_i),   omega_i = |k_i| c,  c = sqrt(g d),
     u   = sum_i a_i cos(...) (c / d) k_i / |k_i|       (depth-averaged velocity).
+
+On a uniform current U (px/s) the same waves are carried along (Galilean invariance of the
+equations linearised about U): eta(x, t) = eta_0(x - U t, t), u = U + u_0(x - U t, t), so their
+frequency is Doppler-shifted, omega_i = |k_i| c + k_i . U.
 
 Everything here is in image units: x = column, y = row (pixels), t in seconds, so g and d are
 in pixels (g_px = 9.81 / meters_per_pixel, d_px = bed_depth_m / meters_per_pixel), eta in pixels,
@@ -48,6 +52,8 @@ class LinearWaves:
     waves: list[Wave] = field(default_factory=list)
     depth_px: float = 10.0
     g_px: float = G / 0.01
+    #: uniform current (u, v) along +column / +row, px/s
+    current: tuple[float, float] = (0.0, 0.0)
 
     @property
     def celerity(self) -> float:
@@ -60,7 +66,8 @@ class LinearWaves:
             k = 2 * np.pi / w.wavelength
             th = np.deg2rad(w.direction_deg)
             kx, ky = k * np.cos(th), k * np.sin(th)
-            yield w, kx, ky, k, kx * x + ky * y - k * c * t + w.phase
+            yield w, kx, ky, k, (kx * (x - self.current[0] * t) + ky * (y - self.current[1] * t)
+                                 - k * c * t + w.phase)
 
     def grid(self, rows: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (x, y), each (rows, cols) float64."""
@@ -88,14 +95,15 @@ class LinearWaves:
         """d eta / dt, px/s."""
         out = np.zeros(np.broadcast(x, y).shape)
         c = self.celerity
-        for w, _, _, k, ph in self._phases(t, x, y):
-            out += w.amplitude * k * c * np.sin(ph)
+        for w, kx, ky, k, ph in self._phases(t, x, y):
+            omega = k * c + kx * self.current[0] + ky * self.current[1]
+            out += w.amplitude * omega * np.sin(ph)
         return out
 
     def velocity(self, t: float, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Depth-averaged (u, v), px/s."""
-        u = np.zeros(np.broadcast(x, y).shape)
-        v = np.zeros_like(u)
+        u = np.full(np.broadcast(x, y).shape, float(self.current[0]))
+        v = np.full_like(u, float(self.current[1]))
         scale = self.celerity / self.depth_px
         for w, kx, ky, k, ph in self._phases(t, x, y):
             e = w.amplitude * np.cos(ph) * scale

@@ -1,0 +1,340 @@
+"""Surface velocimetry: the steady current from how the image changes over the clip.
+
+Why not optical flow or image-pair PIV. On water the image moves for two reasons: the surface
+texture (foam, debris, ripples too short to be waves) is carried by the current U, and the
+waves' shading travels at the current plus the waves' own phase speed c = sqrt(g d). Pair-wise
+motion estimators cannot tell them apart: on the project's still-water wave clips OpenCV's DIS
+follows the shading at about the phase speed (docs/velocity.md: 14 to 38 x the water's
+velocity), so a PIV of such a clip reports a strong, spurious current.
+
+What is done instead: the Doppler-shifted dispersion relation, fitted in the space-time
+spectrum of the whole clip (Young, Rosenthal & Ziemer 1985; Senet, Seemann & Ziemer 2001,
+the standard current retrieval of marine-radar image sequences). In the 3D spectrum
+P(k, omega) of the grey frames (k in rad/px, omega in rad/s)
+
+* texture advected by U lies on the plane omega = k . U;
+* shallow-water waves on U lie on the cone omega = k . U +- c |k| (non-dispersive: the same
+  waves the velocity stage assumes, method.md §3).
+
+The current is the U whose plane and cone hold the most spectral energy. The whole clip enters
+one spectrum, so the result is the time average by construction (the steady part), and waves
+that travel both ways average to no current instead of to their phase speed.
+
+Interrogation windows and outlier tests, as a PIV user expects: the fit runs per window
+(``window`` px, 50 % overlap). A window counts only where moving texture is found: the
+fraction of its moving spectral energy on the texture plane alone (nearer the plane than the
+cone), the analogue of a correlation peak ratio, must reach ``min_texture``; the waves alone
+fix the current through their Doppler shift, which a clip of a few seconds resolves too
+coarsely (docs/current.md), so waves without texture report no current rather than a guess.
+The windows then pass the normalised median test (Westerweel & Scarano 2005, eps = 0.1
+px/frame, threshold 2). Frequencies wrap at the frame rate, so a pattern that
+moves more than half its wavelength per frame (temporal aliasing) is still placed right.
+
+Units: image frame, x = column, y = row, velocities in px/s along +column / +row.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import griddata
+
+#: normalised median test (Westerweel & Scarano 2005): noise level eps (px/frame) and threshold
+MEDIAN_EPS_PX_PER_FRAME = 0.1
+MEDIAN_THRESHOLD = 2.0
+
+
+@dataclass(frozen=True)
+class CurrentFit:
+    """The current of one interrogation window (or the whole water).
+
+    Attributes
+    ----------
+    u, v : float
+        Current along +column and +row, px/s.
+    explained : float
+        Fraction of the moving spectral energy on the fitted plane and cone, in [0, 1].
+    explained_at_rest : float
+        The same fraction for U = 0 (how much a still current would explain).
+    texture : float
+        Fraction of the moving spectral energy on the texture plane alone (nearer the plane
+        than the wave cone): what only a current carrying texture explains.
+    """
+
+    u: float
+    v: float
+    explained: float
+    explained_at_rest: float
+    texture: float
+
+
+def _spectrum(frames: np.ndarray, water: np.ndarray | None, fps: float, top_bins: int):
+    """The ``top_bins`` most energetic (k, omega) bins of the clip's windowed 3D spectrum."""
+    f = np.asarray(frames, dtype=np.float64)
+    T, H, W = f.shape
+    # what does not move (the bed seen through clear water, the sky's reflection, the mask's
+    # edge) is the temporal mean: removing it leaves only what changes
+    f = f - f.mean(axis=0)
+    if water is not None:
+        f = f * water
+    taper = (np.hanning(T + 2)[1:-1, None, None] * np.hanning(H + 2)[None, 1:-1, None]
+             * np.hanning(W + 2)[None, None, 1:-1])
+    P = np.abs(np.fft.fftn(f * taper)) ** 2
+    # numpy's transform is sum f exp(-i (k.x + omega t)): a pattern f(x - U t) puts its energy
+    # at -omega = k . U, so the frequency axis is flipped to read omega = k . U
+    om = -2 * np.pi * np.fft.fftfreq(T, 1.0 / fps)
+    ky = 2 * np.pi * np.fft.fftfreq(H)
+    kx = 2 * np.pi * np.fft.fftfreq(W)
+    OM, KY, KX = np.meshgrid(om, ky, kx, indexing="ij")
+    keep = (KX != 0) | (KY != 0)
+    p, kxs, kys, oms = P[keep], KX[keep], KY[keep], OM[keep]
+    n = min(top_bins, p.size)
+    idx = np.argpartition(p, p.size - n)[p.size - n:]
+    return p[idx], kxs[idx], kys[idx], oms[idx]
+
+
+def _explained(U: np.ndarray, p, kx, ky, om, c: float, sigma: float, fps: float,
+               plane_only: bool = False) -> np.ndarray:
+    """Energy fraction on the plane and cone of each candidate current U (M, 2) px/s.
+
+    With ``plane_only`` the fraction on the texture plane alone, counting a bin only where the
+    plane is nearer than either branch of the cone (energy the waves cannot explain).
+    """
+    period = 2 * np.pi * fps
+
+    def dist(pred):
+        d = om[None, :] - pred
+        return np.abs(d - period * np.round(d / period))  # omega wraps at the frame rate
+
+    kU = U[:, 0:1] * kx[None, :] + U[:, 1:2] * ky[None, :]
+    kc = c * np.hypot(kx, ky)[None, :]
+    plane = dist(kU)
+    cone = np.minimum(dist(kU + kc), dist(kU - kc))
+    if plane_only:
+        w = np.where(plane < cone, np.exp(-0.5 * (plane / sigma) ** 2), 0.0)
+    else:
+        w = np.exp(-0.5 * (np.minimum(plane, cone) / sigma) ** 2)
+    return (w @ p) / p.sum()
+
+
+def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
+                water: np.ndarray | None = None, max_speed_px: float | None = None,
+                top_bins: int = 3000) -> CurrentFit:
+    """Fit one uniform current to a clip (module docstring).
+
+    Parameters
+    ----------
+    frames : (T, H, W) float
+        Grey frames (any units), T >= 4.
+    fps : float
+        Frame rate, 1/s.
+    celerity_px : float
+        Shallow-water wave speed sqrt(g d), px/s.
+    water : (H, W) bool, optional
+        Water pixels; the rest is left out. None: all.
+    max_speed_px : float, optional
+        Largest current searched, px/s; default 0.9 c (a subcritical river: beyond c the texture
+        plane and the wave cone cross and the fit is ambiguous).
+    top_bins : int
+        How many of the most energetic spectral bins enter the fit.
+
+    Returns
+    -------
+    CurrentFit
+    """
+    T = frames.shape[0]
+    if T < 4:
+        raise ValueError(f"velocimetry needs at least 4 frames, got {T}")
+    p, kx, ky, om = _spectrum(frames, water, fps, top_bins)
+    if not p.sum() > 0:
+        return CurrentFit(0.0, 0.0, 0.0, 0.0, 0.0)
+    c = float(celerity_px)
+    umax = 0.9 * c if max_speed_px is None else float(max_speed_px)
+    # the Hann window's main lobe is about two frequency bins wide: one bin is the tolerance
+    sigma = 2 * np.pi * fps / T
+    centre, step = np.zeros(2), umax / 20.0
+    rest = float(_explained(np.zeros((1, 2)), p, kx, ky, om, c, sigma, fps)[0])
+    for _ in range(4):
+        g = np.arange(-20, 21) * step
+        cand = np.stack(np.meshgrid(centre[0] + g, centre[1] + g), -1).reshape(-1, 2)
+        cand = cand[np.hypot(cand[:, 0], cand[:, 1]) <= umax + 1e-9]
+        score = _explained(cand, p, kx, ky, om, c, sigma, fps)
+        # a wave train from one direction fixes U only along it: of near-equal fits take the
+        # slowest (a penalty of 0.1 % of the energy at the largest speed)
+        score = score - 1e-3 * (np.hypot(cand[:, 0], cand[:, 1]) / umax) ** 2
+        centre = cand[int(np.argmax(score))]
+        step /= 8.0
+    best = float(_explained(centre[None, :], p, kx, ky, om, c, sigma, fps)[0])
+    texture = float(_explained(centre[None, :], p, kx, ky, om, c, sigma, fps, True)[0])
+    return CurrentFit(float(centre[0]), float(centre[1]), best, rest, texture)
+
+
+def window_starts(n: int, window: int) -> list[int]:
+    """Starts of the windows (50 % overlap) along an axis of n px, the last one flush."""
+    if n <= window:
+        return [0]
+    step = max(1, window // 2)
+    starts = list(range(0, n - window + 1, step))
+    if starts[-1] != n - window:
+        starts.append(n - window)
+    return starts
+
+
+def normalised_median_test(u: np.ndarray, v: np.ndarray, valid: np.ndarray, *,
+                           eps: float, threshold: float = MEDIAN_THRESHOLD) -> np.ndarray:
+    """Westerweel & Scarano (2005) on a grid of vectors: True where a vector passes.
+
+    r = |u - median(neighbours)| / (median(|neighbours - their median|) + eps), per component,
+    over the 8 valid neighbours; a vector with no valid neighbour passes (nothing to hold it to).
+
+    Parameters
+    ----------
+    u, v : (ny, nx) float
+    valid : (ny, nx) bool
+        Vectors that entered (the others are neither tested nor used as neighbours).
+    eps : float
+        The measurement's noise level, same units as u.
+    """
+    ny, nx = u.shape
+    ok = valid.copy()
+    for i in range(ny):
+        for j in range(nx):
+            if not valid[i, j]:
+                continue
+            nb = [(a, b) for a in range(max(0, i - 1), min(ny, i + 2))
+                  for b in range(max(0, j - 1), min(nx, j + 2))
+                  if (a, b) != (i, j) and valid[a, b]]
+            if not nb:
+                continue
+            for comp in (u, v):
+                vals = np.array([comp[a, b] for a, b in nb])
+                med = np.median(vals)
+                r = abs(comp[i, j] - med) / (np.median(np.abs(vals - med)) + eps)
+                if r > threshold:
+                    ok[i, j] = False
+    return ok
+
+
+@dataclass
+class CurrentField:
+    """The time-averaged surface current of a clip.
+
+    Attributes
+    ----------
+    u, v : (H, W) float32
+        Current along +column / +row, px/s (0 outside the water, and everywhere when no moving
+        texture was found).
+    mean_u, mean_v : float
+        Its mean over the water, px/s.
+    windows : (n, 8) float64
+        Per window: centre column, centre row (px), u, v (px/s), explained, explained at rest,
+        texture, passed (1/0: the texture and median tests).
+    explained, texture : float
+        The whole water's fit (:class:`CurrentFit`).
+    measured : bool
+        False when no window and not the whole water held moving texture: the current is then
+        reported as 0 (not measured), not as whatever the waves alone would suggest.
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    mean_u: float
+    mean_v: float
+    windows: np.ndarray
+    explained: float
+    texture: float
+    measured: bool
+
+
+def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
+                    water: np.ndarray | None = None, window: int = 64,
+                    min_texture: float = 0.05, min_water: float = 0.5,
+                    max_speed_px: float | None = None) -> CurrentField:
+    """The current of a clip, per interrogation window, filtered, on the pixel grid.
+
+    Parameters
+    ----------
+    frames : (T, H, W) float
+        Grey frames on the water grid (rectified, masked), T >= 4.
+    fps : float
+        Frame rate, 1/s.
+    celerity_px : float
+        sqrt(g d), px/s.
+    water : (H, W) bool, optional
+        Water pixels (None: all).
+    window : int
+        Interrogation window, px (50 % overlap); a grid smaller than it is one window.
+    min_texture : float
+        Windows where less of the moving energy lies on the texture plane alone are dropped:
+        without moving texture the fit rests on the waves' Doppler shift, which a short clip
+        resolves too coarsely (module docstring; docs/current.md has the measurements).
+    min_water : float
+        Windows with less water than this fraction are not fitted.
+    max_speed_px : float, optional
+        Largest current searched, px/s (default 0.9 c).
+
+    Returns
+    -------
+    CurrentField
+        Fewer than three windows passing: their mean (or the whole water's fit) is the field,
+        uniform; none and no texture over the whole water: zero, ``measured`` False.
+    """
+    T, H, W = frames.shape
+    wmask = np.ones((H, W), bool) if water is None else np.asarray(water, bool)
+    whole = fit_current(frames, fps=fps, celerity_px=celerity_px, water=wmask,
+                        max_speed_px=max_speed_px)
+    ys, xs = window_starts(H, window), window_starts(W, window)
+    grid_u = np.zeros((len(ys), len(xs)))
+    grid_v = np.zeros_like(grid_u)
+    entered = np.zeros(grid_u.shape, bool)
+    fits = {}
+    if len(ys) * len(xs) > 1:
+        for a, y0 in enumerate(ys):
+            for b, x0 in enumerate(xs):
+                sl = (slice(y0, y0 + window), slice(x0, x0 + window))
+                wm = wmask[sl]
+                if wm.mean() < min_water:
+                    continue
+                fit = fit_current(frames[:, sl[0], sl[1]], fps=fps, celerity_px=celerity_px,
+                                  water=wm, max_speed_px=max_speed_px)
+                fits[a, b] = (fit, x0 + 0.5 * (wm.shape[1] - 1), y0 + 0.5 * (wm.shape[0] - 1))
+                grid_u[a, b], grid_v[a, b] = fit.u, fit.v
+                entered[a, b] = fit.texture >= min_texture
+    passed = normalised_median_test(grid_u, grid_v, entered,
+                                    eps=MEDIAN_EPS_PX_PER_FRAME * fps)
+    rows = [(cx, cy, fit.u, fit.v, fit.explained, fit.explained_at_rest, fit.texture,
+             float(passed[a, b])) for (a, b), (fit, cx, cy) in fits.items()]
+    table = np.array(rows, np.float64).reshape(-1, 8)
+    good = table[table[:, 7] > 0]
+    measured = True
+    if len(good) >= 3:
+        yy, xx = np.mgrid[0:H, 0:W]
+        u, v = (_interpolate(good[:, :2], good[:, col], xx, yy) for col in (2, 3))
+    elif len(good):
+        u = np.full((H, W), float(np.mean(good[:, 2])))
+        v = np.full((H, W), float(np.mean(good[:, 3])))
+    elif whole.texture >= min_texture:
+        u, v = np.full((H, W), whole.u), np.full((H, W), whole.v)
+    else:
+        u, v, measured = np.zeros((H, W)), np.zeros((H, W)), False
+    u = np.where(wmask, u, 0.0).astype(np.float32)
+    v = np.where(wmask, v, 0.0).astype(np.float32)
+    return CurrentField(u, v, float(u[wmask].mean()), float(v[wmask].mean()), table,
+                        whole.explained, whole.texture, measured)
+
+
+def _interpolate(pts: np.ndarray, vals: np.ndarray, xx: np.ndarray, yy: np.ndarray) -> np.ndarray:
+    """Linear between the window centres, the nearest window's value beyond their hull."""
+    try:
+        lin = griddata(pts, vals, (xx, yy), method="linear")
+    except Exception:  # collinear centres (one row of windows): no triangulation
+        lin = np.full(xx.shape, np.nan)
+    near = griddata(pts, vals, (xx, yy), method="nearest")
+    return np.where(np.isfinite(lin), lin, near)
+
+
+def speed_direction(u: float, v: float) -> tuple[float, float]:
+    """Speed (same units) and direction (deg, from +column toward -row: counter-clockwise
+    on the map, world X toward world Y) of an image-frame vector."""
+    return math.hypot(u, v), math.degrees(math.atan2(-v, u))
