@@ -49,6 +49,7 @@ velocity:
   current: velocimetry    # the steady current: velocimetry measures it from the moving surface texture and adds it to the waves' velocity; none: the waves' velocity alone (docs/current.md)
   current_window: 64    # [px] velocimetry: interrogation window (50% overlap)
   current_min_texture: 0.05    # velocimetry: least fraction of a window's moving spectral energy on the texture plane for it to count
+  current_max_froude: 0.5    # velocimetry: fastest current searched, in units of the wave speed sqrt(g d)
 
 volumize:
   radius_px: null    # [px] particle radius R (spacing 2R); default: the paper's 1.5 px, enlarged where needed to stay within max_particles

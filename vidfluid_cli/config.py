@@ -155,6 +155,9 @@ class VelocityConfig:
     current_min_texture: float = opt(0.05, lo=0, hi=1,
                                      help="velocimetry: least fraction of a window's moving "
                                           "spectral energy on the texture plane for it to count")
+    current_max_froude: float = opt(0.5, lo=0, lo_open=True, hi=0.95,
+                                    help="velocimetry: fastest current searched, in units of "
+                                         "the wave speed sqrt(g d)")
 
 
 @dataclass

@@ -85,6 +85,20 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         # banks (water_mask false) are walls: no particle in their columns (docs/footage.md);
         # VELOCITY.h5 files without the mask (hand-written, older) are all water
         water = read_water_mask(r, input_path, rows, cols) if "water_mask" in r else None
+        # the steady current (docs/current.md): its surface value, for the power-law profile
+        current_u = current_v = None
+        expo = float(r.attrs.get("current_profile_exponent", 1.0 / 7.0))
+        if "current_u" in r and "current_v" in r:
+            current_u = r["current_u"][()].astype(np.float64)
+            current_v = r["current_v"][()].astype(np.float64)
+            for name, arr in (("current_u", current_u), ("current_v", current_v)):
+                if arr.shape != (rows, cols):
+                    raise InputError(f"{input_path}: {name} is {arr.shape}, expected "
+                                     f"({rows}, {cols})")
+                require_finite(arr, input_path, name)
+            if not (math.isfinite(expo) and 0 < expo <= 1):
+                raise InputError(f"{input_path}: current_profile_exponent = {expo}: expected "
+                                 f"0 < e <= 1")
     for name, arr in (("height", height), ("u", u), ("v", v)):
         for k in range(arr.shape[0]):
             require_finite(arr[k], input_path, name, k)
@@ -132,7 +146,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             p = volume_particles(height[k], eta_t[k], u[k], v[k], radius_px=radius_px,
                                  meters_per_pixel=s, bed_depth_m=d,
                                  surface_velocity_factor=vc.surface_velocity_factor,
-                                 water=water)
+                                 water=water, current_u=current_u, current_v=current_v,
+                                 current_exponent=expo)
             vel = p["velocity"]
             if vc.smoothing:
                 vel = smooth_velocities(p["position"], vel, p["offsets"], p["columns"],

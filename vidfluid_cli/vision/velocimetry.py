@@ -120,7 +120,7 @@ def _explained(U: np.ndarray, p, kx, ky, om, c: float, sigma: float, fps: float,
 
 def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
                 water: np.ndarray | None = None, max_speed_px: float | None = None,
-                top_bins: int = 3000) -> CurrentFit:
+                top_bins: int = 1500) -> CurrentFit:
     """Fit one uniform current to a clip (module docstring).
 
     Parameters
@@ -134,8 +134,10 @@ def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     water : (H, W) bool, optional
         Water pixels; the rest is left out. None: all.
     max_speed_px : float, optional
-        Largest current searched, px/s; default 0.9 c (a subcritical river: beyond c the texture
-        plane and the wave cone cross and the fit is ambiguous).
+        Largest current searched, px/s; default 0.5 c. As U nears c the texture plane
+        omega = k . U nears the still waves' cone omega = c |k| along U, and a clip of a few
+        seconds cannot tell them apart: at 0.9 c the still-water wave clip (96x72, 40 frames)
+        reported a spurious current of 0.9 c carrying "texture" (docs/current.md).
     top_bins : int
         How many of the most energetic spectral bins enter the fit.
 
@@ -150,13 +152,13 @@ def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     if not p.sum() > 0:
         return CurrentFit(0.0, 0.0, 0.0, 0.0, 0.0)
     c = float(celerity_px)
-    umax = 0.9 * c if max_speed_px is None else float(max_speed_px)
+    umax = 0.5 * c if max_speed_px is None else float(max_speed_px)
     # the Hann window's main lobe is about two frequency bins wide: one bin is the tolerance
     sigma = 2 * np.pi * fps / T
-    centre, step = np.zeros(2), umax / 20.0
     rest = float(_explained(np.zeros((1, 2)), p, kx, ky, om, c, sigma, fps)[0])
-    for _ in range(4):
-        g = np.arange(-20, 21) * step
+    centre, step, half = np.zeros(2), umax / 20.0, 20
+    for _ in range(5):
+        g = np.arange(-half, half + 1) * step
         cand = np.stack(np.meshgrid(centre[0] + g, centre[1] + g), -1).reshape(-1, 2)
         cand = cand[np.hypot(cand[:, 0], cand[:, 1]) <= umax + 1e-9]
         score = _explained(cand, p, kx, ky, om, c, sigma, fps)
@@ -164,7 +166,8 @@ def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
         # slowest (a penalty of 0.1 % of the energy at the largest speed)
         score = score - 1e-3 * (np.hypot(cand[:, 0], cand[:, 1]) / umax) ** 2
         centre = cand[int(np.argmax(score))]
-        step /= 8.0
+        # the coarse level searches every current; the finer ones only around the best
+        step, half = step / 4.0, 5
     best = float(_explained(centre[None, :], p, kx, ky, om, c, sigma, fps)[0])
     texture = float(_explained(centre[None, :], p, kx, ky, om, c, sigma, fps, True)[0])
     return CurrentFit(float(centre[0]), float(centre[1]), best, rest, texture)
@@ -272,7 +275,7 @@ def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     min_water : float
         Windows with less water than this fraction are not fitted.
     max_speed_px : float, optional
-        Largest current searched, px/s (default 0.9 c).
+        Largest current searched, px/s (default 0.5 c).
 
     Returns
     -------

@@ -23,6 +23,10 @@ is nearest to it holds no particle (it is a wall for the simulation, docs/footag
 
 Velocity: horizontal (u s, -v s) x factor x Z / H, decreasing linearly from the surface value to
 0 at the bed; vertical eta_t s Z / H (the kinematic surface condition at the top, 0 at the bed).
+A steady current (VELOCITY.h5 ``current_u``, ``current_v``: its surface value u_c, which the
+depth-averaged u includes as u_c / (1 + e)) follows the power law u_c (Z / H)^e instead
+(e = 1/7, the classic turbulent open-channel profile, Chen 1991): the waves' part
+u - u_c / (1 + e) keeps the linear profile, the current's part the power law.
 """
 from __future__ import annotations
 
@@ -125,7 +129,7 @@ def column_counts(eta: np.ndarray, radius_px: float, *, meters_per_pixel: float,
 
 
 @njit(cache=True, parallel=True)
-def _fill(eta, eta_t, u, v, p, q, xs, ys, radius_m, s, d, rows, factor, offsets,
+def _fill(eta, eta_t, u, v, cu, cv, expo, p, q, xs, ys, radius_m, s, d, rows, factor, offsets,
           pos, vel, surf, nrm):
     ny, nx = len(ys), len(xs)
     for a in prange(ny):
@@ -137,20 +141,24 @@ def _fill(eta, eta_t, u, v, p, q, xs, ys, radius_m, s, d, rows, factor, offsets,
                 continue
             x, y = xs[b], ys[a]
             depth = d + _bilinear(eta, x, y) * s
-            us = _bilinear(u, x, y) * s * factor
-            vs = -_bilinear(v, x, y) * s * factor
+            cus = _bilinear(cu, x, y) * s
+            cvs = -_bilinear(cv, x, y) * s
+            cmean = 1.0 / (1.0 + expo)
+            us = (_bilinear(u, x, y) * s - cmean * cus) * factor
+            vs = (-_bilinear(v, x, y) * s - cmean * cvs) * factor
             ws = _bilinear(eta_t, x, y) * s
             X = x * s
             Y = (rows - 1 - y) * s
             for k in range(n):
                 z = depth if k == n - 1 else radius_m * (1.0 + 2.0 * k)
                 f = z / depth
+                fc = f ** expo if f > 0.0 else 0.0
                 i = start + k
                 pos[i, 0] = X
                 pos[i, 1] = Y
                 pos[i, 2] = z
-                vel[i, 0] = us * f
-                vel[i, 1] = vs * f
+                vel[i, 0] = us * f + cus * fc
+                vel[i, 1] = vs * f + cvs * fc
                 vel[i, 2] = ws * f
                 surf[i] = False
                 nrm[i, 0] = 0.0
@@ -169,7 +177,9 @@ def _fill(eta, eta_t, u, v, p, q, xs, ys, radius_m, s, d, rows, factor, offsets,
 def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.ndarray, *,
                      radius_px: float, meters_per_pixel: float, bed_depth_m: float,
                      surface_velocity_factor: float = 1.0,
-                     water: np.ndarray | None = None) -> dict[str, np.ndarray]:
+                     water: np.ndarray | None = None,
+                     current_u: np.ndarray | None = None, current_v: np.ndarray | None = None,
+                     current_exponent: float = 1.0 / 7.0) -> dict[str, np.ndarray]:
     """Particles of one frame, from the bed to the surface (module docstring).
 
     Parameters
@@ -187,6 +197,12 @@ def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.nd
     water : (H, W) bool, optional
         The water pixels (``water_mask``); columns whose centre's nearest pixel is not water
         (banks, walls for the simulation) hold no particle. None: all water.
+    current_u, current_v : (H, W) float, optional
+        Surface value of the steady current, px/s (VELOCITY.h5 ``current_u``/``current_v``);
+        ``u``, ``v`` include its depth average current / (1 + current_exponent). None: no current
+        (the result is then exactly that of the linear profile alone).
+    current_exponent : float
+        e of the current's power-law profile (Z / H)^e.
 
     Returns
     -------
@@ -210,8 +226,11 @@ def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.nd
     surf = np.empty(n, np.bool_)
     nrm = np.empty((n, 3), np.float32)
     q, p = np.gradient(eta)
+    zero = np.zeros((rows, cols))
+    cu = zero if current_u is None else np.ascontiguousarray(current_u, np.float64)
+    cv = zero if current_v is None else np.ascontiguousarray(current_v, np.float64)
     _fill(eta, np.ascontiguousarray(eta_t, np.float64), np.ascontiguousarray(u, np.float64),
-          np.ascontiguousarray(v, np.float64), p, q, xs, ys, radius_m, s, d, rows,
+          np.ascontiguousarray(v, np.float64), cu, cv, float(current_exponent), p, q, xs, ys, radius_m, s, d, rows,
           float(surface_velocity_factor), offsets, pos, vel, surf, nrm)
     return dict(position=pos, velocity=vel, surface=surf, normal=nrm, offsets=offsets,
                 columns=np.array(counts.shape, np.int64))

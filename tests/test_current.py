@@ -1,0 +1,170 @@
+"""The river's current (issue 17): surface velocimetry, the current in VELOCITY.h5 and VOLUME.h5.
+
+Ground truth comes from the synthetic generator (waves carried by a uniform current, a texture
+carried with them) and from textures translated by hand; the acceptance tests drive
+reconstruct -> velocity -> volumize at the shipped defaults.
+"""
+from __future__ import annotations
+
+import math
+
+import h5py
+import numpy as np
+import pytest
+from scipy.ndimage import gaussian_filter, map_coordinates
+
+from vidfluid_cli.config import load_config
+from vidfluid_cli.stages import reconstruct, velocity, volumize
+from vidfluid_cli.synthetic import make_clip
+from vidfluid_cli.synthetic.render import ShadingParams, render_frame
+from vidfluid_cli.synthetic.scenes import default_waves
+from vidfluid_cli.synthetic.waves import LinearWaves
+from vidfluid_cli.vision.velocimetry import (fit_current, normalised_median_test,
+                                             speed_direction, surface_current)
+from vidfluid_cli.volume.lattice import volume_particles
+
+FPS = 25.0
+#: the acceptance current, m/s along +column and +row (0.32 m/s, Froude 0.33 in 0.1 m)
+CURRENT = (0.3, -0.12)
+
+
+def translated_texture(U, T=40, H=72, W=96, seed=0):
+    """A smooth random texture moved by U (px/s) per frame: (T, H, W)."""
+    rng = np.random.default_rng(seed)
+    big = gaussian_filter(rng.standard_normal((H + 200, W + 200)), 2.0)
+    y, x = np.mgrid[0:H, 0:W].astype(np.float64)
+    return np.stack([map_coordinates(big, [y + 100 - U[1] * k / FPS, x + 100 - U[0] * k / FPS],
+                                     order=3) for k in range(T)])
+
+
+def still_waves(T=40, H=72, W=96):
+    """The project's crossing waves on still water, rendered (no texture), and c (px/s)."""
+    m = LinearWaves(default_waves(H, W), depth_px=10.0, g_px=981.0)
+    x, y = m.grid(H, W)
+    shading = ShadingParams(tilt_deg=30.0, slant_deg=45.0, albedo=0.7, ambient=0.1)
+    rng = np.random.default_rng(0)
+    frames = np.stack([render_frame(m.height(k / FPS, x, y), *m.slopes(k / FPS, x, y), shading,
+                                    rng)[0] for k in range(T)])
+    return frames, m.celerity
+
+
+@pytest.mark.parametrize("U", [(30.0, -12.0), (-8.0, 20.0)])
+def test_fit_follows_a_translated_texture(U):
+    frames = translated_texture(U)
+    fit = fit_current(frames, fps=FPS, celerity_px=99.0)
+    assert math.hypot(fit.u - U[0], fit.v - U[1]) < 0.05 * math.hypot(*U), fit
+    assert fit.texture > 0.5 and fit.explained_at_rest < 0.4
+
+
+def test_still_waves_report_no_current():
+    frames, c = still_waves()
+    cf = surface_current(frames, fps=FPS, celerity_px=c)
+    assert not cf.measured
+    assert cf.texture < 0.05  # measured 0.003: the waves lie on the cone, not the plane
+    assert np.all(cf.u == 0) and np.all(cf.v == 0)
+    assert np.all(cf.windows[:, 7] == 0)
+
+
+def test_fit_wraps_temporal_aliasing():
+    """A texture moving 6 px per frame (beyond half its 2-px-scale wavelengths) is placed right."""
+    U = (150.0, 0.0)
+    fit = fit_current(translated_texture(U), fps=FPS, celerity_px=400.0)
+    assert abs(fit.u - 150.0) < 7.5 and abs(fit.v) < 7.5, fit
+
+
+def test_normalised_median_test_flags_the_odd_vector():
+    u = np.full((3, 4), 10.0) + np.random.default_rng(1).normal(0, 0.1, (3, 4))
+    v = np.zeros((3, 4))
+    u[1, 2] = 40.0
+    ok = normalised_median_test(u, v, np.ones((3, 4), bool), eps=2.5)
+    assert not ok[1, 2] and ok.sum() == 11
+
+
+def test_waves_on_a_current_obey_the_doppler_shift():
+    """The generator's truth: eta_t is the time derivative of eta, u carries the current."""
+    U = (30.0, -12.0)
+    m = LinearWaves(default_waves(40, 50), depth_px=10.0, g_px=981.0, current=U)
+    x, y = m.grid(40, 50)
+    dt = 1e-5
+    fd = (m.height(0.1 + dt, x, y) - m.height(0.1 - dt, x, y)) / (2 * dt)
+    assert np.allclose(fd, m.height_t(0.1, x, y), atol=1e-5 * np.abs(fd).max())
+    still = LinearWaves(default_waves(40, 50), depth_px=10.0, g_px=981.0)
+    u, v = m.velocity(0.1, x, y)
+    u0, v0 = still.velocity(0.1, x - U[0] * 0.1, y - U[1] * 0.1)
+    assert np.allclose(u, u0 + U[0]) and np.allclose(v, v0 + U[1])
+
+
+def test_volume_particles_follow_the_power_law():
+    """Flat water on a current: particle speed u_c (Z / H)^(1/7); no current: bit-identical."""
+    H, W = 24, 30
+    eta = np.zeros((H, W))
+    cu, cv = np.full((H, W), 20.0), np.full((H, W), -10.0)
+    kw = dict(radius_px=1.5, meters_per_pixel=0.01, bed_depth_m=0.1)
+    p = volume_particles(eta, eta, cu * 7 / 8, cv * 7 / 8, current_u=cu, current_v=cv, **kw)
+    z = p["position"][:, 2].astype(np.float64)
+    f = (z / 0.1) ** (1 / 7)
+    assert np.allclose(p["velocity"][:, 0], 0.2 * f, atol=1e-6)
+    assert np.allclose(p["velocity"][:, 1], 0.1 * f, atol=1e-6)  # world Y points up the rows
+    u = np.random.default_rng(2).normal(0, 5, (H, W))
+    a = volume_particles(eta, eta, u, u, **kw)
+    b = volume_particles(eta, eta, u, u, current_u=np.zeros((H, W)),
+                         current_v=np.zeros((H, W)), **kw)
+    assert np.array_equal(a["velocity"], b["velocity"])
+
+
+@pytest.fixture(scope="module")
+def current_clip(tmp_path_factory):
+    """96x72, 40 frames: the default waves carried by CURRENT, with a 5 % texture, through
+    reconstruct -> velocity -> volumize at the defaults."""
+    out = make_clip(tmp_path_factory.mktemp("current"), "waves", rows=72, cols=96, frames=40,
+                    current_m_s=CURRENT, texture=0.05)
+    cfg = load_config(out / "config.yaml")
+    reconstruct.run(out / "clip.mkv", out / "RECON.h5", cfg)
+    result = velocity.run(out / "RECON.h5", out / "VELOCITY.h5", cfg)
+    volumize.run(out / "VELOCITY.h5", out / "VOLUME.h5", cfg)
+    return out, result
+
+
+def test_acceptance_current_within_10_percent_and_5_degrees(current_clip):
+    out, result = current_clip
+    with h5py.File(out / "VELOCITY.h5") as f:
+        s = float(f.attrs["meters_per_pixel"])
+        assert f.attrs["current"] == "velocimetry" and f.attrs["current_measured"]
+        mu, mv = float(f.attrs["current_mean_u"]) * s, float(f.attrs["current_mean_v"]) * s
+        u = f["u"][()] * s
+    speed, direction = speed_direction(mu, mv)
+    true_speed, true_dir = speed_direction(*CURRENT)
+    assert abs(speed - true_speed) < 0.10 * true_speed, (speed, true_speed)
+    assert abs(direction - true_dir) < 5.0, (direction, true_dir)
+    # the depth-averaged velocity carries the current's depth mean (7/8 of the surface value)
+    assert abs(float(u.mean()) - 7 / 8 * mu) < 0.1 * abs(mu)
+    assert "surface current" in result.summary
+
+
+def test_acceptance_volume_particles_carry_the_current(current_clip):
+    out, _ = current_clip
+    with h5py.File(out / "VOLUME.h5") as f:
+        o = f["frame_offsets"][()]
+        vel = f["velocity"][o[0]:o[1]]
+        surf = f["surface"][o[0]:o[1]]
+    surface_mean = vel[surf, :2].mean(axis=0)
+    # world frame: X along the columns, Y up the rows (method.md §0)
+    truth = np.array([CURRENT[0], -CURRENT[1]])
+    assert np.linalg.norm(surface_mean - truth) < 0.15 * np.linalg.norm(truth), surface_mean
+
+
+def test_acceptance_still_water_clip_has_no_current(tmp_path):
+    """The project's own still-water wave clip at the defaults: no current is reported."""
+    out = make_clip(tmp_path / "still", "waves", rows=72, cols=96, frames=40)
+    cfg = load_config(out / "config.yaml")
+    reconstruct.run(out / "clip.mkv", out / "RECON.h5", cfg)
+    result = velocity.run(out / "RECON.h5", out / "VELOCITY.h5", cfg)
+    with h5py.File(out / "VELOCITY.h5") as f:
+        assert not f.attrs["current_measured"]
+        assert not f["current_u"][()].any() and not f["current_v"][()].any()
+    assert "no current measured" in result.summary
+    none = load_config(out / "config.yaml", {"velocity.current": "none"})
+    velocity.run(out / "RECON.h5", out / "V2.h5", none)
+    with h5py.File(out / "V2.h5") as f, h5py.File(out / "VELOCITY.h5") as g:
+        assert "current_u" not in f
+        assert np.array_equal(f["u"][()], g["u"][()])  # adding a zero current changes nothing
