@@ -46,7 +46,7 @@ velocity:
   window: 0    # [frames] momentum: frames of mass equation around each frame that fix the unknown initial velocity; 0 = the whole clip
   rest_weight: 1.0    # momentum: weight of the prior that the water has no mean current over the window (0 = off)
   advection_passes: 0    # momentum: Picard passes adding the advection term (u.grad)u; 0 = linearised momentum
-  current: velocimetry    # the steady current: velocimetry measures it from the moving surface texture and adds it to the waves' velocity; none: the waves' velocity alone (docs/current.md)
+  current: none    # the steady current: velocimetry measures it from the moving surface texture and adds it to the waves' velocity (rivers); none: the waves' velocity alone (docs/current.md)
   current_window: 64    # [px] velocimetry: interrogation window (50% overlap)
   current_min_texture: 0.05    # velocimetry: least fraction of a window's moving spectral energy on the texture plane for it to count
   current_max_froude: 0.5    # velocimetry: fastest current searched, in units of the wave speed sqrt(g d)

@@ -26,6 +26,8 @@ from vidfluid_cli.volume.lattice import volume_particles
 FPS = 25.0
 #: the acceptance current, m/s along +column and +row (0.32 m/s, Froude 0.33 in 0.1 m)
 CURRENT = (0.3, -0.12)
+#: the one setting the current needs (the default is ``none``: docs/current.md says why)
+VELOCIMETRY = {"velocity.current": "velocimetry"}
 
 
 def translated_texture(U, T=40, H=72, W=96, seed=0):
@@ -115,10 +117,10 @@ def test_volume_particles_follow_the_power_law():
 @pytest.fixture(scope="module")
 def current_clip(tmp_path_factory):
     """96x72, 40 frames: the default waves carried by CURRENT, with a 5 % texture, through
-    reconstruct -> velocity -> volumize at the defaults."""
+    reconstruct -> velocity -> volumize at the defaults but ``velocity.current: velocimetry``."""
     out = make_clip(tmp_path_factory.mktemp("current"), "waves", rows=72, cols=96, frames=40,
                     current_m_s=CURRENT, texture=0.05)
-    cfg = load_config(out / "config.yaml")
+    cfg = load_config(out / "config.yaml", VELOCIMETRY)
     reconstruct.run(out / "clip.mkv", out / "RECON.h5", cfg)
     result = velocity.run(out / "RECON.h5", out / "VELOCITY.h5", cfg)
     volumize.run(out / "VELOCITY.h5", out / "VOLUME.h5", cfg)
@@ -154,9 +156,9 @@ def test_acceptance_volume_particles_carry_the_current(current_clip):
 
 
 def test_acceptance_still_water_clip_has_no_current(tmp_path):
-    """The project's own still-water wave clip at the defaults: no current is reported."""
+    """The project's own still-water wave clip (velocimetry on): no current is reported."""
     out = make_clip(tmp_path / "still", "waves", rows=72, cols=96, frames=40)
-    cfg = load_config(out / "config.yaml")
+    cfg = load_config(out / "config.yaml", VELOCIMETRY)
     reconstruct.run(out / "clip.mkv", out / "RECON.h5", cfg)
     result = velocity.run(out / "RECON.h5", out / "VELOCITY.h5", cfg)
     with h5py.File(out / "VELOCITY.h5") as f:
@@ -166,5 +168,5 @@ def test_acceptance_still_water_clip_has_no_current(tmp_path):
     none = load_config(out / "config.yaml", {"velocity.current": "none"})
     velocity.run(out / "RECON.h5", out / "V2.h5", none)
     with h5py.File(out / "V2.h5") as f, h5py.File(out / "VELOCITY.h5") as g:
-        assert "current_u" not in f
+        assert "current_u" not in f and f.attrs["current"] == "none"
         assert np.array_equal(f["u"][()], g["u"][()])  # adding a zero current changes nothing

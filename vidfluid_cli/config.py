@@ -146,10 +146,10 @@ class VelocityConfig:
     advection_passes: int = opt(0, lo=0, hi=10,
                                 help="momentum: Picard passes adding the advection term "
                                      "(u.grad)u; 0 = linearised momentum")
-    current: str = opt("velocimetry", choices=("velocimetry", "none"),
+    current: str = opt("none", choices=("none", "velocimetry"),
                        help="the steady current: velocimetry measures it from the moving "
-                            "surface texture and adds it to the waves' velocity; none: the "
-                            "waves' velocity alone (docs/current.md)")
+                            "surface texture and adds it to the waves' velocity (rivers); none: "
+                            "the waves' velocity alone (docs/current.md)")
     current_window: int = opt(64, unit="px", lo=8, hi=100000,
                               help="velocimetry: interrogation window (50% overlap)")
     current_min_texture: float = opt(0.05, lo=0, hi=1,

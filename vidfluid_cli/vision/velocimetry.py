@@ -39,10 +39,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.interpolate import griddata
+from scipy.ndimage import gaussian_filter
 
 #: normalised median test (Westerweel & Scarano 2005): noise level eps (px/frame) and threshold
 MEDIAN_EPS_PX_PER_FRAME = 0.1
 MEDIAN_THRESHOLD = 2.0
+#: the shortest wave cone frequency c |k| the fit uses, in frequency bins (fps / T, rad/s)
+K_MIN_SIGMAS = 3.0
 
 
 @dataclass(frozen=True)
@@ -69,15 +72,25 @@ class CurrentFit:
     texture: float
 
 
-def _spectrum(frames: np.ndarray, water: np.ndarray | None, fps: float, top_bins: int):
-    """The ``top_bins`` most energetic (k, omega) bins of the clip's windowed 3D spectrum."""
+def _spectrum(frames: np.ndarray, water: np.ndarray | None, fps: float, top_bins: int,
+              k_min: float):
+    """The ``top_bins`` most energetic (k, omega) bins of the clip's windowed 3D spectrum with
+    |k| >= ``k_min`` (rad/px)."""
     f = np.asarray(frames, dtype=np.float64)
     T, H, W = f.shape
     # what does not move (the bed seen through clear water, the sky's reflection, the mask's
     # edge) is the temporal mean: removing it leaves only what changes
     f = f - f.mean(axis=0)
-    if water is not None:
-        f = f * water
+    m = np.ones((H, W)) if water is None else np.asarray(water, np.float64)
+    if k_min > 0:
+        # the long waves below k_min are left out of the fit; take them out of the frames too
+        # (a normalised-convolution high-pass, blind to what is not water), or the windows'
+        # leakage spreads their energy over the short scales the fit uses
+        sig = 2.0 / k_min
+        low = gaussian_filter(m, sig, mode="nearest")
+        for t in range(T):
+            f[t] -= gaussian_filter(f[t] * m, sig, mode="nearest") / np.maximum(low, 1e-6)
+    f = f * m
     taper = (np.hanning(T + 2)[1:-1, None, None] * np.hanning(H + 2)[None, 1:-1, None]
              * np.hanning(W + 2)[None, None, 1:-1])
     P = np.abs(np.fft.fftn(f * taper)) ** 2
@@ -87,7 +100,7 @@ def _spectrum(frames: np.ndarray, water: np.ndarray | None, fps: float, top_bins
     ky = 2 * np.pi * np.fft.fftfreq(H)
     kx = 2 * np.pi * np.fft.fftfreq(W)
     OM, KY, KX = np.meshgrid(om, ky, kx, indexing="ij")
-    keep = (KX != 0) | (KY != 0)
+    keep = np.hypot(KX, KY) >= k_min
     p, kxs, kys, oms = P[keep], KX[keep], KY[keep], OM[keep]
     n = min(top_bins, p.size)
     idx = np.argpartition(p, p.size - n)[p.size - n:]
@@ -99,7 +112,9 @@ def _explained(U: np.ndarray, p, kx, ky, om, c: float, sigma: float, fps: float,
     """Energy fraction on the plane and cone of each candidate current U (M, 2) px/s.
 
     With ``plane_only`` the fraction on the texture plane alone, counting a bin only where the
-    plane is nearer than either branch of the cone (energy the waves cannot explain).
+    plane is nearer than either branch of the cone, both on U and at rest: energy that neither
+    waves on the current nor waves on still water explain (a candidate U can always move its own
+    cone off still waves and claim them for its plane; the rest cone takes them back).
     """
     period = 2 * np.pi * fps
 
@@ -112,7 +127,8 @@ def _explained(U: np.ndarray, p, kx, ky, om, c: float, sigma: float, fps: float,
     plane = dist(kU)
     cone = np.minimum(dist(kU + kc), dist(kU - kc))
     if plane_only:
-        w = np.where(plane < cone, np.exp(-0.5 * (plane / sigma) ** 2), 0.0)
+        rest = np.minimum(dist(kc), dist(-kc))
+        w = np.where(plane < np.minimum(cone, rest), np.exp(-0.5 * (plane / sigma) ** 2), 0.0)
     else:
         w = np.exp(-0.5 * (np.minimum(plane, cone) / sigma) ** 2)
     return (w @ p) / p.sum()
@@ -148,13 +164,18 @@ def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     T = frames.shape[0]
     if T < 4:
         raise ValueError(f"velocimetry needs at least 4 frames, got {T}")
-    p, kx, ky, om = _spectrum(frames, water, fps, top_bins)
-    if not p.sum() > 0:
-        return CurrentFit(0.0, 0.0, 0.0, 0.0, 0.0)
     c = float(celerity_px)
     umax = 0.5 * c if max_speed_px is None else float(max_speed_px)
     # the Hann window's main lobe is about two frequency bins wide: one bin is the tolerance
     sigma = 2 * np.pi * fps / T
+    # only scales at which the clip's frequency resolution separates the texture plane from the
+    # wave cone (c |k| >= K_MIN_SIGMAS sigma; their gap is at least (c - |U|) |k|): at longer ones a clip of
+    # a few seconds holds too few periods to tell a wave from texture on a current, and the
+    # temporal window's leakage lets some plane through any wave (measured: a spurious current
+    # at the search limit on 8- and 24-frame wave clips without it)
+    p, kx, ky, om = _spectrum(frames, water, fps, top_bins, k_min=K_MIN_SIGMAS * sigma / c)
+    if not p.size or not p.sum() > 0:
+        return CurrentFit(0.0, 0.0, 0.0, 0.0, 0.0)
     rest = float(_explained(np.zeros((1, 2)), p, kx, ky, om, c, sigma, fps)[0])
     centre, step, half = np.zeros(2), umax / 20.0, 20
     for _ in range(5):
