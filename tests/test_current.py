@@ -170,3 +170,32 @@ def test_acceptance_still_water_clip_has_no_current(tmp_path):
     with h5py.File(out / "V2.h5") as f, h5py.File(out / "VELOCITY.h5") as g:
         assert "current_u" not in f and f.attrs["current"] == "none"
         assert np.array_equal(f["u"][()], g["u"][()])  # adding a zero current changes nothing
+
+
+def test_velocimetry_refuses_a_recon_without_intensity(current_clip, tmp_path):
+    import shutil
+
+    from vidfluid_cli.errors import InputError
+    out, _ = current_clip
+    recon = tmp_path / "R.h5"
+    shutil.copy(out / "RECON.h5", recon)
+    with h5py.File(recon, "a") as f:
+        del f["intensity"]
+    cfg = load_config(out / "config.yaml", VELOCIMETRY)
+    with pytest.raises(InputError, match="intensity"):
+        velocity.run(recon, tmp_path / "V.h5", cfg)
+    assert not (tmp_path / "V.h5").exists()
+
+
+def test_volumize_refuses_a_current_of_the_wrong_shape(current_clip, tmp_path):
+    import shutil
+
+    from vidfluid_cli.errors import InputError
+    out, _ = current_clip
+    vel = tmp_path / "V.h5"
+    shutil.copy(out / "VELOCITY.h5", vel)
+    with h5py.File(vel, "a") as f:
+        del f["current_u"]
+        f.create_dataset("current_u", data=np.zeros((3, 4), np.float32))
+    with pytest.raises(InputError, match="current_u"):
+        volumize.run(vel, tmp_path / "VOL.h5", load_config(out / "config.yaml"))
