@@ -58,9 +58,11 @@ def test_fit_follows_a_translated_texture(U):
     assert fit.texture > 0.5 and fit.explained_at_rest < 0.4
 
 
-def test_still_waves_report_no_current():
+@pytest.mark.parametrize("dispersive", [False, True])
+def test_still_waves_report_no_current(dispersive):
     frames, c = still_waves()
-    cf = surface_current(frames, fps=FPS, celerity_px=c)
+    extra = dict(g_px=981.0, depth_px=10.0) if dispersive else {}
+    cf = surface_current(frames, fps=FPS, celerity_px=c, **extra)
     assert not cf.measured
     assert cf.texture < 0.05  # measured 0.003: the waves lie on the cone, not the plane
     assert np.all(cf.u == 0) and np.all(cf.v == 0)

@@ -140,7 +140,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         c_px = float(np.sqrt(g_px * depth_px))
         current = surface_current(grey, fps=fps, celerity_px=c_px, water=water,
                                   window=vc.current_window, min_texture=vc.current_min_texture,
-                                  max_speed_px=vc.current_max_froude * c_px)
+                                  max_speed_px=vc.current_max_froude * c_px, g_px=g_px,
+                                  depth_px=depth_px)
         u += CURRENT_DEPTH_MEAN * current.u[None]
         v += CURRENT_DEPTH_MEAN * current.v[None]
     elif grey is not None:

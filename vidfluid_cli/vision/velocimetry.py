@@ -14,7 +14,9 @@ P(k, omega) of the grey frames (k in rad/px, omega in rad/s)
 
 * texture advected by U lies on the plane omega = k . U;
 * shallow-water waves on U lie on the cone omega = k . U +- c |k| (non-dispersive: the same
-  waves the velocity stage assumes, method.md §3).
+  waves the velocity stage assumes, method.md §3); given the depth, a second cone follows the
+  full linear dispersion omega = k . U +- sqrt(g |k| tanh(|k| d)), the short ripples of real
+  water being deep-water waves.
 
 The current is the U whose plane and cone hold the most spectral energy. The whole clip enters
 one spectrum, so the result is the time average by construction (the steady part), and waves
@@ -107,14 +109,16 @@ def _spectrum(frames: np.ndarray, water: np.ndarray | None, fps: float, top_bins
     return p[idx], kxs[idx], kys[idx], oms[idx]
 
 
-def _explained(U: np.ndarray, p, kx, ky, om, c: float, sigma: float, fps: float,
+def _explained(U: np.ndarray, p, kx, ky, om, speeds, sigma: float, fps: float,
                plane_only: bool = False) -> np.ndarray:
-    """Energy fraction on the plane and cone of each candidate current U (M, 2) px/s.
+    """Energy fraction on the plane and cones of each candidate current U (M, 2) px/s.
 
+    ``speeds`` lists the waves' frequency in still water per bin, sigma_j(|k|) (rad/s), one
+    array per dispersion relation; each gives a cone omega = k . U +- sigma_j.
     With ``plane_only`` the fraction on the texture plane alone, counting a bin only where the
-    plane is nearer than either branch of the cone, both on U and at rest: energy that neither
-    waves on the current nor waves on still water explain (a candidate U can always move its own
-    cone off still waves and claim them for its plane; the rest cone takes them back).
+    plane is nearer than every cone, both on U and at rest: energy that neither waves on the
+    current nor waves on still water explain (a candidate U can always move its own cones off
+    still waves and claim them for its plane; the rest cones take them back).
     """
     period = 2 * np.pi * fps
 
@@ -123,11 +127,10 @@ def _explained(U: np.ndarray, p, kx, ky, om, c: float, sigma: float, fps: float,
         return np.abs(d - period * np.round(d / period))  # omega wraps at the frame rate
 
     kU = U[:, 0:1] * kx[None, :] + U[:, 1:2] * ky[None, :]
-    kc = c * np.hypot(kx, ky)[None, :]
     plane = dist(kU)
-    cone = np.minimum(dist(kU + kc), dist(kU - kc))
+    cone = np.minimum.reduce([dist(kU + sign * w[None, :]) for w in speeds for sign in (1, -1)])
     if plane_only:
-        rest = np.minimum(dist(kc), dist(-kc))
+        rest = np.minimum.reduce([dist(sign * w[None, :]) for w in speeds for sign in (1, -1)])
         w = np.where(plane < np.minimum(cone, rest), np.exp(-0.5 * (plane / sigma) ** 2), 0.0)
     else:
         w = np.exp(-0.5 * (np.minimum(plane, cone) / sigma) ** 2)
@@ -136,6 +139,7 @@ def _explained(U: np.ndarray, p, kx, ky, om, c: float, sigma: float, fps: float,
 
 def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
                 water: np.ndarray | None = None, max_speed_px: float | None = None,
+                g_px: float | None = None, depth_px: float | None = None,
                 top_bins: int = 1500) -> CurrentFit:
     """Fit one uniform current to a clip (module docstring).
 
@@ -149,6 +153,12 @@ def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
         Shallow-water wave speed sqrt(g d), px/s.
     water : (H, W) bool, optional
         Water pixels; the rest is left out. None: all.
+    g_px, depth_px : float, optional
+        Gravity (px/s^2) and still depth (px): with both, a second cone follows the full linear
+        dispersion relation sigma^2 = g |k| tanh(|k| d) beside the shallow-water one. The short
+        scales the fit uses are deep-water waves on real water (k d > 3), slower than c; the
+        synthetic clips' waves are non-dispersive. Energy off every cone is claimed by the
+        texture plane, so both are kept (module docstring; docs/current.md, the Geul clip).
     max_speed_px : float, optional
         Largest current searched, px/s; default 0.5 c. As U nears c the texture plane
         omega = k . U nears the still waves' cone omega = c |k| along U, and a clip of a few
@@ -176,21 +186,25 @@ def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     p, kx, ky, om = _spectrum(frames, water, fps, top_bins, k_min=K_MIN_SIGMAS * sigma / c)
     if not p.size or not p.sum() > 0:
         return CurrentFit(0.0, 0.0, 0.0, 0.0, 0.0)
-    rest = float(_explained(np.zeros((1, 2)), p, kx, ky, om, c, sigma, fps)[0])
+    k = np.hypot(kx, ky)
+    speeds = [c * k]
+    if g_px is not None and depth_px is not None:
+        speeds.append(np.sqrt(g_px * k * np.tanh(k * depth_px)))
+    rest = float(_explained(np.zeros((1, 2)), p, kx, ky, om, speeds, sigma, fps)[0])
     centre, step, half = np.zeros(2), umax / 20.0, 20
     for _ in range(5):
         g = np.arange(-half, half + 1) * step
         cand = np.stack(np.meshgrid(centre[0] + g, centre[1] + g), -1).reshape(-1, 2)
         cand = cand[np.hypot(cand[:, 0], cand[:, 1]) <= umax + 1e-9]
-        score = _explained(cand, p, kx, ky, om, c, sigma, fps)
+        score = _explained(cand, p, kx, ky, om, speeds, sigma, fps)
         # a wave train from one direction fixes U only along it: of near-equal fits take the
         # slowest (a penalty of 0.1 % of the energy at the largest speed)
         score = score - 1e-3 * (np.hypot(cand[:, 0], cand[:, 1]) / umax) ** 2
         centre = cand[int(np.argmax(score))]
         # the coarse level searches every current; the finer ones only around the best
         step, half = step / 4.0, 5
-    best = float(_explained(centre[None, :], p, kx, ky, om, c, sigma, fps)[0])
-    texture = float(_explained(centre[None, :], p, kx, ky, om, c, sigma, fps, True)[0])
+    best = float(_explained(centre[None, :], p, kx, ky, om, speeds, sigma, fps)[0])
+    texture = float(_explained(centre[None, :], p, kx, ky, om, speeds, sigma, fps, True)[0])
     return CurrentFit(float(centre[0]), float(centre[1]), best, rest, texture)
 
 
@@ -274,7 +288,8 @@ class CurrentField:
 def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
                     water: np.ndarray | None = None, window: int = 64,
                     min_texture: float = 0.05, min_water: float = 0.5,
-                    max_speed_px: float | None = None) -> CurrentField:
+                    max_speed_px: float | None = None, g_px: float | None = None,
+                    depth_px: float | None = None) -> CurrentField:
     """The current of a clip, per interrogation window, filtered, on the pixel grid.
 
     Parameters
@@ -297,6 +312,8 @@ def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
         Windows with less water than this fraction are not fitted.
     max_speed_px : float, optional
         Largest current searched, px/s (default 0.5 c).
+    g_px, depth_px : float, optional
+        Gravity (px/s^2) and depth (px) for the dispersive cone (:func:`fit_current`).
 
     Returns
     -------
@@ -307,7 +324,7 @@ def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     T, H, W = frames.shape
     wmask = np.ones((H, W), bool) if water is None else np.asarray(water, bool)
     whole = fit_current(frames, fps=fps, celerity_px=celerity_px, water=wmask,
-                        max_speed_px=max_speed_px)
+                        max_speed_px=max_speed_px, g_px=g_px, depth_px=depth_px)
     ys, xs = window_starts(H, window), window_starts(W, window)
     grid_u = np.zeros((len(ys), len(xs)))
     grid_v = np.zeros_like(grid_u)
@@ -321,7 +338,8 @@ def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
                 if wm.mean() < min_water:
                     continue
                 fit = fit_current(frames[:, sl[0], sl[1]], fps=fps, celerity_px=celerity_px,
-                                  water=wm, max_speed_px=max_speed_px)
+                                  water=wm, max_speed_px=max_speed_px, g_px=g_px,
+                                  depth_px=depth_px)
                 fits[a, b] = (fit, x0 + 0.5 * (wm.shape[1] - 1), y0 + 0.5 * (wm.shape[0] - 1))
                 grid_u[a, b], grid_v[a, b] = fit.u, fit.v
                 entered[a, b] = fit.texture >= min_texture
