@@ -201,3 +201,14 @@ def test_volumize_refuses_a_current_of_the_wrong_shape(current_clip, tmp_path):
         f.create_dataset("current_u", data=np.zeros((3, 4), np.float32))
     with pytest.raises(InputError, match="current_u"):
         volumize.run(vel, tmp_path / "VOL.h5", load_config(out / "config.yaml"))
+
+
+def test_cli_current_option(current_clip, invoke, tmp_path):
+    out, _ = current_clip
+    r = invoke("velocity", out / "RECON.h5", "-o", tmp_path / "V.h5", "--config",
+               out / "config.yaml", "--current", "velocimetry")
+    assert r.exit_code == 0, r.output
+    with h5py.File(tmp_path / "V.h5") as f:
+        assert f.attrs["current"] == "velocimetry" and f.attrs["current_measured"]
+    r = invoke("velocity", out / "RECON.h5", "-o", tmp_path / "V.h5", "--current", "river")
+    assert r.exit_code == 2
