@@ -212,3 +212,20 @@ def test_cli_current_option(current_clip, invoke, tmp_path):
         assert f.attrs["current"] == "velocimetry" and f.attrs["current_measured"]
     r = invoke("velocity", out / "RECON.h5", "-o", tmp_path / "V.h5", "--current", "river")
     assert r.exit_code == 2
+
+
+def test_the_velocity_tests_wave_clip_has_no_current(tmp_path):
+    """88x72, 24 frames, 2 cm/px, crossing waves (tests/test_stage_velocity.py's clip), its
+    noiseless intensity: the whole water alone once claimed a current of 0.38 m/s here."""
+    from vidfluid_cli.synthetic import read_truth
+    from vidfluid_cli.synthetic.waves import Wave
+    waves = [Wave(amplitude=0.05 * lam / (2 * np.pi), wavelength=lam, direction_deg=dd, phase=ph)
+             for lam, dd, ph in [(64.0, 10.0, 0.0), (44.0, 65.0, 1.3), (34.0, -35.0, 2.6)]]
+    clip = make_clip(tmp_path / "w", "waves", rows=72, cols=88, frames=24,
+                     meters_per_pixel=0.02, bed_depth_m=0.1, waves=waves)
+    t = read_truth(clip)
+    g, d = 9.81 / 0.02, 0.1 / 0.02
+    c = math.sqrt(g * d)
+    cf = surface_current(t["intensity"], fps=FPS, celerity_px=c, max_speed_px=0.5 * c,
+                         g_px=g, depth_px=d)
+    assert not cf.measured and len(cf.windows) == 4

@@ -318,8 +318,8 @@ def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     Returns
     -------
     CurrentField
-        Fewer than three windows passing: their mean (or the whole water's fit) is the field,
-        uniform; none and no texture over the whole water: zero, ``measured`` False.
+        Fewer than three windows passing: their mean is the field, uniform; a grid that is one
+        window: the whole water's fit; otherwise (no texture): zero, ``measured`` False.
     """
     T, H, W = frames.shape
     wmask = np.ones((H, W), bool) if water is None else np.asarray(water, bool)
@@ -356,7 +356,11 @@ def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     elif len(good):
         u = np.full((H, W), float(np.mean(good[:, 2])))
         v = np.full((H, W), float(np.mean(good[:, 3])))
-    elif whole.texture >= min_texture:
+    elif not fits and whole.texture >= min_texture:
+        # the whole water speaks only where it is a single window: where windows were fitted
+        # and none holds texture, the whole water's finer frequency grid does not make one (on
+        # the 88x72, 24-frame still-wave clip its texture share was 0.09 with every window's
+        # below 0.03, and the current it reported was spurious)
         u, v = np.full((H, W), whole.u), np.full((H, W), whole.v)
     else:
         u, v, measured = np.zeros((H, W)), np.zeros((H, W)), False
