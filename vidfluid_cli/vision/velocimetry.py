@@ -25,7 +25,7 @@ that travel both ways average to no current instead of to their phase speed.
 Interrogation windows and outlier tests, as a PIV user expects: the fit runs per window
 (``window`` px, 50 % overlap). A window counts only where moving texture is found: the
 fraction of its moving spectral energy on the texture plane alone (nearer the plane than the
-cone), the analogue of a correlation peak ratio, must reach ``min_texture``; the waves alone
+cones, on U and at rest), the analogue of a correlation peak ratio, must reach ``min_texture``; the waves alone
 fix the current through their Doppler shift, which a clip of a few seconds resolves too
 coarsely (docs/current.md), so waves without texture report no current rather than a guess.
 The windows then pass the normalised median test (Westerweel & Scarano 2005, eps = 0.1
@@ -42,11 +42,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.interpolate import griddata
 from scipy.ndimage import gaussian_filter
+from scipy.spatial import QhullError
 
 #: normalised median test (Westerweel & Scarano 2005): noise level eps (px/frame) and threshold
 MEDIAN_EPS_PX_PER_FRAME = 0.1
 MEDIAN_THRESHOLD = 2.0
-#: the shortest wave cone frequency c |k| the fit uses, in frequency bins (fps / T, rad/s)
+#: the lowest shallow-water wave frequency c |k| the fit uses, in frequency bins (2 pi fps / T)
 K_MIN_SIGMAS = 3.0
 
 
@@ -374,7 +375,7 @@ def _interpolate(pts: np.ndarray, vals: np.ndarray, xx: np.ndarray, yy: np.ndarr
     """Linear between the window centres, the nearest window's value beyond their hull."""
     try:
         lin = griddata(pts, vals, (xx, yy), method="linear")
-    except Exception:  # collinear centres (one row of windows): no triangulation
+    except QhullError:  # collinear centres (one row of windows): no triangulation
         lin = np.full(xx.shape, np.nan)
     near = griddata(pts, vals, (xx, yy), method="nearest")
     return np.where(np.isfinite(lin), lin, near)
