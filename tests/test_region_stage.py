@@ -192,7 +192,11 @@ def test_floating_body_in_auto_follows_full(floating_pair):
 def test_no_seam_at_the_region_edge(floating_pair, footage, tmp_path):
     """The fluid mesh (the mesh stage at its defaults) has no step larger than 0.5 R where the
     region meets the video: across every edge between a region column and a video column, the
-    mesh's height difference is the footage's within 0.5 R."""
+    mesh's height difference is the footage's within 0.5 R.
+
+    The water's surface is the mesh's largest connected piece: a splash drop in flight over the
+    region's edge (frame 15 holds one 5 R above the water since the speculative direct forcing)
+    is its own small piece of mesh, not a step in the surface."""
     from vidfluid_cli.region import ColumnGrid, mark, region_mask
     from vidfluid_cli.stages import mesh as mesh_stage
     import trimesh
@@ -205,7 +209,9 @@ def test_no_seam_at_the_region_edge(floating_pair, footage, tmp_path):
         box = f["solids/box/position"][()]
         sim_origin = frames_of(auto, "origin")
     for k in (5, 15, 25):
-        verts = np.asarray(trimesh.load(out / f"fluid_{k:05d}.ply", process=False).vertices)
+        mesh = trimesh.load(out / f"fluid_{k:05d}.ply", process=False)
+        pieces = mesh.split(only_watertight=False)
+        verts = np.asarray(max(pieces, key=lambda p: len(p.vertices)).vertices)
         m = column_tops(verts, LO, GRID)
         v = column_tops(video[k], LO, GRID)
         region = column_counts(frames_of(auto)[k][sim_origin[k] != 1], LO, GRID) > 0
