@@ -68,18 +68,11 @@ def _read_volume(path: Path):
         sl = vol.frame_slice(0)
         pos = vol["position"][sl].astype(np.float64)
         vel = vol["velocity"][sl].astype(np.float64)
-        _require_finite_frames(vol, info["domain_min"], info["domain_max"])
+        _require_sound_frames(vol, info["domain_min"], info["domain_max"])
     finally:
         vol.close()
     if len(pos) == 0:
         raise InputError(f"{path}: position: frame 0 holds no particles")
-    require_finite(pos, path, "position", 0)
-    require_finite(vel, path, "velocity", 0)
-    lo, hi = info["domain_min"], info["domain_max"]
-    outside = np.any((pos < lo) | (pos > hi), axis=1)
-    if outside.any():
-        raise InputError(f"{path}: position: {int(outside.sum())} particles of frame 0 lie "
-                         f"outside the box domain_min..domain_max")
     _require_spread(pos, info["particle_radius"], path)
     return info, pos, vel
 
@@ -107,7 +100,7 @@ def _require_spread(pos: np.ndarray, radius: float, path: Path) -> None:
                          f"or unwritten particles")
 
 
-def _require_finite_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 << 18) -> None:
+def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 << 18) -> None:
     """Refuse NaN/inf in any frame of VOLUME.h5, and positions outside the box ``lo``..``hi``
     (m), naming the first bad frame and dataset.
 

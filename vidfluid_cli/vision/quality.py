@@ -22,33 +22,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from .reflectance import reflectance
-
-
-@njit(cache=True, nogil=True)
-def _render(z, ps, qs, inv_norm_s, out):
-    H, W = z.shape
-    for i in range(H):
-        for j in range(W):
-            if W == 1:
-                p = 0.0
-            elif j == 0:
-                p = z[i, 1] - z[i, 0]
-            elif j == W - 1:
-                p = z[i, W - 1] - z[i, W - 2]
-            else:
-                p = 0.5 * (z[i, j + 1] - z[i, j - 1])
-            if H == 1:
-                q = 0.0
-            elif i == 0:
-                q = z[1, j] - z[0, j]
-            elif i == H - 1:
-                q = z[H - 1, j] - z[H - 2, j]
-            else:
-                q = 0.5 * (z[i + 1, j] - z[i - 1, j])
-            out[i, j] = reflectance(p, q, ps, qs, inv_norm_s)
+from .reflectance import render_lambertian
 
 
 def rerender(height: np.ndarray, ps: float, qs: float) -> np.ndarray:
@@ -60,7 +35,7 @@ def rerender(height: np.ndarray, ps: float, qs: float) -> np.ndarray:
     """
     z = np.ascontiguousarray(height, dtype=np.float64)
     out = np.empty_like(z)
-    _render(z, float(ps), float(qs), 1.0 / math.sqrt(1.0 + ps * ps + qs * qs), out)
+    render_lambertian(z, float(ps), float(qs), 1.0 / math.sqrt(1.0 + ps * ps + qs * qs), out)
     return out
 
 

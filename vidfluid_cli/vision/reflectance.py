@@ -43,3 +43,29 @@ def reflectance_dz(p: float, q: float, ps: float, qs: float, inv_norm_s: float) 
     n2 = 1.0 + p * p + q * q
     rn = 1.0 / math.sqrt(n2)
     return inv_norm_s * ((ps + qs) * rn - (p + q) * num * rn / n2)
+
+
+@njit(cache=True, nogil=True)
+def render_lambertian(z, ps, qs, inv_norm_s, out):
+    """R(p, q) of the height field z (H, W) px into ``out``, with central-difference slopes
+    (one-sided at the edges, 0 across a one-pixel dimension); ``inv_norm_s`` 1 / |(ps, qs, 1)|."""
+    H, W = z.shape
+    for i in range(H):
+        for j in range(W):
+            if W == 1:
+                p = 0.0
+            elif j == 0:
+                p = z[i, 1] - z[i, 0]
+            elif j == W - 1:
+                p = z[i, W - 1] - z[i, W - 2]
+            else:
+                p = 0.5 * (z[i, j + 1] - z[i, j - 1])
+            if H == 1:
+                q = 0.0
+            elif i == 0:
+                q = z[1, j] - z[0, j]
+            elif i == H - 1:
+                q = z[H - 1, j] - z[H - 2, j]
+            else:
+                q = 0.5 * (z[i + 1, j] - z[i - 1, j])
+            out[i, j] = reflectance(p, q, ps, qs, inv_norm_s)

@@ -32,7 +32,7 @@ import numpy as np
 import scipy.fft as sfft
 from numba import njit
 
-from .reflectance import reflectance
+from .reflectance import render_lambertian
 
 
 def _fast_len(n: int) -> int:
@@ -96,7 +96,8 @@ class FourierSFS:
         z = self._solve(d)
         for _ in range(self.refine):
             r = np.empty_like(z)
-            _residual(E, z, self.ps, self.qs, 1.0 / self.norm_s, r)
+            render_lambertian(z, self.ps, self.qs, 1.0 / self.norm_s, r)
+            r = E - r  # the residual E - R(p, q)
             r -= r.mean()
             z = z + self._solve(r * self.norm_s)
         return z - z.mean()
@@ -138,27 +139,6 @@ def _pad_mirror_taper(d, PH, PW, pad, wy, wx):
     out = np.empty((PH, PW))
     _pad_fill(np.ascontiguousarray(d, dtype=np.float64), out, pad, wy, wx)
     return out
-
-
-@njit(cache=True, nogil=True)
-def _residual(E, z, ps, qs, inv_norm_s, out):
-    """out = E - R(p, q) with central-difference slopes of z (one-sided at the edges)."""
-    H, W = z.shape
-    for i in range(H):
-        for j in range(W):
-            if j == 0:
-                p = z[i, 1] - z[i, 0]
-            elif j == W - 1:
-                p = z[i, W - 1] - z[i, W - 2]
-            else:
-                p = 0.5 * (z[i, j + 1] - z[i, j - 1])
-            if i == 0:
-                q = z[1, j] - z[0, j]
-            elif i == H - 1:
-                q = z[H - 1, j] - z[H - 2, j]
-            else:
-                q = 0.5 * (z[i + 1, j] - z[i - 1, j])
-            out[i, j] = E[i, j] - reflectance(p, q, ps, qs, inv_norm_s)
 
 
 def fourier_sfs(E: np.ndarray, ps: float, qs: float, *, lam: float = 0.1, pad: int = 8,
