@@ -201,9 +201,9 @@ def test_two_bodies_collide_and_separate(tmp_path):
     assert dist[-1] > dist[k] + 0.01                    # and they separated
 
 def test_solids_recorded_in_sim_h5_and_listed_by_info(tmp_path, invoke):
-    from vidfluid_cli.store.simfile import append_solids_frame, read_solids, read_solids_frame
+    from vidfluid_cli.store import simfile
+    from vidfluid_cli.store.simfile import read_solids, read_solids_frame
     from vidfluid_cli.sph.state import FluidState
-    from vidfluid_cli.store import StageWriter
 
     scene = {"solids": [dict(name="crate", shape="box", size=[0.06, 0.04, 0.04],
                              center=[0.1, 0.1, 0.2], density=500),
@@ -214,19 +214,19 @@ def test_solids_recorded_in_sim_h5_and_listed_by_info(tmp_path, invoke):
     fluid = FluidState(np.zeros((0, 3)), np.zeros((0, 3)), 1.0)
     path = tmp_path / "SIM.h5"
     states = []
-    with StageWriter(path, "simulate", params={}, inputs={}, fps=10.0, meters_per_pixel=0.01,
-                     rows=30, cols=30) as w:
-        for name, shape, dtype in (("frame_offsets", (4,), "i8"), ("position", (0, 3), "f4"),
-                                   ("velocity", (0, 3), "f4"), ("origin", (0,), "u1"),
-                                   ("time", (3,), "f8")):
-            w.create_dataset(name, shape, dtype)
-        for k in range(3):
-            states.append(hook.state())
-            append_solids_frame(w.file, states[-1])
-            for _ in range(10):
-                hook.apply(fluid, np.zeros((len(hook.boundary_particles()[0]), 3)), 0.01)
-        w.file["time"][:] = [0.0, 0.1, 0.2]
-        w.attrs.update(frames_done=3, substeps=30, dt_min=0.01, dt_max=0.01)
+    for k in range(3):
+        states.append(hook.state())
+        for _ in range(10):
+            hook.apply(fluid, np.zeros((len(hook.boundary_particles()[0]), 3)), 0.01)
+    # the writer the stage assembles SIM.h5 with (store.simfile, through store.simpartial)
+    root = dict(params={}, inputs={}, fps=10.0, meters_per_pixel=0.01, rows=30, cols=30)
+    with simfile.create(path, root, {}) as w:
+        empty = np.zeros((0, 3))
+        simfile.write_frames(w, [dict(t=0.1 * k, position=empty, velocity=empty,
+                                      origin=np.zeros(0, np.uint8), solids=st, correction={})
+                                 for k, st in enumerate(states)])
+        simfile.end_frame(w, 3, 30, 0.01, 0.01)
+        simfile.finish(w)
     import h5py
     with h5py.File(path) as f:
         g = f["solids/crate"]

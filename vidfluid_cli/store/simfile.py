@@ -1,17 +1,16 @@
 """SIM.h5 (docs/contract.md "SIM.h5"): its layout, resume slots, solids.
 
 The functions here write the contract's layout onto an open file: :func:`create` (root and
-stage attributes, empty resizable datasets), then per output frame :func:`append_frame` (frame
-data: ``position``/``velocity``/``origin`` rows, ``frame_offsets``, ``time``, ``wall_hits``,
-``correction/…`` statistics, ``solids/<name>/…``), :func:`write_slot` (that frame's
-full-precision solver state in ``resume/slot<k % 2>``) and :func:`end_frame`, and
-:func:`finish`. The simulate stage does not call them on SIM.h5 while it runs: HDF5 is not
+stage attributes, empty resizable datasets), then :func:`write_frames` (per output frame:
+``position``/``velocity``/``origin`` rows, ``frame_offsets``, ``time``, ``wall_hits``,
+``correction/…`` statistics, ``solids/<name>/…``), :func:`fill_slot` (a frame's
+full-precision solver state, in ``resume/slot<k % 2>``), :func:`end_frame` and :func:`finish`. The simulate stage does not call them on SIM.h5 while it runs: HDF5 is not
 crash-safe when appended in place, so its frames go to the sidecar ``SIM.h5.partial/``
 (:mod:`.simpartial`, one small file per frame, renamed in), and SIM.h5 is assembled from there
 with these functions when the run ends.
 
 The solids record (``solids/<name>/{position,orientation,velocity,angular_velocity}`` (F, ·)
-float64, ``body_particles`` and the shape attributes) is written by :func:`append_solids_frame`
+float64, ``body_particles`` and the shape attributes) is written by :func:`write_frames`
 from :meth:`RigidHook.state` snapshots and read back by :func:`read_solids` (for the mesher) and
 :func:`read_solids_frame` (one frame's state).
 """
@@ -80,53 +79,11 @@ def create(path: str | os.PathLike, root: Mapping[str, Any], stage_attrs: Mappin
     return f
 
 
-def _append(ds: h5py.Dataset, data: np.ndarray) -> None:
-    n = ds.shape[0]
-    ds.resize(n + len(data), axis=0)
-    ds[n:] = data
-
-
 # --------------------------------------------------------------------------- one frame
-def append_frame(f: h5py.File, t: float, position: np.ndarray, velocity: np.ndarray,
-                 origin: np.ndarray, solids: Mapping[str, Any] | None,
-                 correction: Mapping[str, Any], wall_hits: int = 0) -> None:
-    """Append one output frame.
-
-    Parameters
-    ----------
-    f : h5py.File
-        SIM.h5 open for writing.
-    t : float
-        Simulated time of the frame, s.
-    position, velocity : (N, 3) arrays
-        m and m/s (stored float32).
-    origin : (N,) uint8
-        0 simulated, 1 added from the video.
-    solids : mapping or None
-        :meth:`RigidHook.state` snapshot (``{"solids": {name: {...}}}``), None without solids.
-    correction : mapping
-        Correction statistics of the frame (names in :data:`CORRECTION_STATS`; missing = NaN).
-    wall_hits : int
-        Particle moves that the solver's wall clamp caught in the interval ending at this frame
-        (runaway particles; 0 at frame 0). Files written before the ``wall_hits`` dataset
-        existed are appended without it.
-    """
-    _append(f["position"], np.asarray(position, dtype=np.float32))
-    _append(f["velocity"], np.asarray(velocity, dtype=np.float32))
-    _append(f["origin"], np.asarray(origin))
-    _append(f["frame_offsets"], np.array([f["position"].shape[0]], dtype=np.int64))
-    _append(f["time"], np.array([t], dtype=np.float64))
-    if "wall_hits" in f:
-        _append(f["wall_hits"], np.array([int(wall_hits)], dtype=np.int64))
-    for name in CORRECTION_STATS:
-        v = correction.get(name, np.nan)
-        _append(f["correction"][name], np.array([float(v) if v is not None else np.nan]))
-    if solids is not None:
-        append_solids_frame(f, solids)
-
-
 def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]]) -> int:
-    """Append many output frames at once: the same file as :func:`append_frame` per frame.
+    """Append output frames: their particle rows, ``frame_offsets``, ``time``, ``wall_hits``,
+    ``correction/…`` statistics and the solids' series (``solids/<name>/…``, created with
+    ``body_particles`` and the shape attributes on first sight).
 
     For assembling SIM.h5 (:mod:`.simpartial`): the particle rows of each frame are written as
     they come, through handles held open for the whole call (HDF5 keeps a dataset's chunk cache
@@ -138,9 +95,10 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]]) -> int:
     f : h5py.File
         SIM.h5 made by :func:`create` (without ``wall_hits`` for a file from before it).
     frames : iterable of mapping
-        Per frame, the arguments of :func:`append_frame`: ``t``, ``position``, ``velocity``,
-        ``origin``, ``solids`` (a :meth:`RigidHook.state`-like snapshot or None),
-        ``correction`` and ``wall_hits``.
+        Per frame: ``t`` (s), ``position``, ``velocity`` ((N, 3) m, m/s; stored float32),
+        ``origin`` (N,), ``solids`` (a :meth:`RigidHook.state`-like snapshot or None),
+        ``correction`` (statistics named in :data:`CORRECTION_STATS`; missing = NaN) and
+        ``wall_hits`` (clamped moves in the interval ending at the frame).
 
     Returns
     -------
@@ -201,30 +159,6 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]]) -> int:
         for key, v in ex.items():
             g.attrs[key] = v
     return n_new
-
-
-def append_solids_frame(f: h5py.File | h5py.Group, state: Mapping[str, Any]) -> None:
-    """Append one frame of every solid from a :meth:`RigidHook.state` snapshot.
-
-    Creates ``solids/<name>`` with its (0, ·) series, ``body_particles`` (float32, body frame,
-    m) and attributes on the first call.
-    """
-    for name, s in state.get("solids", {}).items():
-        g = f.require_group(f"solids/{name}")
-        for key in SOLID_SERIES:
-            if key not in s:
-                continue
-            v = np.asarray(s[key], dtype=np.float64).reshape(1, -1)
-            if key not in g:
-                create_dataset(g, key, (0, v.shape[1]), "f8", maxshape=(None, v.shape[1]),
-                               chunks=(1024, v.shape[1]))
-            _append(g[key], v)
-        if "body_particles" not in g and "body_particles" in s:
-            g.create_dataset("body_particles",
-                             data=np.asarray(s["body_particles"], dtype=np.float32))
-        for key in SOLID_ATTRS:
-            if key in s:
-                g.attrs[key] = s[key]
 
 
 def write_solid_attrs(f: h5py.File | h5py.Group, attrs: Mapping[str, Mapping[str, Any]]) -> None:
@@ -291,16 +225,6 @@ def fill_slot(g: h5py.Group, k: int, state: Mapping[str, np.ndarray] | Any,
     if hook_state is not None:
         _write_tree(g.require_group("hook"), hook_state)
     g.attrs["frame"] = k
-
-
-def write_slot(f: h5py.File, k: int, state: Mapping[str, np.ndarray] | Any,
-               hook_state: Mapping[str, Any] | None) -> None:
-    """Store the full-precision solver state of frame ``k`` in ``resume/slot<k % 2>``
-    (:func:`fill_slot`)."""
-    name = f"resume/slot{k % 2}"
-    if name in f:
-        del f[name]
-    fill_slot(f.require_group(name), k, state, hook_state)
 
 
 def read_slot_group(g: h5py.Group) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:

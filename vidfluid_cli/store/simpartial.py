@@ -26,7 +26,7 @@ docs/robustness.md):
     Output frame k: its rows of ``position``/``velocity``/``origin``, ``time``, ``wall_hits``,
     the ``correction`` statistics and each solid's series, ``body_particles`` and attributes.
 ``state_%06d.h5``
-    The resume slot of frame k (group ``slot``, as :func:`.simfile.write_slot` writes it) and
+    The resume slot of frame k (group ``slot``, as :func:`.simfile.fill_slot` writes it) and
     the running totals (``substeps``, ``dt_min``, ``dt_max``, ``wall_hits_total``); only the
     last two are kept.
 
@@ -578,8 +578,8 @@ class SimWriter:
 
     def _copy_frames(self, f: h5py.File, solid_attrs: Mapping[str, Mapping[str, Any]],
                      done: int) -> None:
-        """Frames 0..done - 1, from base.h5 and the frame files, by :func:`.simfile.write_frames`
-        (the layout of :func:`.simfile.append_frame` per frame), then the solids' placement
+        """Frames 0..done - 1, from base.h5 and the frame files, by :func:`.simfile.write_frames`,
+        then the solids' placement
         attributes."""
         with contextlib.ExitStack() as stack:
             base = None
@@ -593,7 +593,7 @@ class SimWriter:
         simfile.write_solid_attrs(f, solid_attrs)
 
     def _frames(self, base: h5py.File | None, done: int):
-        """Each frame's arguments of :func:`.simfile.append_frame`, in order."""
+        """Each frame's record for :func:`.simfile.write_frames`, in order."""
         if base is not None:
             off = base["frame_offsets"][:self.base_frames + 1]
             for k in range(self.base_frames):
