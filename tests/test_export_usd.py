@@ -174,19 +174,31 @@ def test_camera_is_the_preview_camera(exported):
 def test_vertex_velocity_is_the_kernel_average():
     rng = np.random.default_rng(3)
     p = rng.random((500, 3))
-    # a uniform flow is carried exactly; a linear one to within the kernel's reach
+    # a uniform flow is carried exactly, at any point within reach of a particle
     v = np.tile([0.1, -0.2, 0.3], (500, 1))
     x = rng.random((50, 3)) * 0.6 + 0.2
     np.testing.assert_allclose(vertex_velocity(x, p, v, kernel_radius=0.2), v[:50], rtol=1e-6)
-    # any flow: the kernel average over every particle, computed here by brute force
-    lin = p * [1.0, 0.0, 0.0] + rng.normal(0, 0.1, (500, 3))
-    h = 0.15
+    # a linear flow exactly inside a lattice (the node averages of a symmetric neighbourhood are
+    # the flow at the node, and trilinear interpolation of a linear field is the field)
+    g = np.arange(0.0, 1.0001, 0.06)  # on the nodes (spacing h/2, from the lowest corner - h)
+    lat = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    a = np.array([[0.3, -0.1, 0.0], [0.2, 0.5, 0.1], [0.0, 0.4, -0.2]])
+    x = rng.random((200, 3)) * 0.4 + 0.3
+    np.testing.assert_allclose(vertex_velocity(x, lat, lat @ a.T, kernel_radius=0.12),
+                               x @ a.T, atol=1e-6)
+    # a smooth non-linear flow: near the per-point kernel average over every particle, computed
+    # here by brute force (the node grid smooths it by about a node spacing, h/2)
+    p = rng.random((4000, 3))
+    flow = np.stack([np.sin(4 * p[:, 1]), np.cos(3 * p[:, 0]), p[:, 2] ** 2], axis=1)
+    h = 0.12
     w = np.clip(1 - (np.linalg.norm(x[:, None] - p[None], axis=2) / h) ** 2, 0, None) ** 3
-    np.testing.assert_allclose(vertex_velocity(x, p, lin, kernel_radius=h),
-                               (w @ lin) / w.sum(1, keepdims=True), rtol=1e-5, atol=1e-6)
+    exact = (w @ flow) / w.sum(1, keepdims=True)
+    got = vertex_velocity(x, p, flow, kernel_radius=h)
+    rms = np.sqrt(np.mean(np.sum((got - exact) ** 2, axis=1)))
+    assert rms < 0.05 * np.sqrt(np.mean(np.sum(exact ** 2, axis=1))), rms
     # a vertex beyond the kernel takes its nearest particle's velocity
-    far = vertex_velocity([[5.0, 5, 5]], p, lin, kernel_radius=0.1)
-    np.testing.assert_allclose(far[0], lin[np.argmin(np.linalg.norm(p - 5.0, axis=1))],
+    far = vertex_velocity([[5.0, 5, 5]], p, flow, kernel_radius=0.1)
+    np.testing.assert_allclose(far[0], flow[np.argmin(np.linalg.norm(p - 5.0, axis=1))],
                                rtol=1e-6)
 
 

@@ -314,7 +314,9 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading,
             timing["usd"] += time.perf_counter() - t0
         for k in tqdm(range(n_frames), desc="mesh", unit="frame", disable=None, leave=False):
             t0 = time.perf_counter()
-            pos = np.asarray(sim["position"][sim.frame_slice(k)], dtype=np.float64)
+            sl = sim.frame_slice(k)
+            stored = np.asarray(sim["position"][sl])  # float32, as the USD file stores it
+            pos = stored.astype(np.float64)
             if len(pos):
                 phi, grid = zhu_bridson_field(pos, radius, cell=cell, kernel_radius=kernel)
                 if mcfg.smoothing_cells > 0:
@@ -340,14 +342,13 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading,
             stats.append(dict(particles=int(len(pos)), vertices=int(len(verts)),
                               triangles=int(len(faces))))
             if usd is not None:
-                sl = sim.frame_slice(k)
                 vel = np.asarray(sim["velocity"][sl])
                 origin = (np.asarray(sim["origin"][sl]) if "origin" in sim
                           else np.zeros(len(pos), np.uint8))
                 usd.add_frame(k, water_vertices=verts, water_faces=faces, water_normals=normals,
                               water_velocity=vertex_velocity(verts, pos, vel,
                                                              kernel_radius=kernel),
-                              particles=pos, particle_velocity=vel, origin=origin)
+                              particles=stored, particle_velocity=vel, origin=origin)
                 t_usd = time.perf_counter()
                 timing["usd"] += t_usd - t3
                 t3 = t_usd

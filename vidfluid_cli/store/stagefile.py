@@ -333,9 +333,17 @@ class StageReader:
         self.file = f
         self.stage = stage
         self.attrs: dict[str, Any] = {k: _decode(v) for k, v in f.attrs.items()}
+        self._offsets: np.ndarray | None = None  # frame_offsets, read on first use
+        self._open: dict[str, Any] = {}
 
     def __getitem__(self, name: str) -> h5py.Dataset:
-        return self.file[name]
+        # kept open: HDF5's chunk cache lives with the open dataset, so a frame-by-frame reader
+        # that reopened it decompressed the same 64k-row chunk again for every frame (3 ms a
+        # read on SIM.h5)
+        obj = self._open.get(name)
+        if obj is None:
+            obj = self._open[name] = self.file[name]
+        return obj
 
     def __contains__(self, name: str) -> bool:
         return name in self.file
@@ -372,8 +380,9 @@ class StageReader:
 
     def frame_slice(self, k: int) -> slice:
         """Rows of frame ``k`` in the concatenated particle datasets."""
-        off = self.file["frame_offsets"]
-        return slice(int(off[k]), int(off[k + 1]))
+        if self._offsets is None:  # read once: two element reads per call were ~1 ms a frame
+            self._offsets = np.asarray(self.file["frame_offsets"][...], dtype=np.int64)
+        return slice(int(self._offsets[k]), int(self._offsets[k + 1]))
 
     def close(self) -> None:
         self.file.close()
