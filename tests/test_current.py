@@ -14,14 +14,15 @@ import pytest
 from scipy.ndimage import gaussian_filter, map_coordinates
 
 from vidfluid_cli.config import load_config
-from vidfluid_cli.stages import reconstruct, velocity, volumize
+from vidfluid_cli.stages import reconstruct, simulate, velocity, volumize
+from vidfluid_cli.store import open_stage
 from vidfluid_cli.synthetic import make_clip
 from vidfluid_cli.synthetic.render import ShadingParams, render_frame
 from vidfluid_cli.synthetic.scenes import default_waves
 from vidfluid_cli.synthetic.waves import LinearWaves
 from vidfluid_cli.vision.velocimetry import (fit_current, normalised_median_test,
                                              speed_direction, surface_current)
-from vidfluid_cli.volume.lattice import volume_particles
+from vidfluid_cli.volume.lattice import lattice_columns, volume_particles
 
 FPS = 25.0
 #: the acceptance current, m/s along +column and +row (0.32 m/s, Froude 0.33 in 0.1 m)
@@ -212,6 +213,68 @@ def test_cli_current_option(current_clip, invoke, tmp_path):
         assert f.attrs["current"] == "velocimetry" and f.attrs["current_measured"]
     r = invoke("velocity", out / "RECON.h5", "-o", tmp_path / "V.h5", "--current", "river")
     assert r.exit_code == 2
+
+
+def test_shifted_lattice_keeps_its_cells_in_the_frame():
+    """A lattice moved by o (mod 2R): the centred lattice's columns plus o, none outside."""
+    R = 1.5
+    for n_px in (96, 97, 100):
+        x0, _ = lattice_columns(10, n_px, R)
+        for o in (0.7, 2.9, -1.2, 3.0 + 0.7):
+            xs, _ = lattice_columns(10, n_px, R, (o, 0.0))
+            assert np.all(xs - R >= -0.5 - 1e-9) and np.all(xs + R <= n_px - 0.5 + 1e-9)
+            assert np.allclose(np.diff(xs), 2 * R) and len(x0) - 1 <= len(xs) <= len(x0) + 1
+            shift = np.fmod(xs[0] - x0[0], 2 * R)
+            assert min(abs(shift - math.fmod(o, 2 * R)) % (2 * R),
+                       2 * R - abs(shift - math.fmod(o, 2 * R)) % (2 * R)) < 1e-9
+    xs, ys = lattice_columns(72, 96, R, (0.0, 0.0))
+    assert np.array_equal(xs, lattice_columns(72, 96, R)[0])
+
+
+def test_volume_lattice_moves_with_the_current(current_clip):
+    """Frame k's particles are frame 0's lattice carried k / fps by the current's depth mean."""
+    out, _ = current_clip
+    with h5py.File(out / "VELOCITY.h5") as f:
+        mean = np.array([f.attrs["current_mean_u"], f.attrs["current_mean_v"]])
+        s = float(f.attrs["meters_per_pixel"])
+    with h5py.File(out / "VOLUME.h5") as f:
+        drift = f.attrs["lattice_drift_px_s"]
+        o = f["frame_offsets"][()]
+        x = [np.unique(f["position"][o[k]:o[k + 1], 0]) for k in (0, 1)]
+        y = [np.unique(f["position"][o[k]:o[k + 1], 1]) for k in (0, 1)]
+        spacing = 2 * float(f.attrs["particle_radius"])
+    assert np.allclose(drift, 7 / 8 * mean)
+    # world X along +column, world Y against +row; compare modulo one spacing
+    for axis, got, want in ((0, x, drift[0]), (1, y, -drift[1])):
+        step = float(np.fmod(got[1][0] - got[0][0] + 10 * spacing, spacing))
+        expect = float(np.fmod(want * s / FPS + 10 * spacing, spacing))
+        assert min(abs(step - expect), spacing - abs(step - expect)) < 1e-5, (axis, step, expect)
+
+
+def test_acceptance_a_dropped_ball_drifts_with_the_current(current_clip, tmp_path):
+    """Issue 17: a ball dropped into the synthetic current drifts at the surface speed within
+    20 % after 1 s. simulate at its defaults (region auto, correction on) with a scene holding
+    a floating ball (r 4 cm, 500 kg/m^3) set down at rest on the surface. The ball's velocity
+    at one instant swings with the waves (+-0.1 m/s over a frame), so the measure is its mean
+    velocity over 0.48-1.00 s (frames 12 to 25: its displacement over that time), against the
+    truth current; the first half-second is its spin-up from rest (docs/current.md)."""
+    out, _ = current_clip
+    scene = tmp_path / "scene.yaml"
+    scene.write_text("solids:\n  - {name: ball, shape: sphere, radius: 0.04, density: 500, "
+                     "center: [0.3, 0.36, 0.1]}\n")
+    cfg = load_config(out / "config.yaml", VELOCIMETRY)
+    simulate.run(out / "VOLUME.h5", tmp_path / "SIM.h5", cfg, frames=25, scene_path=scene,
+                 progress=False)
+    with open_stage(tmp_path / "SIM.h5", "simulate") as f:
+        assert f.attrs["region"] == "auto" and f.attrs["correction_applied"]
+        p = f["solids/ball/position"][()]
+    mean = (p[25, :2] - p[12, :2]) / (13 / FPS)
+    speed, direction = speed_direction(mean[0], -mean[1])  # world Y points up the rows
+    true_speed, true_dir = speed_direction(*CURRENT)
+    # measured: 0.298 m/s toward 22.1 deg (-8 %, +0.3 deg) against 0.323 m/s toward 21.8 deg;
+    # before the lattice moved with the current: -19 % (region full: toward 3 deg)
+    assert abs(speed - true_speed) < 0.20 * true_speed, (speed, true_speed)
+    assert abs(direction - true_dir) < 10.0, (direction, true_dir)
 
 
 def test_the_velocity_tests_wave_clip_has_no_current(tmp_path):

@@ -52,6 +52,23 @@ def default_radius(height: np.ndarray, *, meters_per_pixel: float, bed_depth_m: 
     return r
 
 
+def lattice_drift(mean_u: float, mean_v: float, exponent: float, path: Path
+                  ) -> tuple[float, float]:
+    """The lattice's velocity, px/s along +column and +row: the current's depth mean.
+
+    ``mean_u``, ``mean_v`` (px/s) are VELOCITY.h5's ``current_mean_u``/``current_mean_v``, the
+    surface current over the water; its depth mean under the power law (Z / H)^e is
+    1 / (1 + e) of it (docs/current.md). Moving the lattice so makes the particles of frame
+    k + 1 the water of frame k carried downstream, so the correction's pairing does not pull
+    the simulated water back upstream every frame.
+    """
+    for name, val in (("current_mean_u", mean_u), ("current_mean_v", mean_v)):
+        if not math.isfinite(val):
+            raise InputError(f"{path}: {name} = {val}: expected a finite current (px/s)")
+    k = 1.0 / (1.0 + exponent)
+    return (k * mean_u, k * mean_v)
+
+
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
         replace_stale: bool = False) -> StageResult:
     """Fill every frame of VELOCITY.h5 with particles and write VOLUME.h5.
@@ -87,6 +104,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         water = read_water_mask(r, input_path, rows, cols) if "water_mask" in r else None
         # the steady current (docs/current.md): its surface value, for the power-law profile
         current_u = current_v = None
+        drift = (0.0, 0.0)  # the lattice's speed, px/s along +column, +row
         expo = float(r.attrs.get("current_profile_exponent", 1.0 / 7.0))
         if "current_u" in r and "current_v" in r:
             current_u = r["current_u"][()].astype(np.float64)
@@ -99,6 +117,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             if not (math.isfinite(expo) and 0 < expo <= 1):
                 raise InputError(f"{input_path}: current_profile_exponent = {expo}: expected "
                                  f"0 < e <= 1")
+            if bool(r.attrs.get("current_measured", False)):
+                drift = lattice_drift(float(r.attrs["current_mean_u"]),
+                                      float(r.attrs["current_mean_v"]), expo, input_path)
     for name, arr in (("height", height), ("u", u), ("v", v)):
         for k in range(arr.shape[0]):
             require_finite(arr[k], input_path, name, k)
@@ -112,11 +133,14 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                         overwrite=overwrite, replace_stale=replace_stale):
         return StageResult(output_path, skipped=True, summary="already current")
     T = height.shape[0]
+    # the lattice of frame k, moved with the current (docs/current.md "Carried between frames")
+    shifts = [(drift[0] * k / fps, drift[1] * k / fps) for k in range(T)]
     radius_px = vc.radius_px if vc.radius_px is not None else default_radius(
         height, meters_per_pixel=s, bed_depth_m=d, max_particles=vc.max_particles, water=water)
     radius_m = radius_px * s
-    counts = [int(column_counts(height[k], radius_px, meters_per_pixel=s,
-                                bed_depth_m=d, water=water).sum()) for k in range(T)]
+    counts = [int(column_counts(height[k], radius_px, meters_per_pixel=s, bed_depth_m=d,
+                                water=water, lattice_offset_px=shifts[k]).sum())
+              for k in range(T)]
     if water is not None and max(counts) == 0:
         raise InputError(f"{input_path}: water_mask: no lattice column (spacing 2R = "
                          f"{2 * radius_px:.3g} px) has its centre on a water pixel; give a "
@@ -147,7 +171,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                                  meters_per_pixel=s, bed_depth_m=d,
                                  surface_velocity_factor=vc.surface_velocity_factor,
                                  water=water, current_u=current_u, current_v=current_v,
-                                 current_exponent=expo)
+                                 current_exponent=expo, lattice_offset_px=shifts[k])
             vel = p["velocity"]
             if vc.smoothing:
                 vel = smooth_velocities(p["position"], vel, p["offsets"], p["columns"],
@@ -166,6 +190,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         w.attrs["domain_min"] = domain_min
         w.attrs["domain_max"] = domain_max
         w.attrs["bed_depth_m"] = d
+        w.attrs["lattice_drift_px_s"] = np.asarray(drift, np.float64)
     seconds = time.perf_counter() - t0
     summary = (f"{T} frames, {min(counts)}-{max(counts)} particles per frame, R = "
                f"{radius_px:.3g} px = {radius_m:.3g} m"

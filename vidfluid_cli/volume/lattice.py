@@ -37,8 +37,21 @@ from numba import njit, prange
 
 
 
-def lattice_columns(rows: int, cols: int, radius_px: float) -> tuple[np.ndarray, np.ndarray]:
+def lattice_columns(rows: int, cols: int, radius_px: float,
+                    offset_px: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     """Column centres of the 2R lattice, in fractional pixel coordinates.
+
+    Parameters
+    ----------
+    rows, cols : int
+        Frame size, px.
+    radius_px : float
+        Particle radius R, px (the lattice's spacing is 2R).
+    offset_px : (2,) float
+        Shift of the lattice along +column and +row, px (volumize moves the lattice with the
+        current, docs/current.md). Taken modulo 2R; the columns kept are those whose whole
+        2R cell lies in the frame, so a shifted lattice may hold one column fewer along an axis.
+        (0, 0): the centred lattice, exactly as without it.
 
     Returns
     -------
@@ -48,11 +61,19 @@ def lattice_columns(rows: int, cols: int, radius_px: float) -> tuple[np.ndarray,
         Row coordinate (px) of each lattice row.
     """
     step = 2.0 * radius_px
-    nx = max(1, int(math.floor(cols / step + 1e-9)))
-    ny = max(1, int(math.floor(rows / step + 1e-9)))
-    x0 = -0.5 + 0.5 * (cols - nx * step) + radius_px
-    y0 = -0.5 + 0.5 * (rows - ny * step) + radius_px
-    return x0 + step * np.arange(nx), y0 + step * np.arange(ny)
+
+    def axis(n_px: int, offset: float) -> np.ndarray:
+        n = max(1, int(math.floor(n_px / step + 1e-9)))
+        first = -0.5 + 0.5 * (n_px - n * step) + radius_px
+        o = math.fmod(float(offset), step)
+        if o == 0.0 or n_px < step:
+            return first + step * np.arange(n)
+        # the centred lattice moved by o (mod 2R): the columns whose cell lies in the frame
+        c = first + o + step * np.arange(-1, n + 1)
+        keep = (c - radius_px >= -0.5 - 1e-9) & (c + radius_px <= n_px - 0.5 + 1e-9)
+        return c[keep]
+
+    return axis(cols, offset_px[0]), axis(rows, offset_px[1])
 
 
 @njit(cache=True, inline="always")
@@ -115,13 +136,15 @@ def wet_columns(water: np.ndarray | None, xs: np.ndarray, ys: np.ndarray) -> np.
 
 
 def column_counts(eta: np.ndarray, radius_px: float, *, meters_per_pixel: float,
-                  bed_depth_m: float, water: np.ndarray | None = None) -> np.ndarray:
+                  bed_depth_m: float, water: np.ndarray | None = None,
+                  lattice_offset_px: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
     """Particles per lattice column, (ny, nx) int64 (for the count before writing).
 
     ``water`` (H, W) bool marks the water pixels (None: all); bank columns hold none.
+    ``lattice_offset_px``: the lattice's shift, px (:func:`lattice_columns`).
     """
     eta = np.ascontiguousarray(eta, dtype=np.float64)
-    xs, ys = lattice_columns(*eta.shape, radius_px)
+    xs, ys = lattice_columns(*eta.shape, radius_px, lattice_offset_px)
     counts = np.empty((len(ys), len(xs)), np.int64)
     _column_counts(eta, xs, ys, radius_px * meters_per_pixel, float(meters_per_pixel),
                    float(bed_depth_m), wet_columns(water, xs, ys), counts)
@@ -179,7 +202,9 @@ def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.nd
                      surface_velocity_factor: float = 1.0,
                      water: np.ndarray | None = None,
                      current_u: np.ndarray | None = None, current_v: np.ndarray | None = None,
-                     current_exponent: float = 1.0 / 7.0) -> dict[str, np.ndarray]:
+                     current_exponent: float = 1.0 / 7.0,
+                     lattice_offset_px: tuple[float, float] = (0.0, 0.0)
+                     ) -> dict[str, np.ndarray]:
     """Particles of one frame, from the bed to the surface (module docstring).
 
     Parameters
@@ -203,6 +228,10 @@ def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.nd
         (the result is then exactly that of the linear profile alone).
     current_exponent : float
         e of the current's power-law profile (Z / H)^e.
+    lattice_offset_px : (2,) float
+        Shift of the lattice along +column and +row, px (:func:`lattice_columns`): volumize
+        moves it with the current's depth mean, so the particles of consecutive frames are the
+        same water carried downstream (docs/current.md). (0, 0): the centred lattice.
 
     Returns
     -------
@@ -214,7 +243,7 @@ def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.nd
     eta = np.ascontiguousarray(eta, dtype=np.float64)
     rows, cols = eta.shape
     s, d = float(meters_per_pixel), float(bed_depth_m)
-    xs, ys = lattice_columns(rows, cols, radius_px)
+    xs, ys = lattice_columns(rows, cols, radius_px, lattice_offset_px)
     counts = np.empty((len(ys), len(xs)), np.int64)
     radius_m = radius_px * s
     _column_counts(eta, xs, ys, radius_m, s, d, wet_columns(water, xs, ys), counts)
