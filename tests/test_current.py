@@ -232,7 +232,7 @@ def test_shifted_lattice_keeps_its_cells_in_the_frame():
 
 
 def test_volume_lattice_moves_with_the_current(current_clip):
-    """Frame k's particles are frame 0's lattice carried k / fps by the current's depth mean."""
+    """Frame k's particles are frame 0's lattice carried k / fps by the surface current."""
     out, _ = current_clip
     with h5py.File(out / "VELOCITY.h5") as f:
         mean = np.array([f.attrs["current_mean_u"], f.attrs["current_mean_v"]])
@@ -243,7 +243,7 @@ def test_volume_lattice_moves_with_the_current(current_clip):
         x = [np.unique(f["position"][o[k]:o[k + 1], 0]) for k in (0, 1)]
         y = [np.unique(f["position"][o[k]:o[k + 1], 1]) for k in (0, 1)]
         spacing = 2 * float(f.attrs["particle_radius"])
-    assert np.allclose(drift, 7 / 8 * mean)
+    assert np.allclose(drift, mean)
     # world X along +column, world Y against +row; compare modulo one spacing
     for axis, got, want in ((0, x, drift[0]), (1, y, -drift[1])):
         step = float(np.fmod(got[1][0] - got[0][0] + 10 * spacing, spacing))
@@ -271,8 +271,9 @@ def test_acceptance_a_dropped_ball_drifts_with_the_current(current_clip, tmp_pat
     mean = (p[25, :2] - p[12, :2]) / (13 / FPS)
     speed, direction = speed_direction(mean[0], -mean[1])  # world Y points up the rows
     true_speed, true_dir = speed_direction(*CURRENT)
-    # measured: 0.298 m/s toward 22.1 deg (-8 %, +0.3 deg) against 0.323 m/s toward 21.8 deg;
-    # before the lattice moved with the current: -19 % (region full: toward 3 deg)
+    # measured: 0.331 m/s toward 25.3 deg (+2 %, +3.5 deg) against 0.323 m/s toward 21.8 deg;
+    # on the fixed lattice (before it moved with the current) 0.261 m/s toward 23.2 deg (-19 %),
+    # with region full toward 3.8 deg; other drop points -30 to -43 % (docs/current.md)
     assert abs(speed - true_speed) < 0.20 * true_speed, (speed, true_speed)
     assert abs(direction - true_dir) < 10.0, (direction, true_dir)
 

@@ -52,21 +52,20 @@ def default_radius(height: np.ndarray, *, meters_per_pixel: float, bed_depth_m: 
     return r
 
 
-def lattice_drift(mean_u: float, mean_v: float, exponent: float, path: Path
-                  ) -> tuple[float, float]:
-    """The lattice's velocity, px/s along +column and +row: the current's depth mean.
+def lattice_drift(mean_u: float, mean_v: float, path: Path) -> tuple[float, float]:
+    """The lattice's velocity, px/s along +column and +row: the measured surface current.
 
     ``mean_u``, ``mean_v`` (px/s) are VELOCITY.h5's ``current_mean_u``/``current_mean_v``, the
-    surface current over the water; its depth mean under the power law (Z / H)^e is
-    1 / (1 + e) of it (docs/current.md). Moving the lattice so makes the particles of frame
-    k + 1 the water of frame k carried downstream, so the correction's pairing does not pull
-    the simulated water back upstream every frame.
+    surface current over the water. Moving the lattice so makes the surface particles of frame
+    k + 1 the surface water of frame k carried downstream, so the correction's pairing (which
+    puts a matched particle on the video's position) no longer pulls the simulated water back
+    upstream every frame. The surface speed, not the depth mean: the surface is what the
+    footage shows and what floating bodies ride on (docs/current.md "Carried between frames").
     """
     for name, val in (("current_mean_u", mean_u), ("current_mean_v", mean_v)):
         if not math.isfinite(val):
             raise InputError(f"{path}: {name} = {val}: expected a finite current (px/s)")
-    k = 1.0 / (1.0 + exponent)
-    return (k * mean_u, k * mean_v)
+    return (float(mean_u), float(mean_v))
 
 
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
@@ -119,7 +118,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                                  f"0 < e <= 1")
             if bool(r.attrs.get("current_measured", False)):
                 drift = lattice_drift(float(r.attrs["current_mean_u"]),
-                                      float(r.attrs["current_mean_v"]), expo, input_path)
+                                      float(r.attrs["current_mean_v"]), input_path)
     for name, arr in (("height", height), ("u", u), ("v", v)):
         for k in range(arr.shape[0]):
             require_finite(arr[k], input_path, name, k)

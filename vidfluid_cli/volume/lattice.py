@@ -230,8 +230,8 @@ def volume_particles(eta: np.ndarray, eta_t: np.ndarray, u: np.ndarray, v: np.nd
         e of the current's power-law profile (Z / H)^e.
     lattice_offset_px : (2,) float
         Shift of the lattice along +column and +row, px (:func:`lattice_columns`): volumize
-        moves it with the current's depth mean, so the particles of consecutive frames are the
-        same water carried downstream (docs/current.md). (0, 0): the centred lattice.
+        moves it with the surface current, so the surface particles of consecutive frames are
+        the same water carried downstream (docs/current.md). (0, 0): the centred lattice.
 
     Returns
     -------
