@@ -20,8 +20,9 @@ from vidfluid_cli.synthetic import make_clip
 from vidfluid_cli.synthetic.render import ShadingParams, render_frame
 from vidfluid_cli.synthetic.scenes import default_waves
 from vidfluid_cli.synthetic.waves import LinearWaves
-from vidfluid_cli.vision.velocimetry import (fit_current, normalised_median_test,
-                                             speed_direction, surface_current)
+from vidfluid_cli.vision.velocimetry import (MIN_TEXTURE_BINS, fit_current,
+                                             normalised_median_test, speed_direction,
+                                             surface_current)
 from vidfluid_cli.volume.lattice import lattice_columns, volume_particles
 
 FPS = 25.0
@@ -68,6 +69,30 @@ def test_still_waves_report_no_current(dispersive):
     assert cf.texture < 0.05  # measured 0.003: the waves lie on the cone, not the plane
     assert np.all(cf.u == 0) and np.all(cf.v == 0)
     assert np.all(cf.windows[:, 7] == 0)
+
+
+def translated_lines(U, T=40, H=72, W=96):
+    """Three sinusoids moved by U (px/s): a 'texture' of three spectral lines, what the shading's
+    products of a few wave trains look like to the fit (T, H, W)."""
+    y, x = np.mgrid[0:H, 0:W].astype(np.float64)
+    ks = [(0.5, 0.1), (0.2, -0.45), (-0.35, 0.3)]  # rad/px
+    return np.stack([sum(np.cos(kx * (x - U[0] * k / FPS) + ky * (y - U[1] * k / FPS) + j)
+                         for j, (kx, ky) in enumerate(ks)) for k in range(T)])
+
+
+def test_texture_must_fill_its_plane():
+    """A broadband texture spreads its plane's energy over hundreds of bins and is a current;
+    three translated sinusoids put the same share on a plane in a few bins and are not."""
+    U = (30.0, -12.0)
+    broad = fit_current(translated_texture(U), fps=FPS, celerity_px=99.0)
+    lines = fit_current(translated_lines(U), fps=FPS, celerity_px=99.0)
+    # measured: 224 bins against 46 (each Hann-windowed line spreads over ~15 bins)
+    assert broad.texture_bins > 2 * MIN_TEXTURE_BINS, broad
+    assert lines.texture > 0.5 and lines.texture_bins < 0.7 * MIN_TEXTURE_BINS, lines
+    assert surface_current(translated_texture(U), fps=FPS, celerity_px=99.0).measured
+    cf = surface_current(translated_lines(U), fps=FPS, celerity_px=99.0)
+    assert not cf.measured and not cf.u.any() and np.all(cf.windows[:, 7] == 0)
+    assert np.all(cf.windows[:, 6] > 0.5)  # the texture share alone would have passed them
 
 
 def test_fit_wraps_temporal_aliasing():

@@ -25,7 +25,9 @@ that travel both ways average to no current instead of to their phase speed.
 Interrogation windows and outlier tests, as a PIV user expects: the fit runs per window
 (``window`` px, 50 % overlap). A window counts only where moving texture is found: the
 fraction of its moving spectral energy on the texture plane alone (nearer the plane than the
-cones, on U and at rest), the analogue of a correlation peak ratio, must reach ``min_texture``; the waves alone
+cones, on U and at rest), the analogue of a correlation peak ratio, must reach ``min_texture``,
+and that energy must fill its plane (spread over at least :data:`MIN_TEXTURE_BINS` bins, as
+broadband texture does, where a few spectral lines of the waves' shading do not); the waves alone
 fix the current through their Doppler shift, which a clip of a few seconds resolves too
 coarsely (docs/current.md), so waves without texture report no current rather than a guess.
 The windows then pass the normalised median test (Westerweel & Scarano 2005, eps = 0.1
@@ -49,6 +51,14 @@ MEDIAN_EPS_PX_PER_FRAME = 0.1
 MEDIAN_THRESHOLD = 2.0
 #: the lowest shallow-water wave frequency c |k| the fit uses, in frequency bins (2 pi fps / T)
 K_MIN_SIGMAS = 3.0
+#: fewest spectral bins, effectively, that a window's texture energy must spread over (of the
+#: ``top_bins`` = 1500 most energetic): texture carried by a current is broadband and fills its
+#: plane (measured 123-147 on the synthetic current clip, 93-185 (min, median) on the same at
+#: paper size, 200-320 in the Geul's passing windows),
+#: while what else a plane can catch is a few spectral lines (the shading's products of a few
+#: wave trains, a ringing hump's modes: 9-17 on the paper-size still-wave clip, 12-45 on the
+#: paper-size hump, whose windows had passed the texture share; docs/current.md)
+MIN_TEXTURE_BINS = 80.0
 
 
 @dataclass(frozen=True)
@@ -66,6 +76,9 @@ class CurrentFit:
     texture : float
         Fraction of the moving spectral energy on the texture plane alone (nearer the plane
         than the wave cone): what only a current carrying texture explains.
+    texture_bins : float
+        How many spectral bins that energy spreads over, effectively: (sum e)^2 / sum e^2 over
+        the bins' plane-alone energies e (:data:`MIN_TEXTURE_BINS`).
     """
 
     u: float
@@ -73,6 +86,7 @@ class CurrentFit:
     explained: float
     explained_at_rest: float
     texture: float
+    texture_bins: float = 0.0
 
 
 def _spectrum(frames: np.ndarray, water: np.ndarray | None, fps: float, top_bins: int,
@@ -110,17 +124,10 @@ def _spectrum(frames: np.ndarray, water: np.ndarray | None, fps: float, top_bins
     return p[idx], kxs[idx], kys[idx], oms[idx]
 
 
-def _explained(U: np.ndarray, p, kx, ky, om, speeds, sigma: float, fps: float,
-               plane_only: bool = False) -> np.ndarray:
-    """Energy fraction on the plane and cones of each candidate current U (M, 2) px/s.
-
-    ``speeds`` lists the waves' frequency in still water per bin, sigma_j(|k|) (rad/s), one
-    array per dispersion relation; each gives a cone omega = k . U +- sigma_j.
-    With ``plane_only`` the fraction on the texture plane alone, counting a bin only where the
-    plane is nearer than every cone, both on U and at rest: energy that neither waves on the
-    current nor waves on still water explain (a candidate U can always move its own cones off
-    still waves and claim them for its plane; the rest cones take them back).
-    """
+def _weights(U: np.ndarray, kx, ky, om, speeds, sigma: float, fps: float,
+             plane_only: bool = False) -> np.ndarray:
+    """(M, N) weight of each of N bins on the plane and cones of each candidate current U
+    (M, 2) px/s (:func:`_explained`)."""
     period = 2 * np.pi * fps
 
     def dist(pred):
@@ -132,10 +139,22 @@ def _explained(U: np.ndarray, p, kx, ky, om, speeds, sigma: float, fps: float,
     cone = np.minimum.reduce([dist(kU + sign * w[None, :]) for w in speeds for sign in (1, -1)])
     if plane_only:
         rest = np.minimum.reduce([dist(sign * w[None, :]) for w in speeds for sign in (1, -1)])
-        w = np.where(plane < np.minimum(cone, rest), np.exp(-0.5 * (plane / sigma) ** 2), 0.0)
-    else:
-        w = np.exp(-0.5 * (np.minimum(plane, cone) / sigma) ** 2)
-    return (w @ p) / p.sum()
+        return np.where(plane < np.minimum(cone, rest), np.exp(-0.5 * (plane / sigma) ** 2), 0.0)
+    return np.exp(-0.5 * (np.minimum(plane, cone) / sigma) ** 2)
+
+
+def _explained(U: np.ndarray, p, kx, ky, om, speeds, sigma: float, fps: float,
+               plane_only: bool = False) -> np.ndarray:
+    """Energy fraction on the plane and cones of each candidate current U (M, 2) px/s.
+
+    ``speeds`` lists the waves' frequency in still water per bin, sigma_j(|k|) (rad/s), one
+    array per dispersion relation; each gives a cone omega = k . U +- sigma_j.
+    With ``plane_only`` the fraction on the texture plane alone, counting a bin only where the
+    plane is nearer than every cone, both on U and at rest: energy that neither waves on the
+    current nor waves on still water explain (a candidate U can always move its own cones off
+    still waves and claim them for its plane; the rest cones take them back).
+    """
+    return (_weights(U, kx, ky, om, speeds, sigma, fps, plane_only) @ p) / p.sum()
 
 
 def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
@@ -205,8 +224,10 @@ def fit_current(frames: np.ndarray, *, fps: float, celerity_px: float,
         # the coarse level searches every current; the finer ones only around the best
         step, half = step / 4.0, 5
     best = float(_explained(centre[None, :], p, kx, ky, om, speeds, sigma, fps)[0])
-    texture = float(_explained(centre[None, :], p, kx, ky, om, speeds, sigma, fps, True)[0])
-    return CurrentFit(float(centre[0]), float(centre[1]), best, rest, texture)
+    e = _weights(centre[None, :], kx, ky, om, speeds, sigma, fps, True)[0] * p
+    texture = float(e.sum() / p.sum())
+    bins = float(e.sum() ** 2 / (e ** 2).sum()) if e.any() else 0.0
+    return CurrentFit(float(centre[0]), float(centre[1]), best, rest, texture, bins)
 
 
 def window_starts(n: int, window: int) -> list[int]:
@@ -266,9 +287,9 @@ class CurrentField:
         texture was found).
     mean_u, mean_v : float
         Its mean over the water, px/s.
-    windows : (n, 8) float64
+    windows : (n, 9) float64
         Per window: centre column, centre row (px), u, v (px/s), explained, explained at rest,
-        texture, passed (1/0: the texture and median tests).
+        texture, passed (1/0: the texture and median tests), texture bins.
     explained, texture : float
         The whole water's fit (:class:`CurrentFit`).
     measured : bool
@@ -306,7 +327,8 @@ def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     window : int
         Interrogation window, px (50 % overlap); a grid smaller than it is one window.
     min_texture : float
-        Windows where less of the moving energy lies on the texture plane alone are dropped:
+        Windows where less of the moving energy lies on the texture plane alone, or where it
+        spreads over fewer than :data:`MIN_TEXTURE_BINS` spectral bins, are dropped:
         without moving texture the fit rests on the waves' Doppler shift, which a short clip
         resolves too coarsely (module docstring; docs/current.md has the measurements).
     min_water : float
@@ -343,12 +365,13 @@ def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
                                   depth_px=depth_px)
                 fits[a, b] = (fit, x0 + 0.5 * (wm.shape[1] - 1), y0 + 0.5 * (wm.shape[0] - 1))
                 grid_u[a, b], grid_v[a, b] = fit.u, fit.v
-                entered[a, b] = fit.texture >= min_texture
+                entered[a, b] = (fit.texture >= min_texture
+                                 and fit.texture_bins >= MIN_TEXTURE_BINS)
     passed = normalised_median_test(grid_u, grid_v, entered,
                                     eps=MEDIAN_EPS_PX_PER_FRAME * fps)
     rows = [(cx, cy, fit.u, fit.v, fit.explained, fit.explained_at_rest, fit.texture,
-             float(passed[a, b])) for (a, b), (fit, cx, cy) in fits.items()]
-    table = np.array(rows, np.float64).reshape(-1, 8)
+             float(passed[a, b]), fit.texture_bins) for (a, b), (fit, cx, cy) in fits.items()]
+    table = np.array(rows, np.float64).reshape(-1, 9)
     good = table[table[:, 7] > 0]
     measured = True
     if len(good) >= 3:
@@ -357,7 +380,7 @@ def surface_current(frames: np.ndarray, *, fps: float, celerity_px: float,
     elif len(good):
         u = np.full((H, W), float(np.mean(good[:, 2])))
         v = np.full((H, W), float(np.mean(good[:, 3])))
-    elif not fits and whole.texture >= min_texture:
+    elif not fits and whole.texture >= min_texture and whole.texture_bins >= MIN_TEXTURE_BINS:
         # the whole water speaks only where it is a single window: where windows were fitted
         # and none holds texture, the whole water's finer frequency grid does not make one (on
         # the 88x72, 24-frame still-wave clip its texture share was 0.09 with every window's
