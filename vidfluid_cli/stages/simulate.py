@@ -68,7 +68,8 @@ def _read_volume(path: Path):
         sl = vol.frame_slice(0)
         pos = vol["position"][sl].astype(np.float64)
         vel = vol["velocity"][sl].astype(np.float64)
-        _require_sound_frames(vol, info["domain_min"], info["domain_max"])
+        info["frame_offsets"], info["fastest"] = _require_sound_frames(
+            vol, info["domain_min"], info["domain_max"])
     finally:
         vol.close()
     if len(pos) == 0:
@@ -100,9 +101,13 @@ def _require_spread(pos: np.ndarray, radius: float, path: Path) -> None:
                          f"or unwritten particles")
 
 
-def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 << 18) -> None:
+def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 << 18
+                          ) -> tuple[np.ndarray, np.ndarray]:
     """Refuse NaN/inf in any frame of VOLUME.h5, and positions outside the box ``lo``..``hi``
     (m), naming the first bad frame and dataset.
+
+    Returns ``frame_offsets`` (F + 1,) int64 and each frame's fastest particle speed (F,) m/s
+    (what the velocity cap needs to know whether a frame can be copied as it is stored).
 
     Checked once when the file is opened, before any work: the correction reads frame k + 1
     only after k intervals were simulated, so a bad late frame would otherwise fail minutes in
@@ -113,6 +118,8 @@ def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 <<
 
     def frame_of(row: int) -> int:
         return int(np.searchsorted(offsets, row, side="right")) - 1
+
+    fastest = np.zeros(max(len(offsets) - 1, 0))
 
     for name in ("position", "velocity", "normal"):
         if name not in vol:
@@ -130,6 +137,17 @@ def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 <<
                     k = frame_of(start + int(np.argmax(out)))
                     raise InputError(f"{vol.path}: position: particles of frame {k} lie "
                                      f"outside the box domain_min..domain_max")
+            if name == "velocity" and len(rows):
+                # the fastest speed of each frame the block touches
+                speed = np.sqrt((np.asarray(rows, np.float64) ** 2).sum(axis=1))
+                k0, k1 = frame_of(start), frame_of(start + len(rows) - 1)
+                cuts = np.clip(offsets[k0:k1 + 1] - start, 0, len(rows))
+                cuts[0] = 0
+                keep = cuts < len(rows)
+                top = np.maximum.reduceat(speed, cuts[keep])
+                ks = np.arange(k0, k1 + 1)[keep]
+                fastest[ks] = np.maximum(fastest[ks], top)
+    return offsets, fastest
 
 
 def _check_memory(path: Path, info: dict, spacing: float, support: float, solids,
@@ -431,13 +449,25 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     # skip, resume or (re)write (store.existing.decide); frames go to the sidecar SIM.h5.partial/
     out = simpartial.open_output(output_path, root=root, stage_attrs=stage_attrs,
                                  solid_attrs=solid_attrs, overwrite=overwrite, resume=resume,
-                                 replace_stale=replace_stale)
+                                 replace_stale=replace_stale, video=input_path)
     if out is None:
         return StageResult(output_path, skipped=True, summary=f"{output_path}: current, skipped")
     done = resumed_from = out.frames_done
     fps = info["fps"]
     margin = margin_metres(sc.region_margin, info["particle_radius"])
     region_sph = region_frames = particle_steps = 0
+
+    # No solid (auto): every frame the footage has is the video's, copied (the region is
+    # empty: no solid to seed it, and a copy holds no splash). Such a frame is written as a
+    # reference to its VOLUME.h5 rows (store.simpartial.SimWriter.write_video_frame) without
+    # being read, unless the velocity cap changes it; the state is rebuilt only when the SPH
+    # needs it (past the footage's last frame).
+    copy_only = region_auto and hook is None
+    offsets = info["frame_offsets"]
+
+    def copied(k: int) -> bool:
+        """Whether output frame k is video frame k exactly as VOLUME.h5 stores it."""
+        return copy_only and k < info["n_frames"] and float(info["fastest"][k]) <= speed_cap
 
     def video_frame(k: int, surface: bool = True) -> dict:
         """VOLUME.h5 frame k, its velocities bounded (the correction's input)."""
@@ -448,7 +478,13 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         return video
 
     with out:  # left early: the sidecar is kept for --resume (unstable: the frames done kept)
-        if done == 0:
+        state = None  # None: the last frame was a copy written by reference
+        if done == 0 and copied(0):
+            out.write_video_frame(0, 0.0, (offsets[0], offsets[1]), solver.mass, substeps=0,
+                                  dt_min=np.nan, dt_max=np.nan)
+            n_particles = int(offsets[1] - offsets[0])
+            done = 1
+        elif done == 0:
             state = FluidState(pos0, vel0, solver.mass)
             if region_auto:
                 # frame 0 is the video's: outside the first region it stays the video's
@@ -463,6 +499,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             if hook is not None and hook_state is not None:
                 hook.restore(hook_state)
         substeps, wall_hits, dt_lo, dt_hi = out.totals()
+        if state is not None:
+            n_particles = state.n
         bar = tqdm(total=n_intervals, initial=done - 1, unit="frame", file=sys.stderr,
                    disable=(None if progress else True), desc="simulate")
         video_now = None
@@ -471,6 +509,18 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             if hook is not None and hasattr(hook, "set_time"):
                 hook.set_time(t0)  # scripted solids exact at frame times; per-frame force mean
             cstats: dict = {}
+            if copied(k + 1):
+                out.write_video_frame(k + 1, (k + 1) / fps, (offsets[k + 1], offsets[k + 2]),
+                                      solver.mass, substeps=substeps, dt_min=dt_lo,
+                                      dt_max=dt_hi)
+                state, video_now = None, None
+                n_particles = int(offsets[k + 2] - offsets[k + 1])
+                bar.update(1)
+                continue
+            if state is None:  # after a copied frame: the video's frame k, as the copy is
+                video_now = video_frame(k, surface=False)
+                state = FluidState(video_now["position"], video_now["velocity"], solver.mass,
+                                   origin=np.full(len(video_now["position"]), 1, np.uint8))
             try:
                 if region_auto:
                     # the region's one call per frame (vidfluid_cli/region, docs/region.md)
@@ -510,6 +560,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                 dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
             _record_frame(out, k + 1, (k + 1) / fps, state, hook, cstats, hits, substeps,
                           dt_lo, dt_hi)
+            n_particles = state.n
             bar.update(1)
             if stats is not None:
                 bar.set_postfix(dt=f"{stats.dt_min:.2e}", n=state.n, refresh=False)
@@ -528,13 +579,13 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                        f"particles per frame (margin {sc.region_margin:g} R)")
     return StageResult(output_path, seconds=secs,
                        summary=f"{resumed}{n_intervals + 1} frames ({n_intervals} intervals), "
-                               f"{state.n} particles, {substeps} sub-steps"
+                               f"{n_particles} particles, {substeps} sub-steps"
                                + (f", dt {dt_lo:.2e}..{dt_hi:.2e} s" if substeps else "")
                                + f"{placed_note}{region_note}"
                                + (f", {bank_walls} bank wall particles" if bank_walls else "")
                                + (f", {wall_hits} wall hits (particles clamped at the box; "
                                   f"see SIM.h5 wall_hits)" if wall_hits else ""),
-                       extra=dict(frames=n_intervals, particles=state.n, substeps=substeps,
+                       extra=dict(frames=n_intervals, particles=n_particles, substeps=substeps,
                                   wall_hits=wall_hits, bank_wall_particles=bank_walls,
                                   dt_min=dt_lo, dt_max=dt_hi, resumed_from=resumed_from,
                                   intervals_simulated=ran, region="auto" if region_auto

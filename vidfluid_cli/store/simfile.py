@@ -80,7 +80,8 @@ def create(path: str | os.PathLike, root: Mapping[str, Any], stage_attrs: Mappin
 
 
 # --------------------------------------------------------------------------- one frame
-def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]]) -> int:
+def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]], *,
+                 rows_in_place: bool = False) -> int:
     """Append output frames: their particle rows, ``frame_offsets``, ``time``, ``wall_hits``,
     ``correction/…`` statistics and the solids' series (``solids/<name>/…``, created with
     ``body_particles`` and the shape attributes on first sight).
@@ -99,6 +100,10 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]]) -> int:
         ``origin`` (N,), ``solids`` (a :meth:`RigidHook.state`-like snapshot or None),
         ``correction`` (statistics named in :data:`CORRECTION_STATS`; missing = NaN) and
         ``wall_hits`` (clamped moves in the interval ending at the frame).
+    rows_in_place : bool
+        The particle rows are already in ``f`` (:func:`copy_video_rows`): each frame gives
+        ``n``, its row count, instead of ``position``/``velocity``/``origin``, and only the
+        offsets, scalars and series are written.
 
     Returns
     -------
@@ -112,11 +117,14 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]]) -> int:
     extra: dict[str, dict[str, Any]] = {}  # body_particles (first frame) and attributes (last)
     for fr in frames:
         n0 = offsets[-1]
-        for name, ds in rows.items():
-            data = np.asarray(fr[name], dtype=np.float32 if name != "origin" else None)
-            ds.resize(n0 + len(data), axis=0)
-            ds[n0:] = data
-        offsets.append(n0 + len(fr["position"]))
+        if rows_in_place:
+            offsets.append(n0 + int(fr["n"]))
+        else:
+            for name, ds in rows.items():
+                data = np.asarray(fr[name], dtype=np.float32 if name != "origin" else None)
+                ds.resize(n0 + len(data), axis=0)
+                ds[n0:] = data
+            offsets.append(n0 + len(fr["position"]))
         times.append(float(fr["t"]))
         hits.append(int(fr.get("wall_hits", 0)))
         c = fr.get("correction") or {}
@@ -159,6 +167,60 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]]) -> int:
         for key, v in ex.items():
             g.attrs[key] = v
     return n_new
+
+
+def _filters(ds: h5py.Dataset) -> list[tuple]:
+    plist = ds.id.get_create_plist()
+    return [plist.get_filter(i)[:3] for i in range(plist.get_nfilters())]
+
+
+def copy_video_rows(f: h5py.File, volume: h5py.File, stop: int, origin: int) -> bool:
+    """Rows ``0:stop`` of VOLUME.h5's ``position`` and ``velocity`` as the particle rows of the
+    empty SIM.h5 ``f``, ``origin`` (N,) all ``origin``: the output of a run whose every frame is
+    a verbatim copy of the video's (simulate, no solid, docs/region.md).
+
+    The chunks that lie wholly below ``stop`` are copied as they are stored (h5py's
+    ``read_direct_chunk``/``write_direct_chunk``: no decompression and no recompression, the
+    largest cost of assembling a copied run); the rest is read and written. Only when both
+    files lay the rows out alike (dtype, chunk shape and filter pipeline, which
+    :func:`create` and volumize's writer share); else nothing is written.
+
+    Parameters
+    ----------
+    f : h5py.File
+        SIM.h5 made by :func:`create`, no frame written yet.
+    volume : h5py.File
+        VOLUME.h5, open for reading.
+    stop : int
+        Rows to copy.
+    origin : int
+        The ``origin`` code of every row (1: taken from the video).
+
+    Returns
+    -------
+    bool
+        True when the rows were copied, False when the layouts differ (nothing written).
+    """
+    pairs = [(f[name], volume[name]) for name in ("position", "velocity")]
+    for dst, src in pairs:
+        if (dst.shape[0] != 0 or src.dtype != dst.dtype or src.chunks != dst.chunks
+                or src.shape[1:] != dst.shape[1:] or src.shape[0] < stop
+                or dst.chunks[1:] != dst.shape[1:] or _filters(src) != _filters(dst)):
+            return False
+    for dst, src in pairs:
+        step = dst.chunks[0]
+        whole = stop // step  # chunks wholly below stop
+        dst.resize(stop, axis=0)
+        for c in range(whole):
+            at = (c * step,) + (0,) * (dst.ndim - 1)
+            mask, data = src.id.read_direct_chunk(at)
+            dst.id.write_direct_chunk(at, data, mask)
+        if whole * step < stop:
+            dst[whole * step:stop] = src[whole * step:stop]
+    ds = f["origin"]
+    ds.resize(stop, axis=0)
+    ds[:] = np.full(stop, origin, dtype=ds.dtype)
+    return True
 
 
 def write_solid_attrs(f: h5py.File | h5py.Group, attrs: Mapping[str, Mapping[str, Any]]) -> None:

@@ -25,10 +25,19 @@ docs/robustness.md):
 ``frame_%06d.h5``
     Output frame k: its rows of ``position``/``velocity``/``origin``, ``time``, ``wall_hits``,
     the ``correction`` statistics and each solid's series, ``body_particles`` and attributes.
+    A frame that is a verbatim copy of the video's (no solid in the scene: docs/region.md)
+    holds no rows but the attribute ``video_rows`` = [start, stop], the rows of VOLUME.h5 it
+    copies (positions and velocities as stored, ``origin`` 1 throughout;
+    :meth:`SimWriter.write_video_frame`): a few kB instead of 0.9 MB at paper scale.
 ``state_%06d.h5``
     The resume slot of frame k (group ``slot``, as :func:`.simfile.fill_slot` writes it) and
     the running totals (``substeps``, ``dt_min``, ``dt_max``, ``wall_hits_total``); only the
-    last two are kept.
+    last two are kept. The slot of a copied frame holds only the attributes ``video_rows``,
+    ``mass`` and ``frame``: its state is those VOLUME.h5 rows at full precision, ``mass`` each,
+    ``origin`` 1, density, pressure and acceleration 0 (what the stage's copy is), rebuilt by
+    :meth:`SimWriter.read_state` and written out whole into SIM.h5's resume slot. Referring to
+    VOLUME.h5 is safe: it is the run's input, and a resumed run refuses a VOLUME.h5 whose
+    digest differs from the run's (``inputs``).
 
 ``frames_done`` of a sidecar is the largest k + 1 for which frames 0..k all exist (in
 ``base.h5`` or as frame files) and frame k's state exists. A kill at any moment leaves the
@@ -46,6 +55,7 @@ import os
 import re
 import shutil
 import time
+import types
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -64,6 +74,8 @@ log = logging.getLogger(__name__)
 #: Suffix of the sidecar folder: ``SIM.h5`` → ``SIM.h5.partial``.
 SUFFIX = ".partial"
 _FRAME, _STATE = "frame_{:06d}.h5", "state_{:06d}.h5"
+#: ``origin`` of a particle taken from the video (docs/contract.md, SIM.h5 ``origin``)
+VIDEO_ORIGIN = 1
 _FRAME_RE, _STATE_RE = re.compile(r"^frame_(\d{6,})\.h5$"), re.compile(r"^state_(\d{6,})\.h5$")
 
 
@@ -254,7 +266,8 @@ def progress(path: str | os.PathLike) -> int | None:
 # --------------------------------------------------------------------------- the rule
 def open_output(path: str | os.PathLike, *, root: Mapping[str, Any],
                 stage_attrs: Mapping[str, Any], solid_attrs: Mapping[str, Mapping[str, Any]],
-                overwrite: bool, resume: bool, replace_stale: bool) -> "SimWriter | None":
+                overwrite: bool, resume: bool, replace_stale: bool,
+                video: str | os.PathLike | None = None) -> "SimWriter | None":
     """Decide what to do with an existing SIM.h5 and its sidecar, and open the run's writer.
 
     The rule of :func:`.existing.decide`, with the sidecar counted as the output's unfinished
@@ -278,6 +291,9 @@ def open_output(path: str | os.PathLike, *, root: Mapping[str, Any],
         ``{name: {attr: value}}`` per-run attributes of the solids (placement).
     overwrite, resume, replace_stale : bool
         ``--overwrite``, ``--resume``, and ``vidfluid run``'s replacing of stale outputs.
+    video : path-like, optional
+        VOLUME.h5, the run's input: the rows that copied frames
+        (:meth:`SimWriter.write_video_frame`) refer to.
 
     Returns
     -------
@@ -314,15 +330,16 @@ def open_output(path: str | os.PathLike, *, root: Mapping[str, Any],
             if side is not None:
                 side.lock.release()
             return None
+        video_path = Path(video) if video is not None else None
         if action == RESUME and side is not None:
-            return SimWriter._continue(path, side, root, stage_attrs, solid_attrs)
+            return SimWriter._continue(path, side, root, stage_attrs, solid_attrs, video_path)
         if side is not None:  # replaced: start again
             _remove_folder(side.folder)
             side.lock.release()
             side = None
         if action == RESUME:
-            return SimWriter._extend(path, root, stage_attrs, solid_attrs)
-        return SimWriter._fresh(path, root, stage_attrs, solid_attrs)
+            return SimWriter._extend(path, root, stage_attrs, solid_attrs, video_path)
+        return SimWriter._fresh(path, root, stage_attrs, solid_attrs, video_path)
     except BaseException:
         if side is not None:
             side.lock.release()
@@ -349,11 +366,13 @@ class SimWriter:
         The sidecar.
     frames_done : int
         Frames complete so far (0 for a fresh run).
+    video : Path or None
+        VOLUME.h5, which copied frames refer to.
     """
 
     def __init__(self, path: Path, folder: Path, lock: _Lock, base_frames: int,
-                 frames_done: int, fresh: bool) -> None:
-        self.path, self.folder, self._lock = path, folder, lock
+                 frames_done: int, fresh: bool, video: Path | None = None) -> None:
+        self.path, self.folder, self._lock, self.video = path, folder, lock, video
         self.base_frames, self.frames_done, self._fresh_run = base_frames, frames_done, fresh
         self._totals = dict(substeps=0, dt_min=np.nan, dt_max=np.nan, wall_hits=0)
         self._closed = False
@@ -383,17 +402,17 @@ class SimWriter:
         return folder, lock
 
     @classmethod
-    def _fresh(cls, path, root, stage_attrs, solid_attrs) -> "SimWriter":
+    def _fresh(cls, path, root, stage_attrs, solid_attrs, video=None) -> "SimWriter":
         folder, lock = cls._new_folder(path)
         try:
             cls._header(folder, root, stage_attrs, solid_attrs, 0)
         except BaseException:
             lock.release()
             raise
-        return cls(path, folder, lock, 0, 0, fresh=True)
+        return cls(path, folder, lock, 0, 0, fresh=True, video=video)
 
     @classmethod
-    def _extend(cls, path, root, stage_attrs, solid_attrs) -> "SimWriter":
+    def _extend(cls, path, root, stage_attrs, solid_attrs, video=None) -> "SimWriter":
         """Continue the SIM.h5 at ``path`` (:func:`.simfile.resume_problem` None): its first
         ``frames_done`` frames become the base of a new sidecar."""
         with h5py.File(path, "r") as f:
@@ -410,7 +429,7 @@ class SimWriter:
                 _fsync_file(tmp)
                 os.replace(tmp, base)
             _fsync_dir(folder)
-            w = cls(path, folder, lock, done, done, fresh=False)
+            w = cls(path, folder, lock, done, done, fresh=False, video=video)
             w._read_totals()
         except BaseException:
             lock.release()
@@ -418,7 +437,8 @@ class SimWriter:
         return w
 
     @classmethod
-    def _continue(cls, path, side: _Sidecar, root, stage_attrs, solid_attrs) -> "SimWriter":
+    def _continue(cls, path, side: _Sidecar, root, stage_attrs, solid_attrs, video=None
+                  ) -> "SimWriter":
         """Continue a sidecar (its resume check passed): the header takes the new parameters
         (only the frame count may differ) and what lies beyond ``frames_done`` is dropped."""
         done = side.frames_done
@@ -430,7 +450,7 @@ class SimWriter:
             m = _STATE_RE.match(name)
             if m and not done - 2 <= int(m.group(1)) < done:
                 (side.folder / name).unlink()
-        w = cls(path, side.folder, side.lock, side.base_frames, done, fresh=False)
+        w = cls(path, side.folder, side.lock, side.base_frames, done, fresh=False, video=video)
         w._read_totals()
         return w
 
@@ -461,9 +481,36 @@ class SimWriter:
         k = self.frames_done - 1
         if k >= self.base_frames:
             with _reading(self.folder / _STATE.format(k)) as f:
-                return simfile.read_slot_group(f["slot"])
+                g = f["slot"]
+                rows = g.attrs.get("video_rows")
+                if rows is None:
+                    return simfile.read_slot_group(g)
+                mass = float(g.attrs["mass"])
+            return self._video_state(rows, mass), None
         with _reading(self.folder / "base.h5") as f:
             return simfile.read_slot(f, k)
+
+    def _video(self) -> h5py.File:
+        """VOLUME.h5 open for reading (the rows copied frames refer to)."""
+        if self.video is None:
+            raise StageFileError(f"{self.folder}: holds frames copied from the video, and no "
+                                 f"VOLUME.h5 was given to read them from")
+        try:
+            return h5py.File(self.video, "r")
+        except OSError as e:
+            raise StageFileError(f"{self.video}: unreadable ({e})") from None
+
+    def _video_state(self, rows, mass: float) -> dict[str, np.ndarray]:
+        """The solver state of a copied frame: VOLUME.h5 rows ``rows`` = [start, stop] at full
+        precision, ``mass`` (kg) each, origin 1, density, pressure, acceleration 0."""
+        a, b = int(rows[0]), int(rows[1])
+        with self._video() as v:
+            position = v["position"][a:b].astype(np.float64)
+            velocity = v["velocity"][a:b].astype(np.float64)
+        n = b - a
+        return dict(position=position, velocity=velocity, mass=np.full(n, mass),
+                    density=np.zeros(n), pressure=np.zeros(n), acceleration=np.zeros((n, 3)),
+                    origin=np.full(n, VIDEO_ORIGIN, np.uint8), active=np.ones(n, dtype=bool))
 
     # -- one frame ------------------------------------------------------------------------------
     def write_frame(self, k: int, t: float, state: Any, hook_state: Mapping[str, Any] | None,
@@ -531,6 +578,44 @@ class SimWriter:
         (self.folder / _STATE.format(k - 2)).unlink(missing_ok=True)  # resume needs 2 at most
         self.seconds["frames"] += time.perf_counter() - t_start
 
+    def write_video_frame(self, k: int, t: float, rows: tuple[int, int], mass: float, *,
+                          substeps: int, dt_min: float, dt_max: float) -> None:
+        """Make output frame ``k`` durable as a verbatim copy of the video's: VOLUME.h5 rows
+        ``rows`` = (start, stop), positions and velocities as stored, ``origin`` 1, each
+        particle of ``mass`` kg, no solid and no correction (the stage's copy when the scene
+        has no solid, docs/region.md). The frame and its state refer to the rows instead of
+        holding them (module docstring), so a frame costs two small files; SIM.h5 gets the
+        rows when it is assembled. Otherwise as :meth:`write_frame`."""
+        if k != self.frames_done:
+            raise ValueError(f"frame {k} written after {self.frames_done} frames")
+        if self.video is None:
+            raise ValueError("write_video_frame needs the run's VOLUME.h5 (open_output video=)")
+        t_start = time.perf_counter()
+        span = np.array([int(rows[0]), int(rows[1])], dtype=np.int64)
+
+        def frame(f: h5py.File) -> None:
+            f.attrs["time"] = float(t)
+            f.attrs["wall_hits"] = np.int64(0)
+            f.attrs["video_rows"] = span
+            f.create_dataset("correction",
+                             data=np.full(len(simfile.CORRECTION_STATS), np.nan))
+
+        def slot(f: h5py.File) -> None:
+            g = f.require_group("slot")
+            g.attrs["video_rows"] = span
+            g.attrs["mass"] = float(mass)
+            g.attrs["frame"] = k  # last, as fill_slot writes it
+            f.attrs.update(substeps=np.int64(substeps), dt_min=float(dt_min),
+                           dt_max=float(dt_max),
+                           wall_hits_total=np.int64(self._totals["wall_hits"]))
+
+        _write_h5((self.folder / _FRAME.format(k), frame), (self.folder / _STATE.format(k), slot))
+        self.frames_done = k + 1
+        self._totals = dict(substeps=int(substeps), dt_min=float(dt_min), dt_max=float(dt_max),
+                            wall_hits=self._totals["wall_hits"])
+        (self.folder / _STATE.format(k - 2)).unlink(missing_ok=True)  # resume needs 2 at most
+        self.seconds["frames"] += time.perf_counter() - t_start
+
     # -- the end --------------------------------------------------------------------------------
     def finish(self) -> None:
         """Assemble the complete SIM.h5, rename it into place, remove the sidecar."""
@@ -589,11 +674,30 @@ class SimWriter:
                 base = stack.enter_context(h5py.File(self.folder / "base.h5", "r"))
             if base is not None and "wall_hits" not in base:
                 del f["wall_hits"]  # a file from before wall_hits: resumed without it
-            simfile.write_frames(f, self._frames(base, done))
+            spans = [self._video_rows(k) for k in range(self.base_frames, done)]
+            video = stack.enter_context(self._video()) if any(
+                s is not None for s in spans) else None
+            # every frame a copy of the video's, in order from its first row (no solid): the
+            # rows are VOLUME.h5's, copied chunk by chunk as stored (no recompression)
+            if (base is None and spans and all(s is not None for s in spans)
+                    and spans[0][0] == 0 and all(a[1] == b[0] for a, b in zip(spans, spans[1:]))
+                    and simfile.copy_video_rows(f, video, int(spans[-1][1]), VIDEO_ORIGIN)):
+                simfile.write_frames(f, self._frames(base, done, video, rows=False),
+                                     rows_in_place=True)
+            else:
+                simfile.write_frames(f, self._frames(base, done, video))
         simfile.write_solid_attrs(f, solid_attrs)
 
-    def _frames(self, base: h5py.File | None, done: int):
-        """Each frame's record for :func:`.simfile.write_frames`, in order."""
+    def _video_rows(self, k: int) -> np.ndarray | None:
+        """[start, stop] of the VOLUME.h5 rows that sidecar frame ``k`` copies, or None."""
+        with _reading(self.folder / _FRAME.format(k)) as fr:
+            rows = fr.attrs.get("video_rows")
+        return None if rows is None else np.asarray(rows, dtype=np.int64)
+
+    def _frames(self, base: h5py.File | None, done: int, video: h5py.File | None = None,
+                rows: bool = True):
+        """Each frame's record for :func:`.simfile.write_frames`, in order (copied frames read
+        from ``video``, VOLUME.h5; with ``rows`` false, their row count ``n`` only)."""
         if base is not None:
             off = base["frame_offsets"][:self.base_frames + 1]
             for k in range(self.base_frames):
@@ -613,6 +717,22 @@ class SimWriter:
                                        if n in base["correction"]},
                            wall_hits=base["wall_hits"][k] if "wall_hits" in base else 0)
         for k in range(self.base_frames, done):
+            with _reading(self.folder / _FRAME.format(k)) as fr:
+                span = fr.attrs.get("video_rows")
+                if span is not None:
+                    frame = dict(t=fr.attrs["time"], solids=None, wall_hits=fr.attrs["wall_hits"],
+                                 correction=dict(zip(simfile.CORRECTION_STATS,
+                                                     fr["correction"][()])))
+            if span is not None:  # a copied frame: its rows are VOLUME.h5's
+                a, b = int(span[0]), int(span[1])
+                if rows:
+                    frame.update(position=video["position"][a:b],
+                                 velocity=video["velocity"][a:b],
+                                 origin=np.full(b - a, VIDEO_ORIGIN, np.uint8))
+                else:
+                    frame["n"] = b - a
+                yield frame
+                continue
             with _reading(self.folder / _FRAME.format(k)) as fr:
                 solids = {}
                 for name, g in (fr["solids"].items() if "solids" in fr else ()):
@@ -635,7 +755,15 @@ class SimWriter:
             name = f"slot{k % 2}"
             if k >= self.base_frames:
                 with _reading(self.folder / _STATE.format(k)) as s:
-                    s.copy(s["slot"], f["resume"], name=name)
+                    rows = s["slot"].attrs.get("video_rows")
+                    if rows is None:
+                        s.copy(s["slot"], f["resume"], name=name)
+                        continue
+                    mass = float(s["slot"].attrs["mass"])
+                # a copied frame's slot: its state written out whole, as fill_slot does
+                state = self._video_state(rows, mass)
+                simfile.fill_slot(f["resume"].create_group(name), k,
+                                  types.SimpleNamespace(**state), None)
             else:
                 with _reading(self.folder / "base.h5") as b:
                     src = b.get(f"resume/{name}")
