@@ -33,7 +33,7 @@ import yaml
 
 from vidfluid_cli.config import load_config
 from vidfluid_cli.errors import OutputExistsError
-from vidfluid_cli.scenarios.volumes import lattice_block, write_volume
+from vidfluid_cli.scenarios.volumes import lattice_block, write_volume, write_volume_frames
 from vidfluid_cli.stages import simulate as simulate_stage
 from vidfluid_cli.store import open_stage, simpartial
 from vidfluid_cli.store.simpartial import partial_path, progress
@@ -198,6 +198,19 @@ def floating_ball(tmp_path_factory):
     return vol, scene
 
 
+@pytest.fixture(scope="module")
+def still_pool(tmp_path_factory):
+    """The same pool as three video frames and no solid (simulate copies them by reference,
+    docs/region.md): VOLUME.h5 and no scene."""
+    d = tmp_path_factory.mktemp("pool")
+    water = lattice_block([0, 0, 0], [0.1, 0.06, 0.03], S)
+    frames = [dict(position=water + [0.0, 0.0, 0.001 * k], velocity=np.full_like(water, 0.01 * k))
+              for k in range(FRAMES + 1)]
+    vol = write_volume_frames(d / "VOLUME.h5", frames, particle_radius=R,
+                              domain_min=np.zeros(3), domain_max=[0.1, 0.06, 0.12], fps=50.0)
+    return vol, None
+
+
 @contextlib.contextmanager
 def _steps(die_at: int | None = None):
     """Count the durable steps of store/simpartial.py (its ``os.replace`` and ``shutil.rmtree``
@@ -227,14 +240,21 @@ def _simulate(vol, scene, out, **kw):
                               progress=False, **kw)
 
 
-def test_simulate_killed_before_each_durable_step_resumes_bit_identical(floating_ball,
+@pytest.mark.parametrize("scene_fixture", ["floating_ball", "still_pool"])
+def test_simulate_killed_before_each_durable_step_resumes_bit_identical(scene_fixture, request,
                                                                           tmp_path):
-    vol, scene = floating_ball
+    """With a solid (every frame's rows and state in the sidecar) and without one (every frame
+    a reference to VOLUME.h5's rows, its frame and state files one hard-linked file)."""
+    vol, scene = request.getfixturevalue(scene_fixture)
     ref = tmp_path / "ref" / "SIM.h5"
     with _steps() as count:
-        _simulate(vol, scene, ref)
+        ran = _simulate(vol, scene, ref)
     n_steps = count[0]
-    assert n_steps >= 2 * (FRAMES + 1) + 2  # header, a frame and its state per frame, SIM.h5
+    if scene is None:  # the copy: a frame file per frame (its state a hard link), SIM.h5
+        assert "the video's particles copied" in ran.summary, ran.summary
+        assert n_steps >= (FRAMES + 1) + 2
+    else:  # header, a frame and its state per frame, SIM.h5
+        assert n_steps >= 2 * (FRAMES + 1) + 2
     outcomes = []
     for n in range(1, n_steps + 1):
         out = tmp_path / f"die{n:02d}" / "SIM.h5"

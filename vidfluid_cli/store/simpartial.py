@@ -28,7 +28,8 @@ docs/robustness.md):
     A frame that is a verbatim copy of the video's (no solid in the scene: docs/region.md)
     holds no rows but the attribute ``video_rows`` = [start, stop], the rows of VOLUME.h5 it
     copies (positions and velocities as stored, ``origin`` 1 throughout;
-    :meth:`SimWriter.write_video_frame`): a few kB instead of 0.9 MB at paper scale.
+    :meth:`SimWriter.write_video_frame`): a few kB instead of 0.9 MB at paper scale. Its frame
+    and state files are one file (two hard links; a copy where links fail), holding both.
 ``state_%06d.h5``
     The resume slot of frame k (group ``slot``, as :func:`.simfile.fill_slot` writes it) and
     the running totals (``substeps``, ``dt_min``, ``dt_max``, ``wall_hits_total``); only the
@@ -100,9 +101,10 @@ def _fsync_file(path: Path) -> None:
         os.fsync(fh.fileno())
 
 
-def _write_h5(*files: tuple[Path, Any]) -> None:
+def _write_h5(*files: tuple[Path, Any], sync_folder: bool = True) -> None:
     """Write each ``(path, fill)`` whole or not at all, in order: ``fill(h5py.File)`` on a
-    temporary, fsync'ed; then the renames, in order, and one fsync of their folder."""
+    temporary, fsync'ed; then the renames, in order, and one fsync of their folder (unless
+    ``sync_folder`` is false: the caller does it)."""
     tmps = [temporary_path(path) for path, _ in files]
     try:
         for tmp, (_, fill) in zip(tmps, files):
@@ -114,7 +116,8 @@ def _write_h5(*files: tuple[Path, Any]) -> None:
     finally:
         for tmp in tmps:
             tmp.unlink(missing_ok=True)
-    _fsync_dir(files[0][0].parent)
+    if sync_folder:
+        _fsync_dir(files[0][0].parent)
 
 
 class _Lock:
@@ -593,14 +596,14 @@ class SimWriter:
         t_start = time.perf_counter()
         span = np.array([int(rows[0]), int(rows[1])], dtype=np.int64)
 
-        def frame(f: h5py.File) -> None:
+        def both(f: h5py.File) -> None:
+            # the frame's attributes and its slot in one file, which is both the frame file
+            # and (a hard link) the state file: one file written and fsync'ed, not two
             f.attrs["time"] = float(t)
             f.attrs["wall_hits"] = np.int64(0)
             f.attrs["video_rows"] = span
             f.create_dataset("correction",
                              data=np.full(len(simfile.CORRECTION_STATS), np.nan))
-
-        def slot(f: h5py.File) -> None:
             g = f.require_group("slot")
             g.attrs["video_rows"] = span
             g.attrs["mass"] = float(mass)
@@ -609,7 +612,19 @@ class SimWriter:
                            dt_max=float(dt_max),
                            wall_hits_total=np.int64(self._totals["wall_hits"]))
 
-        _write_h5((self.folder / _FRAME.format(k), frame), (self.folder / _STATE.format(k), slot))
+        frame_path, state_path = self.folder / _FRAME.format(k), self.folder / _STATE.format(k)
+        state_path.unlink(missing_ok=True)  # a dead run's (its frame file was removed)
+        # the frame, then its state: a kill between the rename and the link leaves the frame
+        # without its state, which does not count (frames_done stays k) and is written again
+        _write_h5((frame_path, both), sync_folder=False)
+        try:
+            os.link(frame_path, state_path)
+        except OSError:  # a file system without hard links: a copy, renamed in
+            tmp = temporary_path(state_path)
+            shutil.copyfile(frame_path, tmp)
+            _fsync_file(tmp)
+            os.replace(tmp, state_path)
+        _fsync_dir(self.folder)
         self.frames_done = k + 1
         self._totals = dict(substeps=int(substeps), dt_min=float(dt_min), dt_max=float(dt_max),
                             wall_hits=self._totals["wall_hits"])
