@@ -172,3 +172,42 @@ def test_the_shell_holds_a_still_region_like_the_full_box(tmp_path):
     assert region["n"] == region["n0"] and region["n0"] < whole["n0"]
     assert region["vmax"] <= 1.5 * whole["vmax"] <= 0.1 * np.sqrt(G * DEPTH), (region, whole)
     assert region["rms"] <= whole["rms"] + 0.25 * R, (region, whole)
+
+
+@pytest.mark.parametrize("solver_name", ["wcsph", "dfsph"])
+def test_walls_restricted_to_the_region_are_bit_identical(solver_name):
+    """``restrict_walls``: the sub-steps merge only the box's wall particles near the region's
+    columns (O(region), not O(walls)); a patch of water in a corner of a wide box, one
+    sub-interval with and one without, gives the same bits, also when a particle is thrown
+    out of the kept columns mid-way (those sub-steps fall back to every wall)."""
+    spacing = 2 * R
+    sc = SimulateConfig(solver=solver_name)
+    params = solver_params(sc, spacing=spacing, sound_speed=10.0)
+    lo, hi = np.zeros(3), np.array([0.6, 0.5, 0.1])
+    g = np.arange(0.5, 6) * spacing
+    water = np.stack(np.meshgrid(g, g, np.arange(0.5, 3) * spacing, indexing="ij"),
+                     -1).reshape(-1, 3)
+    runs = []
+    for restricted in (False, True):
+        for thrown in (False, True):
+            solver = make_solver(solver_name, lo, hi, params, dfsph_params(sc))
+            vel = np.zeros_like(water)
+            if thrown:  # one particle leaves the kept columns within the interval
+                vel[-1] = [6.0, 0.0, 1.0]
+            state = FluidState(water, vel, solver.mass)
+            every = []  # per sub-step: whether it merged every wall
+            if restricted:
+                kept = solver.restrict_walls(water)
+                assert 0 < kept < 0.25 * len(solver.static_pos)
+                walls = solver._walls
+                solver._walls = lambda cs: every.append((w := walls(cs))[0] is
+                                                        solver.static_pos) or w
+            solver.advance(state, 0.02, None)
+            solver.restrict_walls(None)
+            if restricted:  # the kept walls served, and all of them once the particle left
+                assert not every[0] and any(every) == thrown, every
+            runs.append((thrown, state))
+    for thrown in (False, True):
+        a, b = [s for t, s in runs if t == thrown]
+        for name in ("position", "velocity", "density", "pressure"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)

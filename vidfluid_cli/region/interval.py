@@ -57,6 +57,8 @@ class RegionStats:
         Particles of the returned frame (region and video together).
     particle_steps : int
         ``sph`` x sub-steps: the work of the interval.
+    walls : int
+        Static wall particles the region's sub-steps merged (of the box's, near the region).
     whole : bool
         True when the region was the whole box (no next video frame).
     mask : (nx, ny) bool array
@@ -68,6 +70,7 @@ class RegionStats:
     shell: int = 0
     fluid: int = 0
     particle_steps: int = 0
+    walls: int = 0
     whole: bool = False
     mask: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
 
@@ -209,7 +212,16 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
                                    search=2.0 * solver.p.spacing,
                                    normal=band_normals(region).reshape(-1, 3)[grid.index(spos)])
     rs.sph, rs.shell = fluid.n, len(shell)
-    stats = solver.advance(fluid, duration, ShellHook(hook, shell), time=time)
+    # the box's walls far from the region cannot reach its fluid: the solver merges only
+    # those near the region and its shell into each sub-step's boundary (bit-identical)
+    restrict = getattr(solver, "restrict_walls", None)
+    if restrict is not None:
+        rs.walls = restrict(np.concatenate([fluid.position, spos]))
+    try:
+        stats = solver.advance(fluid, duration, ShellHook(hook, shell), time=time)
+    finally:
+        if restrict is not None:
+            restrict(None)
     rs.particle_steps = int(rs.sph) * int(stats.substeps)
 
     cstats: dict = {}

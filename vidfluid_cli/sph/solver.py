@@ -60,6 +60,17 @@ def _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, m_pos, m_vel, m_psi, m_nrm, m_orde
     out_cs[n_cells] = d
 
 
+def _dilate_columns(cols: np.ndarray) -> np.ndarray:
+    """(ny, nx) bool grown by one column in each of the 8 directions."""
+    out = cols.copy()
+    out[1:, :] |= cols[:-1, :]
+    out[:-1, :] |= cols[1:, :]
+    grown = out.copy()
+    grown[:, 1:] |= out[:, :-1]
+    grown[:, :-1] |= out[:, 1:]
+    return grown
+
+
 class BlowUp(Exception):
     """The simulation became unstable; ``cause`` says what was detected and the likely reason."""
 
@@ -199,6 +210,7 @@ class WCSPHSolver:
         self.static_psi = np.ascontiguousarray(psi[order])
         self.static_vel = np.zeros_like(self.static_pos)
         self.static_nrm = np.ascontiguousarray(nrm[order])
+        self._walls_near = None  # restrict_walls: (fluid columns ok, the walls near them)
         self._gravity_off = not np.any(self.gravity)
         # the safety net sits a hair inside the walls so clamped particles stay in the grid box
         eps = 1e-6 * params.spacing
@@ -222,10 +234,71 @@ class WCSPHSolver:
         self.static_psi = np.ascontiguousarray(psi[order])
         self.static_vel = np.zeros_like(self.static_pos)
         self.static_nrm = np.ascontiguousarray(nrm[order])
+        self._walls_near = None
+
+    def restrict_walls(self, points: np.ndarray | None) -> int:
+        """Give the fluid only the static walls near the grid columns of ``points``, until the
+        next call (``None``: all walls again). Returns the wall particles kept.
+
+        The active region (docs/region.md) simulates a few hundred columns of a box whose
+        bed and sides hold tens of thousands of wall particles; merging all of them with the
+        moving boundary particles every sub-step (:meth:`_boundary`) cost O(walls) whatever
+        the region's size. Kept: every wall particle in the columns within two grid cells
+        (2 h) of a column holding one of ``points``, all heights. A sub-step whose fluid lies
+        wholly in the columns within one cell of those (the kernel reaches one cell further,
+        into kept walls only) uses the kept walls, which are every wall particle its kernel
+        sums see, in the same order: bit-identical to all walls. A sub-step with a particle
+        beyond them uses all walls.
+
+        Parameters
+        ----------
+        points : (M, 3) float64 array or None
+            m; the positions whose columns the fluid of the next sub-steps is expected in
+            (the region's particles and its shell).
+        """
+        if points is None or len(self.static_pos) == 0:
+            self._walls_near = None
+            return len(self.static_pos)
+        g = self.grid
+        dx, dy = int(g.dims[0]), int(g.dims[1])
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        ij = np.floor((pts[:, :2] - g.origin[:2]) * g.inv_cell).astype(np.int64)
+        ij[:, 0] = np.clip(ij[:, 0], 0, dx - 1)
+        ij[:, 1] = np.clip(ij[:, 1], 0, dy - 1)
+        seed = np.zeros((dy, dx), dtype=bool)
+        seed[ij[:, 1], ij[:, 0]] = True
+        fluid_ok = _dilate_columns(seed)
+        near = _dilate_columns(fluid_ok)
+        cs = self._static_cs
+        cell = np.repeat(np.arange(len(cs) - 1), np.diff(cs))  # each wall particle's cell
+        keep = near.ravel()[cell % (dx * dy)]
+        counts = np.bincount(cell[keep], minlength=len(cs) - 1)
+        kept_cs = np.zeros(len(cs), dtype=np.int64)
+        np.cumsum(counts, out=kept_cs[1:])
+        ok_cells = np.broadcast_to(fluid_ok.ravel(), (int(g.dims[2]), dx * dy)).ravel()
+        self._walls_near = (~ok_cells, np.ascontiguousarray(self.static_pos[keep]),
+                            np.ascontiguousarray(self.static_psi[keep]),
+                            np.ascontiguousarray(self.static_nrm[keep]), kept_cs)
+        return int(keep.sum())
+
+    def _walls(self, fluid_cs: np.ndarray | None):
+        """The static walls for a sub-step whose fluid has cell starts ``fluid_cs``:
+        (position, psi, normal, cell_start), the kept ones of :meth:`restrict_walls` when the
+        fluid lies where they suffice."""
+        if self._walls_near is not None and fluid_cs is not None:
+            outside, pos, psi, nrm, cs = self._walls_near
+            if not np.diff(fluid_cs)[outside].any():
+                return pos, psi, nrm, cs
+        return self.static_pos, self.static_psi, self.static_nrm, self._static_cs
 
     # ------------------------------------------------------------------ one sub-step pieces
-    def _boundary(self, hook: StepHook | None):
+    def _boundary(self, hook: StepHook | None, fluid_cs: np.ndarray | None = None):
+        """The boundary particles of a sub-step, sorted by cell: the static walls (those
+        :meth:`_walls` gives for the fluid's cell starts ``fluid_cs``) and the hook's."""
+        s_pos, s_psi, s_nrm, s_cs = self._walls(fluid_cs)
         if hook is None:
+            if s_pos is not self.static_pos:
+                return s_pos, np.zeros_like(s_pos), s_psi, s_nrm, s_cs, None
             return (self.static_pos, self.static_vel, self.static_psi, self.static_nrm,
                     self._static_cs, None)
         mpos, mvel, mpsi = hook.boundary_particles()
@@ -245,14 +318,14 @@ class WCSPHSolver:
         # (benchmarks/bench_boundary_merge.py). The result is the order the joint stable sort
         # gave (walls first within a cell), so runs are bit-identical to it.
         order, mcs = sort_by_cell(mpos, self.grid)
-        n = len(self.static_pos) + len(mpos)
+        n = len(s_pos) + len(mpos)
         bpos = np.empty((n, 3))
         bvel = np.empty((n, 3))
         bpsi = np.empty(n)
         bnrm = np.empty((n, 3))
-        cs = np.empty_like(self._static_cs)
-        _merge_by_cell(self.static_pos, self.static_psi, self.static_nrm, self._static_cs,
-                       mpos, mvel, mpsi, mnrm, order, mcs, bpos, bvel, bpsi, bnrm, cs)
+        cs = np.empty_like(s_cs)
+        _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, mpos, mvel, mpsi, mnrm, order, mcs, bpos,
+                       bvel, bpsi, bnrm, cs)
         return bpos, bvel, bpsi, bnrm, cs, (mpos, mvel, mpsi)
 
     def compute_forces(self, state: FluidState, hook: StepHook | None = None):
@@ -263,7 +336,7 @@ class WCSPHSolver:
         p, g = self.p, self.grid
         order, cs = sort_by_cell(state.position, g)
         state.permute(order)
-        bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook)
+        bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook, cs)
         fluid = Particles(state.position, state.velocity, state.mass, state.density,
                           state.pressure)
         boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)

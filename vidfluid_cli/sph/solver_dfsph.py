@@ -93,7 +93,7 @@ class DFSPHSolver(WCSPHSolver):
         # the correction changed the particle count
         self._kappa_v = np.ascontiguousarray(kv[order])
         state.permute(order)
-        bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook)
+        bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook, cs)
         boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
         grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
         return boundary, grid, moving
