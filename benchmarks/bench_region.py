@@ -1,7 +1,7 @@
 """The active region at paper scale: ``simulate.region: auto`` against ``full`` in the same run.
 
 ``.venv/bin/python -m benchmarks.bench_region [--frames 50] [--sweep-frames 10]
-[--margins 4,8,12,24,48] [--workdir DIR] [--no-full]``
+[--margins 4,8,12,24,48] [--workdir DIR] [--no-full] [--no-chaos]``
 
 The clip is the issue's: ``vidfluid synth --kind waves --preset paper`` (352 x 288 px, 50 frames
 at 25 fps, 1 cm/px over 10 cm of water), run through reconstruct, velocity and volumize at
@@ -13,9 +13,12 @@ wall time per frame, particle-steps (SPH particles x sub-steps, summed over the 
 peak RSS, and for auto the solids' trajectory difference from full (RMS position in R, largest
 orientation difference in degrees) and the fluid surface's difference inside the region
 (highest particle per column of width 2R, RMS over the region's columns, in R); the same
-clip with no solid (the video copied) against volumize's time per frame. A margin sweep (auto
-at several ``simulate.region_margin`` values, fewer frames) gives the speed-against-accuracy
-chart. Writes the ``region`` section of docs/performance.md, ``region-summary`` of
+clip with no solid (the video copied) against volumize's time per frame, both rerun side by
+side three times (medians). The chaos floor: a second full run whose time step is 1 % smaller
+(``dt_max`` 0.99 ms, ``cfl`` 0.396), compared with full by the same measures over the same
+region columns as auto, says how far two equally valid full runs part, which auto's difference
+is read against. A margin sweep (auto at several ``simulate.region_margin`` values, fewer
+frames) gives the speed-against-accuracy chart. Writes the ``region`` section of docs/performance.md, ``region-summary`` of
 docs/simulate.md and docs/region_tradeoff.png.
 """
 from __future__ import annotations
@@ -34,6 +37,9 @@ import numpy as np
 from benchmarks._common import DOCS, ROOT, machine, write_section
 
 PAPER_GPU_MS = 94.7  # the paper's simulate time per frame, GPU, 223k particles
+#: the chaos floor's second full run: every time step 1 % smaller (the step is dt_max-capped
+#: at this clip's speeds, the CFL step scaled alike where it binds)
+PERTURBED = {"dt_max": 0.99e-3, "cfl": 0.396}
 
 SCENE = {"solids": [
     dict(name="box", shape="box", size=[0.2, 0.2, 0.1], center=[1.1, 1.5, 0.1], density=500),
@@ -74,6 +80,8 @@ def child(args) -> None:
     sim = {"region": args.child}
     if args.margin is not None:
         sim["region_margin"] = args.margin
+    if args.sim_json:
+        sim.update(json.loads(args.sim_json))
     if not args.no_solids:
         sim["scene"] = SCENE
     cfg = from_dict({"simulate": sim})
@@ -90,11 +98,13 @@ def child(args) -> None:
 
 
 def run_child(volume: Path, out: Path, mode: str, frames: int, margin: float | None = None,
-              no_solids: bool = False) -> dict:
+              no_solids: bool = False, sim: dict | None = None) -> dict:
     cmd = [sys.executable, "-m", "benchmarks.bench_region", "--child", mode, "--volume",
            str(volume), "--out", str(out), "--frames", str(frames)]
     if margin is not None:
         cmd += ["--margin", str(margin)]
+    if sim:
+        cmd += ["--sim-json", json.dumps(sim)]
     if no_solids:
         cmd += ["--no-solids"]
     p = subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True, text=True,
@@ -102,29 +112,43 @@ def run_child(volume: Path, out: Path, mode: str, frames: int, margin: float | N
     return json.loads(p.stdout.strip().splitlines()[-1])
 
 
-def compare(auto: Path, full: Path) -> dict:
-    """Solids' trajectory and the region's surface, auto against full."""
+def compare(auto: Path, full: Path, region: Path | None = None) -> dict:
+    """Solids' trajectory and the region's surface, ``auto`` against ``full``: RMS position
+    difference (R) and largest orientation difference (deg) of each solid over the frames, at
+    1 s and 2 s too (``*_1s``, ``*_2s``) where the runs are that long, and the RMS surface
+    difference (R) over the columns where ``region`` (default ``auto``) holds SPH particles."""
     import h5py
     out = {}
-    with h5py.File(auto) as a, h5py.File(full) as b:
+    region = region or auto
+    with h5py.File(auto) as a, h5py.File(full) as b, h5py.File(region) as g:
         R = float(a.attrs["particle_radius"])
         for name in a["solids"]:
             pa, pb = a[f"solids/{name}/position"][()], b[f"solids/{name}/position"][()]
             qa, qb = a[f"solids/{name}/orientation"][()], b[f"solids/{name}/orientation"][()]
             n = min(len(pa), len(pb))
-            out[f"{name}_pos_R"] = float(np.sqrt(np.mean(np.sum((pa[:n] - pb[:n]) ** 2, 1)))) / R
+            fps = float(a.attrs["fps"])
+            d = np.sqrt(np.sum((pa[:n] - pb[:n]) ** 2, 1)) / R
             dots = np.clip(np.abs(np.sum(qa[:n] * qb[:n], axis=1)), 0, 1)
-            out[f"{name}_rot_deg"] = float(np.degrees(2 * np.arccos(dots)).max())
+            rot = np.degrees(2 * np.arccos(dots))
+            out[f"{name}_pos_R"] = float(np.sqrt(np.mean(d ** 2)))
+            out[f"{name}_rot_deg"] = float(rot.max())
+            out[f"{name}_series_R"] = [round(float(x), 3) for x in d]
+            for secs in (1, 2):
+                m = int(round(secs * fps)) + 1
+                if n >= m:
+                    out[f"{name}_pos_R_{secs}s"] = float(np.sqrt(np.mean(d[:m] ** 2)))
+                    out[f"{name}_rot_deg_{secs}s"] = float(rot[:m].max())
         lo = np.asarray(a.attrs["domain_min"], float)
         hi = np.asarray(a.attrs["domain_max"], float)
         shape = tuple(np.maximum(np.ceil((hi[:2] - lo[:2]) / (2 * R)), 1).astype(int))
-        oa, ob = a["frame_offsets"][()], b["frame_offsets"][()]
+        oa, ob, og = a["frame_offsets"][()], b["frame_offsets"][()], g["frame_offsets"][()]
         errs = []
-        for k in range(1, min(len(oa), len(ob)) - 1):
+        for k in range(1, min(len(oa), len(ob), len(og)) - 1):
             pa = a["position"][oa[k]:oa[k + 1]].astype(float)
-            org = a["origin"][oa[k]:oa[k + 1]]
+            pg = g["position"][og[k]:og[k + 1]].astype(float)
+            org = g["origin"][og[k]:og[k + 1]]
             pb = b["position"][ob[k]:ob[k + 1]].astype(float)
-            ta, ca = _tops(pa, lo, shape, 2 * R), _tops(pa[org != 1], lo, shape, 2 * R)
+            ta, ca = _tops(pa, lo, shape, 2 * R), _tops(pg[org != 1], lo, shape, 2 * R)
             tb = _tops(pb, lo, shape, 2 * R)
             m = np.isfinite(ca) & np.isfinite(tb)
             errs.append((ta - tb)[m])
@@ -150,6 +174,8 @@ def main() -> None:
     ap.add_argument("--margins", default="4,8,12,24,48", help="region margins (R) to sweep")
     ap.add_argument("--workdir", type=Path, default=Path("/tmp/vidfluid_bench_region"))
     ap.add_argument("--no-full", action="store_true", help="skip the full runs (auto only)")
+    ap.add_argument("--no-chaos", action="store_true",
+                    help="skip the chaos floor (a second full run, time step 1 %% smaller)")
     ap.add_argument("--no-write", action="store_true", help="print, do not write docs/")
     ap.add_argument("--marginal", action="store_true",
                     help="only auto against full, each run for 1 and --frames intervals: the "
@@ -163,6 +189,7 @@ def main() -> None:
     ap.add_argument("--out")
     ap.add_argument("--margin", type=float)
     ap.add_argument("--no-solids", action="store_true")
+    ap.add_argument("--sim-json", help="extra simulate settings (JSON)")
     args = ap.parse_args()
     if args.child:
         return child(args)
@@ -180,7 +207,8 @@ def main() -> None:
         return marginal(w, vol, frames)
     t_start = time.perf_counter()
     res = {}
-    res["nosolid"] = run_child(vol, w / "nosolid.h5", "auto", frames, no_solids=True)
+    res["nosolid"] = nosolid_side_by_side(w, vol, frames)
+    print("nosolid", res["nosolid"], flush=True)
     res["auto"] = run_child(vol, w / "auto.h5", "auto", frames)
     print("auto", res["auto"], flush=True)
     if not args.no_full:
@@ -188,6 +216,11 @@ def main() -> None:
         print("full", res["full"], flush=True)
         res["cmp"] = compare(w / "auto.h5", w / "full.h5")
         print("cmp", res["cmp"], flush=True)
+        if not args.no_chaos:
+            res["full_dt"] = run_child(vol, w / "full_dt.h5", "full", frames, sim=PERTURBED)
+            res["floor"] = compare(w / "full_dt.h5", w / "full.h5", region=w / "auto.h5")
+            print("floor", res["floor"], flush=True)
+    (w / "results.json").write_text(json.dumps(res, indent=1))
     sweep = []
     sf = min(args.sweep_frames, frames)
     ref = None
@@ -202,6 +235,7 @@ def main() -> None:
         sweep.append(dict(margin=m, **r, **c))
         print("sweep", m, r["wall"], c, flush=True)
     total = time.perf_counter() - t_start
+    (w / "results.json").write_text(json.dumps(dict(res, sweep=sweep), indent=1))
     report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args)
 
 
@@ -229,24 +263,37 @@ def marginal(w: Path, vol: Path, frames: int) -> None:
 
 
 def nosolid_only(w: Path, vol: Path, frames: int) -> None:
-    """No solid: simulate's cost per frame beyond its set-up (the stage reads and checks the
-    whole VOLUME.h5 and builds the solver once), against volumize's own per-frame figure,
-    rerun on the same VELOCITY.h5 beside it."""
-    one = run_child(vol, w / "nosolid1.h5", "auto", 1, no_solids=True)
-    many = run_child(vol, w / "nosolidN.h5", "auto", frames, no_solids=True)
-    marginal = 1000.0 * (many["wall"] - one["wall"]) / (frames - 1)
-    line = (f"no solid, {frames} intervals: simulate {1000 * many['wall'] / frames:.0f} ms per "
-            f"frame with its set-up, {marginal:.0f} ms per frame beyond it")
+    """No solid only: :func:`nosolid_side_by_side`, printed."""
+    ns = nosolid_side_by_side(w, vol, frames)
+    print(f"no solid, {frames} intervals, medians of {len(ns['runs']['simulate'])} interleaved "
+          f"runs: simulate {ns['ms']:.1f} ms per frame with its set-up, "
+          f"{ns['marginal_ms']:.1f} ms beyond it; volumize {ns['volumize_ms']:.1f} ms per frame "
+          f"(runs: {ns['runs']})")
+
+
+def nosolid_side_by_side(w: Path, vol: Path, frames: int, reps: int = 3) -> dict:
+    """No solid: simulate (runs of ``frames`` and of 1 interval: the cost per frame with and
+    beyond the stage's set-up) and volumize on the same VELOCITY.h5, interleaved ``reps``
+    times on the same machine; medians in ms per frame (volumize: its own summary's figure,
+    its whole run over its frames)."""
+    import re
+    sim, one, volz, rss = [], [], [], []
     velocity = vol.parent / "VELOCITY.h5"
-    if velocity.exists():
-        import re
-        p = subprocess.run([str(ROOT / ".venv" / "bin" / "vidfluid"), "volumize", str(velocity),
-                            "-o", str(w / "volumize_again.h5"), "--config",
-                            str(w / "upstream.yaml"), "--overwrite"],
-                           capture_output=True, text=True, check=True)
-        m = re.search(r"([\d.]+) ms/frame", p.stdout + p.stderr)
-        line += f"; volumize beside it {m.group(1)} ms per frame (its own figure)"
-    print(line)
+    for _ in range(reps):
+        many = run_child(vol, w / "nosolidN.h5", "auto", frames, no_solids=True)
+        first = run_child(vol, w / "nosolid1.h5", "auto", 1, no_solids=True)
+        sim.append(1000.0 * many["wall"] / frames)
+        one.append(1000.0 * (many["wall"] - first["wall"]) / max(frames - 1, 1))
+        rss.append(many["rss_mib"])
+        if velocity.exists():
+            p = subprocess.run([str(ROOT / ".venv" / "bin" / "vidfluid"), "volumize",
+                                str(velocity), "-o", str(w / "volumize_again.h5"), "--config",
+                                str(w / "upstream.yaml"), "--overwrite"],
+                               capture_output=True, text=True, check=True)
+            volz.append(float(re.search(r"([\d.]+) ms/frame", p.stdout + p.stderr).group(1)))
+    med = lambda x: float(np.median(x)) if x else float("nan")  # noqa: E731
+    return dict(ms=med(sim), marginal_ms=med(one), volumize_ms=med(volz), rss_mib=med(rss),
+                runs=dict(simulate=sim, marginal=one, volumize=volz), summary=many["summary"])
 
 
 def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -> None:
@@ -270,22 +317,37 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
         lines.append(f"| {name} | {per(r, frames):.0f} | {r['particle_steps']:.3g} | {sph:.0f} "
                      f"| {r['rss_mib']:.0f} |")
     ns = res["nosolid"]
-    lines.append(f"| no solid (auto: the video copied) | {per(ns, frames):.1f} | 0 | 0 | "
+    lines.append(f"| no solid (auto: the video copied) | {ns['ms']:.1f} | 0 | 0 | "
                  f"{ns['rss_mib']:.0f} |")
     lines.append("")
     if "full" in res:
         f = res["full"]
         c = res["cmp"]
         lines.append(f"auto against full: {f['particle_steps'] / max(a['particle_steps'], 1):.1f}x "
-                     f"fewer particle-steps, {f['wall'] / a['wall']:.1f}x less wall time; "
-                     f"box {c['box_pos_R']:.2f} R RMS / {c['box_rot_deg']:.1f} deg, ball "
-                     f"{c['ball_pos_R']:.2f} R RMS / {c['ball_rot_deg']:.1f} deg; surface "
-                     f"inside the region {c['surface_R']:.2f} R RMS.")
+                     f"fewer particle-steps, {f['wall'] / a['wall']:.1f}x less wall time.")
+        lines.append("")
+        floor = res.get("floor")
+        lines += ["| difference from full | box R RMS | box deg | ball R RMS | ball deg | "
+                  "surface in the region R RMS |", "| --- | --- | --- | --- | --- | --- |"]
+        rows = [("auto", c)] + ([("full, time step 1 % smaller (the chaos floor)", floor)]
+                                if floor else [])
+        for name, d in rows:
+            for span in ("_1s", "_2s", ""):
+                if span and f"box_pos_R{span}" not in d:
+                    continue
+                label = {"_1s": "first 1 s", "_2s": "first 2 s", "": "whole run"}[span]
+                lines.append(f"| {name}, {label} | {d[f'box_pos_R{span}']:.2f} | "
+                             f"{d[f'box_rot_deg{span}']:.1f} | {d[f'ball_pos_R{span}']:.2f} | "
+                             f"{d[f'ball_rot_deg{span}']:.1f} | "
+                             + (f"{d['surface_R']:.2f} |" if not span else "|"))
+        lines.append("")
     lines.append(f"Target 1 s per frame on 2 cores: auto {per(a, frames) / 1000:.2f} s per frame "
-                 f"(the paper's GPU: {PAPER_GPU_MS} ms per frame for 223k particles). No solid: "
-                 f"simulate {per(ns, frames):.1f} ms per frame against volumize "
-                 f"{up['volumize_ms_per_frame']:.1f} ms per frame (this clip, same machine, "
-                 f"its own figure from `vidfluid run`).")
+                 f"(the paper's GPU: {PAPER_GPU_MS} ms per frame for 223k particles). No solid "
+                 f"(the same clip, {frames} intervals, side by side, medians of "
+                 f"{len(ns['runs']['simulate'])}): simulate {ns['ms']:.1f} ms per frame with its "
+                 f"set-up, {ns['marginal_ms']:.1f} ms beyond it, against volumize "
+                 f"{ns['volumize_ms']:.1f} ms per frame (its own figure: its whole run over "
+                 f"its frames).")
     lines += ["", f"Margin sweep ({sf} intervals each; trajectory difference from full over "
               f"those frames):", "",
               "| margin R | ms per frame | particle-steps | box R RMS | ball R RMS | "
