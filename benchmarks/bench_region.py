@@ -40,6 +40,11 @@ PAPER_GPU_MS = 94.7  # the paper's simulate time per frame, GPU, 223k particles
 #: the chaos floor's second full run: every time step 1 % smaller (the step is dt_max-capped
 #: at this clip's speeds, the CFL step scaled alike where it binds)
 PERTURBED = {"dt_max": 0.99e-3, "cfl": 0.396}
+#: the like-for-like pair: auto and full without the correction's ICP transform. Full's ICP
+#: aligns the whole box's SPH surface with the footage's, and that transform moves the water
+#: in the region too; auto's region is bordered by the footage itself, so it has no such drift
+#: to align (its ICP, on the region alone, does not converge and is not applied)
+NO_ICP = {"correct": {"icp_apply": "none"}}
 
 SCENE = {"solids": [
     dict(name="box", shape="box", size=[0.2, 0.2, 0.1], center=[1.1, 1.5, 0.1], density=500),
@@ -220,6 +225,10 @@ def main() -> None:
             res["full_dt"] = run_child(vol, w / "full_dt.h5", "full", frames, sim=PERTURBED)
             res["floor"] = compare(w / "full_dt.h5", w / "full.h5", region=w / "auto.h5")
             print("floor", res["floor"], flush=True)
+            res["auto_noicp"] = run_child(vol, w / "auto_noicp.h5", "auto", frames, sim=NO_ICP)
+            res["full_noicp"] = run_child(vol, w / "full_noicp.h5", "full", frames, sim=NO_ICP)
+            res["cmp_noicp"] = compare(w / "auto_noicp.h5", w / "full_noicp.h5")
+            print("cmp_noicp", res["cmp_noicp"], flush=True)
     (w / "results.json").write_text(json.dumps(res, indent=1))
     sweep = []
     sf = min(args.sweep_frames, frames)
@@ -329,7 +338,8 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
         floor = res.get("floor")
         lines += ["| difference from full | box R RMS | box deg | ball R RMS | ball deg | "
                   "surface in the region R RMS |", "| --- | --- | --- | --- | --- | --- |"]
-        rows = [("auto", c)] + ([("full, time step 1 % smaller (the chaos floor)", floor)]
+        rows = [("auto", c)] + ([("full, time step 1 % smaller (the chaos floor)", floor),
+                                 ("auto against full, both without ICP", res["cmp_noicp"])]
                                 if floor else [])
         for name, d in rows:
             for span in ("_1s", "_2s", ""):
