@@ -155,7 +155,7 @@ def compare(auto: Path, full: Path, region: Path | None = None) -> dict:
             pb = b["position"][ob[k]:ob[k + 1]].astype(float)
             ta, ca = _tops(pa, lo, shape, 2 * R), _tops(pg[org != 1], lo, shape, 2 * R)
             tb = _tops(pb, lo, shape, 2 * R)
-            m = np.isfinite(ca) & np.isfinite(tb)
+            m = np.isfinite(ca) & np.isfinite(tb) & np.isfinite(ta)
             errs.append((ta - tb)[m])
         e = np.concatenate(errs) if errs else np.zeros(0)
         out["surface_R"] = float(np.sqrt(np.mean(e ** 2))) / R if len(e) else float("nan")
@@ -229,6 +229,8 @@ def main() -> None:
             res["full_noicp"] = run_child(vol, w / "full_noicp.h5", "full", frames, sim=NO_ICP)
             res["cmp_noicp"] = compare(w / "auto_noicp.h5", w / "full_noicp.h5")
             print("cmp_noicp", res["cmp_noicp"], flush=True)
+            # what full's ICP alone does to the solids and the region's surface
+            res["icp_effect"] = compare(w / "full_noicp.h5", w / "full.h5", region=w / "auto.h5")
     (w / "results.json").write_text(json.dumps(res, indent=1))
     sweep = []
     sf = min(args.sweep_frames, frames)
@@ -339,6 +341,8 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
         lines += ["| difference from full | box R RMS | box deg | ball R RMS | ball deg | "
                   "surface in the region R RMS |", "| --- | --- | --- | --- | --- | --- |"]
         rows = [("auto", c)] + ([("full, time step 1 % smaller (the chaos floor)", floor),
+                                 ("full without ICP (what full's ICP alone does)",
+                                  res["icp_effect"]),
                                  ("auto against full, both without ICP", res["cmp_noicp"])]
                                 if floor else [])
         for name, d in rows:
