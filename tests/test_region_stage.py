@@ -14,7 +14,7 @@ from tests._region_scenes import (FPS, DEPTH, R, S, column_counts, column_tops, 
                                   wave_footage)
 from vidfluid_cli.config import from_dict, load_config
 from vidfluid_cli.stages import simulate as stage
-from vidfluid_cli.store import open_stage
+from vidfluid_cli.store import open_stage, simpartial
 
 GRID = (20, 20)
 LO = np.array([-R, 0.0, 0.0])  # half a spacing below the first lattice column in x and y
@@ -65,6 +65,57 @@ def test_no_solids_copies_the_video(footage, tmp_path):
     part = tmp_path / "part.h5"
     stage.run(footage, part, _cfg(), frames=4, progress=False)
     stage.run(footage, part, _cfg(), frames=10, resume=True, progress=False)
+    with h5py.File(out) as a, h5py.File(part) as b:
+        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
+            np.testing.assert_array_equal(a[name][()], b[name][()])
+
+
+def test_no_solids_copy_caps_a_runaway_frame_and_refers_to_the_rest(footage, tmp_path,
+                                                                     monkeypatch):
+    """The copy refers to VOLUME.h5's rows (docs/region.md) only where the velocity cap leaves
+    a frame as it is stored: a frame with one runaway velocity is written whole, capped, and
+    the file assembled from both kinds equals the footage elsewhere; resumed from the capped
+    frame it is the same file."""
+    with h5py.File(footage) as f:
+        off = f["frame_offsets"][()]
+    wild = tmp_path / "VOLUME.h5"
+    with h5py.File(footage) as src, h5py.File(wild, "w") as dst:
+        for key, value in src.attrs.items():
+            dst.attrs[key] = value
+        for name in src:
+            src.copy(src[name], dst, name=name)
+        v = dst["velocity"][off[3]:off[4]]
+        v[7] = [40.0, 0.0, 0.0]  # far above 2 sqrt(g H)
+        dst["velocity"][off[3]:off[4]] = v
+    info, _, _ = stage._read_volume(wild)
+    with h5py.File(wild) as f:
+        vel = f["velocity"][()].astype(np.float64)
+    speed = np.sqrt((vel ** 2).sum(axis=1))
+    np.testing.assert_allclose(info["fastest"], [speed[a:b].max() for a, b in
+                                                 zip(off[:-1], off[1:])])
+    out = tmp_path / "SIM.h5"
+    written = {"video": [], "whole": []}
+    for method, kind in (("write_video_frame", "video"), ("write_frame", "whole")):
+        real = getattr(simpartial.SimWriter, method)
+
+        def spy(self, k, *a, _real=real, _kind=kind, **kw):
+            written[_kind].append(k)
+            return _real(self, k, *a, **kw)
+        monkeypatch.setattr(simpartial.SimWriter, method, spy)
+    res = stage.run(wild, out, _cfg(), frames=6, progress=False)
+    monkeypatch.undo()
+    assert written == {"video": [0, 1, 2, 4, 5, 6], "whole": [3]}, written
+    assert "no solids: the video's particles copied" in res.summary
+    video, sim = frames_of(wild, "velocity"), frames_of(out, "velocity")
+    for k in range(7):
+        if k != 3:
+            np.testing.assert_array_equal(sim[k], video[k])
+    assert np.linalg.norm(sim[3][7]) < 5.0 and np.linalg.norm(sim[3][0] - video[3][0]) == 0
+    for a, b in zip(frames_of(out), frames_of(wild)[:7], strict=False):
+        np.testing.assert_array_equal(a, b)
+    part = tmp_path / "part.h5"
+    stage.run(wild, part, _cfg(), frames=3, progress=False)
+    stage.run(wild, part, _cfg(), frames=6, resume=True, progress=False)
     with h5py.File(out) as a, h5py.File(part) as b:
         for name in ("frame_offsets", "position", "velocity", "origin", "time"):
             np.testing.assert_array_equal(a[name][()], b[name][()])
