@@ -170,3 +170,34 @@ def test_damaged_sidecar_file_is_a_one_line_error(column, reference, tmp_path, m
     assert invoke(*args, "--overwrite").exit_code == 0
     same_datasets(out, reference)
     assert leftovers(out) == []
+
+
+def test_copied_rows_are_the_volume_chunks_as_stored_or_nothing(tmp_path):
+    """simfile.copy_video_rows, which assembles a no-solid run: chunks wholly below the end are
+    the volume's stored bytes, the tail is rewritten, origin is all 1; a volume laid out
+    otherwise (float64 rows, as a hand-written VOLUME.h5 may be) gets False and no rows."""
+    import numpy as np
+    from vidfluid_cli.store import simfile
+    rng = np.random.default_rng(0)
+    frames = [dict(position=rng.random((70000, 3)), velocity=rng.random((70000, 3)))
+              for _ in range(2)]
+    vol = write_volume_frames(tmp_path / "VOLUME.h5", frames, particle_radius=0.01,
+                              domain_min=[0, 0, 0], domain_max=[1, 1, 1], fps=25.0)
+    stop = 70000 + 1234
+    root = dict(params={}, inputs={}, fps=25.0, meters_per_pixel=0.01, rows=1, cols=1)
+    with h5py.File(vol) as v:
+        f = simfile.create(tmp_path / "SIM.h5", root, {})
+        assert simfile.copy_video_rows(f, v, stop, 1)
+        for name in ("position", "velocity"):
+            np.testing.assert_array_equal(f[name][()], v[name][:stop])
+            assert f[name].id.read_direct_chunk((0, 0)) == v[name].id.read_direct_chunk((0, 0))
+        assert f["origin"].shape == (stop,) and np.all(f["origin"][()] == 1)
+        f.close()
+        g = simfile.create(tmp_path / "other.h5", root, {})
+        with h5py.File(tmp_path / "f8.h5", "w") as h:
+            for name in ("position", "velocity"):
+                h.create_dataset(name, data=v[name][()].astype(np.float64), chunks=(65536, 3),
+                                 compression="gzip", compression_opts=1, shuffle=True)
+            assert not simfile.copy_video_rows(g, h, stop, 1)
+        assert g["position"].shape[0] == 0 and g["origin"].shape[0] == 0
+        g.close()
