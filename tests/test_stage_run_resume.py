@@ -23,8 +23,13 @@ input: {{path: {clip}}}
 workdir: {work}
 scene: {{meters_per_pixel: 0.01, bed_depth_m: 0.05, light_tilt_deg: 30.0, light_slant_deg: 45.0}}
 volumize: {{radius_px: 1.0}}
+simulate: {{region: full}}
 mesh: {{render: false}}
 """
+# region full: with no solid the default auto region copies each frame by reference in a few
+# ms (docs/region.md), faster than this test can land a kill between frames 3 and 10; the
+# full mode's SPH leaves it the window. The copy's kills and resumes are in
+# tests/test_interrupted.py and tests/test_region_stage.py.
 
 
 def vidfluid(*args, **kw):
