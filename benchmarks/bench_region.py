@@ -246,6 +246,7 @@ def main() -> None:
         sweep.append(dict(margin=m, **r, **c))
         print("sweep", m, r["wall"], c, flush=True)
     total = time.perf_counter() - t_start
+    res["load"] = "%.1f (1-min load average at the end)" % os.getloadavg()[0]
     (w / "results.json").write_text(json.dumps(dict(res, sweep=sweep), indent=1))
     report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args)
 
@@ -310,9 +311,13 @@ def nosolid_side_by_side(w: Path, vol: Path, frames: int, reps: int = 3) -> dict
 def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -> None:
     per = lambda r, n: 1000.0 * r["wall"] / n  # noqa: E731  ms per frame
     a = res["auto"]
-    lines = [f"Machine: {machine()}; `python -m benchmarks.bench_region --frames {args.frames} "
+    threads = os.environ.get("NUMBA_NUM_THREADS")
+    lines = [f"Machine: {machine()}; `"
+             + (f"NUMBA_NUM_THREADS={threads} " if threads else "")
+             + f"python -m benchmarks.bench_region --frames {args.frames} "
              f"--sweep-frames {args.sweep_frames} --margins {args.margins}` "
-             f"(total {total / 60:.1f} min). Clip: `vidfluid synth --kind waves --preset paper` "
+             f"(total {total / 60:.1f} min; load {res.get('load', '?')}, the machine shared "
+             f"with other sessions). Clip: `vidfluid synth --kind waves --preset paper` "
              f"(352 x 288 px, 1 cm/px, 10 cm deep), R = 1.5 px: {n_particles} particles per "
              f"frame; a floating box 20 x 20 x 10 cm (density 500) and a ball r = 5 cm "
              f"(density 800) dropped from 10 cm above the water. {frames} intervals per mode "
