@@ -320,3 +320,28 @@ def test_auto_past_the_footage_simulates_the_whole_box(tmp_path):
     assert res.extra["particle_steps"] >= 2 * 40 * 0.9 * len(sim[4])
     with h5py.File(out) as f:
         assert np.all(np.isnan(f["correction/matched"][()][3:]))
+
+
+def test_no_solids_past_the_footage_simulates_from_the_last_copy(tmp_path):
+    """No solid, --frames beyond the footage: frames 0-2 are the video's copied by reference,
+    then the whole box is simulated from the last copy (rebuilt from VOLUME.h5's rows), and a
+    run resumed from a copied frame is the same file."""
+    short = wave_footage(tmp_path / "VOLUME.h5", frames=3)
+    out = tmp_path / "SIM.h5"
+    res = stage.run(short, out, _cfg(), frames=4, progress=False)
+    video, sim = frames_of(short), frames_of(out)
+    assert len(sim) == 5 and res.extra["substeps"] >= 2 * 40
+    for k in range(3):
+        np.testing.assert_array_equal(sim[k], video[k])
+    assert len(sim[3]) == len(video[2]) and not np.array_equal(sim[3], video[2])
+    part = tmp_path / "part.h5"
+    stage.run(short, part, _cfg(), frames=2, progress=False)
+    again = stage.run(short, part, _cfg(), frames=4, resume=True, progress=False)
+    assert again.extra["resumed_from"] == 3
+    with h5py.File(out) as a, h5py.File(part) as b:
+        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
+            np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
+        for slot in ("slot0", "slot1"):
+            for name in a["resume"][slot]:
+                np.testing.assert_array_equal(a["resume"][slot][name][()],
+                                              b["resume"][slot][name][()])

@@ -28,6 +28,7 @@ from tqdm import tqdm
 from ..config import Config, to_dict
 from ..config_scene import mesh_inputs, scene_solids
 from ..correct import CorrectionParams, correct_toward_video
+from ..correct.merge import ORIGIN_VIDEO
 from ..errors import ConfigError, InputError, RunFailure
 from ..grid.cellgrid import GridTooLarge
 from ..limits import check_allocation, memory_budget
@@ -520,7 +521,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             if state is None:  # after a copied frame: the video's frame k, as the copy is
                 video_now = video_frame(k, surface=False)
                 state = FluidState(video_now["position"], video_now["velocity"], solver.mass,
-                                   origin=np.full(len(video_now["position"]), 1, np.uint8))
+                                   origin=np.full(len(video_now["position"]), ORIGIN_VIDEO,
+                                                  np.uint8))
             try:
                 if region_auto:
                     # the region's one call per frame (vidfluid_cli/region, docs/region.md)
