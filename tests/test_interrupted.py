@@ -164,9 +164,17 @@ def test_killed_run_reruns_to_the_same_result(stage_files, references, tmp_path)
         i = int(rng.integers(len(RUN_OUTPUTS)))
         before = work / RUN_OUTPUTS[i - 1][0] if i else None
         delay = float(rng.uniform(0.0, 0.5)) * references[RUN_OUTPUTS[i][1]][1]
-        assert _kill_at(["run", tmp_path / "work.yaml"], tmp_path, delay,
-                        started=lambda: before is None or before.exists()), \
-            f"the run ended before the kill in {RUN_OUTPUTS[i][1]}"
+        # the reference time is the stage as a command of its own, start-up and imports
+        # included; inside the chain the stage can be shorter than the draw (mesh of a small
+        # SIM.h5 on a busy machine): then the same round again, the delay halved
+        for _attempt in range(5):
+            if _kill_at(["run", tmp_path / "work.yaml"], tmp_path, delay,
+                        started=lambda: before is None or before.exists()):
+                break
+            shutil.rmtree(work, ignore_errors=True)
+            delay *= 0.5
+        else:
+            pytest.fail(f"the run ended before the kill in {RUN_OUTPUTS[i][1]}, five times")
         seen = [_state_after_kill(work / o, s) for o, s in RUN_OUTPUTS if work.exists()]
         res = run_cli(["run", tmp_path / "work.yaml"], tmp_path)
         assert res.rc == 0, (seen, res.stderr)
