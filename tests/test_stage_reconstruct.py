@@ -173,8 +173,8 @@ def test_nonfinite_sfs_heights_are_repaired_counted_and_reported(small_waves, tm
 
     real = stage.SFS_METHODS["fourier"]
 
-    def diverging(shape, ps, qs, cfg):
-        solve = real(shape, ps, qs, cfg)
+    def diverging(shape, ps, qs, cfg, **kw):
+        solve = real(shape, ps, qs, cfg, **kw)
 
         def run_frame(E):
             Z = np.array(solve(E), dtype=np.float64)

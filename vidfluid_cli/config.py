@@ -97,7 +97,9 @@ class SceneConfig:
 class ReconstructConfig:
     method: str = opt("fourier", choices=tuple(SFS_METHODS),
                       help="shape-from-shading method: fourier (regularised least squares of the "
-                           "linearised reflectance, accurate) or tsai-shah (the paper's)")
+                           "linearised reflectance, accurate), fourier-st (the same over a "
+                           "window of frames with a wave-equation prior: more accurate, "
+                           "slower) or tsai-shah (the paper's)")
     iterations: int = opt(5, lo=1, hi=10000, help="tsai-shah: Newton iterations per frame")
     wn: float = opt(1e-4, lo=0, lo_open=True, hi=1, help="tsai-shah: Wn regulariser")
     fourier_lambda: float = opt(0.1, lo=0, lo_open=True, hi=1e3,
@@ -106,6 +108,19 @@ class ReconstructConfig:
                            help="fourier: mirrored, faded padding on each side of the frame")
     fourier_refine: int = opt(0, lo=0, hi=100,
                               help="fourier: fixed-point refinement steps on the non-linear R")
+    st_window: int = opt(16, lo=1, hi=256, unit="frames",
+                         help="fourier-st: frames per space-time solve (windows overlap by "
+                              "half; memory grows with it)")
+    st_lambda: float = opt(0.01, lo=0, lo_open=True, hi=1e3,
+                           help="fourier-st: smoothness weight, relative to ps^2 + qs^2")
+    st_mu: float = opt(0.1, lo=0, hi=1e6,
+                       help="fourier-st: weight of the shallow-water wave-equation term, "
+                            "relative to ps^2 + qs^2 (0: frames solved alone)")
+    st_pad: int = opt(64, unit="px", lo=0, hi=512,
+                      help="fourier-st: free border on each side of the frame (no data there), "
+                           "at least the distance a wave travels in a window")
+    st_iterations: int = opt(10, lo=1, hi=1000,
+                             help="fourier-st: conjugate-gradient iterations per window")
     ambient: float | None = opt(None, lo=0, hi=1,
                                 help="grey level of unlit water in [0, 1]; default: per frame, "
                                      "from the mean brightness, the albedo and the slant")

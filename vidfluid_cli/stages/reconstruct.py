@@ -36,9 +36,10 @@ from ..config import Config, parse_frame_range, resolve_path, to_dict
 from ..errors import ConfigError, InputError
 from ..io.video import frame_range, iter_frames, probe_video
 from ..store import StageWriter, describe_inputs, should_write
+from ..sph.constants import G
 from ..vision.cleanup import box_smooth, fill_holes, remove_mean
 from ..vision.light import LOW_SLANT_DEG, estimate_light
-from ..vision.methods import SFS_METHODS
+from ..vision.methods import SFS_METHODS, SPACE_TIME_METHODS
 from ..vision.outliers import highlight_mask, local_outliers, statistical_outliers
 from ..vision.quality import shading_agreement
 from ..vision.rectify import (Rectification, bounding_box, plan_rectification, polygon_mask,
@@ -239,6 +240,10 @@ def stage_params(cfg: Config, light: Light, start: int, stop: int) -> dict[str, 
                         "albedo": light.albedo, "light_estimated": light.estimated,
                         "fps": cfg.scene.fps, "meters_per_pixel": cfg.scene.meters_per_pixel},
               "frames": [start, stop]}
+    if cfg.reconstruct.method in SPACE_TIME_METHODS:
+        # the wave prior's speed sqrt(g d) depends on the depth (absent otherwise, so files of
+        # the per-frame methods stay current)
+        params["scene"]["bed_depth_m"] = cfg.scene.bed_depth_m
     ic = cfg.input
     if ic.roi is not None or ic.mask is not None or ic.rectify is not None:
         # a mask file enters through its digest in ``inputs``; a polygon is a parameter
@@ -265,14 +270,23 @@ class FrameResult:
     quality: tuple[float, float, float] = (math.nan, math.nan, math.nan)
 
 
-def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, cfg: Config,
-                      water: np.ndarray | None = None) -> FrameResult:
-    """One frame through SFS, clean-up and remap (pure: arrays in, arrays out).
+@dataclass
+class PreparedFrame:
+    """A frame normalised for shape from shading (the part of :func:`reconstruct_frame` before
+    the solver)."""
 
-    ``water`` (H, W) bool marks the water pixels of the grid (None: all of them).
-    """
+    grey: np.ndarray
+    E: np.ndarray
+    glints: np.ndarray | None
+    ambient: float
+    land: np.ndarray | None
+    timings: dict[str, float]
+
+
+def prepare_frame(grey: np.ndarray, light: Light, cfg: Config,
+                  water: np.ndarray | None = None) -> PreparedFrame:
+    """Grey level (H, W) in [0, 1] -> normalised intensity E with the highlights filled."""
     rc = cfg.reconstruct
-    t: dict[str, float] = {}
     t0 = time.perf_counter()
     g = np.asarray(grey, dtype=np.float64)
     land = None if water is None or water.all() else ~water
@@ -289,8 +303,31 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
         glints = highlight_mask(E, n_sigma=rc.highlight_sigma)
         if glints.any():
             E = fill_holes(E, glints, window=rc.fill_window)
+    return PreparedFrame(grey, E, glints, float(ambient), land,
+                         {"normalise": time.perf_counter() - t0})
+
+
+def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, cfg: Config,
+                      water: np.ndarray | None = None) -> FrameResult:
+    """One frame through SFS, clean-up and remap (pure: arrays in, arrays out).
+
+    ``water`` (H, W) bool marks the water pixels of the grid (None: all of them).
+    """
+    prep = prepare_frame(grey, light, cfg, water)
     t1 = time.perf_counter()
-    Z = solver(E)
+    Z = solver(prep.E)
+    prep.timings["sfs"] = time.perf_counter() - t1
+    return finish_frame(prep, Z, bgr, light, cfg, water)
+
+
+def finish_frame(prep: PreparedFrame, Z: np.ndarray, bgr: np.ndarray, light: Light, cfg: Config,
+                 water: np.ndarray | None = None) -> FrameResult:
+    """The SFS height Z (H, W) of a prepared frame through clean-up, remap and the quality
+    figure (the part of :func:`reconstruct_frame` after the solver)."""
+    rc = cfg.reconstruct
+    t = prep.timings
+    E, glints, land, grey = prep.E, prep.glints, prep.land, prep.grey
+    t1 = time.perf_counter()
     bad = ~np.isfinite(Z)
     nonfinite = int(bad.sum())
     if nonfinite:
@@ -299,8 +336,7 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
         Z = np.where(bad, 0.0, Z)
     h_raw = _water_mean_zero(Z - Z.min(), land)
     t2 = time.perf_counter()
-    t["sfs"] = t2 - t1
-    t["normalise"] = t1 - t0
+    t["sfs"] = t.get("sfs", 0.0) + (t2 - t1)
     if rc.cleanup:
         # glints were filled in E before SFS, so their heights are fair neighbours (and keep the
         # outlier test on its check-free path); the repaired non-finite pixels are not
@@ -323,7 +359,7 @@ def reconstruct_frame(grey: np.ndarray, bgr: np.ndarray, solver, light: Light, c
     quality = shading_agreement(E32, height32, ps, qs, valid=valid)
     t["quality"] = time.perf_counter() - t6
     return FrameResult(E32, _finite32(h_raw), mask, height32, remap,
-                       float(ambient), t, nonfinite, quality)
+                       float(prep.ambient), t, nonfinite, quality)
 
 
 def clean_height(h_raw: np.ndarray, rc, *, holes: np.ndarray | None = None,
@@ -420,10 +456,19 @@ def _process(grey, bgr, solver, light, cfg, geometry) -> tuple[FrameResult, dict
     r = reconstruct_frame(grey, bgr, solver, light, cfg,
                           geometry.water if geometry.masked else None)
     r.timings["geometry"] = t_geom
+    return r, _compress(r)
+
+
+def _finish(prep, Z, bgr, light, cfg, geometry) -> tuple[FrameResult, dict[str, bytes]]:
+    r = finish_frame(prep, Z, bgr, light, cfg, geometry.water if geometry.masked else None)
+    return r, _compress(r)
+
+
+def _compress(r: FrameResult) -> dict[str, bytes]:
     t0 = time.perf_counter()
     chunks = {name: gzip_shuffle_chunk(getattr(r, name)) for name in _DATASETS}
     r.timings["compress"] = time.perf_counter() - t0
-    return r, chunks
+    return chunks
 
 
 def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = False,
@@ -464,7 +509,12 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         return StageResult(output_path, skipped=True, summary=f"{output_path} is current")
     ps, qs = light_gradient(light.tilt_deg, light.slant_deg)
     H, W, T = geometry.rows, geometry.cols, stop - start
-    solver = SFS_METHODS[cfg.reconstruct.method]((H, W), ps, qs, cfg.reconstruct)
+    fps = info.fps
+    # shallow-water wave speed sqrt(g d) in px per frame, for the solvers that use time
+    wave_speed = (math.sqrt(G * cfg.scene.bed_depth_m) / geometry.meters_per_pixel / fps
+                  if fps and fps > 0 else 0.0)
+    solver = SFS_METHODS[cfg.reconstruct.method]((H, W), ps, qs, cfg.reconstruct,
+                                                 wave_speed=wave_speed)
     totals: dict[str, float] = {}
     n_outliers = 0
     n_nonfinite = 0
@@ -526,17 +576,53 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             done += 1
             bar.update(1)
 
-        with ThreadPoolExecutor(max_workers=workers) as pool:
+        def frames():
             for frame in iter_frames(input_path, start, stop):
                 if frame.grey.shape != geometry.source_shape:
                     raise InputError(f"{input_path}: frame {frame.index} is "
                                      f"{frame.grey.shape[1]}x{frame.grey.shape[0]}, expected "
                                      f"{info.cols}x{info.rows}")
-                pending.append((frame.index - start,
-                                pool.submit(_process, frame.grey, frame.bgr, solver, light,
-                                            cfg, geometry)))
-                while len(pending) > 2 * workers:
-                    write_one()
+                yield frame
+
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            if hasattr(solver, "stream"):
+                # a solver over a window of frames (fourier-st): frames are prepared on the
+                # main thread and held until the solver hands back their heights (at most its
+                # window), then finished on the pool
+                held: deque = deque()
+                t_prep = [0.0]
+
+                def prepared():
+                    for frame in frames():
+                        t0 = time.perf_counter()
+                        grey, bgr = geometry.apply(frame.grey, frame.bgr)
+                        t_geom = time.perf_counter() - t0
+                        prep = prepare_frame(grey, light, cfg,
+                                             geometry.water if geometry.masked else None)
+                        prep.timings["geometry"] = t_geom
+                        held.append((frame.index - start, prep, bgr))
+                        t_prep[0] += time.perf_counter() - t0
+                        yield prep.E
+
+                heights = solver.stream(prepared())
+                while True:
+                    t0, p0 = time.perf_counter(), t_prep[0]
+                    Z = next(heights, None)
+                    if Z is None:
+                        break
+                    k, prep, bgr = held.popleft()
+                    prep.timings["sfs"] = (time.perf_counter() - t0) - (t_prep[0] - p0)
+                    pending.append((k, pool.submit(_finish, prep, Z, bgr, light, cfg,
+                                                   geometry)))
+                    while len(pending) > 2 * workers:
+                        write_one()
+            else:
+                for frame in frames():
+                    pending.append((frame.index - start,
+                                    pool.submit(_process, frame.grey, frame.bgr, solver, light,
+                                                cfg, geometry)))
+                    while len(pending) > 2 * workers:
+                        write_one()
             while pending:
                 write_one()
         bar.close()

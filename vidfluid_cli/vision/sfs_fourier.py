@@ -145,3 +145,200 @@ def fourier_sfs(E: np.ndarray, ps: float, qs: float, *, lam: float = 0.1, pad: i
                 refine: int = 0) -> np.ndarray:
     """One-shot :class:`FourierSFS` (for a single frame). See the class for the parameters."""
     return FourierSFS(np.shape(E), ps, qs, lam=lam, pad=pad, refine=refine)(E)
+
+
+class SpaceTimeSFS:
+    """Joint shape from shading over a window of frames with a wave-equation prior
+    (``reconstruct.method: fourier-st``; method.md §1, "Space-time solve").
+
+    Over a window of n frames the heights z_t (t = 0 .. n-1) on a grid padded by ``pad`` px minimise
+
+        sum_t || M (ps Dx z_t + qs Dy z_t - d_t) ||^2
+        + lam |L|^2 sum_t ||grad z_t||^2
+        + mu  |L|^2 sum_{t=1}^{n-2} || z_{t+1} + z_{t-1} - 2 cos(Omega(k) dt) z_t ||^2_k
+
+    where M keeps the frame's pixels only (the data outside the frame are unknown, not mirrored),
+    d_t = (E_t - mean E_t) sqrt(1 + ps^2 + qs^2) as in :class:`FourierSFS`, and the last term,
+    written per spatial frequency k, vanishes exactly for waves that obey the dispersion relation
+    Omega(k) = c |k| (linear shallow water, c = sqrt(g d) in px per frame; method.md §3). One frame
+    leaves the height undetermined up to a function constant along the light's direction (the
+    integration constant of each line the light's slope is read along, fixed only where that line
+    enters the frame); the moving waves carry that information across the window.
+
+    Solved by preconditioned conjugate gradients in the padded spatial-Fourier domain; the
+    preconditioner is the same problem with M = 1, diagonal in (k, DST-I index along t).
+
+    Parameters
+    ----------
+    shape : (H, W)
+        Frame size, px.
+    ps, qs : float
+        Light gradient (method.md §0).
+    wave_speed : float
+        c dt: shallow-water wave speed sqrt(g d) times the frame interval, px per frame.
+    window : int
+        Frames per solve (n); consecutive windows overlap by half.
+    lam, mu : float
+        Weights of the smoothness and wave terms, relative to |L|^2 = ps^2 + qs^2.
+    pad : int
+        Free border on each side, px (should exceed how far a wave travels in a window).
+    iterations : int
+        Conjugate-gradient iterations per window.
+    workers : int
+        Threads of scipy.fft.
+    """
+
+    def __init__(self, shape: tuple[int, int], ps: float, qs: float, *, wave_speed: float,
+                 window: int = 16, lam: float = 0.01, mu: float = 0.1, pad: int = 64,
+                 iterations: int = 20, workers: int = 1) -> None:
+        H, W = int(shape[0]), int(shape[1])
+        self.shape = (H, W)
+        self.ps, self.qs = float(ps), float(qs)
+        self.window = max(int(window), 1)
+        self.hop = max(self.window // 2, 1)
+        self.pad = int(pad)
+        self.iterations = int(iterations)
+        self.lam, self.mu = float(lam), float(mu)
+        self.workers = workers
+        self.norm_s = math.sqrt(1.0 + ps * ps + qs * qs)
+        self.PH, self.PW = _fast_len(H + 2 * self.pad), _fast_len(W + 2 * self.pad)
+        ky = 2 * np.pi * np.fft.fftfreq(self.PH)[:, None]
+        kx = 2 * np.pi * np.fft.rfftfreq(self.PW)[None, :]
+        sx, sy = np.sin(kx), np.sin(ky)
+        self.A = 1j * (ps * sx + qs * sy)
+        l2 = max(ps * ps + qs * qs, 1e-12)
+        self.smooth = self.lam * l2 * (sx * sx + sy * sy)
+        self.A2 = np.abs(self.A) ** 2
+        self.wave_l2 = self.mu * l2
+        # 2 cos(Omega dt): a wave exp(-i Omega t) satisfies z_{t+1} + z_{t-1} = 2 cos(Omega dt) z_t
+        self.cw = 2.0 * np.cos(float(wave_speed) * np.sqrt(kx * kx + ky * ky))
+        # weights of the half spectrum in the inner product (rfft columns other than 0 and
+        # Nyquist stand for two bins), which makes the operator self-adjoint
+        w = np.full((1, kx.shape[1]), 2.0)
+        w[0, 0] = 1.0
+        if self.PW % 2 == 0:
+            w[0, -1] = 1.0
+        self.wts = w
+        self.mask = np.zeros((self.PH, self.PW))
+        self.mask[self.pad:self.pad + H, self.pad:self.pad + W] = 1.0
+        self._precond: dict[int, np.ndarray] = {}
+
+    def _inner(self, X: np.ndarray, Y: np.ndarray) -> float:
+        return float(np.sum(self.wts * (X.real * Y.real + X.imag * Y.imag)))
+
+    def _wave(self, Z: np.ndarray) -> np.ndarray:
+        """mu |L|^2 W^T W Z, W the rows t = 1 .. n-2 of the wave residual."""
+        out = np.zeros_like(Z)
+        if Z.shape[0] < 3 or self.mu == 0:
+            return out
+        R = Z[2:] + Z[:-2] - self.cw * Z[1:-1]
+        out[2:] += R
+        out[:-2] += R
+        out[1:-1] -= self.cw * R
+        out *= self.wave_l2
+        return out
+
+    def _apply(self, Z: np.ndarray) -> np.ndarray:
+        z = sfft.irfft2(self.A * Z, s=(self.PH, self.PW), workers=self.workers)
+        z *= self.mask
+        out = np.conj(self.A) * sfft.rfft2(z, workers=self.workers)
+        out += self.smooth * Z
+        out += self._wave(Z)
+        return out
+
+    def _pre(self, R: np.ndarray) -> np.ndarray:
+        n = R.shape[0]
+        P = self._precond.get(n)
+        if P is None:
+            ev = np.zeros((n, 1, 1))
+            if n >= 3 and self.mu > 0:
+                j = np.arange(1, n + 1)[:, None, None]
+                ev = (2 * np.cos(np.pi * j / (n + 1)) - self.cw[None]) ** 2 * self.wave_l2
+            P = 1.0 / (self.A2[None] + self.smooth[None] + ev + 1e-12)
+            P[:, 0, 0] = 0.0  # the mean height is not determined: kept at 0
+            self._precond[n] = P
+        if n == 1:
+            return P * R
+        return sfft.idst(P * sfft.dst(R, type=1, axis=0, norm="ortho", workers=self.workers),
+                         type=1, axis=0, norm="ortho", workers=self.workers)
+
+    def solve_window(self, E: np.ndarray, Z0: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Heights of a window of frames.
+
+        Parameters
+        ----------
+        E : (n, H, W) array
+            Normalised intensities of n consecutive frames.
+        Z0 : (n, PH, PW // 2 + 1) complex, optional
+            Starting spectra (a warm start from the overlapping window).
+
+        Returns
+        -------
+        z : (n, H, W) float64
+            Heights, px, mean zero per frame.
+        Z : (n, PH, PW // 2 + 1) complex128
+            Their padded spectra (for the next window's warm start).
+        """
+        E = np.asarray(E, dtype=np.float64)
+        n, (H, W), p = E.shape[0], self.shape, self.pad
+        d = np.zeros((n, self.PH, self.PW))
+        d[:, p:p + H, p:p + W] = (E - E.mean(axis=(1, 2), keepdims=True)) * self.norm_s
+        b = np.conj(self.A) * sfft.rfft2(d, workers=self.workers)
+        b[:, 0, 0] = 0.0
+        Z = np.zeros_like(b) if Z0 is None else np.array(Z0, dtype=np.complex128)
+        r = b - self._apply(Z) if Z0 is not None else b.copy()
+        r[:, 0, 0] = 0.0
+        y = self._pre(r)
+        s = y.copy()
+        ry = self._inner(r, y)
+        for _ in range(self.iterations):
+            if ry <= 0.0:
+                break
+            Hs = self._apply(s)
+            Hs[:, 0, 0] = 0.0
+            a = ry / self._inner(s, Hs)
+            Z += a * s
+            r -= a * Hs
+            y = self._pre(r)
+            ry_new = self._inner(r, y)
+            s = y + (ry_new / ry) * s
+            ry = ry_new
+        Z[:, 0, 0] = 0.0
+        z = sfft.irfft2(Z, s=(self.PH, self.PW), workers=self.workers)[:, p:p + H, p:p + W]
+        return z - z.mean(axis=(1, 2), keepdims=True), Z
+
+    def stream(self, frames):
+        """Heights of a clip's frames in order, from an iterable of E (H, W): bounded memory.
+
+        Windows of ``window`` frames start every ``hop`` = window // 2 frames; each frame is
+        taken from the window in which it lies at least a quarter window from either end (the
+        wave term holds the least at a window's ends), except at the clip's two ends. At most
+        ``window`` frames are held. Yields (H, W) float64 heights, px.
+        """
+        n, hop = self.window, self.hop
+        keep = (n - hop) // 2  # frames left for the next window at the end of a solve
+        buf: list[np.ndarray] = []
+        first = 0  # clip index of buf[0]
+        emitted = 0  # frames yielded so far
+        Zprev = None
+        for E in frames:
+            buf.append(np.asarray(E, dtype=np.float64))
+            if len(buf) < n:
+                continue
+            Z0 = None
+            if Zprev is not None and Zprev.shape[0] == n:
+                Z0 = np.zeros_like(Zprev)
+                Z0[:n - hop] = Zprev[hop:]
+            z, Zprev = self.solve_window(np.stack(buf), Z0)
+            upto = first + n - keep
+            for i in range(emitted, upto):
+                yield z[i - first]
+            emitted = upto
+            buf = buf[hop:]
+            first += hop
+        if emitted < first + len(buf):
+            # the last window: the clip's last frames (fewer than ``window``)
+            z, _ = self.solve_window(np.stack(buf))
+            for i in range(emitted, first + len(buf)):
+                yield z[i - first]
