@@ -47,6 +47,45 @@ def default_waves(rows: int, cols: int, max_slope: float = 0.15) -> list[Wave]:
                  direction_deg=d, phase=ph) for lam, d, ph in specs]
 
 
+def spread_waves(rows: int, cols: int, *, n: int = 24, seed: int = 0,
+                 rms_slope: float = 0.06) -> list[Wave]:
+    """Held-out wave field: ``n`` plane waves at uniformly random directions (so some run nearly
+    along the light), wavelengths log-uniform in [size / 8, size / 1.5] px (size = max(rows,
+    cols)), random phases, equal slope amplitudes giving an RMS slope of ``rms_slope``.
+
+    A scene unlike :func:`default_waves` (three fixed waves, which the reconstruct defaults were
+    tuned on), for benchmarks and acceptance tests that should not be tuned to the project's own
+    clip.
+    """
+    rng = np.random.default_rng(seed)
+    size = max(rows, cols)
+    lam = np.exp(rng.uniform(np.log(size / 8.0), np.log(size / 1.5), n))
+    direction = rng.uniform(0.0, 360.0, n)
+    phase = rng.uniform(0.0, 2 * np.pi, n)
+    slope = rms_slope / np.sqrt(n / 2.0)  # each wave's slope amplitude
+    return [Wave(amplitude=float(slope * w / (2 * np.pi)), wavelength=float(w),
+                 direction_deg=float(d), phase=float(ph))
+            for w, d, ph in zip(lam, direction, phase)]
+
+
+def linear_ceiling(waves: list[Wave], tilt_deg: float, rows: int, cols: int, *,
+                   times: np.ndarray, depth_px: float, g_px: float,
+                   min_cos: float = 0.15) -> float:
+    """Median over ``times`` of the correlation of the height with its part made of the waves
+    whose direction makes |cos| > ``min_cos`` with the light's tilt: what a reconstruction that
+    recovers every such wave and none of the others would reach (issue 15's "linear ceiling")."""
+    seen = [w for w in waves
+            if abs(np.cos(np.deg2rad(w.direction_deg - tilt_deg))) > min_cos]
+    full = LinearWaves(waves=waves, depth_px=depth_px, g_px=g_px)
+    part = LinearWaves(waves=seen, depth_px=depth_px, g_px=g_px)
+    x, y = full.grid(rows, cols)
+    r = []
+    for t in times:
+        a, b = full.height(t, x, y).ravel(), part.height(t, x, y).ravel()
+        r.append(float(np.corrcoef(a, b)[0, 1]) if b.std() > 0 else 0.0)
+    return float(np.median(r))
+
+
 def _truth_waves(rows, cols, times, depth_px, g_px, waves, current_px=(0.0, 0.0)):
     model = LinearWaves(waves=waves, depth_px=depth_px, g_px=g_px, current=current_px)
     x, y = model.grid(rows, cols)

@@ -205,62 +205,56 @@ class SpaceTimeSFS:
         ky = 2 * np.pi * np.fft.fftfreq(self.PH)[:, None]
         kx = 2 * np.pi * np.fft.rfftfreq(self.PW)[None, :]
         sx, sy = np.sin(kx), np.sin(ky)
-        self.A = 1j * (ps * sx + qs * sy)
+        A = 1j * (ps * sx + qs * sy)
         l2 = max(ps * ps + qs * qs, 1e-12)
-        self.smooth = self.lam * l2 * (sx * sx + sy * sy)
-        self.A2 = np.abs(self.A) ** 2
+        self.A = A.astype(np.complex64)
+        self.smooth = (self.lam * l2 * (sx * sx + sy * sy)).astype(np.float32)
+        self.A2 = np.abs(A) ** 2
         self.wave_l2 = self.mu * l2
         # 2 cos(Omega dt): a wave exp(-i Omega t) satisfies z_{t+1} + z_{t-1} = 2 cos(Omega dt) z_t
-        self.cw = 2.0 * np.cos(float(wave_speed) * np.sqrt(kx * kx + ky * ky))
+        self.cw = (2.0 * np.cos(float(wave_speed) * np.sqrt(kx * kx + ky * ky))).astype(np.float32)
         # weights of the half spectrum in the inner product (rfft columns other than 0 and
         # Nyquist stand for two bins), which makes the operator self-adjoint
         w = np.full((1, kx.shape[1]), 2.0)
         w[0, 0] = 1.0
         if self.PW % 2 == 0:
             w[0, -1] = 1.0
-        self.wts = w
-        self.mask = np.zeros((self.PH, self.PW))
+        self.wts = w[0]
+        self.mask = np.zeros((self.PH, self.PW), dtype=np.float32)
         self.mask[self.pad:self.pad + H, self.pad:self.pad + W] = 1.0
         self._precond: dict[int, np.ndarray] = {}
 
-    def _inner(self, X: np.ndarray, Y: np.ndarray) -> float:
-        return float(np.sum(self.wts * (X.real * Y.real + X.imag * Y.imag)))
-
-    def _wave(self, Z: np.ndarray) -> np.ndarray:
-        """mu |L|^2 W^T W Z, W the rows t = 1 .. n-2 of the wave residual."""
-        out = np.zeros_like(Z)
-        if Z.shape[0] < 3 or self.mu == 0:
-            return out
-        R = Z[2:] + Z[:-2] - self.cw * Z[1:-1]
-        out[2:] += R
-        out[:-2] += R
-        out[1:-1] -= self.cw * R
-        out *= self.wave_l2
-        return out
-
     def _apply(self, Z: np.ndarray) -> np.ndarray:
+        """The normal operator A^H M A + smooth + wave term applied to spectra Z (n, PH, PWr)."""
         z = sfft.irfft2(self.A * Z, s=(self.PH, self.PW), workers=self.workers)
         z *= self.mask
-        out = np.conj(self.A) * sfft.rfft2(z, workers=self.workers)
-        out += self.smooth * Z
-        out += self._wave(Z)
-        return out
+        F = sfft.rfft2(z, workers=self.workers)
+        _normal_rest(F, Z, self.A, self.smooth, self.cw, self.wave_l2)
+        return F
 
     def _pre(self, R: np.ndarray) -> np.ndarray:
+        """The preconditioner: the operator with M = 1 inverted, diagonal in (DST-I along t, k)."""
         n = R.shape[0]
-        P = self._precond.get(n)
-        if P is None:
+        if n not in self._precond:
             ev = np.zeros((n, 1, 1))
             if n >= 3 and self.mu > 0:
                 j = np.arange(1, n + 1)[:, None, None]
                 ev = (2 * np.cos(np.pi * j / (n + 1)) - self.cw[None]) ** 2 * self.wave_l2
             P = 1.0 / (self.A2[None] + self.smooth[None] + ev + 1e-12)
             P[:, 0, 0] = 0.0  # the mean height is not determined: kept at 0
-            self._precond[n] = P
+            # DST-I, orthonormal and its own inverse, as an n x n matrix: along the (short)
+            # time axis a matrix product beats a strided FFT
+            i = np.arange(1, n + 1)
+            S = np.sqrt(2.0 / (n + 1)) * np.sin(np.pi * np.outer(i, i) / (n + 1))
+            self._precond[n] = (P.astype(R.real.dtype), S.astype(R.real.dtype))
+        P, S = self._precond[n]
         if n == 1:
             return P * R
-        return sfft.idst(P * sfft.dst(R, type=1, axis=0, norm="ortho", workers=self.workers),
-                         type=1, axis=0, norm="ortho", workers=self.workers)
+        m = R.shape[1] * R.shape[2]
+        Rr = R.view(R.real.dtype).reshape(n, 2 * m)
+        Y = (S @ Rr).reshape(n, R.shape[1], R.shape[2], 2)
+        Y *= P[..., None]
+        return (S @ Y.reshape(n, 2 * m)).view(R.dtype).reshape(R.shape)
 
     def solve_window(self, E: np.ndarray, Z0: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray]:
@@ -282,30 +276,37 @@ class SpaceTimeSFS:
         """
         E = np.asarray(E, dtype=np.float64)
         n, (H, W), p = E.shape[0], self.shape, self.pad
-        d = np.zeros((n, self.PH, self.PW))
+        # single precision: ten CG iterations do not need more, and it halves the memory
+        # traffic, which is what the iteration costs
+        d = np.zeros((n, self.PH, self.PW), dtype=np.float32)
         d[:, p:p + H, p:p + W] = (E - E.mean(axis=(1, 2), keepdims=True)) * self.norm_s
         b = np.conj(self.A) * sfft.rfft2(d, workers=self.workers)
         b[:, 0, 0] = 0.0
-        Z = np.zeros_like(b) if Z0 is None else np.array(Z0, dtype=np.complex128)
-        r = b - self._apply(Z) if Z0 is not None else b.copy()
+        if Z0 is None:
+            Z = np.zeros_like(b)
+            r = b.copy()
+        else:
+            Z = np.array(Z0, dtype=b.dtype)
+            r = b - self._apply(Z)
         r[:, 0, 0] = 0.0
         y = self._pre(r)
         s = y.copy()
-        ry = self._inner(r, y)
+        ry = _inner(r, y, self.wts)
         for _ in range(self.iterations):
-            if ry <= 0.0:
+            if not ry > 0.0:
                 break
             Hs = self._apply(s)
             Hs[:, 0, 0] = 0.0
-            a = ry / self._inner(s, Hs)
-            Z += a * s
-            r -= a * Hs
+            a = ry / _inner(s, Hs, self.wts)
+            _axpy(Z, s, a)
+            _axpy(r, Hs, -a)
             y = self._pre(r)
-            ry_new = self._inner(r, y)
-            s = y + (ry_new / ry) * s
+            ry_new = _inner(r, y, self.wts)
+            _xpby(s, y, ry_new / ry)
             ry = ry_new
         Z[:, 0, 0] = 0.0
         z = sfft.irfft2(Z, s=(self.PH, self.PW), workers=self.workers)[:, p:p + H, p:p + W]
+        z = z.astype(np.float64)
         return z - z.mean(axis=(1, 2), keepdims=True), Z
 
     def stream(self, frames):
@@ -342,3 +343,54 @@ class SpaceTimeSFS:
             z, _ = self.solve_window(np.stack(buf))
             for i in range(emitted, first + len(buf)):
                 yield z[i - first]
+
+
+@njit(cache=True, nogil=True)
+def _normal_rest(F, Z, A, smooth, cw, wave_l2):
+    """F <- conj(A) F + smooth Z + wave_l2 W^T W Z, in place; F, Z (n, PH, PWr) complex,
+    W the rows t = 1 .. n-2 of z_{t+1} + z_{t-1} - cw z_t (one pass instead of a dozen numpy
+    temporaries)."""
+    n, PH, PWr = Z.shape
+    for i in range(PH):
+        for j in range(PWr):
+            a = A[i, j].conjugate()
+            sm = smooth[i, j]
+            c = cw[i, j]
+            for t in range(n):
+                F[t, i, j] = a * F[t, i, j] + sm * Z[t, i, j]
+            if n >= 3 and wave_l2 != 0.0:
+                for t in range(1, n - 1):
+                    R = (Z[t + 1, i, j] + Z[t - 1, i, j] - c * Z[t, i, j]) * wave_l2
+                    F[t + 1, i, j] += R
+                    F[t - 1, i, j] += R
+                    F[t, i, j] -= c * R
+
+
+@njit(cache=True, nogil=True)
+def _inner(X, Y, wts):
+    """Re sum_k w_k conj(X_k) Y_k over spectra (n, PH, PWr), accumulated in float64; w (PWr,)
+    counts the rfft columns that stand for two bins twice (the half spectrum's inner product)."""
+    n, PH, PWr = X.shape
+    acc = 0.0
+    for t in range(n):
+        for i in range(PH):
+            for j in range(PWr):
+                x, y = X[t, i, j], Y[t, i, j]
+                acc += wts[j] * (float(x.real) * float(y.real) + float(x.imag) * float(y.imag))
+    return acc
+
+
+@njit(cache=True, nogil=True)
+def _axpy(y, x, a):
+    """y <- y + a x, in place."""
+    yf, xf = y.reshape(-1), x.reshape(-1)
+    for i in range(yf.size):
+        yf[i] += a * xf[i]
+
+
+@njit(cache=True, nogil=True)
+def _xpby(s, y, b):
+    """s <- y + b s, in place."""
+    sf, yf = s.reshape(-1), y.reshape(-1)
+    for i in range(sf.size):
+        sf[i] = yf[i] + b * sf[i]
