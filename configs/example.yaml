@@ -21,12 +21,17 @@ scene:
   albedo: null    # surface albedo in grey levels / 255; default: estimated
 
 reconstruct:
-  method: fourier    # shape-from-shading method: fourier (regularised least squares of the linearised reflectance, accurate) or tsai-shah (the paper's)
+  method: fourier-st    # shape-from-shading method: fourier (regularised least squares of the linearised reflectance, accurate), fourier-st (the same over a window of frames with a wave-equation prior: more accurate, slower) or tsai-shah (the paper's)
   iterations: 5    # tsai-shah: Newton iterations per frame
   wn: 0.0001    # tsai-shah: Wn regulariser
   fourier_lambda: 0.1    # fourier: smoothness weight, relative to ps^2 + qs^2
   fourier_pad: 8    # [px] fourier: mirrored, faded padding on each side of the frame
   fourier_refine: 0    # fourier: fixed-point refinement steps on the non-linear R
+  st_window: 16    # [frames] fourier-st: frames per space-time solve (windows overlap by half; memory grows with it)
+  st_lambda: 0.01    # fourier-st: smoothness weight, relative to ps^2 + qs^2
+  st_mu: 0.1    # fourier-st: weight of the shallow-water wave-equation term, relative to ps^2 + qs^2 (0: frames solved alone)
+  st_pad: 24    # [px] fourier-st: free border on each side of the frame (no data there)
+  st_iterations: 15    # fourier-st: conjugate-gradient iterations per window
   ambient: null    # grey level of unlit water in [0, 1]; default: per frame, from the mean brightness, the albedo and the slant
   assumed_slant_deg: 45.0    # [deg] slant used when neither the slant nor the albedo is given (one image fixes only albedo x sin(slant))
   light_frames: 10    # frames read to estimate the light when it is not given

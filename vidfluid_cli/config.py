@@ -95,7 +95,7 @@ class SceneConfig:
 
 @dataclass
 class ReconstructConfig:
-    method: str = opt("fourier", choices=tuple(SFS_METHODS),
+    method: str = opt("fourier-st", choices=tuple(SFS_METHODS),
                       help="shape-from-shading method: fourier (regularised least squares of the "
                            "linearised reflectance, accurate), fourier-st (the same over a "
                            "window of frames with a wave-equation prior: more accurate, "
@@ -116,10 +116,9 @@ class ReconstructConfig:
     st_mu: float = opt(0.1, lo=0, hi=1e6,
                        help="fourier-st: weight of the shallow-water wave-equation term, "
                             "relative to ps^2 + qs^2 (0: frames solved alone)")
-    st_pad: int = opt(64, unit="px", lo=0, hi=512,
-                      help="fourier-st: free border on each side of the frame (no data there), "
-                           "at least the distance a wave travels in a window")
-    st_iterations: int = opt(10, lo=1, hi=1000,
+    st_pad: int = opt(24, unit="px", lo=0, hi=512,
+                      help="fourier-st: free border on each side of the frame (no data there)")
+    st_iterations: int = opt(15, lo=1, hi=1000,
                              help="fourier-st: conjugate-gradient iterations per window")
     ambient: float | None = opt(None, lo=0, hi=1,
                                 help="grey level of unlit water in [0, 1]; default: per frame, "

@@ -181,7 +181,8 @@ class SpaceTimeSFS:
     lam, mu : float
         Weights of the smoothness and wave terms, relative to |L|^2 = ps^2 + qs^2.
     pad : int
-        Free border on each side, px (should exceed how far a wave travels in a window).
+        Free border on each side, px: the height there is free (no data), so the frame's edge
+        is not a boundary condition.
     iterations : int
         Conjugate-gradient iterations per window.
     workers : int
@@ -189,8 +190,8 @@ class SpaceTimeSFS:
     """
 
     def __init__(self, shape: tuple[int, int], ps: float, qs: float, *, wave_speed: float,
-                 window: int = 16, lam: float = 0.01, mu: float = 0.1, pad: int = 64,
-                 iterations: int = 20, workers: int = 1) -> None:
+                 window: int = 16, lam: float = 0.01, mu: float = 0.1, pad: int = 24,
+                 iterations: int = 15, workers: int = 1) -> None:
         H, W = int(shape[0]), int(shape[1])
         self.shape = (H, W)
         self.ps, self.qs = float(ps), float(qs)

@@ -1,0 +1,126 @@
+"""Space-time shape from shading (``reconstruct.method: fourier-st``, issue 15 item 1).
+
+The acceptance test drives the ``reconstruct`` stage at the shipped defaults on a held-out clip
+(:func:`~vidfluid_cli.synthetic.scenes.spread_waves`: waves at random directions, some nearly
+along the light, not the three-wave clip the defaults were tuned on) and checks the correlation
+it reaches against the truth, with the single-frame method run beside it on the same clip.
+"""
+from __future__ import annotations
+
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from vidfluid_cli.config import load_config
+from vidfluid_cli.stages.reconstruct import run
+from vidfluid_cli.store import open_stage
+from vidfluid_cli.synthetic import make_clip, read_truth
+from vidfluid_cli.synthetic.scenes import linear_ceiling, spread_waves
+from vidfluid_cli.synthetic.waves import G, LinearWaves
+from vidfluid_cli.synthetic.render import ShadingParams, lambertian
+from vidfluid_cli.vision.sfs_fourier import FourierSFS, SpaceTimeSFS
+
+ROWS, COLS, FRAMES = 96, 128, 24
+
+
+@pytest.fixture(scope="module")
+def held_out(tmp_path_factory):
+    """A 128x96, 24-frame FFV1 clip of 24 waves at random directions, tilt 120, slant 30,
+    sensor noise 3/255 (one of issue 15's held-out cases)."""
+    waves = spread_waves(ROWS, COLS, seed=2)
+    folder = make_clip(tmp_path_factory.mktemp("held_out"), rows=ROWS, cols=COLS, frames=FRAMES,
+                       tilt_deg=120.0, slant_deg=30.0, noise=3 / 255, waves=waves, seed=2)
+    return folder, waves
+
+
+def _median_corr(recon, truth) -> float:
+    with h5py.File(recon, "r") as f:
+        h = f["height"][()]
+    return float(np.median([np.corrcoef(a.ravel(), b.ravel())[0, 1]
+                            for a, b in zip(h, truth["height"])]))
+
+
+def test_defaults_reach_the_held_out_bound_the_single_frame_method_misses(held_out, tmp_path):
+    """The stage at its shipped defaults (light given) reaches a median per-frame correlation
+    of 0.9 on the held-out clip; ``method: fourier`` (the previous default) stays below it."""
+    folder, waves = held_out
+    truth = read_truth(folder)
+    cfg = load_config(folder / "config.yaml", {"scene.albedo": 0.7})
+    run(folder / "clip.mkv", tmp_path / "st.h5", cfg)
+    with open_stage(tmp_path / "st.h5", "reconstruct") as r:
+        assert r.attrs["method"] == cfg.reconstruct.method
+    got = _median_corr(tmp_path / "st.h5", truth)
+    cfg1 = load_config(folder / "config.yaml", {"scene.albedo": 0.7,
+                                                "reconstruct.method": "fourier"})
+    run(folder / "clip.mkv", tmp_path / "f.h5", cfg1)
+    old = _median_corr(tmp_path / "f.h5", truth)
+    ceil = linear_ceiling(waves, 120.0, ROWS, COLS, times=np.arange(0, FRAMES, 6) / 25.0,
+                          depth_px=10.0, g_px=G / 0.01)
+    print(f"held-out: fourier-st {got:.3f}, fourier {old:.3f}, linear ceiling {ceil:.3f}")
+    assert got >= 0.9, (got, old, ceil)
+    assert old < 0.9 and got > old + 0.03, (got, old, ceil)
+
+
+def _wave_frames(n, tilt=35.0, slant=45.0, rows=64, cols=80, seed=4):
+    waves = spread_waves(rows, cols, seed=seed)
+    m = LinearWaves(waves=waves, depth_px=10.0, g_px=G / 0.01)
+    x, y = m.grid(rows, cols)
+    ps, qs = ShadingParams(tilt_deg=tilt, slant_deg=slant).ps_qs
+    for k in range(n):
+        p, q = m.slopes(k / 25.0, x, y)
+        yield lambertian(p, q, ps, qs), m.height(k / 25.0, x, y)
+
+
+def test_stream_holds_at_most_one_window_and_keeps_the_order():
+    """However long the clip, the solver has read at most ``window`` frames beyond those it
+    has handed back (the stage holds exactly those), and every frame comes back once, in order:
+    each height is the one of its own frame (correlation with its truth above that with the
+    neighbours')."""
+    ps, qs = ShadingParams(tilt_deg=35.0, slant_deg=45.0).ps_qs
+    st = SpaceTimeSFS((64, 80), ps, qs, wave_speed=math.sqrt(981.0 * 10.0) / 25.0, window=8,
+                      pad=24, iterations=5)
+    truth = []
+    read = [0]
+
+    def frames():
+        for E, eta in _wave_frames(37):
+            truth.append(eta)
+            read[0] += 1
+            yield E
+
+    out = []
+    for z in st.stream(frames()):
+        assert read[0] - len(out) <= st.window
+        out.append(z)
+    assert len(out) == 37 and all(z.shape == (64, 80) and np.isfinite(z).all() for z in out)
+    for k in (0, 10, 20, 36):
+        own = np.corrcoef(out[k].ravel(), truth[k].ravel())[0, 1]
+        other = np.corrcoef(out[k].ravel(), truth[k - 3].ravel())[0, 1]
+        assert own > 0.8 and own > other, (k, own, other)
+
+
+def test_one_frame_window_is_a_masked_single_frame_solve():
+    """window 1 (and a clip shorter than three frames) leaves out the wave term: the solve is
+    the frame's own, masked least squares, finite, mean zero and close to the Fourier filter's."""
+    (E, eta), = list(_wave_frames(1))
+    ps, qs = ShadingParams(tilt_deg=35.0, slant_deg=45.0).ps_qs
+    st = SpaceTimeSFS(E.shape, ps, qs, wave_speed=4.0, window=1, pad=24, iterations=20)
+    z = next(st.stream([E]))
+    assert abs(z.mean()) < 1e-9 and np.isfinite(z).all()
+    zf = FourierSFS(E.shape, ps, qs)(E)
+    assert np.corrcoef(z.ravel(), eta.ravel())[0, 1] > 0.8
+    assert np.corrcoef(z.ravel(), zf.ravel())[0, 1] > 0.8
+
+
+def test_depth_is_a_parameter_of_the_space_time_file_only(held_out, tmp_path):
+    """The wave prior's speed comes from scene.bed_depth_m: a fourier-st file records it (a
+    different depth makes it stale), a fourier file does not (so existing files stay current)."""
+    from vidfluid_cli.stages.reconstruct import Light, stage_params
+    folder, _ = held_out
+    light = Light(120.0, 30.0, 0.7, False)
+    st = load_config(folder / "config.yaml", {"reconstruct.method": "fourier-st"})
+    f1 = load_config(folder / "config.yaml", {"reconstruct.method": "fourier"})
+    assert stage_params(st, light, 0, 4)["scene"]["bed_depth_m"] == st.scene.bed_depth_m
+    assert "bed_depth_m" not in stage_params(f1, light, 0, 4)["scene"]
