@@ -40,7 +40,7 @@ def test_file_follows_the_contract(recon_default, small_waves):
                          ("height", "f4")):
             assert r[name].shape == (T, H, W) and r[name].dtype == np.dtype(dt)
         assert r["remap"].shape == (T, H, W, 3) and r["remap"].dtype == np.uint8
-        assert r.attrs["method"] == "fourier"
+        assert r.attrs["method"] == "fourier-st"  # the default
         assert r.attrs["light_tilt_deg"] == 30.0 and r.attrs["light_slant_deg"] == 45.0
         assert not r.attrs["light_estimated"] and r.attrs["albedo"] == 0.7
         h = r["height"][()]
@@ -184,7 +184,8 @@ def test_nonfinite_sfs_heights_are_repaired_counted_and_reported(small_waves, tm
         return run_frame
 
     monkeypatch.setitem(stage.SFS_METHODS, "fourier", diverging)
-    cfg = load_config(small_waves / "config.yaml", {"scene.albedo": 0.7})
+    cfg = load_config(small_waves / "config.yaml", {"scene.albedo": 0.7,
+                                                    "reconstruct.method": "fourier"})
     out = tmp_path / "recon.h5"
     res = run(small_waves / "clip.mkv", out, cfg)
     with open_stage(out, "reconstruct") as r:
