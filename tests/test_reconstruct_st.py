@@ -124,3 +124,4 @@ def test_depth_is_a_parameter_of_the_space_time_file_only(held_out, tmp_path):
     f1 = load_config(folder / "config.yaml", {"reconstruct.method": "fourier"})
     assert stage_params(st, light, 0, 4)["scene"]["bed_depth_m"] == st.scene.bed_depth_m
     assert "bed_depth_m" not in stage_params(f1, light, 0, 4)["scene"]
+
