@@ -15,7 +15,8 @@ from .options import config_option, input_argument, output_option, overwrite_opt
 @output_option("RECON.h5 to write.")
 @config_option
 @click.option("--method", type=click.Choice(list(SFS_METHODS)), default=None,
-              help="Shape-from-shading method (default: reconstruct.method, 'fourier').")
+              help="Shape-from-shading method (default: reconstruct.method, 'fourier-st'; "
+                   "'fourier' is the faster per-frame one).")
 @click.option("--light-tilt", type=float, default=None,
               help="Light tilt, degrees from +x (columns) toward +y (rows); default: estimated.")
 @click.option("--light-slant", type=float, default=None,

@@ -8,6 +8,11 @@ worker are in flight, so memory is a few frames whatever the clip's length. Para
 frames rather than inside a frame: one hand-off per frame instead of one per kernel, which holds up
 on a loaded machine where per-kernel thread launches stall.
 
+A method that solves over a window of frames (``fourier-st``, :data:`SPACE_TIME_METHODS`) runs
+``prepare_frame`` on the main thread, feeds E to the solver's ``stream`` and holds each prepared
+frame until the solver hands its height back (at most the window), then ``finish_frame`` runs on
+the pool: memory is still bounded by the window, not the clip.
+
 Real footage (issue 14, docs/footage.md): before anything else each decoded frame is cut to the
 water (``input.roi``, ``input.mask``: the grid is their bounding box) or warped to a top-down grid
 (``input.rectify``); the pixels of the grid that are not water are left out of the light estimate,
