@@ -95,6 +95,8 @@ def test_stream_holds_at_most_one_window_and_keeps_the_order():
         assert read[0] - len(out) <= st.window
         out.append(z)
     assert len(out) == 37 and all(z.shape == (64, 80) and np.isfinite(z).all() for z in out)
+    # no drift from window to window (a warm start between windows grew without bound)
+    assert max(z.std() for z in out) < 2.0 * max(eta.std() for eta in truth)
     for k in (0, 10, 20, 36):
         own = np.corrcoef(out[k].ravel(), truth[k].ravel())[0, 1]
         other = np.corrcoef(out[k].ravel(), truth[k - 3].ravel())[0, 1]

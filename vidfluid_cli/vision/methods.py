@@ -11,6 +11,7 @@ a window of frames.
 """
 from __future__ import annotations
 
+import os
 from typing import Any, Callable
 
 import numpy as np
@@ -30,9 +31,10 @@ def _fourier(shape: tuple[int, int], ps: float, qs: float, cfg: Any, **_: Any) -
 
 def _fourier_st(shape: tuple[int, int], ps: float, qs: float, cfg: Any, *,
                 wave_speed: float = 0.0, **_: Any) -> SpaceTimeSFS:
+    # the window is solved on one thread of the stage: its batched FFTs use the stage's workers
     return SpaceTimeSFS(shape, ps, qs, wave_speed=wave_speed, window=cfg.st_window,
                         lam=cfg.st_lambda, mu=cfg.st_mu, pad=cfg.st_pad,
-                        iterations=cfg.st_iterations)
+                        iterations=cfg.st_iterations, workers=cfg.workers or os.cpu_count() or 1)
 
 
 def _tsai_shah(shape: tuple[int, int], ps: float, qs: float, cfg: Any, **_: Any) -> SfsSolver:

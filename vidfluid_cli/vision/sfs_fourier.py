@@ -184,7 +184,7 @@ class SpaceTimeSFS:
         Free border on each side, px: the height there is free (no data), so the frame's edge
         is not a boundary condition.
     iterations : int
-        Conjugate-gradient iterations per window.
+        Conjugate-gradient iterations per window (each window starts from zero).
     workers : int
         Threads of scipy.fft.
     """
@@ -266,14 +266,14 @@ class SpaceTimeSFS:
         E : (n, H, W) array
             Normalised intensities of n consecutive frames.
         Z0 : (n, PH, PW // 2 + 1) complex, optional
-            Starting spectra (a warm start from the overlapping window).
+            Starting spectra (default zero; :meth:`stream` starts every window from zero).
 
         Returns
         -------
         z : (n, H, W) float64
             Heights, px, mean zero per frame.
         Z : (n, PH, PW // 2 + 1) complex128
-            Their padded spectra (for the next window's warm start).
+            Their padded spectra.
         """
         E = np.asarray(E, dtype=np.float64)
         n, (H, W), p = E.shape[0], self.shape, self.pad
@@ -293,12 +293,18 @@ class SpaceTimeSFS:
         y = self._pre(r)
         s = y.copy()
         ry = _inner(r, y, self.wts)
+        # stop once the residual is at single precision's rounding level (relative to the data):
+        # there the curvature s^T H s can round to <= 0 and a step would be inf / NaN
+        floor = 1e-10 * _inner(b, self._pre(b), self.wts)
         for _ in range(self.iterations):
-            if not ry > 0.0:
+            if not ry > floor:
                 break
             Hs = self._apply(s)
             Hs[:, 0, 0] = 0.0
-            a = ry / _inner(s, Hs, self.wts)
+            sHs = _inner(s, Hs, self.wts)
+            if not (sHs > 0.0 and math.isfinite(sHs)):
+                break
+            a = ry / sHs
             _axpy(Z, s, a)
             _axpy(r, Hs, -a)
             y = self._pre(r)
@@ -323,16 +329,15 @@ class SpaceTimeSFS:
         buf: list[np.ndarray] = []
         first = 0  # clip index of buf[0]
         emitted = 0  # frames yielded so far
-        Zprev = None
         for E in frames:
             buf.append(np.asarray(E, dtype=np.float64))
             if len(buf) < n:
                 continue
-            Z0 = None
-            if Zprev is not None and Zprev.shape[0] == n:
-                Z0 = np.zeros_like(Zprev)
-                Z0[:n - hop] = Zprev[hop:]
-            z, Zprev = self.solve_window(np.stack(buf), Z0)
+            # every window starts cold: a warm start from the overlapping window carries the
+            # components the problem barely determines (long waves, linear trends in time, on
+            # which the wave and smoothness terms are nearly flat) from window to window, and
+            # over a long clip they grew without bound (measured: 10^17 after 220 windows)
+            z, _ = self.solve_window(np.stack(buf))
             upto = first + n - keep
             for i in range(emitted, upto):
                 yield z[i - first]
