@@ -16,7 +16,6 @@ Writes the ``st`` blocks of docs/reconstruct.md.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import tempfile
 import time
@@ -158,7 +157,8 @@ def main() -> None:
     if sweep:
         t, s, n, g, _ = cases[1]
         sm = (f"Sweep on the tilt {t}, slant {s}, noise {n:.3f} clip (FFV1), same command and "
-              "run:\n\n| method | setting | correlation | ms / frame |\n| --- | --- | ---: | ---: |\n"
+              "run:\n\n| method | setting | correlation | ms / frame |\n"
+              "| --- | --- | ---: | ---: |\n"
               + "".join(f"| {m} | {lab} | {c:.3f} | {ms:.0f} |\n" for m, lab, _, c, ms in sweep))
         replace_block(DOCS / "reconstruct.md", "st_sweep", sm)
         chart(sweep, clips[(cases[1], None)][2], DOCS / "reconstruct_st.png")
