@@ -145,3 +145,258 @@ def fourier_sfs(E: np.ndarray, ps: float, qs: float, *, lam: float = 0.1, pad: i
                 refine: int = 0) -> np.ndarray:
     """One-shot :class:`FourierSFS` (for a single frame). See the class for the parameters."""
     return FourierSFS(np.shape(E), ps, qs, lam=lam, pad=pad, refine=refine)(E)
+
+
+class SpaceTimeSFS:
+    """Joint shape from shading over a window of frames with a wave-equation prior
+    (``reconstruct.method: fourier-st``; method.md §1, "Space-time solve").
+
+    Over a window of n frames the heights z_t (t = 0 .. n-1) on a grid padded by ``pad`` px minimise
+
+        sum_t || M (ps Dx z_t + qs Dy z_t - d_t) ||^2
+        + lam |L|^2 sum_t ||grad z_t||^2
+        + mu  |L|^2 sum_{t=1}^{n-2} || z_{t+1} + z_{t-1} - 2 cos(Omega(k) dt) z_t ||^2_k
+
+    where M keeps the frame's pixels only (the data outside the frame are unknown, not mirrored),
+    d_t = (E_t - mean E_t) sqrt(1 + ps^2 + qs^2) as in :class:`FourierSFS`, and the last term,
+    written per spatial frequency k, vanishes exactly for waves that obey the dispersion relation
+    Omega(k) = c |k| (linear shallow water, c = sqrt(g d) in px per frame; method.md §3). One frame
+    leaves the height undetermined up to a function constant along the light's direction (the
+    integration constant of each line the light's slope is read along, fixed only where that line
+    enters the frame); the moving waves carry that information across the window.
+
+    Solved by preconditioned conjugate gradients in the padded spatial-Fourier domain; the
+    preconditioner is the same problem with M = 1, diagonal in (k, DST-I index along t).
+
+    Parameters
+    ----------
+    shape : (H, W)
+        Frame size, px.
+    ps, qs : float
+        Light gradient (method.md §0).
+    wave_speed : float
+        c dt: shallow-water wave speed sqrt(g d) times the frame interval, px per frame.
+    window : int
+        Frames per solve (n); consecutive windows overlap by half.
+    lam, mu : float
+        Weights of the smoothness and wave terms, relative to |L|^2 = ps^2 + qs^2.
+    pad : int
+        Free border on each side, px: the height there is free (no data), so the frame's edge
+        is not a boundary condition.
+    iterations : int
+        Conjugate-gradient iterations per window (each window starts from zero).
+    workers : int
+        Threads of scipy.fft.
+    """
+
+    def __init__(self, shape: tuple[int, int], ps: float, qs: float, *, wave_speed: float,
+                 window: int = 16, lam: float = 0.01, mu: float = 0.1, pad: int = 24,
+                 iterations: int = 15, workers: int = 1) -> None:
+        H, W = int(shape[0]), int(shape[1])
+        self.shape = (H, W)
+        self.ps, self.qs = float(ps), float(qs)
+        self.window = max(int(window), 1)
+        self.hop = max(self.window // 2, 1)
+        self.pad = int(pad)
+        self.iterations = int(iterations)
+        self.lam, self.mu = float(lam), float(mu)
+        self.workers = workers
+        self.norm_s = math.sqrt(1.0 + ps * ps + qs * qs)
+        self.PH, self.PW = _fast_len(H + 2 * self.pad), _fast_len(W + 2 * self.pad)
+        ky = 2 * np.pi * np.fft.fftfreq(self.PH)[:, None]
+        kx = 2 * np.pi * np.fft.rfftfreq(self.PW)[None, :]
+        sx, sy = np.sin(kx), np.sin(ky)
+        A = 1j * (ps * sx + qs * sy)
+        l2 = max(ps * ps + qs * qs, 1e-12)
+        self.A = A.astype(np.complex64)
+        self.smooth = (self.lam * l2 * (sx * sx + sy * sy)).astype(np.float32)
+        self.A2 = np.abs(A) ** 2
+        self.wave_l2 = self.mu * l2
+        # 2 cos(Omega dt): a wave exp(-i Omega t) satisfies z_{t+1} + z_{t-1} = 2 cos(Omega dt) z_t
+        self.cw = (2.0 * np.cos(float(wave_speed) * np.sqrt(kx * kx + ky * ky))).astype(np.float32)
+        # weights of the half spectrum in the inner product (rfft columns other than 0 and
+        # Nyquist stand for two bins), which makes the operator self-adjoint
+        w = np.full((1, kx.shape[1]), 2.0)
+        w[0, 0] = 1.0
+        if self.PW % 2 == 0:
+            w[0, -1] = 1.0
+        self.wts = w[0]
+        self.mask = np.zeros((self.PH, self.PW), dtype=np.float32)
+        self.mask[self.pad:self.pad + H, self.pad:self.pad + W] = 1.0
+        self._precond: dict[int, np.ndarray] = {}
+
+    def _apply(self, Z: np.ndarray) -> np.ndarray:
+        """The normal operator A^H M A + smooth + wave term applied to spectra Z (n, PH, PWr)."""
+        z = sfft.irfft2(self.A * Z, s=(self.PH, self.PW), workers=self.workers)
+        z *= self.mask
+        F = sfft.rfft2(z, workers=self.workers)
+        _normal_rest(F, Z, self.A, self.smooth, self.cw, self.wave_l2)
+        return F
+
+    def _pre(self, R: np.ndarray) -> np.ndarray:
+        """The preconditioner: the operator with M = 1 inverted, diagonal in (DST-I along t, k)."""
+        n = R.shape[0]
+        if n not in self._precond:
+            ev = np.zeros((n, 1, 1))
+            if n >= 3 and self.mu > 0:
+                j = np.arange(1, n + 1)[:, None, None]
+                ev = (2 * np.cos(np.pi * j / (n + 1)) - self.cw[None]) ** 2 * self.wave_l2
+            P = 1.0 / (self.A2[None] + self.smooth[None] + ev + 1e-12)
+            P[:, 0, 0] = 0.0  # the mean height is not determined: kept at 0
+            # DST-I, orthonormal and its own inverse, as an n x n matrix: along the (short)
+            # time axis a matrix product beats a strided FFT
+            i = np.arange(1, n + 1)
+            S = np.sqrt(2.0 / (n + 1)) * np.sin(np.pi * np.outer(i, i) / (n + 1))
+            self._precond[n] = (P.astype(R.real.dtype), S.astype(R.real.dtype))
+        P, S = self._precond[n]
+        if n == 1:
+            return P * R
+        m = R.shape[1] * R.shape[2]
+        Rr = R.view(R.real.dtype).reshape(n, 2 * m)
+        Y = (S @ Rr).reshape(n, R.shape[1], R.shape[2], 2)
+        Y *= P[..., None]
+        return (S @ Y.reshape(n, 2 * m)).view(R.dtype).reshape(R.shape)
+
+    def solve_window(self, E: np.ndarray, Z0: np.ndarray | None = None
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """Heights of a window of frames.
+
+        Parameters
+        ----------
+        E : (n, H, W) array
+            Normalised intensities of n consecutive frames.
+        Z0 : (n, PH, PW // 2 + 1) complex, optional
+            Starting spectra (default zero; :meth:`stream` starts every window from zero).
+
+        Returns
+        -------
+        z : (n, H, W) float64
+            Heights, px, mean zero per frame.
+        Z : (n, PH, PW // 2 + 1) complex128
+            Their padded spectra.
+        """
+        E = np.asarray(E, dtype=np.float64)
+        n, (H, W), p = E.shape[0], self.shape, self.pad
+        # single precision: ten CG iterations do not need more, and it halves the memory
+        # traffic, which is what the iteration costs
+        d = np.zeros((n, self.PH, self.PW), dtype=np.float32)
+        d[:, p:p + H, p:p + W] = (E - E.mean(axis=(1, 2), keepdims=True)) * self.norm_s
+        b = np.conj(self.A) * sfft.rfft2(d, workers=self.workers)
+        b[:, 0, 0] = 0.0
+        if Z0 is None:
+            Z = np.zeros_like(b)
+            r = b.copy()
+        else:
+            Z = np.array(Z0, dtype=b.dtype)
+            r = b - self._apply(Z)
+        r[:, 0, 0] = 0.0
+        y = self._pre(r)
+        s = y.copy()
+        ry = _inner(r, y, self.wts)
+        # stop once the residual is at single precision's rounding level (relative to the data):
+        # there the curvature s^T H s can round to <= 0 and a step would be inf / NaN
+        floor = 1e-10 * _inner(b, self._pre(b), self.wts)
+        for _ in range(self.iterations):
+            if not ry > floor:
+                break
+            Hs = self._apply(s)
+            Hs[:, 0, 0] = 0.0
+            sHs = _inner(s, Hs, self.wts)
+            if not (sHs > 0.0 and math.isfinite(sHs)):
+                break
+            a = ry / sHs
+            _axpy(Z, s, a)
+            _axpy(r, Hs, -a)
+            y = self._pre(r)
+            ry_new = _inner(r, y, self.wts)
+            _xpby(s, y, ry_new / ry)
+            ry = ry_new
+        Z[:, 0, 0] = 0.0
+        z = sfft.irfft2(Z, s=(self.PH, self.PW), workers=self.workers)[:, p:p + H, p:p + W]
+        z = z.astype(np.float64)
+        return z - z.mean(axis=(1, 2), keepdims=True), Z
+
+    def stream(self, frames):
+        """Heights of a clip's frames in order, from an iterable of E (H, W): bounded memory.
+
+        Windows of ``window`` frames start every ``hop`` = window // 2 frames; each frame is
+        taken from the window in which it lies at least a quarter window from either end (the
+        wave term holds the least at a window's ends), except at the clip's two ends. At most
+        ``window`` frames are held. Yields (H, W) float64 heights, px.
+        """
+        n, hop = self.window, self.hop
+        keep = (n - hop) // 2  # frames left for the next window at the end of a solve
+        buf: list[np.ndarray] = []
+        first = 0  # clip index of buf[0]
+        emitted = 0  # frames yielded so far
+        for E in frames:
+            buf.append(np.asarray(E, dtype=np.float64))
+            if len(buf) < n:
+                continue
+            # every window starts cold: a warm start from the overlapping window carries the
+            # components the problem barely determines (long waves, linear trends in time, on
+            # which the wave and smoothness terms are nearly flat) from window to window, and
+            # over a long clip they grew without bound (measured: 10^17 after 220 windows)
+            z, _ = self.solve_window(np.stack(buf))
+            upto = first + n - keep
+            for i in range(emitted, upto):
+                yield z[i - first]
+            emitted = upto
+            buf = buf[hop:]
+            first += hop
+        if emitted < first + len(buf):
+            # the last window: the clip's last frames (fewer than ``window``)
+            z, _ = self.solve_window(np.stack(buf))
+            for i in range(emitted, first + len(buf)):
+                yield z[i - first]
+
+
+@njit(cache=True, nogil=True)
+def _normal_rest(F, Z, A, smooth, cw, wave_l2):
+    """F <- conj(A) F + smooth Z + wave_l2 W^T W Z, in place; F, Z (n, PH, PWr) complex,
+    W the rows t = 1 .. n-2 of z_{t+1} + z_{t-1} - cw z_t (one pass instead of a dozen numpy
+    temporaries)."""
+    n, PH, PWr = Z.shape
+    for i in range(PH):
+        for j in range(PWr):
+            a = A[i, j].conjugate()
+            sm = smooth[i, j]
+            c = cw[i, j]
+            for t in range(n):
+                F[t, i, j] = a * F[t, i, j] + sm * Z[t, i, j]
+            if n >= 3 and wave_l2 != 0.0:
+                for t in range(1, n - 1):
+                    R = (Z[t + 1, i, j] + Z[t - 1, i, j] - c * Z[t, i, j]) * wave_l2
+                    F[t + 1, i, j] += R
+                    F[t - 1, i, j] += R
+                    F[t, i, j] -= c * R
+
+
+@njit(cache=True, nogil=True)
+def _inner(X, Y, wts):
+    """Re sum_k w_k conj(X_k) Y_k over spectra (n, PH, PWr), accumulated in float64; w (PWr,)
+    counts the rfft columns that stand for two bins twice (the half spectrum's inner product)."""
+    n, PH, PWr = X.shape
+    acc = 0.0
+    for t in range(n):
+        for i in range(PH):
+            for j in range(PWr):
+                x, y = X[t, i, j], Y[t, i, j]
+                acc += wts[j] * (float(x.real) * float(y.real) + float(x.imag) * float(y.imag))
+    return acc
+
+
+@njit(cache=True, nogil=True)
+def _axpy(y, x, a):
+    """y <- y + a x, in place."""
+    yf, xf = y.reshape(-1), x.reshape(-1)
+    for i in range(yf.size):
+        yf[i] += a * xf[i]
+
+
+@njit(cache=True, nogil=True)
+def _xpby(s, y, b):
+    """s <- y + b s, in place."""
+    sf, yf = s.reshape(-1), y.reshape(-1)
+    for i in range(sf.size):
+        sf[i] = yf[i] + b * sf[i]
