@@ -11,7 +11,7 @@ import pytest
 from vidfluid_cli.scenarios.volumes import lattice_block
 from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.sph.constants import G
-from vidfluid_cli.sph.solver import WCSPHSolver, expected_speed
+from vidfluid_cli.sph.solver import BlowUp, WCSPHSolver, expected_speed
 from vidfluid_cli.sph.state import FluidState
 from vidfluid_cli.sph.viscosity import VISCOSITY_MODELS
 from vidfluid_cli.stages.simulate import solver_params
@@ -26,28 +26,38 @@ def martin_moyce_n2_2() -> np.ndarray:
 
 
 def run_dam_break(*, a=0.05715, resolution=20, depth_layers=4, t_end_T=3.1, step_T=0.1,
-                  alpha=None, kernel="muller2003", smoothing=2.0, adaptive=True, dt_max=1e-3):
-    """Front Z(T) of an n^2 = 2 dam break in a frictionless slab; returns (T, Z) arrays."""
+                  alpha=None, kernel="muller2003", smoothing=2.0, adaptive=True, dt_max=None,
+                  stop_on_blowup=False, **over):
+    """Front Z(T) of an n^2 = 2 dam break in a frictionless slab; returns (T, Z, substeps).
+
+    The stage's scheme; ``over`` replaces further :class:`SolverParams` fields (``cfl``).
+    ``dt_max`` None keeps the stage's. With ``stop_on_blowup`` a :class:`BlowUp` ends the run
+    and the arrays end at the last frame before it (``T[-1] < t_end_T``).
+    """
     dx = a / resolution
     pos = lattice_block([0, 0, 0], [a, depth_layers * dx, 2 * a], dx)
     c = 10 * expected_speed(pos, np.zeros_like(pos), 0.0)
-    h = smoothing * dx
     sc = SimulateConfig()
     alpha = sc.artificial_viscosity if alpha is None else alpha
     # the stage's scheme; water's viscosity 1e-3 Pa s instead of the shipped 0.01 (the
     # experiment's fluid), and the kernel/step arguments the callers vary
     params = stage_params(pos, dx, smoothing=smoothing, kernel=kernel, sound_speed=c,
                           viscosity=1e-3, artificial_viscosity=alpha, adaptive=adaptive,
-                          dt_max=dt_max)
+                          dt_max=sc.dt_max if dt_max is None else dt_max, **over)
     solver = WCSPHSolver([0, 0, 0], [6 * a, depth_layers * dx, 2.5 * a], params)
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     tscale = np.sqrt(2 * G / a)
-    T, Z = [0.0], [1.0]
+    T, Z, substeps = [0.0], [1.0], 0
     while T[-1] < t_end_T:
-        solver.advance(state, step_T / tscale)
+        try:
+            substeps += solver.advance(state, step_T / tscale).substeps
+        except BlowUp:
+            if not stop_on_blowup:
+                raise
+            break
         T.append(T[-1] + step_T)
         Z.append((state.position[:, 0].max() + dx / 2) / a)
-    return np.array(T), np.array(Z)
+    return np.array(T), np.array(Z), substeps
 
 
 def front_error(T, Z, ref, lo=0.8, hi=3.0):
@@ -59,7 +69,7 @@ def front_error(T, Z, ref, lo=0.8, hi=3.0):
 
 @pytest.mark.slow
 def test_dam_break_front_matches_martin_moyce():
-    T, Z = run_dam_break()
+    T, Z, _ = run_dam_break()
     err = front_error(T, Z, martin_moyce_n2_2())
     assert err < 0.10, f"mean relative front error {err:.3f}"
     assert np.all(np.diff(Z) >= -1e-9)  # the front never retreats before the far wall
@@ -71,6 +81,48 @@ def stage_params(pos, spacing, **over):
     sc = SimulateConfig()
     c = sc.sound_speed or 10.0 * expected_speed(pos, np.zeros_like(pos), 0.0)
     return dataclasses.replace(solver_params(sc, spacing=spacing, sound_speed=c), **over)
+
+
+def measure_tank(*, depth=0.1, width=0.08, spacing=0.01, settle=1.0, window=1.0,
+                 **over):
+    """Still water ``depth`` m deep on a ``width`` x ``width`` floor (m), lattice start at
+    ``spacing`` m, the stage's scheme with the fields ``over`` changed; ``settle`` s of
+    settling, then a ``window`` s window sampled every 20 ms.
+
+    Returns a dict: ``drift_settled``, ``drift_start`` (relative change of the mean particle
+    height), ``vmax`` (m/s, top speed in the window), ``vlimit`` = 0.05 sqrt(g H), ``ratio``
+    (pressure / rho g d of the deep two-layer slabs, see the test), ``substeps``.
+    """
+    pos = lattice_block([0, 0, 0], [width, width, depth], spacing)
+    params = stage_params(pos, spacing, **over)
+    solver = WCSPHSolver([0, 0, 0], [width, width, 1.3 * depth], params)
+    state = FluidState(pos, np.zeros_like(pos), solver.mass)
+    z_start = pos[:, 2].mean()
+    h = solver.h
+    substeps = solver.advance(state, settle).substeps
+    z_settled = state.position[:, 2].mean()
+    nslab = int(depth // h) + 1
+    psum = np.zeros(nslab)
+    zsum = np.zeros(nslab)
+    count = np.zeros(nslab)
+    zmeans, vmax = [], 0.0
+    for _ in range(int(round(window / 0.02))):
+        substeps += solver.advance(state, 0.02).substeps
+        p = state.position
+        zmeans.append(p[:, 2].mean())
+        vmax = max(vmax, float(np.sqrt((state.velocity ** 2).sum(axis=1)).max()))
+        inner = np.all((p[:, :2] > h) & (p[:, :2] < width - h), axis=1)
+        k = np.minimum((p[inner, 2] // h).astype(int), nslab - 1)
+        psum += np.bincount(k, state.pressure[inner], nslab)
+        zsum += np.bincount(k, p[inner, 2], nslab)
+        count += np.bincount(k, minlength=nslab)
+    height = 2.0 * np.mean(zmeans)
+    zc = zsum / np.maximum(count, 1)
+    deep = (count > 0) & (height - zc > 2 * h)
+    ratio = psum[deep] / count[deep] / (params.rho0 * G * (height - zc[deep]))
+    return dict(drift_settled=float(zmeans[-1] / z_settled - 1),
+                drift_start=float(zmeans[-1] / z_start - 1), vmax=vmax,
+                vlimit=float(0.05 * np.sqrt(G * height)), ratio=ratio, substeps=substeps)
 
 
 def test_hydrostatic_tank_at_rest():
@@ -86,39 +138,12 @@ def test_hydrostatic_tank_at_rest():
     up to +-10 % (a static odd-even mode of the layered lattice), which the two-layer slab
     averages out, as any kernel-scale measurement does.
     """
-    depth, width, s = 0.1, 0.08, 0.01
-    pos = lattice_block([0, 0, 0], [width, width, depth], s)
-    params = stage_params(pos, s)
-    solver = WCSPHSolver([0, 0, 0], [width, width, 1.3 * depth], params)
-    state = FluidState(pos, np.zeros_like(pos), solver.mass)
-    z_start = pos[:, 2].mean()
-    h = solver.h
-    solver.advance(state, 1.0)
-    z_settled = state.position[:, 2].mean()
-    nslab = int(depth // h) + 1
-    psum = np.zeros(nslab)
-    zsum = np.zeros(nslab)
-    count = np.zeros(nslab)
-    zmeans, vmax = [], 0.0
-    for _ in range(50):
-        solver.advance(state, 0.02)
-        p = state.position
-        zmeans.append(p[:, 2].mean())
-        vmax = max(vmax, float(np.sqrt((state.velocity ** 2).sum(axis=1)).max()))
-        inner = np.all((p[:, :2] > h) & (p[:, :2] < width - h), axis=1)
-        k = np.minimum((p[inner, 2] // h).astype(int), nslab - 1)
-        psum += np.bincount(k, state.pressure[inner], nslab)
-        zsum += np.bincount(k, p[inner, 2], nslab)
-        count += np.bincount(k, minlength=nslab)
-    height = 2.0 * np.mean(zmeans)
-    assert abs(zmeans[-1] / z_settled - 1) < 0.02
-    assert abs(zmeans[-1] / z_start - 1) < 0.02
-    assert vmax < 0.05 * np.sqrt(G * height), vmax
-    zc = zsum / np.maximum(count, 1)
-    deep = (count > 0) & (height - zc > 2 * h)
-    assert deep.sum() >= 2
-    ratio = psum[deep] / count[deep] / (params.rho0 * G * (height - zc[deep]))
-    assert np.all(np.abs(ratio - 1) < 0.05), ratio
+    r = measure_tank()
+    assert abs(r["drift_settled"]) < 0.02
+    assert abs(r["drift_start"]) < 0.02
+    assert r["vmax"] < r["vlimit"], r["vmax"]
+    assert len(r["ratio"]) >= 2
+    assert np.all(np.abs(r["ratio"] - 1) < 0.05), r["ratio"]
 
 
 @pytest.mark.parametrize("model", sorted(VISCOSITY_MODELS))

@@ -58,7 +58,9 @@ def test_density_pass_equals_the_brute_force_sum():
     solver = WCSPHSolver(np.zeros(3), np.full(3, 0.1),
                          solver_params(SimulateConfig(), spacing=dx, sound_speed=10.0))
     phys = solver.physics._replace(h=h, kernel=kernel, rho0=rho0, stiffness=stiffness)
-    wcsph.density_pressure(fluid, boundary, view, phys)
+    nbr = np.empty((600, 200), dtype=np.int32)
+    count = np.empty(600, dtype=np.int64)
+    wcsph.density_pressure(fluid, boundary, view, phys, nbr, count)
     dff = np.linalg.norm(pos[:, None] - pos[None], axis=2)
     dfb = np.linalg.norm(pos[:, None] - bnd[None], axis=2)
     rho = (density_kernel_array(dff, h, kernel) * mass[None]).sum(1) \
@@ -67,6 +69,15 @@ def test_density_pass_equals_the_brute_force_sum():
     np.testing.assert_allclose(fluid.p, [tait_pressure(r, rho0, stiffness) for r in rho],
                                rtol=1e-12)
     assert (fluid.p > 0).any() and (fluid.p == 0).any()      # both sides of the clamp
+    # the neighbour lists the same pass writes: exactly the pairs within h (j != i)
+    nbrs = wcsph.neighbour_ranges(nbr, count)
+    for i in range(0, 600, 7):
+        got = nbr[i, :count[i]]
+        np.testing.assert_array_equal(nbrs.nbr[nbrs.first[i]:nbrs.last[i]], got)
+        want = set(np.flatnonzero((dff[i] < h) & (np.arange(600) != i)))
+        want |= {-1 - b for b in np.flatnonzero(dfb[i] < h)}
+        assert set(got.tolist()) == want and len(got) == len(want)
+    assert wcsph.neighbour_ranges(nbr[:, :5], count) is None   # too narrow: repeat the pass
 
 
 def test_solver_params_cannot_be_built_without_the_scheme():

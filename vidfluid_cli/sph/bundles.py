@@ -45,3 +45,10 @@ Physics = namedtuple("Physics", "h kernel rho0 stiffness mu mu_wall viscosity_mo
 #: a fluid particle j != i, j < 0 the boundary particle -1 - j) with the kernel-gradient factor
 #: grad = g(r) (1/m^5, grad W = g x_ij); start (N + 1,) int64
 Pairs = namedtuple("Pairs", "start nbr grad")
+
+#: a step's neighbour lists as ranges: the neighbours within h of fluid particle i are
+#: nbr[first[i]:last[i]] (int32; j >= 0 a fluid particle j != i, j < 0 the boundary particle
+#: -1 - j), in the 27-cell loops' order; first, last (N,) int64. WCSPH's are rows of a fixed
+#: width (:func:`.wcsph.neighbour_ranges`), DFSPH's the CSR of :class:`Pairs`
+#: (first = start[:-1], last = start[1:])
+Neighbours = namedtuple("Neighbours", "first last nbr")

@@ -60,6 +60,10 @@ def _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, m_pos, m_vel, m_psi, m_nrm, m_orde
     out_cs[n_cells] = d
 
 
+#: starting width of the WCSPH neighbour lists (slots per particle; widened when exceeded)
+NEIGHBOUR_WIDTH = 64
+
+
 class BlowUp(Exception):
     """The simulation became unstable; ``cause`` says what was detected and the likely reason."""
 
@@ -200,6 +204,9 @@ class WCSPHSolver:
         self.static_vel = np.zeros_like(self.static_pos)
         self.static_nrm = np.ascontiguousarray(nrm[order])
         self._gravity_off = not np.any(self.gravity)
+        # the density pass's neighbour lists (wcsph.density_pressure), widened on demand: a
+        # particle has ~33 fluid neighbours within h = 2 spacings at rest, up to ~60 with a wall
+        self._nbr = np.empty((0, NEIGHBOUR_WIDTH), dtype=np.int32)
         # the safety net sits a hair inside the walls so clamped particles stay in the grid box
         eps = 1e-6 * params.spacing
         self.box_lo = self.lo + eps
@@ -255,6 +262,24 @@ class WCSPHSolver:
                        mpos, mvel, mpsi, mnrm, order, mcs, bpos, bvel, bpsi, bnrm, cs)
         return bpos, bvel, bpsi, bnrm, cs, (mpos, mvel, mpsi)
 
+    def _density_pressure(self, fluid, boundary, grid, n):
+        """Density and pressure into ``fluid`` and the step's neighbour lists
+        (:class:`~.bundles.Neighbours`), in one scan of the 27 cells.
+
+        The lists are rows of a fixed width kept between sub-steps (4 bytes per slot); a
+        particle with more neighbours than the width (compressed water, a wall corner) widens
+        it to 1.25 x the largest count and the pass is repeated (same sums, so the same result).
+        """
+        while True:
+            if self._nbr.shape[0] != n:
+                self._nbr = np.empty((n, self._nbr.shape[1]), dtype=np.int32)
+            count = np.empty(n, dtype=np.int64)
+            wcsph.density_pressure(fluid, boundary, grid, self.physics, self._nbr, count)
+            nbrs = wcsph.neighbour_ranges(self._nbr, count)
+            if nbrs is not None:
+                return nbrs
+            self._nbr = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
+
     def compute_forces(self, state: FluidState, hook: StepHook | None = None):
         """Sort, density, pressure and accelerations of ``state`` (in place).
 
@@ -268,8 +293,8 @@ class WCSPHSolver:
                           state.pressure)
         boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
         grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
-        wcsph.density_pressure(fluid, boundary, grid, self.physics)
-        wcsph.accelerations(fluid, boundary, grid, self.physics, state.acceleration)
+        nbrs = self._density_pressure(fluid, boundary, grid, state.n)
+        wcsph.accelerations(fluid, boundary, nbrs, self.physics, state.acceleration)
         if p.boundary == "penalty":
             c_h = p.sound_speed / self.h
             penalty_acceleration(state.position, state.velocity, state.acceleration, self.lo,

@@ -29,7 +29,7 @@ import numpy as np
 
 from . import dfsph_bender2017 as dfsph
 from . import wcsph
-from .bundles import Boundary, GridView, Particles
+from .bundles import Boundary, GridView, Neighbours, Particles
 from .hooks import StepHook
 from .neighbours import sort_by_cell
 from .solver import BlowUp, SolverParams, WCSPHSolver
@@ -102,12 +102,15 @@ class DFSPHSolver(WCSPHSolver):
         return Particles(state.position, state.velocity, state.mass, state.density,
                          state.pressure)
 
-    def _nonpressure(self, state, boundary, grid, moving):
+    def _nonpressure(self, state, boundary, grid, moving, pairs):
         """Gravity + viscosity + wall friction into ``state.acceleration``; returns the
-        viscous reaction (K, 3) N on the moving boundary particles (or None)."""
+        viscous reaction (K, 3) N on the moving boundary particles (or None). ``pairs`` the
+        step's :class:`~.bundles.Pairs`: WCSPH's force loop reads them as its neighbour
+        ranges (same order as its own lists, so the same sums)."""
         zero_p = np.zeros(state.n)
         fluid = Particles(state.position, state.velocity, state.mass, state.density, zero_p)
-        wcsph.accelerations(fluid, boundary, grid, self.physics, state.acceleration)
+        nbrs = Neighbours(pairs.start[:-1], pairs.start[1:], pairs.nbr)
+        wcsph.accelerations(fluid, boundary, nbrs, self.physics, state.acceleration)
         if moving is None:
             return None
         force = np.zeros_like(moving[0])
@@ -123,8 +126,9 @@ class DFSPHSolver(WCSPHSolver):
         boundary, grid, moving = self._prepare(state, hook)
         factor = np.empty(state.n)
         count = np.empty(state.n, dtype=np.int64)
-        dfsph.density_factor(self._fluid(state), boundary, grid, self.physics, factor, count)
-        return self._nonpressure(state, boundary, grid, moving)
+        pairs = dfsph.density_factor(self._fluid(state), boundary, grid, self.physics, factor,
+                                     count)
+        return self._nonpressure(state, boundary, grid, moving, pairs)
 
     def _solve(self, state, boundary, pairs, factor, count, dt, mode, kappa):
         """Warm-started Jacobi iterations of one solve; kappa (N,) in/out; returns the count."""
@@ -196,7 +200,7 @@ class DFSPHSolver(WCSPHSolver):
         kv *= 0.5
         self.iterations_divergence += self._solve(state, boundary, pairs, factor, count, dt,
                                                   dfsph.DIVERGENCE, kv)
-        reaction = self._nonpressure(state, boundary, grid, moving)
+        reaction = self._nonpressure(state, boundary, grid, moving, pairs)
         wcsph.kick(state.velocity, state.acceleration, state.active, dt)
         self.iterations += self._solve(state, boundary, pairs, factor, count, dt,
                                        dfsph.DENSITY, kappa)

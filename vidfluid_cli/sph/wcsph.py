@@ -16,6 +16,7 @@ The loops take the bundles of :mod:`.bundles` (:class:`Particles`, :class:`Bound
 :class:`GridView`, :class:`Physics`):
 
 * :func:`density_pressure` -- rho_i = sum_j m_j W(x_ij) + sum_b rho0 psi_b W(x_ib), then p_i;
+* :func:`neighbour_ranges` -- the density pass's neighbour lists as :class:`Neighbours`;
 * :func:`accelerations` -- a_i = g - sum_j m_j (P_ij / gamma + Pi_ij) grad W_ij
   - sum_j f_ij (v_i - v_j) + the boundary terms, with P_ij the pressure form, gamma the rest
   lattice's gradient normalisation (:func:`.kernels.gradient_normalisation`, 1 when the
@@ -32,7 +33,7 @@ from numba import njit, prange
 
 from .artificial_viscosity_monaghan1992 import artificial_viscosity  # noqa: F401 (re-export)
 from .boundary_akinci2012 import boundary_density, boundary_pair_acceleration
-from .bundles import Boundary, GridView, Particles, Physics  # noqa: F401 (re-export)
+from .bundles import Boundary, GridView, Neighbours, Particles, Physics  # noqa: F401
 from .eos_tait import tait_pressure
 from .kernels import density_kernel, gradient_factor
 from .neighbours import cell_of, offset, row_run
@@ -41,8 +42,15 @@ from .viscosity import viscosity_pair_factor
 
 
 @njit(cache=True, parallel=True)
-def density_pressure(fluid, boundary, grid, phys):
-    """Density (kg/m^3) and pressure (Pa) of every fluid particle, into ``fluid.rho``/``fluid.p``.
+def density_pressure(fluid, boundary, grid, phys, nbr, count_out):
+    """Density (kg/m^3) and pressure (Pa) of every fluid particle, into ``fluid.rho``/``fluid.p``,
+    and the step's neighbour lists for :func:`accelerations`.
+
+    The same scan that sums the density records each particle's neighbours within h
+    (``j >= 0`` a fluid particle j != i, ``j < 0`` the boundary particle -1 - j) in the 27-cell
+    order, row by row, a row's fluid then its boundary particles: the force pass then reads
+    ~33-60 pairs per particle instead of scanning the ~220 candidates of the 27 cells again
+    (issue 19), and sums them in the order it did, so the forces are the same to the bit.
 
     Parameters
     ----------
@@ -55,11 +63,18 @@ def density_pressure(fluid, boundary, grid, phys):
         The grid and the fluid's cell starts.
     phys : Physics
         ``h``, ``kernel``, ``rho0``, ``stiffness``.
+    nbr : (N, K) int32 array
+        Out: the first K neighbours of particle i in ``nbr[i, :count_out[i]]``.
+    count_out : (N,) int64 array
+        Out: the number of neighbours of each particle; where it exceeds K the list is
+        truncated, and the caller repeats the pass with a wider ``nbr``
+        (:func:`neighbour_ranges` checks).
     """
     pos = fluid.pos
     mass = fluid.mass
     rho_out = fluid.rho
     p_out = fluid.p
+    width = nbr.shape[1]
     cs = grid.cell_start
     bcs = boundary.cell_start
     bpos = boundary.pos
@@ -73,28 +88,50 @@ def density_pressure(fluid, boundary, grid, phys):
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         cx, cy, cz = cell_of(xi, yi, zi, grid.origin, grid.inv_cell, grid.dims)
         rho = 0.0
+        q = 0
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for j in range(lo, hi):
                 dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
                 if r2 < h2:
                     rho += mass[j] * density_kernel(r2, h, kernel)
+                    if j != i:
+                        if q < width:
+                            nbr[i, q] = j
+                        q += 1
             lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
             for b in range(lo, hi):
                 dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
                 if r2 < h2:
                     rho += boundary_density(r2, bpsi[b], h, kernel, rho0)
+                    if q < width:
+                        nbr[i, q] = -1 - b
+                    q += 1
+        count_out[i] = q
         rho_out[i] = rho
         p_out[i] = tait_pressure(rho, rho0, stiffness)
 
 
+def neighbour_ranges(nbr: np.ndarray, count: np.ndarray) -> Neighbours | None:
+    """The :class:`~.bundles.Neighbours` of the lists :func:`density_pressure` wrote into
+    ``nbr`` (N, K) int32 with ``count`` (N,) int64, or None where a particle had more than K
+    neighbours (the pass must be repeated with a wider ``nbr``)."""
+    n, width = nbr.shape
+    if n and int(count.max()) > width:
+        return None
+    first = np.arange(n, dtype=np.int64) * width
+    return Neighbours(first, first + count, nbr.reshape(-1))
+
+
 @njit(cache=True, parallel=True)
-def accelerations(fluid, boundary, grid, phys, acc_out):
+def accelerations(fluid, boundary, nbrs, phys, acc_out):
     """Accelerations (N, 3) m/s^2 into ``acc_out``: gravity, pressure, artificial and laminar
     viscosity, boundary terms.
 
     Bundles as :func:`density_pressure` (``fluid.rho``/``fluid.p`` from it, ``fluid.vel`` (N, 3)
-    m/s, ``boundary.vel`` (K, 3) m/s, ``boundary.normal`` (K, 3)); ``phys`` further gives ``mu``,
+    m/s, ``boundary.vel`` (K, 3) m/s, ``boundary.normal`` (K, 3)); ``nbrs`` the step's
+    :class:`~.bundles.Neighbours` (WCSPH: :func:`neighbour_ranges` of the density pass; DFSPH:
+    its :class:`~.bundles.Pairs`, same order); ``phys`` further gives ``mu``,
     ``mu_wall`` (Pa s), ``viscosity_model``, ``gravity`` (3,) m/s^2, ``pressure_form``, ``av``,
     ``av_wall`` (m^2/s, 0 turns the artificial viscosity off), ``wall_mode`` and ``gscale``.
     """
@@ -107,8 +144,9 @@ def accelerations(fluid, boundary, grid, phys, acc_out):
     bvel = boundary.vel
     bpsi = boundary.psi
     bnrm = boundary.normal
-    cs = grid.cell_start
-    bcs = boundary.cell_start
+    first = nbrs.first
+    last = nbrs.last
+    nbr = nbrs.nbr
     h = phys.h
     kernel = phys.kernel
     mu = phys.mu
@@ -117,7 +155,6 @@ def accelerations(fluid, boundary, grid, phys, acc_out):
     form = phys.pressure_form
     model = phys.viscosity_model
     gravity = phys.gravity
-    h2 = h * h
     eps_av = 0.01 * (0.5 * h) ** 2
     for i in prange(pos.shape[0]):
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
@@ -128,40 +165,37 @@ def accelerations(fluid, boundary, grid, phys, acc_out):
         ax = 0.0
         ay = 0.0
         az = 0.0
-        cx, cy, cz = cell_of(xi, yi, zi, grid.origin, grid.inv_cell, grid.dims)
-        for run in range(9):
-            lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
-            for j in range(lo, hi):
+        for q in range(first[i], last[i]):
+            j = nbr[q]
+            if j >= 0:
                 dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
-                if r2 < h2 and j != i:
-                    r = math.sqrt(r2)
-                    if r <= 0.0:
-                        continue
-                    inv_rhoj = 1.0 / rho[j]
-                    # every term is symmetric in i, j, so F_ij = -F_ji (momentum)
-                    coef = pressure_coefficient(form, pi, p[j], inv_rhoi, inv_rhoj) * gscale
-                    dvx = vxi - vel[j, 0]
-                    dvy = vyi - vel[j, 1]
-                    dvz = vzi - vel[j, 2]
-                    if av > 0.0:
-                        coef += artificial_viscosity(dvx * dx + dvy * dy + dvz * dz, r2,
-                                                     av, eps_av, rhoi, rho[j])
-                    fp = -mass[j] * coef * gradient_factor(r, h, kernel)
-                    fv = viscosity_pair_factor(model, r, r2, h, kernel, mu, mass[j], inv_rhoi,
-                                               inv_rhoj)
-                    ax += fp * dx - fv * dvx
-                    ay += fp * dy - fv * dvy
-                    az += fp * dz - fv * dvz
-            lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
-            for b in range(lo, hi):
+                r = math.sqrt(r2)
+                if r <= 0.0:
+                    continue
+                inv_rhoj = 1.0 / rho[j]
+                # every term is symmetric in i, j, so F_ij = -F_ji (momentum)
+                coef = pressure_coefficient(form, pi, p[j], inv_rhoi, inv_rhoj) * gscale
+                dvx = vxi - vel[j, 0]
+                dvy = vyi - vel[j, 1]
+                dvz = vzi - vel[j, 2]
+                if av > 0.0:
+                    coef += artificial_viscosity(dvx * dx + dvy * dy + dvz * dz, r2,
+                                                 av, eps_av, rhoi, rho[j])
+                fp = -mass[j] * coef * gradient_factor(r, h, kernel)
+                fv = viscosity_pair_factor(model, r, r2, h, kernel, mu, mass[j], inv_rhoi,
+                                           inv_rhoj)
+                ax += fp * dx - fv * dvx
+                ay += fp * dy - fv * dvy
+                az += fp * dz - fv * dvz
+            else:
+                b = -1 - j
                 dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
-                if r2 < h2:
-                    bx, by, bz = boundary_pair_acceleration(
-                        dx, dy, dz, r2, vxi - bvel[b, 0], vyi - bvel[b, 1], vzi - bvel[b, 2],
-                        bpsi[b], bnrm[b, 0], bnrm[b, 1], bnrm[b, 2], pi, rhoi, phys)
-                    ax += bx
-                    ay += by
-                    az += bz
+                bx, by, bz = boundary_pair_acceleration(
+                    dx, dy, dz, r2, vxi - bvel[b, 0], vyi - bvel[b, 1], vzi - bvel[b, 2],
+                    bpsi[b], bnrm[b, 0], bnrm[b, 1], bnrm[b, 2], pi, rhoi, phys)
+                ax += bx
+                ay += by
+                az += bz
         acc_out[i, 0] = ax + gravity[0]
         acc_out[i, 1] = ay + gravity[1]
         acc_out[i, 2] = az + gravity[2]
