@@ -1,12 +1,15 @@
 """WCSPH against DFSPH per simulated second (issue 19):
-``.venv/bin/python -m benchmarks.bench_solvers [--side 31] [--duration 0.1] [--no-write]``.
+``NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_solvers [--sides 31,46]
+[--rounds 3] [--duration 0.1] [--no-write]``.
 
 * the collapsing block: a cube of SIDE^3 particles (spacing 0.01 m) in the corner of a
   2.5 L x 1.5 L x L tank, L = 2 SIDE spacings, released at rest; wall seconds per simulated
   second, sub-steps and (DFSPH) pressure iterations per sub-step, at the simulate stage's
-  defaults with ``simulate.solver`` wcsph or dfsph;
+  defaults with ``simulate.solver`` wcsph or dfsph; each run in a fresh process (its peak RSS
+  growth over a compiled 6^3 warm-up, per particle), in ROUNDS interleaved rounds of vidfluid
+  wcsph, vidfluid dfsph and SPlisHSPlasH, medians reported;
 * SPlisHSPlasH 2.19's DFSPH on the same block, when ``benchmarks/splishsplash_dfsph_runner.py``
-  can run (``$SPLISHSPLASH_PYTHON``, default /tmp/sph_venv/bin/python; optional, never a
+  can run (``$SPLISHSPLASH_PYTHON``, default /tmp/sph_venv_dfsph/bin/python; optional, never a
   dependency);
 * the dam break against Martin & Moyce (n^2 = 2, the slab of tests/test_sph_physics.py) per
   solver and step setting: mean front error over 0.8 <= T <= 3 against wall seconds per
@@ -21,6 +24,7 @@ import dataclasses
 import json
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -55,6 +59,7 @@ def collapsing_block(sc: SimulateConfig, side: int, duration: float) -> dict:
     b = side * dx
     pos = lattice_block([0, 0, 0], [b, b, b], dx)
     L = 2 * b
+    rss0 = _rss_kb()
     solver = build(sc, pos, dx, [0, 0, 0], [2.5 * L, 1.5 * L, L])
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     warm, _ = solver.step(state, 1e-4)  # compiles the loops
@@ -67,11 +72,46 @@ def collapsing_block(sc: SimulateConfig, side: int, duration: float) -> dict:
     return dict(solver=sc.solver, particles=state.n, substeps=n, seconds=sec,
                 wall_per_simulated_s=sec / (duration - warm),
                 iterations=(it1 - it0) / n, iterations_divergence=(iv1 - iv0) / n,
-                max_density=float(state.density.max() / 1000.0))
+                max_density=float(state.density.max() / 1000.0),
+                rss_growth_per_particle_kb=(_peak_rss_kb() - rss0) / state.n)
+
+
+def _rss_kb() -> float:
+    """Resident set size of this process now, kB."""
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS:"):
+            return float(line.split()[1])
+    return 0.0
+
+
+def _peak_rss_kb() -> float:
+    """Peak resident set size of this process, kB."""
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return float(line.split()[1])
+    return 0.0
+
+
+def block_in_process(solver_name: str, side: int, duration: float) -> dict:
+    """:func:`collapsing_block` in a fresh interpreter (own peak RSS), after a 6^3 warm-up
+    block that compiles the loops (so the RSS growth is the scene's, not numba's)."""
+    code = ("import json, dataclasses; from benchmarks.bench_solvers import collapsing_block;"
+            "from vidfluid_cli.config import SimulateConfig;"
+            f"sc = dataclasses.replace(SimulateConfig(), solver={solver_name!r});"
+            "collapsing_block(sc, 6, 0.002);"
+            f"print(json.dumps(collapsing_block(sc, {side}, {duration})))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, timeout=7200)
+    for line in reversed(out.stdout.splitlines()):
+        if line.startswith("{"):
+            r = json.loads(line)
+            r["load"] = os.getloadavg()[0]
+            return r
+    raise RuntimeError(out.stderr[-2000:])
 
 
 def splishsplash(side: int, duration: float) -> dict | None:
-    py = os.environ.get("SPLISHSPLASH_PYTHON", "/tmp/sph_venv/bin/python")
+    py = os.environ.get("SPLISHSPLASH_PYTHON", "/tmp/sph_venv_dfsph/bin/python")
     if not Path(py).exists():
         return None
     env = dict(os.environ, LD_PRELOAD="/lib/x86_64-linux-gnu/libGLdispatch.so.0")
@@ -80,7 +120,9 @@ def splishsplash(side: int, duration: float) -> dict | None:
                          timeout=3600, env=env)
     for line in reversed(out.stdout.splitlines()):
         if line.startswith("{"):
-            return json.loads(line)
+            r = json.loads(line)
+            r["load"] = os.getloadavg()[0]
+            return r
     return None
 
 
@@ -114,79 +156,129 @@ def dam_break(sc: SimulateConfig, *, a=0.05715, resolution=20, depth_layers=4,
                 bias=float(np.mean(zi / ref[m, 1] - 1)))
 
 
-#: the settings compared: (label, SimulateConfig changes)
+#: the settings compared on the dam break: (label, SimulateConfig changes)
 VARIANTS = [
-    ("wcsph (defaults: cfl 0.4, dt_max 1 ms)", dict(solver="wcsph")),
+    ("wcsph cfl 0.4 (the earlier default)", dict(solver="wcsph", cfl=0.4)),
+    ("wcsph cfl 0.6", dict(solver="wcsph", cfl=0.6)),
+    ("wcsph cfl 0.8", dict(solver="wcsph", cfl=0.8)),
+    ("wcsph cfl 1.0", dict(solver="wcsph", cfl=1.0)),
     ("dfsph (defaults: cfl 0.5, dt_max 5 ms)", dict(solver="dfsph")),
     ("dfsph cfl 1.0", dict(solver="dfsph", dfsph_cfl=1.0)),
 ]
 
 
-def chart(rows, path: Path) -> None:
+def chart(rows, path: Path, default_cfl: float) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for label, r in rows:
-        ax.scatter(r["error"] * 100, r["wall_per_simulated_s"], label=label)
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for solver, marker in (("wcsph", "o-"), ("dfsph", "s-")):
+        rs = [(lb, r) for lb, r in rows if r["solver"] == solver]
+        ax.plot([r["error"] * 100 for _, r in rs], [r["wall_per_simulated_s"] for _, r in rs],
+                marker, label=solver)
+        for lb, r in rs:
+            ax.annotate(lb.split(" (")[0].replace(solver + " ", "") or "default",
+                        (r["error"] * 100, r["wall_per_simulated_s"]), fontsize=7,
+                        xytext=(4, 4), textcoords="offset points")
+    ax.axvline(5.0, color="red", ls=":", label="issue 19 bound 5 %")
     ax.set_xlabel("dam-break front error vs Martin & Moyce, mean 0.8 <= T <= 3 (%)")
     ax.set_ylabel("wall seconds per simulated second")
-    ax.set_title("n^2 = 2 dam break slab, per solver and step setting")
+    ax.set_title(f"n^2 = 2 dam break slab (3,200 particles), per solver and step; "
+                 f"wcsph default cfl {default_cfl:g}", fontsize=8)
     ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
 
+def median(xs):
+    return float(np.median(xs)) if xs else float("nan")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--side", type=int, default=31)
+    ap.add_argument("--sides", default="31,46", help="block sides, comma separated")
+    ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--duration", type=float, default=0.1)
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--skip-block", action="store_true")
+    ap.add_argument("--skip-dam", action="store_true")
     args = ap.parse_args()
     base = SimulateConfig()
     load = os.getloadavg()[0]
+    threads = os.environ.get("NUMBA_NUM_THREADS", "all")
     dam = []
-    for label, change in VARIANTS:
-        r = dam_break(dataclasses.replace(base, **change))
-        dam.append((label, r))
-        print(label, json.dumps(r), flush=True)
-    blocks = []
-    if not args.skip_block:
-        for label, change in VARIANTS[:2]:
-            r = collapsing_block(dataclasses.replace(base, **change), args.side, args.duration)
-            blocks.append((label, r))
+    if not args.skip_dam:
+        for label, change in VARIANTS:
+            r = dam_break(dataclasses.replace(base, **change))
+            dam.append((label, r))
             print(label, json.dumps(r), flush=True)
-    sps = None if args.skip_block else splishsplash(args.side, args.duration)
-    print("splishsplash", json.dumps(sps), flush=True)
+    sides = [int(x) for x in args.sides.split(",")] if not args.skip_block else []
+    runs = {}   # (side, who) -> list of results
+    for side in sides:
+        for k in range(args.rounds):
+            for who in ("wcsph", "dfsph", "splishsplash"):
+                r = (splishsplash(side, args.duration) if who == "splishsplash"
+                     else block_in_process(who, side, args.duration))
+                if r is not None:
+                    runs.setdefault((side, who), []).append(r)
+                print(side, who, k, json.dumps(r), flush=True)
     if args.no_write:
         return
     md = ["### Solvers (issue 19): WCSPH against DFSPH per simulated second", "",
-          f"Machine: {machine()}; load average {load:.1f} at the start (shared cores: "
-          f"timings are noisy). Command: `.venv/bin/python -m benchmarks.bench_solvers "
-          f"--side {args.side} --duration {args.duration}`.", "",
-          f"**Collapsing block**, {args.side}^3 particles, spacing 0.01 m, 2.5 L x 1.5 L x L "
-          f"tank (L = 2 block sides), first {args.duration} s from rest:", "",
-          "| solver | particles | sub-steps | pressure iterations / sub-step | "
-          "wall s / simulated s |", "|---|---|---|---|---|"]
-    for label, r in blocks:
-        md.append(f"| {label} | {r['particles']:,} | {r['substeps']} | "
-                  f"{r['iterations']:.1f} | {r['wall_per_simulated_s']:.1f} |")
-    if sps is not None:
-        md.append(f"| SPlisHSPlasH 2.19 DFSPH (cfl 0.5, max 5 ms, 0.05 %) | "
-                  f"{sps['particles']:,} | {sps['steps']} | - | "
-                  f"{sps['wall_per_simulated_s']:.1f} |")
-    md += ["", "**Dam break** (n^2 = 2 slab, a = 57 mm, 20 particles across, 4 deep; water "
-           "mu 1e-3 Pa s), front error against Martin & Moyce and cost "
-           "(chart: docs/sph_solvers.png):", "",
-           "| solver, step | sub-steps | pressure iterations / sub-step | "
-           "front error (mean bias) | wall s / simulated s |", "|---|---|---|---|---|"]
-    for label, r in dam:
-        md.append(f"| {label} | {r['substeps']} | {r['iterations']:.1f} | "
-                  f"{100 * r['error']:.1f} % ({100 * r['bias']:+.1f} %) | "
-                  f"{r['wall_per_simulated_s']:.1f} |")
+          f"Machine: {machine()}, shared with other sessions; load average {load:.1f} at the "
+          f"start (per run in brackets). NUMBA_NUM_THREADS={threads} for vidfluid; "
+          "SPlisHSPlasH uses OpenMP over all cores. Command: `NUMBA_NUM_THREADS="
+          f"{threads} .venv/bin/python -m benchmarks.bench_solvers --sides {args.sides} "
+          f"--rounds {args.rounds} --duration {args.duration}`.", ""]
+    if sides:
+        md += [f"**Collapsing block**, SIDE^3 particles, spacing 0.01 m, 2.5 L x 1.5 L x L "
+               f"tank (L = 2 block sides), first {args.duration} s from rest, at the stage "
+               f"defaults (wcsph cfl {base.cfl:g}); {args.rounds} interleaved rounds, each run "
+               "a fresh process; RSS growth = peak RSS over the compiled warm-up, per particle:",
+               "", "| block | solver | sub-steps | iterations / sub-step (density + divergence) | "
+               "wall s / simulated s per round (load) | median | RSS growth kB / particle |",
+               "|---|---|---|---|---|---|---|"]
+        for side in sides:
+            for who, label in (("wcsph", f"vidfluid wcsph (default, cfl {base.cfl:g})"),
+                               ("dfsph", "vidfluid dfsph (cfl 0.5, max 5 ms, 0.05 %)"),
+                               ("splishsplash", "SPlisHSPlasH 2.19 DFSPH (cfl 0.5, max 5 ms, "
+                                                "0.05 %)")):
+                rs = runs.get((side, who), [])
+                if not rs:
+                    continue
+                per = ", ".join(f"{r['wall_per_simulated_s']:.1f} ({r['load']:.1f})" for r in rs)
+                its = ("-" if who != "dfsph" else
+                       f"{median([r['iterations'] for r in rs]):.1f} + "
+                       f"{median([r['iterations_divergence'] for r in rs]):.1f}")
+                steps = rs[0].get("substeps", rs[0].get("steps"))
+                rss = median([r.get("rss_growth_per_particle_kb", r.get("rss_per_particle_kb",
+                                                                       float("nan")))
+                              for r in rs])
+                md.append(f"| {rs[0]['particles']:,} | {label} | {steps} | {its} | {per} | "
+                          f"**{median([r['wall_per_simulated_s'] for r in rs]):.1f}** | "
+                          f"{rss:.2f} |")
+            sp = runs.get((side, "splishsplash"), [])
+            for who in ("wcsph", "dfsph"):
+                ours = runs.get((side, who), [])
+                if sp and ours:
+                    ratios = [a["wall_per_simulated_s"] / b["wall_per_simulated_s"]
+                              for a, b in zip(sp, ours)]
+                    md.append(f"| | SPlisHSPlasH / vidfluid {who}, per round | | | "
+                              + ", ".join(f"{x:.2f}" for x in ratios)
+                              + f" | **{median(ratios):.2f}** | |")
+    if dam:
+        md += ["", "**Dam break** (n^2 = 2 slab, a = 57 mm, 20 particles across, 4 deep; water "
+               "mu 1e-3 Pa s), front error against Martin & Moyce and cost, one run each "
+               "(chart: docs/sph_solvers.png):", "",
+               "| solver, step | sub-steps | pressure iterations / sub-step | "
+               "front error (mean bias) | wall s / simulated s |", "|---|---|---|---|---|"]
+        for label, r in dam:
+            md.append(f"| {label} | {r['substeps']} | {r['iterations']:.1f} | "
+                      f"{100 * r['error']:.1f} % ({100 * r['bias']:+.1f} %) | "
+                      f"{r['wall_per_simulated_s']:.1f} |")
+        chart(dam, DOCS / "sph_solvers.png", base.cfl)
     write_section("solvers", "\n".join(md))
-    chart(dam, DOCS / "sph_solvers.png")
 
 
 if __name__ == "__main__":

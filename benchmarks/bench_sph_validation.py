@@ -1,91 +1,100 @@
-"""Dam break vs Martin & Moyce and the stability chart:
-``.venv/bin/python -m benchmarks.bench_sph_validation``.
+"""Dam break vs Martin & Moyce and the time-step chart of the shipped WCSPH, at the simulate
+stage's defaults: ``.venv/bin/python -m benchmarks.bench_sph_validation [--no-write]``.
 
+* the dam-break figure: the front Z(T) at the stage's defaults (20 and 30 particles across a)
+  and the paper's setting (h = spacing, fixed 1 ms) beside them;
+* the step sweep (issue 19, item 3): the CFL factor ``simulate.cfl`` stepped up at three
+  resolutions on the dam break (10, 20, 30 across a) and on the hydrostatic tank of
+  tests/test_sph_physics.py (10, 7, 5 mm spacing), with ``dt_max`` lifted to 50 ms so that the
+  CFL and force conditions alone set the step. Per run: blown up or not, the front error (mean
+  over 0.8 <= T <= 3), the tank's top speed and deep-slab pressure / rho g d, sub-steps.
+
+Both scenes are built by ``tests/test_sph_physics.py`` (``run_dam_break``, ``measure_tank``)
+through ``stages.simulate.solver_params(SimulateConfig())``, the way the stage builds its solver.
 Writes docs/sph_dam_break.png, docs/sph_stability.png and the ``simulate-validation`` section
-of docs/performance.md.
+of docs/performance.md. Takes ~10 min on one core (``NUMBA_NUM_THREADS=1``).
 """
 from __future__ import annotations
 
-import dataclasses
+import argparse
+import json
+import os
+import time
 
 import numpy as np
 
 from benchmarks._common import DOCS, machine, write_section
-from tests.test_sph_physics import front_error, martin_moyce_n2_2
+from tests.test_sph_physics import front_error, martin_moyce_n2_2, measure_tank, run_dam_break
 from vidfluid_cli.config import SimulateConfig
-from vidfluid_cli.scenarios.volumes import lattice_block
-from vidfluid_cli.sph.constants import G, RHO0
-from vidfluid_cli.sph.solver import BlowUp, WCSPHSolver, expected_speed
-from vidfluid_cli.sph.state import FluidState
-from vidfluid_cli.stages.simulate import solver_params
+from vidfluid_cli.sph.solver import BlowUp
 
 A = 0.05715
+#: the CFL factors tried (the shipped default is among them)
+CFLS = (0.4, 0.6, 0.8, 0.9, 1.0, 1.1, 1.2, 1.6, 2.0)
+#: dam break: particles across a; tank: spacing, m
+DAM_RESOLUTIONS = (10, 20, 30)
+TANK_SPACINGS = (0.01, 0.007, 0.005)
+#: the step cap lifted in the sweep, s: the CFL and force conditions alone bound the step
+SWEEP_DT_MAX = 0.05
+#: accuracy bounds of issue 19: front error, tank pressure deviation
+FRONT_BOUND, PRESSURE_BOUND = 0.05, 0.02
 
 
-def effective_viscosity(viscosity: float, alpha: float, sound_speed: float, h: float,
-                        rho0: float = RHO0) -> float:
-    """Dynamic viscosity (Pa s) for the Müller term: physical mu plus a Laplacian stand-in for
-    Monaghan's artificial viscosity (the first SPH core's scheme, which this benchmark keeps;
-    the simulate stage uses the pairwise Monaghan term, ``SolverParams.artificial_viscosity``).
+def dam_run(res: int, cfl: float) -> dict:
+    t0 = time.perf_counter()
+    T, Z, n = run_dam_break(resolution=res, cfl=cfl, dt_max=SWEEP_DT_MAX, stop_on_blowup=True)
+    sec = time.perf_counter() - t0
+    done = T[-1] >= 3.0
+    return dict(scene="dam", res=res, cfl=cfl, blew=None if done else float(T[-1]),
+                error=front_error(T, Z, martin_moyce_n2_2()) if done else float("nan"),
+                substeps=n, seconds=sec)
 
-    Monaghan's (1992) artificial viscosity alpha acts like a kinematic viscosity
-    nu = alpha c h_s / 10 in 3D (h_s = h/2, Monaghan's smoothing length for support h), so
-    mu_art = alpha rho0 c (h/2) / 10. Without it WCSPH at these resolutions keeps the acoustic
-    waves of its start-up and of every impact, and they grow until the run blows up (measured:
-    a still tank reached 6 m/s within 0.2 s at mu = 0.01 Pa s, alpha = 0).
+
+def tank_run(spacing: float, cfl: float) -> dict:
+    t0 = time.perf_counter()
+    try:
+        m = measure_tank(spacing=spacing, width=max(0.05, 8 * spacing), cfl=cfl,
+                         dt_max=SWEEP_DT_MAX)
+    except BlowUp as e:
+        return dict(scene="tank", res=spacing, cfl=cfl, blew=e.time, seconds=0.0)
+    r = m.pop("ratio")
+    return dict(scene="tank", res=spacing, cfl=cfl, blew=None, ratio=[float(x) for x in r],
+                pmax=float(np.max(np.abs(r - 1))), pmean=float(np.mean(r) - 1),
+                seconds=time.perf_counter() - t0, **m)
+
+
+def tank_ok(r: dict) -> bool:
+    """Stable: not blown up and not boiling, top speed < 4 x the test's limit (0.2 sqrt(gH)).
+
+    An unstable step boils the tank long before it blows up (measured 0.5 m/s at 10 mm,
+    cfl 1.2, against 0.012 at 0.8); the 7 mm tank's slosh (0.057 m/s at cfl 0.4, above the
+    test's 0.049, docs/simulate.md "Known shortfalls") is not an instability of the step.
     """
-    return viscosity + alpha * rho0 * sound_speed * 0.5 * h / 10.0
+    return r["blew"] is None and r["vmax"] < 4.0 * r["vlimit"]
 
 
-def dam_break(resolution, *, smoothing=2.0, adaptive=True, dt_max=1e-3, t_end_T=3.1,
-              depth_layers=4, step_T=0.05):
-    """(T, Z, blew_up_at_T or None, substeps)."""
-    dx = A / resolution
-    pos = lattice_block([0, 0, 0], [A, depth_layers * dx, 2 * A], dx)
-    c = 10 * expected_speed(pos, np.zeros_like(pos), 0.0)
-    # deliberately the first SPH core's scheme (Laplacian stand-in for the artificial
-    # viscosity, Akinci's published wall pressure, no gradient correction), whose stability
-    # chart this benchmark draws; the stage's own scheme is bench_sph's dam break
-    params = dataclasses.replace(
-        solver_params(SimulateConfig(), spacing=dx, sound_speed=c), smoothing=smoothing,
-        adaptive=adaptive, dt_max=dt_max, artificial_viscosity=0.0, wall_pressure="akinci2012",
-        gradient_correction=False, viscosity=effective_viscosity(1e-3, 0.1, c, smoothing * dx))
-    solver = WCSPHSolver([0, 0, 0], [6 * A, depth_layers * dx, 2.5 * A], params)
-    state = FluidState(pos, np.zeros_like(pos), solver.mass)
-    tscale = np.sqrt(2 * G / A)
-    T, Z, steps = [0.0], [1.0], 0
-    while T[-1] < t_end_T:
-        try:
-            steps += solver.advance(state, step_T / tscale).substeps
-        except BlowUp:
-            return np.array(T), np.array(Z), T[-1], steps
-        T.append(T[-1] + step_T)
-        Z.append((state.position[:, 0].max() + dx / 2) / A)
-    return np.array(T), np.array(Z), None, steps
-
-
-def main() -> None:
+def dam_figure(lines: list) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
     ref = martin_moyce_n2_2()
-    lines = [f"Measured on: {machine()}.",
-             "Command: `.venv/bin/python -m benchmarks.bench_sph_validation`", "",
-             "Dam break (Martin & Moyce n^2 = 2, a = 0.05715 m, slab 4 layers thick, "
-             "frictionless walls), mean relative error of the front Z(T) over 0.8 <= T <= 3.0:",
-             "", "| run | particles across a | h / spacing | step | error | note |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines += ["Dam break (Martin & Moyce n^2 = 2, a = 0.05715 m, slab 4 layers thick, "
+              "frictionless walls, water mu 1e-3 Pa s), the simulate stage's defaults, mean "
+              "relative error of the front Z(T) over 0.8 <= T <= 3.0:", "",
+              "| run | particles across a | h / spacing | step | error | note |",
+              "| --- | --- | --- | --- | --- | --- |"]
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     ax.plot(ref[:, 0], ref[:, 1], "ko", label="Martin & Moyce 1952 (n²=2)")
-    for res, sm, adaptive, label in ((20, 2.0, True, "vidfluid: h = 2 spacings, CFL step"),
-                                     (30, 2.0, True, "vidfluid: finer (30 across a)"),
+    for res, sm, adaptive, label in ((20, 2.0, True, "vidfluid defaults: h = 2 spacings"),
+                                     (30, 2.0, True, "vidfluid defaults, 30 across a"),
                                      (20, 1.0, False, "paper: h = spacing, fixed 1 ms")):
-        T, Z, blew, steps = dam_break(res, smoothing=sm, adaptive=adaptive)
-        err = front_error(T, Z, ref) if T[-1] >= 3.0 else float("nan")
-        note = f"blew up at T = {blew:.2f}" if blew is not None else f"{steps} sub-steps"
-        lines.append(f"| {label} | {res} | {sm:g} | {'CFL' if adaptive else '1 ms'} | "
-                     f"{err * 100:.1f} % | {note} |")
+        T, Z, steps = run_dam_break(resolution=res, smoothing=sm, adaptive=adaptive,
+                                    dt_max=None if adaptive else 1e-3, stop_on_blowup=True)
+        blew = T[-1] < 3.0
+        err = front_error(T, Z, ref) if not blew else float("nan")
+        note = f"blew up at T = {T[-1]:.2f}" if blew else f"{steps} sub-steps"
+        step = f"CFL {SimulateConfig().cfl:g}" if adaptive else "1 ms"
+        lines.append(f"| {label} | {res} | {sm:g} | {step} | {err * 100:.1f} % | {note} |")
         ax.plot(T, Z, "-" if adaptive else "--", label=label + (" (blew up)" if blew else ""))
         print(lines[-1], flush=True)
     ax.set_xlabel("T = t sqrt(2g/a)")
@@ -97,38 +106,100 @@ def main() -> None:
     fig.tight_layout()
     fig.savefig(DOCS / "sph_dam_break.png", dpi=110)
 
-    # largest stable fixed step against particle size (dam break to T = 1.5)
-    lines += ["", "Largest stable fixed step (dam break to T = 1.5, h = 2 spacings) against the "
-                  "spacing; the adaptive step's CFL bound beside it:", "",
-              "| spacing (mm) | largest stable fixed dt (ms) | CFL dt at rest (ms) |",
-              "| --- | --- | --- |"]
-    dts = [2e-3, 1e-3, 5e-4, 2.5e-4, 1.25e-4, 6.25e-5]
-    spacing, stable, cfl_dt = [], [], []
-    for res in (5, 10, 20):
-        best = None
-        for dt in dts:
-            _, _, blew, _ = dam_break(res, adaptive=False, dt_max=dt, t_end_T=1.5,
-                                      depth_layers=2, step_T=0.25)
-            if blew is None:
-                best = dt
-                break
-        dx = A / res
-        c = 10 * np.sqrt(2 * G * 2 * A)
-        spacing.append(dx * 1e3)
-        stable.append(best * 1e3 if best else np.nan)
-        cfl_dt.append(0.4 * 2 * dx / c * 1e3)
-        lines.append(f"| {dx * 1e3:.2f} | {stable[-1]:.3g} | {cfl_dt[-1]:.3g} |")
-        print(lines[-1], flush=True)
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.loglog(spacing, stable, "o-", label="largest stable fixed step (measured)")
-    ax.loglog(spacing, cfl_dt, "s--", label="adaptive: 0.4 h / (c + |v|), at rest")
-    ax.axhline(1.0, color="red", ls=":", label="paper: fixed 1 ms")
-    ax.set_xlabel("particle spacing (mm)")
-    ax.set_ylabel("time step (ms)")
-    ax.legend(fontsize=8)
-    ax.grid(True, which="both", alpha=0.3)
+
+def stability_chart(dam: list, tank: list, default: float) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    for res in DAM_RESOLUTIONS:
+        rs = [r for r in dam if r["res"] == res]
+        a1.plot([r["cfl"] for r in rs], [100 * r["error"] for r in rs], "o-",
+                label=f"{res} across a ({1e3 * A / res:.1f} mm)")
+    a1.axhline(100 * FRONT_BOUND, color="red", ls=":", label="bound 5 %")
+    a1.set_xlabel("CFL factor (dt = cfl h / (c + |v|), h = support)")
+    a1.set_ylabel("front error vs Martin & Moyce (%)")
+    a1.set_title("dam break, 0.8 <= T <= 3 (no run blew up)", fontsize=9)
+    for res in TANK_SPACINGS:
+        rs = [r for r in tank if r["res"] == res]
+        a2.semilogy([r["cfl"] for r in rs],
+                    [r["vmax"] if r["blew"] is None else 10.0 for r in rs], "o-",
+                    label=f"tank {1e3 * res:.0f} mm")
+    a2.axhline(0.0495, color="red", ls=":", label="limit 0.05 sqrt(gH)")
+    a2.set_xlabel("CFL factor")
+    a2.set_ylabel("top speed in the window (m/s)")
+    a2.set_title("still tank, 1 s settling + 1 s window", fontsize=9)
+    for ax in (a1, a2):
+        ax.axvline(default, color="grey", ls="--", label=f"default {default:g}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(DOCS / "sph_stability.png", dpi=110)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--sweep-only", action="store_true", help="skip the dam-break figure")
+    ap.add_argument("--reuse", help="the sweep's JSON lines from an earlier run's output")
+    args = ap.parse_args()
+    load = os.getloadavg()[0]
+    lines = [f"Measured on: {machine()}, NUMBA_NUM_THREADS="
+             f"{os.environ.get('NUMBA_NUM_THREADS', 'all')}, load average {load:.1f} at the "
+             f"start.", "Command: `NUMBA_NUM_THREADS=1 .venv/bin/python -m "
+             "benchmarks.bench_sph_validation`", ""]
+    if not args.sweep_only:
+        dam_figure(lines)
+    if args.reuse:
+        # the JSON lines a previous run printed (its sweep), to redraw at a new default
+        rows = [json.loads(ln) for ln in open(args.reuse) if ln.startswith("{")]
+        dam = [r for r in rows if r["scene"] == "dam"]
+        tank = [r for r in rows if r["scene"] == "tank"]
+    else:
+        dam, tank = [], []
+        for res in DAM_RESOLUTIONS:
+            for cfl in CFLS:
+                dam.append(dam_run(res, cfl))
+                print(json.dumps(dam[-1]), flush=True)
+        for s in TANK_SPACINGS:
+            for cfl in CFLS:
+                tank.append(tank_run(s, cfl))
+                print(json.dumps(tank[-1]), flush=True)
+    default = SimulateConfig().cfl
+    lines += ["", f"**Time step of the shipped WCSPH** (issue 19): `simulate.cfl` stepped up "
+              f"with `dt_max` lifted to {1e3 * SWEEP_DT_MAX:g} ms (the CFL and force conditions "
+              "alone set the step). Dam break: front error (sub-steps); tank "
+              "(tests/test_sph_physics.py's, 0.1 m deep, floor max(5 cm, 8 spacings)): top "
+              "speed in the window m/s (limit 0.05 sqrt(gH) = 0.049), deep-slab pressure / "
+              "rho g d - 1 worst slab (mean of the slabs); **bold** = blew up or the tank boiled "
+              "(top speed > 0.2 sqrt(gH)).",
+              "", "| cfl | " + " | ".join(f"dam {r} across a" for r in DAM_RESOLUTIONS) + " | "
+              + " | ".join(f"tank {1e3 * s:.0f} mm" for s in TANK_SPACINGS) + " |",
+              "|---" * (1 + len(DAM_RESOLUTIONS) + len(TANK_SPACINGS)) + "|"]
+    for cfl in CFLS:
+        row = [f"{cfl:g}" + (" (default)" if cfl == default else "")]
+        for r in (x for x in dam if x["cfl"] == cfl):
+            row.append(f"**blew up T = {r['blew']:.2f}**" if r["blew"] is not None
+                       else f"{100 * r['error']:.1f} % ({r['substeps']})")
+        for r in (x for x in tank if x["cfl"] == cfl):
+            if r["blew"] is not None:
+                row.append(f"**blew up t = {r['blew']:.2f} s**")
+                continue
+            cell = (f"{r['vmax']:.3f} m/s, {100 * r['pmax']:+.1f} % ({100 * r['pmean']:+.1f} %)"
+                    f" ({r['substeps']})")
+            row.append(cell if tank_ok(r) else f"**{cell}**")
+        lines.append("| " + " | ".join(row) + " |")
+    # the largest factor with every run of that factor and all smaller ones still
+    stable = max((c for c in CFLS if all(tank_ok(r) for r in tank if r["cfl"] <= c)
+                  and all(r["blew"] is None for r in dam if r["cfl"] <= c)), default=None)
+    lines += ["", f"Largest factor at which every run is stable (the tanks still): {stable}; "
+              f"shipped default {default:g} (safety margin {stable / default:.2f} x on the "
+              "measured limit)." if stable else "No factor stable at every size."]
+    for ln in lines:
+        print(ln)
+    if args.no_write:
+        return
+    stability_chart(dam, tank, default)
     lines += ["", "![dam break](sph_dam_break.png) ![stability](sph_stability.png)"]
     write_section("simulate-validation", "\n".join(lines))
 

@@ -50,6 +50,7 @@ def main() -> None:
         "FluidBlocks": [{"denseMode": 0, "start": [r, r, r], "end": [b + 2 * r] * 3}],
     }
     (tmp / "scene.json").write_text(json.dumps(scene))
+    rss0 = _status_kb("VmRSS")
     base = sph.Exec.SimulatorBase()
     base.init(useGui=False, sceneFile=str(tmp / "scene.json"), outputDir=str(tmp / "out"))
     base.initSimulation()
@@ -70,7 +71,17 @@ def main() -> None:
     simulated = tm.getTime()
     base.cleanup()
     print(json.dumps({"particles": count, "steps": steps[0], "seconds": sec,
-                      "simulated": simulated, "wall_per_simulated_s": sec / simulated}))
+                      "simulated": simulated, "wall_per_simulated_s": sec / simulated,
+                      # peak RSS over the process's after the import, per particle (kB)
+                      "rss_per_particle_kb": (_status_kb("VmHWM") - rss0) / count}))
+
+
+def _status_kb(key: str) -> float:
+    """A /proc/self/status memory figure (VmRSS now, VmHWM peak), kB."""
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return float(line.split()[1])
+    return 0.0
 
 
 if __name__ == "__main__":

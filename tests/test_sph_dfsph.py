@@ -55,7 +55,7 @@ def test_density_error_is_bounded_every_step():
     assert solver.unconverged == 0
     assert solver.max_error <= 0.01 * DFSPH.dfsph_tolerance * (1 + 1e-9)
     assert rho_max < 1.03, rho_max
-    # WCSPH's acoustic step cfl h / c is 0.4 x 0.02 m / 12.5 m/s = 0.64 ms here
+    # WCSPH's acoustic step cfl h / c is 0.6 x 0.02 m / 12.5 m/s = 0.96 ms here (capped at 1 ms)
     assert np.median(dts) > 1e-3
     assert np.all(np.isfinite(state.position))
     assert state.position[:, 0].max() > 0.12   # the block did collapse
