@@ -158,7 +158,7 @@ def dam_break(sc: SimulateConfig, *, a=0.05715, resolution=20, depth_layers=4,
 
 #: the settings compared on the dam break: (label, SimulateConfig changes)
 VARIANTS = [
-    ("wcsph cfl 0.4 (the earlier default)", dict(solver="wcsph", cfl=0.4)),
+    ("wcsph cfl 0.4 (the default)", dict(solver="wcsph", cfl=0.4)),
     ("wcsph cfl 0.6", dict(solver="wcsph", cfl=0.6)),
     ("wcsph cfl 0.8", dict(solver="wcsph", cfl=0.8)),
     ("wcsph cfl 1.0", dict(solver="wcsph", cfl=1.0)),

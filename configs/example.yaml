@@ -75,7 +75,7 @@ simulate:
   kernel: muller2003    # SPH kernel set
   boundary: akinci2012    # box boundary: boundary particles, or the paper's spring-damper
   smoothing_length: 2.0    # kernel support h in particle spacings (paper: 1)
-  cfl: 0.6    # CFL factor: dt = cfl h / (c + |v|max), h the support; 0.9 is where a still tank starts to boil (docs/simulate.md "Time step")
+  cfl: 0.4    # CFL factor: dt = cfl h / (c + |v|max), h the support; 0.9 is where a still tank starts to boil, 0.6 holds without solids but loosens a floating body's pressure (docs/simulate.md "Time step")
   dt_max: 0.001    # [s] upper bound of the adaptive time step (paper: fixed 1 ms)
   sound_speed: null    # [m/s] speed of sound; default: 10 x the largest expected speed
   viscosity: 0.01    # [Pa s] dynamic viscosity mu

@@ -260,9 +260,10 @@ class SimulateConfig:
                         help="box boundary: boundary particles, or the paper's spring-damper")
     smoothing_length: float = opt(2.0, lo=1.0, hi=4.0,
                                   help="kernel support h in particle spacings (paper: 1)")
-    cfl: float = opt(0.6, lo=0, lo_open=True, hi=1,
+    cfl: float = opt(0.4, lo=0, lo_open=True, hi=1,
                      help="CFL factor: dt = cfl h / (c + |v|max), h the support; 0.9 is where a "
-                          "still tank starts to boil (docs/simulate.md \"Time step\")")
+                          "still tank starts to boil, 0.6 holds without solids but loosens a "
+                          "floating body's pressure (docs/simulate.md \"Time step\")")
     dt_max: float = opt(1e-3, unit="s", lo=0, lo_open=True, hi=0.1,
                         help="upper bound of the adaptive time step (paper: fixed 1 ms)")
     sound_speed: float | None = opt(None, unit="m/s", lo=0, lo_open=True, hi=1e4,
