@@ -16,8 +16,9 @@ one wherever the particles sit symmetrically about the nodes (a lattice's interi
 Why nodes and not the average at each vertex itself: a marching-cubes surface has about three
 vertices per particle, and gathering the ~90 candidates of each vertex's 27 cells was 12 ms of
 the demo's 16 ms per frame of USD export; splatting each particle onto the ~34 nodes within h and
-interpolating costs a fifth of that. The node average differs from the per-vertex one by 7 % RMS
-of the speed on the demo (h = 3R) -- a motion-blur vector, not a measurement.
+interpolating costs a third of that (2.8x less, one thread). The node average differs from the
+per-vertex one by 7 % RMS of the speed on the demo (h = 3R) -- a motion-blur vector, not a
+measurement.
 
 A vertex with no such node (it cannot happen for a surface meshed with the same h, but a caller
 may pass another) takes its nearest particle's velocity. World metres and m/s throughout
