@@ -231,13 +231,22 @@ def main() -> None:
             print("cmp_noicp", res["cmp_noicp"], flush=True)
             # what full's ICP alone does to the solids and the region's surface
             res["icp_effect"] = compare(w / "full_noicp.h5", w / "full.h5", region=w / "auto.h5")
+            # the reference auto is held to (docs/region.md): full without the ICP, against
+            # auto at its defaults, and that reference's own chaos floor
+            res["cmp_ref"] = compare(w / "auto.h5", w / "full_noicp.h5")
+            res["full_noicp_dt"] = run_child(vol, w / "full_noicp_dt.h5", "full", frames,
+                                             sim={**PERTURBED, **NO_ICP})
+            res["floor_noicp"] = compare(w / "full_noicp_dt.h5", w / "full_noicp.h5",
+                                         region=w / "auto.h5")
+            print("cmp_ref", res["cmp_ref"], "floor_noicp", res["floor_noicp"], flush=True)
     (w / "results.json").write_text(json.dumps(res, indent=1))
     sweep = []
     sf = min(args.sweep_frames, frames)
     ref = None
     if not args.no_full:
+        # the sweep's reference is the one auto is held to: full without the ICP
         ref = w / "full_sweep.h5"
-        r = run_child(vol, ref, "full", sf)
+        r = run_child(vol, ref, "full", sf, sim=NO_ICP)
         sweep.append(dict(margin="full", **r, box_pos_R=0.0, ball_pos_R=0.0))
     for m in [float(x) for x in args.margins.split(",") if x]:
         out = w / f"auto_m{m:g}.h5"
@@ -348,7 +357,11 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
         rows = [("auto", c)] + ([("full, time step 1 % smaller (the chaos floor)", floor),
                                  ("full without ICP (what full's ICP alone does)",
                                   res["icp_effect"]),
-                                 ("auto against full, both without ICP", res["cmp_noicp"])]
+                                 ("auto against full, both without ICP", res["cmp_noicp"]),
+                                 ("**auto (default) against full without ICP (the reference)**",
+                                  res["cmp_ref"]),
+                                 ("full without ICP, time step 1 % smaller (the reference's "
+                                  "chaos floor)", res["floor_noicp"])]
                                 if floor else [])
         for name, d in rows:
             for span in ("_1s", "_2s", ""):
@@ -360,6 +373,18 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
                              f"{d[f'ball_rot_deg{span}']:.1f} | "
                              + (f"{d['surface_R']:.2f} |" if not span else "|"))
         lines.append("")
+    if "cmp_ref" in res:
+        c, fl = res["cmp_ref"], res["floor_noicp"]
+        beyond = lambda x, y: float(np.sqrt(max(x * x - y * y, 0.0)))  # noqa: E731
+        lines.append(f"Held to the reference (full without ICP) over the whole run: box "
+                     f"{c['box_pos_R']:.2f} R (floor {fl['box_pos_R']:.2f}), "
+                     f"{c['box_rot_deg']:.1f} deg (floor {fl['box_rot_deg']:.1f}); ball "
+                     f"{c['ball_pos_R']:.2f} R (floor {fl['ball_pos_R']:.2f}), "
+                     f"{c['ball_rot_deg']:.1f} deg (floor {fl['ball_rot_deg']:.1f}); surface in "
+                     f"the region {c['surface_R']:.2f} R against the floor's "
+                     f"{fl['surface_R']:.2f} R: what auto adds beyond the floor (in quadrature) "
+                     f"{beyond(c['surface_R'], fl['surface_R']):.2f} R.")
+        lines.append("")
     lines.append(f"Target 1 s per frame on 2 cores: auto {per(a, frames) / 1000:.2f} s per frame "
                  f"(the paper's GPU: {PAPER_GPU_MS} ms per frame for 223k particles). No solid "
                  f"(the same clip, {frames} intervals, side by side, medians of "
@@ -367,8 +392,8 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
                  f"set-up, {ns['marginal_ms']:.1f} ms beyond it, against volumize "
                  f"{ns['volumize_ms']:.1f} ms per frame (its own figure: its whole run over "
                  f"its frames).")
-    lines += ["", f"Margin sweep ({sf} intervals each; trajectory difference from full over "
-              f"those frames):", "",
+    lines += ["", f"Margin sweep ({sf} intervals each; difference from full without ICP, the "
+              f"reference, over those frames):", "",
               "| margin R | ms per frame | particle-steps | box R RMS | ball R RMS | "
               "surface R RMS |", "| --- | --- | --- | --- | --- | --- |"]
     for s in sweep:
