@@ -147,7 +147,12 @@ def compare(auto: Path, full: Path, region: Path | None = None) -> dict:
         hi = np.asarray(a.attrs["domain_max"], float)
         shape = tuple(np.maximum(np.ceil((hi[:2] - lo[:2]) / (2 * R)), 1).astype(int))
         oa, ob, og = a["frame_offsets"][()], b["frame_offsets"][()], g["frame_offsets"][()]
-        errs = []
+        # each column's centre, for the surface difference by distance from the nearest solid
+        cx = lo[0] + (np.arange(shape[0]) + 0.5) * 2 * R
+        cy = lo[1] + (np.arange(shape[1]) + 0.5) * 2 * R
+        ccx, ccy = (c.ravel() for c in np.meshgrid(cx, cy, indexing="ij"))
+        centres = [a[f"solids/{name}/position"][()] for name in a["solids"]]
+        errs, dists, early = [], [], []
         for k in range(1, min(len(oa), len(ob), len(og)) - 1):
             pa = a["position"][oa[k]:oa[k + 1]].astype(float)
             pg = g["position"][og[k]:og[k + 1]].astype(float)
@@ -157,8 +162,19 @@ def compare(auto: Path, full: Path, region: Path | None = None) -> dict:
             tb = _tops(pb, lo, shape, 2 * R)
             m = np.isfinite(ca) & np.isfinite(tb) & np.isfinite(ta)
             errs.append((ta - tb)[m])
+            near = np.min([np.hypot(ccx - c[k, 0], ccy - c[k, 1]) for c in centres], axis=0)
+            dists.append(near[m] / R)
+            early.append(np.full(int(m.sum()), k <= 12))
         e = np.concatenate(errs) if errs else np.zeros(0)
-        out["surface_R"] = float(np.sqrt(np.mean(e ** 2))) / R if len(e) else float("nan")
+        rms = lambda x: float(np.sqrt(np.mean(x ** 2))) / R if len(x) else float("nan")  # noqa: E731
+        out["surface_R"] = rms(e)
+        if len(e):
+            dist, early = np.concatenate(dists), np.concatenate(early)
+            # where the difference sits: near the solids (waves, splash) or at the region's
+            # outer band, where the shell meets it; and over the first 12 frames
+            out["surface_R_within_12R"] = rms(e[dist < 12])
+            out["surface_R_beyond_12R"] = rms(e[dist >= 12])
+            out["surface_R_first_12_frames"] = rms(e[early])
     return out
 
 
@@ -383,7 +399,14 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
                      f"{c['ball_rot_deg']:.1f} deg (floor {fl['ball_rot_deg']:.1f}); surface in "
                      f"the region {c['surface_R']:.2f} R against the floor's "
                      f"{fl['surface_R']:.2f} R: what auto adds beyond the floor (in quadrature) "
-                     f"{beyond(c['surface_R'], fl['surface_R']):.2f} R.")
+                     f"{beyond(c['surface_R'], fl['surface_R']):.2f} R. The surface "
+                     f"difference within 12 R of a solid's centre (waves, splash) "
+                     f"{c['surface_R_within_12R']:.2f} R (floor "
+                     f"{fl['surface_R_within_12R']:.2f}), beyond it (the region's outer band, "
+                     f"where the shell meets it) {c['surface_R_beyond_12R']:.2f} R (floor "
+                     f"{fl['surface_R_beyond_12R']:.2f}); over the first 12 frames "
+                     f"{c['surface_R_first_12_frames']:.2f} R (floor "
+                     f"{fl['surface_R_first_12_frames']:.2f}).")
         lines.append("")
     lines.append(f"Target 1 s per frame on 2 cores: auto {per(a, frames) / 1000:.2f} s per frame "
                  f"(the paper's GPU: {PAPER_GPU_MS} ms per frame for 223k particles). No solid "

@@ -1,12 +1,14 @@
 """SPHERIC benchmark test 2 (Kleefsman et al. 2005, the MARIN dam break onto a box), through
 ``vidfluid simulate`` at the stage defaults:
-``NUMBA_NUM_THREADS=2 .venv/bin/python -m benchmarks.bench_spheric2 [--spacing 0.04545] [--seconds 6]``.
+``NUMBA_NUM_THREADS=2 .venv/bin/python -m benchmarks.bench_spheric2 [--spacing 0.04545] [--seconds 6]
+[--peer]``. With ``--peer``, SPlisHSPlasH DFSPH runs from the same start (side venv, never a
+dependency; :func:`peer`) and the two codes' H2, H3 and H4 are compared over the run.
 
 Tank 3.22 x 1.0 x 1.0 m, water column 1.228 x 1.0 x 0.55 m against the far wall (x = 1.992 to
 3.22 m), a box 0.161 x 0.403 x 0.161 m at x = 0.6635-0.8245 m, centred in y, standing on the
 floor: a scene solid with ``fixed: true``. Probes (SPHERIC test 2 document v1.1, fig. 6 and 7;
-x from the wall the water runs towards): H2 at x = 0.992 m, H4 at x = 2.638 m (in the reservoir),
-both at y = 0.5 m (the figure gives no y for them; the centre line); P1 on the box's face towards
+x from the wall the water runs towards): H2 at x = 0.992 m, H3 at x = 1.488 m, H4 at x = 2.638 m
+(in the reservoir), all at y = 0.5 m (the figure gives no y for them; the centre line); P1 on the box's face towards
 the water, x = 0.8245 m, 0.021 m above the floor, 0.176 m from the box's side edge
 (y = 0.5 - 0.2015 + 0.176 = 0.4745 m).
 
@@ -46,11 +48,13 @@ from benchmarks._common import DOCS, ROOT, machine, write_section
 from vidfluid_cli.scenarios.volumes import write_volume
 
 DATA = ROOT / "benchmarks" / "data" / "spheric2" / "exp_h2_h4_p1.dat"
+DATA_H3 = ROOT / "benchmarks" / "data" / "spheric2" / "exp_h3.dat"
 TANK = np.array([3.22, 1.0, 1.0])
 COLUMN = (1.228, 1.0, 0.55)
 BOX_SIZE = [0.161, 0.403, 0.161]
 BOX_CENTER = [0.744, 0.5, 0.0805]
 H2 = (0.992, 0.5)
+H3 = (1.488, 0.5)
 H4 = (2.638, 0.5)
 P1 = np.array([0.8245, 0.4745, 0.021])
 
@@ -152,6 +156,126 @@ def arrival(times, h, threshold=0.02):
     return float(times[idx[0]]) if len(idx) else float("nan")
 
 
+def probe_heights(frames, radius: float) -> dict:
+    """H2, H3, H4 (top particle) and their kernel-summed depths (``"H2 volume"``, ...) at each
+    of ``frames`` (a list of (N_k, 3) fluid positions), m: dict of (F,) arrays."""
+    out = {}
+    for name, probe in (("H2", H2), ("H3", H3), ("H4", H4)):
+        out[name] = np.array([water_height(p, probe, radius) for p in frames])
+        out[name + " volume"] = np.array([water_depth(p, probe, 2 * radius) for p in frames])
+    return out
+
+
+def experiment_heights(times, width: float) -> dict:
+    """The experiment's H2, H3, H4 averaged over each frame's interval at ``times`` (m)."""
+    exp, h3 = np.loadtxt(DATA), np.loadtxt(DATA_H3)
+    return {"H2": frame_average(exp[:, 0], exp[:, 2], times, width),
+            "H3": frame_average(h3[:, 0], h3[:, 1], times, width),
+            "H4": frame_average(exp[:, 0], exp[:, 3], times, width)}
+
+
+def peer(folder: Path, spacing: float, seconds: float, fps: float, vidfluid_wall: float,
+         substeps: int, config: Path | None = None) -> None:
+    """SPlisHSPlasH DFSPH on the same start (``splishsplash_spheric2_runner``), side by side with
+    the vidfluid run in ``folder``: water heights H2, H3, H4 against the experiment over the
+    run, the front's arrival at H2; the ``spheric2-peer`` section and
+    docs/rigid_spheric2_peer.png."""
+    py = os.environ.get("SPLISHSPLASH_PYTHON", "/tmp/sph_venv_dfsph/bin/python")
+    box_min = np.array(BOX_CENTER) - np.array(BOX_SIZE) / 2
+    pos0 = column_particles(spacing)
+    np.savez(folder / "peer_in.npz", position=pos0, spacing=spacing, tank=TANK,
+             box_min=box_min, box_size=np.array(BOX_SIZE), fps=fps, seconds=seconds)
+    env = {**os.environ, "LD_PRELOAD": "/lib/x86_64-linux-gnu/libGLdispatch.so.0"}
+    p = subprocess.run([py, str(ROOT / "benchmarks" / "splishsplash_spheric2_runner.py"),
+                        str(folder / "peer_in.npz"), str(folder / "peer_out.npz")],
+                       env=env, capture_output=True, text=True, check=True,
+                       cwd=ROOT / "benchmarks")
+    info = json.loads(p.stdout.strip().splitlines()[-1])
+    d = np.load(folder / "peer_out.npz")
+    off = d["offsets"]
+    t_sps = d["time"]
+    sps = probe_heights([d["position"][off[k]:off[k + 1]].astype(np.float64)
+                         for k in range(len(t_sps))], spacing / 2)
+    with h5py.File(folder / "SIM.h5", "r") as f:
+        o = f["frame_offsets"][()]
+        t_vf = f["time"][()]
+        vf = probe_heights([f["position"][o[k]:o[k + 1]].astype(np.float64)
+                            for k in range(len(t_vf))], spacing / 2)
+    width = 1.0 / fps
+    runs = {"vidfluid": (t_vf, vf, experiment_heights(t_vf, width)),
+            "SPlisHSPlasH DFSPH": (t_sps, sps, experiment_heights(t_sps, width))}
+    exp_raw = np.loadtxt(DATA)
+    t_exp_arr = arrival(exp_raw[:, 0], exp_raw[:, 2])
+    rows, res = [], {}
+    for label, (t, sig, ref) in runs.items():
+        keep = t <= seconds + 1e-9
+        r = {}
+        for name in ("H2", "H3", "H4"):
+            for kind in ("", " volume"):
+                m = keep & np.isfinite(ref[name])
+                r[name + kind] = float(np.sqrt(np.mean((sig[name + kind][m] - ref[name][m]) ** 2)))
+        r["arrival"] = arrival(t, sig["H2"])
+        res[label] = r
+    res["vidfluid"].update(wall_s=vidfluid_wall, steps=substeps)
+    res["SPlisHSPlasH DFSPH"].update(wall_s=info["seconds"], steps=info["steps"])
+    (folder / "peer.json").write_text(json.dumps(res, indent=1))
+    print(json.dumps(res, indent=1))
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 8.5), sharex=True)
+    te = np.loadtxt(DATA_H3)[:, 0]
+    raw = {"H2": exp_raw[:, 2], "H3": np.loadtxt(DATA_H3)[:, 1], "H4": exp_raw[:, 3]}
+    for ax, name in zip(axes, ("H2", "H3", "H4")):
+        m = te <= seconds
+        ax.plot(te[m], raw[name][m], color="0.6", lw=0.7, label="experiment (1 kHz)")
+        for (label, (t, sig, _)), colour in zip(runs.items(), ("C0", "C3")):
+            k = t <= seconds + 1e-9
+            ax.plot(t[k], sig[name][k], "-", color=colour, lw=1.4,
+                    label=f"{label}: RMS {res[label][name]:.3f} m")
+        ax.set_ylabel(f"{name} (m), top particle")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="upper right")
+    axes[-1].set_xlabel("t (s)")
+    fig.suptitle(f"SPHERIC test 2 side by side: 2R = {spacing:.4f} m, {len(pos0)} fluid "
+                 f"particles, the same start", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(folder / "rigid_spheric2_peer.png" if config is not None
+                else DOCS / "rigid_spheric2_peer.png", dpi=110)
+
+    v, q = res["vidfluid"], res["SPlisHSPlasH DFSPH"]
+    lines = [f"Measured on: {machine()}, NUMBA_NUM_THREADS="
+             f"{os.environ.get('NUMBA_NUM_THREADS', 'all')}, OMP_NUM_THREADS="
+             f"{os.environ.get('OMP_NUM_THREADS', 'all')} (SPlisHSPlasH's OpenMP), load "
+             f"{os.getloadavg()[0]:.1f} at the end (the machine shared with other sessions).",
+             f"Command: `NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python -m "
+             f"benchmarks.bench_spheric2 --spacing {spacing:.5g} "
+             f"--seconds {seconds:g} --peer` (chart docs/rigid_spheric2_peer.png).", "",
+             f"SPHERIC test 2, the first {seconds:g} s, 2R = {spacing:.4f} m, {len(pos0)} fluid "
+             f"particles, both codes from the same particles and with the same boundary layers "
+             f"(benchmarks/splishsplash_spheric2_runner.py says how): vidfluid `simulate "
+             f"--no-correction` at the stage defaults, SPlisHSPlasH 2.19 DFSPH at its usual "
+             f"settings (CFL 0.5, cap 5 ms, 0.05 % density error, viscosity 0.01 Pa s). RMS "
+             f"error against the experiment (averaged over each {1000 * width:.0f} ms frame), "
+             f"water height by the top particle (kernel-summed depth in brackets).", "",
+             "| solver | H2 m | H3 m | H4 m | front at H2 s (experiment "
+             f"{t_exp_arr:.2f}) | wall s | sub-steps |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for label, r in res.items():
+        lines.append(f"| {label} | {r['H2']:.3f} ({r['H2 volume']:.3f}) | {r['H3']:.3f} "
+                     f"({r['H3 volume']:.3f}) | {r['H4']:.3f} ({r['H4 volume']:.3f}) | "
+                     f"{r['arrival']:.2f} | {r['wall_s']:.0f} | {r['steps']} |")
+    verdict = all(v[n] <= q[n] for n in ("H2", "H3", "H4")) and v["arrival"] <= q["arrival"]
+    lines += ["", "vidfluid no further from the measurements than SPlisHSPlasH at H2, H3 and "
+              f"H4 (top particle) and its front no later: {'yes' if verdict else 'no'}."]
+    print("\n".join(lines))
+    if config is not None:
+        print(f"(vidfluid with {config}, not the defaults: docs not written)")
+        return
+    write_section("spheric2-peer", "\n".join(lines))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--spacing", type=float, default=1.0 / 22.0, help="2R, m")
@@ -160,6 +284,11 @@ def main() -> None:
     ap.add_argument("--keep", type=Path, default=None, help="folder to keep the files in")
     ap.add_argument("--analyse-only", action="store_true",
                     help="analyse the SIM.h5 already in --keep (wall time from its run.json)")
+    ap.add_argument("--config", type=Path, default=None,
+                    help="a config file for simulate (to try settings other than the defaults)")
+    ap.add_argument("--peer", action="store_true",
+                    help="also run SPlisHSPlasH DFSPH ($SPLISHSPLASH_PYTHON) from the same start "
+                         "and compare H2, H3, H4 (section spheric2-peer only)")
     args = ap.parse_args()
     frames = int(round(args.seconds * args.fps))
     folder = args.keep or Path(tempfile.mkdtemp(prefix="spheric2_"))
@@ -172,11 +301,15 @@ def main() -> None:
         vol, scene = build(folder, args.spacing, args.fps)
         cmd = [sys.executable, "-m", "vidfluid_cli.cli", "simulate", str(vol), "-o", str(sim),
                "--scene", str(scene), "--no-correction", "--frames", str(frames),
-               "--overwrite"]
+               "--overwrite"] + (["--config", str(args.config)] if args.config else [])
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, cwd=ROOT)
         wall = time.perf_counter() - t0
         (folder / "run.json").write_text(json.dumps({"wall_s": wall, "command": cmd}))
+    if args.peer:
+        with h5py.File(sim, "r") as f:
+            substeps = int(f.attrs["substeps"])
+        return peer(folder, args.spacing, args.seconds, args.fps, wall, substeps, args.config)
     with h5py.File(sim, "r") as f:
         radius = float(f.attrs["particle_radius"])
         off = f["frame_offsets"][()]
