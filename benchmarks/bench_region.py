@@ -454,19 +454,19 @@ def chart(sweep, sf) -> None:
                                    1.0)):
         x = [scale * s[key] / sf for s in pts]
         ax.plot(x, err, "o-", label="solids' trajectory (the larger)")
-        # the surface shows the margin's effect, which the trajectories (set by full's
-        # whole-box ICP and the splash, docs/region.md) hardly do
+        # the surface shows the margin's effect more than the trajectories do (over a few
+        # intervals the solids barely part from the reference at any margin)
         ax.plot(x, [s.get("surface_R", float("nan")) for s in pts], "s--",
                 label="surface in the region")
         for s, xi, y in zip(pts, x, err):
             ax.annotate(f"{s['margin']:g} R", (xi, y), textcoords="offset points",
                         xytext=(4, 4))
         if full:
-            ax.axvline(scale * full[0][key] / sf, color="k", ls="--", label="full")
+            ax.axvline(scale * full[0][key] / sf, color="k", ls="--", label="full (no ICP)")
         ax.legend(loc="upper center")
         ax.set_xscale("log")
         ax.set_xlabel(label)
-    axes[0].set_ylabel("difference from full, R RMS")
+    axes[0].set_ylabel("difference from full without ICP (the reference), R RMS")
     fig.suptitle(f"auto region: margin against speed and accuracy ({sf} intervals)")
     fig.tight_layout()
     fig.savefig(DOCS / "region_tradeoff.png", dpi=110)

@@ -88,23 +88,41 @@ def splishsplash(n: int, steps: int) -> dict | None:
 
 def main() -> None:
     quick = "--quick" in sys.argv
+    passes = int(sys.argv[sys.argv.index("--passes") + 1]) if "--passes" in sys.argv else 1
     sizes = [10_000, 30_000, 100_000] if quick else [10_000, 30_000, 100_000, 200_000, 300_000]
     rows = []
-    for n in sizes:
-        rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        solver, state = block(n)
-        steps = 10 if state.n <= 50_000 else 4
-        sec = time_steps(solver, state, steps)
-        rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-        sps = splishsplash(state.n, 20) if "--no-sps" not in sys.argv else None
-        rows.append(dict(n=state.n, sec=sec, mps=state.n / sec / 1e6, nb=neighbours(solver, state),
-                         bpp=state_bytes(state, solver),
-                         rss_bpp=max(rss1 - rss0, 0) * 1024 / state.n, sps=sps))
-        print(rows[-1], flush=True)
+    ratios: dict[int, list[float]] = {}
+    first_rss: dict[int, float] = {}
+    for k in range(passes):
+        # passes over all sizes, each size's two solvers back to back: the ratio per pass is
+        # side by side, and the median over passes smooths the shared machine's load
+        for n in sizes:
+            rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+            solver, state = block(n)
+            steps = 10 if state.n <= 50_000 else 4
+            sec = time_steps(solver, state, steps)
+            rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+            sps = splishsplash(state.n, 20) if "--no-sps" not in sys.argv else None
+            row = dict(n=state.n, sec=sec, mps=state.n / sec / 1e6,
+                       nb=neighbours(solver, state), bpp=state_bytes(state, solver),
+                       rss_bpp=max(rss1 - rss0, 0) * 1024 / state.n, sps=sps)
+            if sps:
+                ratios.setdefault(state.n, []).append(
+                    row["mps"] / (sps["particle_steps_per_s"] / 1e6))
+            if k == 0:
+                # the process's peak RSS grows only in the first pass (later passes reuse it)
+                first_rss[state.n] = row["rss_bpp"]
+            if k == passes - 1:
+                rows.append(dict(row, rss_bpp=first_rss[state.n]))
+            print(row, flush=True)
     lines = [f"Measured on: {machine()} (medians of 3 repeats; both solvers in the same run, "
              "one after the other at each size).",
-             "Command: `SPLISHSPLASH_PYTHON=<venv with pysplishsplash>/bin/python .venv/bin/python "
-             "-m benchmarks.bench_sph`" + (" --quick" if quick else ""),
+             "Command: `SPLISHSPLASH_PYTHON=<venv with pysplishsplash>/bin/python "
+             + "".join(f"{v}={os.environ[v]} " for v in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS")
+                       if v in os.environ)
+             + ".venv/bin/python -m benchmarks.bench_sph" + (" --quick" if quick else "")
+             + (f" --passes {passes}" if passes > 1 else "") + f"` (load {os.getloadavg()[0]:.1f} "
+             "at the end, the machine shared with other sessions).",
              "vidfluid at the simulate stage's defaults (Müller 2003 kernels, h = 2 spacings, "
              "Monaghan pressure and artificial viscosity, Akinci walls with hydrostatic wall "
              "pressure, gradient correction); SPlisHSPlasH 2.19 WCSPH, float32, same neighbour "
@@ -120,6 +138,11 @@ def main() -> None:
         ratio = f"{r['mps'] / (s['particle_steps_per_s'] / 1e6):.2f}" if s else "n/a"
         lines.append(f"| {r['n']} | {r['nb']:.1f} | {r['sec'] * 1e3:.1f} | {r['mps']:.2f} | "
                      f"{s_m} | {ratio} | {r['bpp']:.0f} | {r['rss_bpp']:.0f} |")
+    if passes > 1 and ratios:
+        lines += ["", f"Ratio vidfluid / SPlisHSPlasH per pass ({passes} passes; the table is the "
+                  "last) and its median: " + "; ".join(
+                      f"{n}: " + ", ".join(f"{x:.2f}" for x in v) + f" (**{np.median(v):.2f}**)"
+                      for n, v in ratios.items()) + "."]
     _chart(rows)
     lines += ["", "![cost per step](sph_cost.png)"]
     write_section("simulate", "\n".join(lines))

@@ -266,9 +266,15 @@ def peer(folder: Path, spacing: float, seconds: float, fps: float, vidfluid_wall
         lines.append(f"| {label} | {r['H2']:.3f} ({r['H2 volume']:.3f}) | {r['H3']:.3f} "
                      f"({r['H3 volume']:.3f}) | {r['H4']:.3f} ({r['H4 volume']:.3f}) | "
                      f"{r['arrival']:.2f} | {r['wall_s']:.0f} | {r['steps']} |")
-    verdict = all(v[n] <= q[n] for n in ("H2", "H3", "H4")) and v["arrival"] <= q["arrival"]
-    lines += ["", "vidfluid no further from the measurements than SPlisHSPlasH at H2, H3 and "
-              f"H4 (top particle) and its front no later: {'yes' if verdict else 'no'}."]
+    # the kernel-summed depth is the water level a wave gauge reads; the top particle also
+    # counts a single drop flying over the probe (SPlisHSPlasH's H2 spike at 0.55-0.65 s)
+    yes = lambda ok: "yes" if ok else "no"  # noqa: E731
+    depth = all(v[n + " volume"] <= q[n + " volume"] for n in ("H2", "H3", "H4"))
+    top = all(v[n] <= q[n] for n in ("H2", "H3", "H4"))
+    lines += ["", "vidfluid no further from the measurements than SPlisHSPlasH at H2, H3 and H4: "
+              f"by the kernel-summed depth (the water level a gauge reads) {yes(depth)}, by "
+              f"the top particle {yes(top)}; its front at H2 no later: "
+              f"{yes(v['arrival'] <= q['arrival'])}."]
     print("\n".join(lines))
     if config is not None:
         print(f"(vidfluid with {config}, not the defaults: docs not written)")
