@@ -91,11 +91,15 @@ def child(args) -> None:
         sim["scene"] = SCENE
     cfg = from_dict({"simulate": sim})
     t0 = time.perf_counter()
+    c0 = time.process_time()
     res = simulate.run(Path(args.volume), Path(args.out), cfg, overwrite=True, progress=False,
                        frames=args.frames)
     wall = time.perf_counter() - t0
+    # CPU seconds of the process (all its threads): on the shared machine the load stretches
+    # wall time unevenly between a long and a short run, CPU time much less
+    cpu = time.process_time() - c0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # MiB (Linux: KiB)
-    print(json.dumps(dict(wall=wall, rss_mib=rss, summary=res.summary,
+    print(json.dumps(dict(wall=wall, cpu=cpu, rss_mib=rss, summary=res.summary,
                           particle_steps=int(res.extra["particle_steps"]),
                           substeps=int(res.extra["substeps"]),
                           sph_mean=float(res.extra.get("region_sph_mean", 0.0)),

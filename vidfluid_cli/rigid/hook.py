@@ -151,6 +151,10 @@ class RigidHook:
         self._acc_time = 0.0
         self._last_force = np.zeros((len(self.solids), 3))
         self._last_torque = np.zeros((len(self.solids), 3))
+        # each body's reach (m): its farthest particle from its centre plus R, for max_speed,
+        # which the solver asks every sub-step (the offsets never change)
+        self._reach = [float(np.sqrt((s.body.offsets ** 2).sum(axis=1).max())) + self.radius
+                       for s in self.solids]
         self._update_particles()
 
     def set_time(self, t: float) -> None:
@@ -190,9 +194,8 @@ class RigidHook:
 
     def max_speed(self) -> float:
         top = 0.0
-        for s in self.solids:
+        for s, reach in zip(self.solids, self._reach):
             b = s.body
-            reach = float(np.sqrt((b.offsets ** 2).sum(axis=1).max())) + self.radius
             top = max(top, float(np.linalg.norm(b.velocity))
                       + float(np.linalg.norm(b.angular_velocity)) * reach)
         return top

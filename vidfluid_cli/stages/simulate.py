@@ -15,6 +15,8 @@ without correction, simulates the whole box.
 """
 from __future__ import annotations
 
+import contextlib
+
 import logging
 import math
 import sys
@@ -198,10 +200,26 @@ def _check_memory(path: Path, info: dict, spacing: float, support: float, solids
                              f"{path.name}); make it smaller, or fixed: true")
 
 
-def _video_frame(path: Path, k: int, *, surface: bool = True) -> dict[str, np.ndarray]:
-    """Frame ``k`` of VOLUME.h5: position, velocity and, with ``surface``, normal and surface
-    flags (the correction's; copying the footage needs only the first two)."""
-    with open_stage(path, "volumize") as vol:
+class _VolumeFrames:
+    """VOLUME.h5's frames for one run of the stage, read through one open reader.
+
+    The file is checked against the contract once, and HDF5's chunk cache lives with the open
+    datasets, so a chunk two consecutive frames share (a 65536-row chunk holds one and a half
+    paper-scale frames) is decompressed once; opening the file for every frame checked it and
+    decompressed the shared chunk again. Opened at the first read (a run that only copies the
+    footage by reference reads none); :meth:`close` at the end of the run.
+    """
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._vol = None
+
+    def read(self, k: int, *, surface: bool = True) -> dict[str, np.ndarray]:
+        """Frame ``k``: position, velocity and, with ``surface``, normal and surface flags (the
+        correction's; copying the footage needs only the first two)."""
+        if self._vol is None:
+            self._vol = open_stage(self.path, "volumize")
+        vol = self._vol
         sl = vol.frame_slice(k)
         out = {"position": vol["position"][sl].astype(np.float64),
                "velocity": vol["velocity"][sl].astype(np.float64)}
@@ -212,7 +230,12 @@ def _video_frame(path: Path, k: int, *, surface: bool = True) -> dict[str, np.nd
                          else np.zeros((n, 3)))
         out["surface"] = (vol["surface"][sl].astype(bool) if "surface" in vol
                           else np.zeros(n, dtype=bool))
-    return out
+        return out
+
+    def close(self) -> None:
+        if self._vol is not None:
+            self._vol.close()
+            self._vol = None
 
 
 # --------------------------------------------------------------------------- the stage
@@ -470,15 +493,18 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         """Whether output frame k is video frame k exactly as VOLUME.h5 stores it."""
         return copy_only and k < info["n_frames"] and float(info["fastest"][k]) <= speed_cap
 
+    frames = _VolumeFrames(input_path)
+
     def video_frame(k: int, surface: bool = True) -> dict:
         """VOLUME.h5 frame k, its velocities bounded (the correction's input)."""
-        video = _video_frame(input_path, k, surface=surface)
+        video = frames.read(k, surface=surface)
         video["velocity"] = _bounded_velocity(video["velocity"], speed_cap,
                                               what=f"{input_path}: frame {k}",
                                               warned=cap_warned)
         return video
 
-    with out:  # left early: the sidecar is kept for --resume (unstable: the frames done kept)
+    # left early: the sidecar is kept for --resume (unstable: the frames done kept)
+    with out, contextlib.closing(frames):
         state = None  # None: the last frame was a copy written by reference
         if done == 0 and copied(0):
             out.write_video_frame(0, 0.0, (offsets[0], offsets[1]), solver.mass, substeps=0,
