@@ -35,6 +35,7 @@ reconstruct:
   ambient: null    # grey level of unlit water in [0, 1]; default: per frame, from the mean brightness, the albedo and the slant
   assumed_slant_deg: 45.0    # [deg] slant used when neither the slant nor the albedo is given (one image fixes only albedo x sin(slant))
   light_frames: 10    # frames read to estimate the light when it is not given
+  light_side: half-plane    # the estimated tilt's 180 deg ambiguity (the image is the same lit from either side): half-plane = the tilt in (-90, 90]; crests = the side that gives the heights sharper crests than troughs (positive skewness, as nonlinear gravity waves have; a coin toss on linear waves, docs/reconstruct.md)
   workers: 0    # frames reconstructed in parallel (threads); 0 = one per CPU core
   cleanup: true    # outlier removal, hole filling and smoothing (method.md §2)
   highlight_sigma: 4.0    # mask specular highlights brighter than median + this many robust standard deviations of E before SFS, and fill them (0 = off; only with cleanup)

@@ -127,3 +127,69 @@ def test_depth_is_a_parameter_of_the_space_time_file_only(held_out, tmp_path):
     assert stage_params(st, light, 0, 4)["scene"]["bed_depth_m"] == st.scene.bed_depth_m
     assert "bed_depth_m" not in stage_params(f1, light, 0, 4)["scene"]
 
+
+
+def test_linear_waves_render_the_same_lit_from_either_side():
+    """Why the estimated tilt has a 180 deg ambiguity no image cue resolves: the frames of linear
+    waves eta lit from tau and of -eta lit from tau + 180 deg are the same (glints included),
+    and -eta solves the same wave equation."""
+    rows, cols = 48, 64
+    m = LinearWaves(waves=spread_waves(rows, cols, seed=3), depth_px=10.0, g_px=G / 0.01)
+    x, y = m.grid(rows, cols)
+    eta, (p, q) = m.height(0.2, x, y), m.slopes(0.2, x, y)
+    from vidfluid_cli.synthetic.render import render_frame
+    for tilt, glints in ((250.0, 0.02), (120.0, 0.0)):
+        a, _ = render_frame(eta, p, q, ShadingParams(tilt_deg=tilt, slant_deg=30.0,
+                                                     glint_fraction=glints),
+                            np.random.default_rng(0))
+        b, _ = render_frame(-eta, -p, -q, ShadingParams(tilt_deg=tilt - 180.0, slant_deg=30.0,
+                                                        glint_fraction=glints),
+                            np.random.default_rng(0))
+        assert np.abs(a - b).max() < 1e-12
+    # the Stokes harmonic breaks the symmetry: crests sharper than troughs (one wavelength
+    # across the frame: the linear wave's own skewness is 0)
+    from vidfluid_cli.synthetic.waves import Wave
+    from vidfluid_cli.vision.light import height_skewness
+    wave = [Wave(amplitude=1.0, wavelength=64.0, direction_deg=0.0)]
+    lin = LinearWaves(waves=wave, depth_px=10.0, g_px=G / 0.01).height(0.0, x, y)
+    nonlin = LinearWaves(waves=wave, depth_px=10.0, g_px=G / 0.01, stokes=True).height(0.0, x, y)
+    assert abs(height_skewness([lin])) < 1e-9
+    assert height_skewness([nonlin]) > 0.2 and height_skewness([-nonlin]) < -0.2
+
+
+@pytest.fixture(scope="module")
+def hump_250(tmp_path_factory):
+    """A released hump (the nonlinear shallow-water scene) lit from tilt 250 deg, outside the
+    half-plane (-90, 90], with a config that does not give the light."""
+    import yaml
+    folder = make_clip(tmp_path_factory.mktemp("hump_250"), "hump", rows=72, cols=96,
+                       frames=12, tilt_deg=250.0, slant_deg=35.0, seed=1)
+    conf = yaml.safe_load((folder / "config.yaml").read_text())
+    conf["scene"].pop("light_tilt_deg"), conf["scene"].pop("light_slant_deg")
+    (folder / "no_light.yaml").write_text(yaml.safe_dump(conf))
+    return folder
+
+
+def _tilt_off(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+@pytest.mark.parametrize("side", ["half-plane", "crests"])
+def test_estimated_light_outside_the_half_plane(hump_250, tmp_path, side):
+    """Light estimated on a clip lit from tilt 250 deg. At the defaults (``light_side:
+    half-plane``) the stage takes the tilt 70 deg and the height comes out mirrored (the
+    documented ambiguity); ``light_side: crests`` finds the side from the crests of the
+    nonlinear water and the height correlates with the truth."""
+    cfg = load_config(hump_250 / "no_light.yaml", {"reconstruct.light_side": side})
+    run(hump_250 / "clip.mkv", tmp_path / "r.h5", cfg)
+    truth = read_truth(hump_250)
+    with open_stage(tmp_path / "r.h5", "reconstruct") as r:
+        tilt = float(r.attrs["light_tilt_deg"])
+        assert r.attrs["light_estimated"]
+    corr = _median_corr(tmp_path / "r.h5", truth)
+    if side == "half-plane":
+        assert -90.0 < tilt <= 90.0 and _tilt_off(tilt, 70.0) < 15.0, tilt
+        assert corr < -0.8, corr
+    else:
+        assert _tilt_off(tilt, 250.0) < 15.0, tilt
+        assert corr >= 0.85, corr

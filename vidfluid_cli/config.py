@@ -128,6 +128,12 @@ class ReconstructConfig:
                                         "given (one image fixes only albedo x sin(slant))")
     light_frames: int = opt(10, lo=1, hi=10000,
                             help="frames read to estimate the light when it is not given")
+    light_side: str = opt("half-plane", choices=("half-plane", "crests"),
+                          help="the estimated tilt's 180 deg ambiguity (the image is the same "
+                               "lit from either side): half-plane = the tilt in (-90, 90]; "
+                               "crests = the side that gives the heights sharper crests than "
+                               "troughs (positive skewness, as nonlinear gravity waves have; a "
+                               "coin toss on linear waves, docs/reconstruct.md)")
     workers: int = opt(0, lo=0, hi=1024,
                        help="frames reconstructed in parallel (threads); 0 = one per CPU core")
     cleanup: bool = opt(True, help="outlier removal, hole filling and smoothing (method.md §2)")

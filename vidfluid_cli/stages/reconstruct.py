@@ -43,7 +43,7 @@ from ..io.video import frame_range, iter_frames, probe_video
 from ..store import StageWriter, describe_inputs, should_write
 from ..sph.constants import G
 from ..vision.cleanup import box_smooth, fill_holes, remove_mean
-from ..vision.light import LOW_SLANT_DEG, estimate_light
+from ..vision.light import LOW_SLANT_DEG, WEAK_SKEWNESS, estimate_light, resolve_tilt_sign
 from ..vision.methods import SFS_METHODS, SPACE_TIME_METHODS
 from ..vision.outliers import highlight_mask, local_outliers, statistical_outliers
 from ..vision.quality import shading_agreement
@@ -220,9 +220,21 @@ def resolve_light(video: Path, start: int, stop: int, cfg: Config,
                                   for g in greys])) - ambient
         albedo = max(mean_lit, 1e-3) / math.cos(math.radians(slant))
     if sc.light_tilt_deg is None:
+        side = "the tilt in (-90, 90]"
+        if rc.light_side == "crests":
+            # the image fixes the tilt modulo 180 deg only: take the side whose heights have
+            # the sharper crests of gravity waves (vision/light.py)
+            tilt, skew = resolve_tilt_sign(greys, tilt, slant, mask=water)
+            side = f"the side giving sharper crests than troughs (height skewness {skew:.2f})"
+            if skew < WEAK_SKEWNESS:
+                log.warning("%s: the heights are nearly symmetric (skewness %.2f < %.2f): the "
+                            "light's side (tilt %.1f or %.1f deg) is a guess; pass --light-tilt "
+                            "if you know it", video, skew, WEAK_SKEWNESS, tilt,
+                            tilt - 180.0 if tilt > 0 else tilt + 180.0)
         log.warning("%s: light tilt estimated as %.1f deg (image anisotropy %.2f); a single image "
-                    "fixes the tilt only modulo 180 deg (the height's sign): pass --light-tilt "
-                    "if the light comes from the other side", video, tilt, est.anisotropy)
+                    "fixes the tilt only modulo 180 deg (the height's sign), taken as %s: pass "
+                    "--light-tilt if the light comes from the other side", video, tilt,
+                    est.anisotropy, side)
         if est.anisotropy < 0.1:
             log.warning("%s: the frames show almost no shading orientation: the light may be "
                         "close to the viewing axis, or the scene is not water", video)

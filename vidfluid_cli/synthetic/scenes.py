@@ -70,14 +70,14 @@ def spread_waves(rows: int, cols: int, *, n: int = 24, seed: int = 0,
 
 def linear_ceiling(waves: list[Wave], tilt_deg: float, rows: int, cols: int, *,
                    times: np.ndarray, depth_px: float, g_px: float,
-                   min_cos: float = 0.15) -> float:
+                   min_cos: float = 0.15, stokes: bool = False) -> float:
     """Median over ``times`` of the correlation of the height with its part made of the waves
     whose direction makes |cos| > ``min_cos`` with the light's tilt: what a reconstruction that
     recovers every such wave and none of the others would reach (issue 15's "linear ceiling")."""
     seen = [w for w in waves
             if abs(np.cos(np.deg2rad(w.direction_deg - tilt_deg))) > min_cos]
-    full = LinearWaves(waves=waves, depth_px=depth_px, g_px=g_px)
-    part = LinearWaves(waves=seen, depth_px=depth_px, g_px=g_px)
+    full = LinearWaves(waves=waves, depth_px=depth_px, g_px=g_px, stokes=stokes)
+    part = LinearWaves(waves=seen, depth_px=depth_px, g_px=g_px, stokes=stokes)
     x, y = full.grid(rows, cols)
     r = []
     for t in times:
@@ -86,8 +86,10 @@ def linear_ceiling(waves: list[Wave], tilt_deg: float, rows: int, cols: int, *,
     return float(np.median(r))
 
 
-def _truth_waves(rows, cols, times, depth_px, g_px, waves, current_px=(0.0, 0.0)):
-    model = LinearWaves(waves=waves, depth_px=depth_px, g_px=g_px, current=current_px)
+def _truth_waves(rows, cols, times, depth_px, g_px, waves, current_px=(0.0, 0.0),
+                 stokes=False):
+    model = LinearWaves(waves=waves, depth_px=depth_px, g_px=g_px, current=current_px,
+                        stokes=stokes)
     x, y = model.grid(rows, cols)
     for t in times:
         p, q = model.slopes(t, x, y)
@@ -120,7 +122,8 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
               container: str = "mkv", seed: int = 0,
               waves: list[Wave] | None = None, codec: str | None = None,
               bitrate_kbps: float | None = None,
-              current_m_s: tuple[float, float] = (0.0, 0.0), texture: float = 0.0) -> Path:
+              current_m_s: tuple[float, float] = (0.0, 0.0), texture: float = 0.0,
+              stokes: bool = False) -> Path:
     """Generate a synthetic clip with its truth; returns the folder.
 
     Parameters
@@ -157,6 +160,10 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
         Contrast (standard deviation) of a surface texture multiplying the albedo (smooth
         random pattern, 2 px correlation length), carried by the current: the foam and debris
         surface velocimetry follows. 0: none.
+    stokes : bool
+        ``kind="waves"``: add each wave's second-order Stokes harmonic (sharper crests than
+        troughs, :class:`~vidfluid_cli.synthetic.waves.LinearWaves`); the truth's u, v stay
+        first order.
     """
     if kind not in KINDS:
         raise InputError(f"--kind {kind!r}: expected one of {', '.join(KINDS)}")
@@ -183,9 +190,10 @@ def make_clip(outdir: str | Path, kind: str = "waves", *, rows: int = 288, cols:
     if kind == "waves":
         waves = waves if waves is not None else default_waves(rows, cols, max_slope)
         current_px = (current_m_s[0] / meters_per_pixel, current_m_s[1] / meters_per_pixel)
-        truth = _truth_waves(rows, cols, times, depth_px, g_px, waves, current_px)
+        truth = _truth_waves(rows, cols, times, depth_px, g_px, waves, current_px, stokes)
         scene_params: dict[str, Any] = {"waves": [asdict(w) for w in waves],
-                                        "current_m_s": [float(c) for c in current_m_s]}
+                                        "current_m_s": [float(c) for c in current_m_s],
+                                        "stokes": bool(stokes)}
     else:
         current_px = (0.0, 0.0)
         amplitude = 0.3 * depth_px

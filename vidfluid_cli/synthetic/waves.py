@@ -16,6 +16,15 @@ frequency is Doppler-shifted, omega_i = |k_i| c + k_i . U.
 Everything here is in image units: x = column, y = row (pixels), t in seconds, so g and d are
 in pixels (g_px = 9.81 / meters_per_pixel, d_px = bed_depth_m / meters_per_pixel), eta in pixels,
 u, v in px/s along +column and +row.
+
+``stokes=True`` adds to each wave its second-order Stokes bound harmonic (finite depth, Dean &
+Dalrymple 1991, eq. 11.22): eta_2 = b cos(2 theta), b = k a^2 (3 - s^2) / (4 s^3), s = tanh(k d),
+capped at b = a / 4 (beyond it the trough would grow a second crest: the expansion has left its
+range, the long-wave regime of cnoidal waves). It gives the crests real water has, sharper and
+higher than the troughs (positive height skewness); self-interactions only, no sum/difference
+terms between different waves, and the velocity stays first order. It is what tells the light's
+side apart when the light is estimated (method.md section 1, "Light estimated"): linear waves lit
+from tilt tau and their mirror image -eta lit from tau + 180 deg render to the same frames.
 """
 from __future__ import annotations
 
@@ -54,6 +63,8 @@ class LinearWaves:
     g_px: float = G / 0.01
     #: uniform current (u, v) along +column / +row, px/s
     current: tuple[float, float] = (0.0, 0.0)
+    #: add each wave's second-order Stokes harmonic to the height (module docstring)
+    stokes: bool = False
 
     @property
     def celerity(self) -> float:
@@ -69,6 +80,14 @@ class LinearWaves:
             yield w, kx, ky, k, (kx * (x - self.current[0] * t) + ky * (y - self.current[1] * t)
                                  - k * c * t + w.phase)
 
+    def _harmonic(self, w: Wave, k: float) -> float:
+        """Amplitude b (px) of the wave's second-order Stokes harmonic (0 unless ``stokes``)."""
+        if not self.stokes:
+            return 0.0
+        s = float(np.tanh(k * self.depth_px))
+        b = k * w.amplitude ** 2 * (3.0 - s * s) / (4.0 * s ** 3)
+        return min(b, 0.25 * abs(w.amplitude))
+
     def grid(self, rows: int, cols: int) -> tuple[np.ndarray, np.ndarray]:
         """Pixel coordinates (x, y), each (rows, cols) float64."""
         y, x = np.mgrid[0:rows, 0:cols].astype(np.float64)
@@ -77,16 +96,22 @@ class LinearWaves:
     def height(self, t: float, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """eta (px), same shape as x."""
         out = np.zeros(np.broadcast(x, y).shape)
-        for w, _, _, _, ph in self._phases(t, x, y):
+        for w, _, _, k, ph in self._phases(t, x, y):
             out += w.amplitude * np.cos(ph)
+            b = self._harmonic(w, k)
+            if b:
+                out += b * np.cos(2 * ph)
         return out
 
     def slopes(self, t: float, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Exact (p, q) = (d eta/dx, d eta/dy), dimensionless."""
         p = np.zeros(np.broadcast(x, y).shape)
         q = np.zeros_like(p)
-        for w, kx, ky, _, ph in self._phases(t, x, y):
+        for w, kx, ky, k, ph in self._phases(t, x, y):
             s = -w.amplitude * np.sin(ph)
+            b = self._harmonic(w, k)
+            if b:
+                s = s - 2 * b * np.sin(2 * ph)
             p += kx * s
             q += ky * s
         return p, q
@@ -98,6 +123,9 @@ class LinearWaves:
         for w, kx, ky, k, ph in self._phases(t, x, y):
             omega = k * c + kx * self.current[0] + ky * self.current[1]
             out += w.amplitude * omega * np.sin(ph)
+            b = self._harmonic(w, k)
+            if b:
+                out += 2 * b * omega * np.sin(2 * ph)
         return out
 
     def velocity(self, t: float, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

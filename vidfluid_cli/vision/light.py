@@ -4,8 +4,19 @@ Tilt: the orientation of the image gradient's structure tensor J = mean(grad E g
 order E - mean E ~ cos(slant) (ps p + qs q), so the image changes most along the light's tilt; this
 is the sign-free form of Zheng & Chellappa's (1991) tilt estimate, which averages image derivatives
 along directions. The tilt of a single image is only defined modulo 180 deg: lighting from tau + 180
-deg the surface -z gives the very same image (the convex/concave ambiguity). We report the tilt in
-(-90, 90] and say so.
+deg the surface -z gives the very same image (the convex/concave ambiguity). :func:`estimate_tilt`
+reports the tilt in (-90, 90].
+
+The light's side: the ambiguity is exact, not a limit of linearisation. Lambertian R(p, q) with
+light (ps, qs) equals R(-p, -q) with (-ps, -qs), the glints' half-vector score too, so linear waves
+(a symmetric height distribution, and -eta solves the wave equation as eta does, travelling the
+same way) give identical frames under either light (measured: 3e-16 apart, method.md section 1,
+"Light estimated"). No cue of the image alone tells them apart; the water does: gravity waves
+have sharper, higher crests than troughs (the Stokes bound harmonics), a positive height
+skewness. :func:`resolve_tilt_sign` therefore solves the light frames with the single-frame
+Fourier SFS at the estimated tilt and, if the heights come out skewed negative (troughs sharp),
+turns the light by 180 deg. Where the waves are linear the skewness is that of the sample (the
+sign is then a coin toss, and the stage says so when |skewness| is small).
 
 Slant and albedo: for water (small slopes) one image fixes only the product albedo x sin(slant)
 together with the height scale, not each of them. With a known albedo the slant follows from the
@@ -23,8 +34,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .reflectance import light_gradient
+from .sfs_fourier import FourierSFS
+
 #: below this slant (deg) the first-order slope signal sin(slant) is weak: warn the user
 LOW_SLANT_DEG = 15.0
+
+
+#: below this |skewness| of the light frames' heights the stage warns that the side is a guess
+WEAK_SKEWNESS = 0.1
 
 
 @dataclass(frozen=True)
@@ -104,3 +122,73 @@ def estimate_light(frames: list[np.ndarray], *, ambient: float = 0.0,
     slant = assumed_slant_deg
     est_albedo = max(mean_lit, 1e-3) / math.cos(math.radians(slant))
     return LightEstimate(tilt, slant, est_albedo, aniso, True)
+
+
+def height_skewness(heights, mask: np.ndarray | None = None) -> float:
+    """Skewness E[h^3] / E[h^2]^1.5 of heights pooled over frames, each frame's mean removed.
+
+    Parameters
+    ----------
+    heights : iterable of (H, W) arrays
+        Heights, any unit.
+    mask : (H, W) bool, optional
+        Water pixels (the rest is left out).
+
+    Returns
+    -------
+    float
+        Dimensionless; 0 for a flat field.
+    """
+    m2 = m3 = 0.0
+    n = 0
+    for h in heights:
+        a = np.asarray(h, dtype=np.float64)
+        a = a[mask] if mask is not None else a.ravel()
+        a = a - a.mean()
+        m2 += float(np.dot(a, a))
+        m3 += float(np.sum(a * a * a))
+        n += a.size
+    if n == 0 or m2 <= 0.0:
+        return 0.0
+    return (m3 / n) / (m2 / n) ** 1.5
+
+
+def resolve_tilt_sign(frames: list[np.ndarray], tilt_deg: float, slant_deg: float, *,
+                      mask: np.ndarray | None = None) -> tuple[float, float]:
+    """The light's side from the crests: ``tilt_deg`` or ``tilt_deg + 180``, whichever makes the
+    heights of ``frames`` skewed positive (module docstring).
+
+    Parameters
+    ----------
+    frames : list of (H, W) arrays
+        Grey levels (any linear scale and offset: the skewness's sign does not depend on them).
+    tilt_deg, slant_deg : float
+        The estimated light, deg (the slant sets only the heights' scale).
+    mask : (H, W) bool, optional
+        Water pixels; the rest is set to the water's mean level (no slope) and left out.
+
+    Returns
+    -------
+    tilt : float
+        deg, in (-180, 180].
+    skewness : float
+        Of the heights lit from the returned tilt (>= 0 unless the field is flat).
+    """
+    ps, qs = light_gradient(tilt_deg, slant_deg)
+    heights = []
+    sfs = None
+    for g in frames:
+        e = np.array(g, dtype=np.float64)
+        if mask is not None:
+            e[~mask] = float(e[mask].mean())
+        if sfs is None:
+            sfs = FourierSFS(e.shape, ps, qs)
+        heights.append(sfs(e))
+    skew = height_skewness(heights, mask)
+    tilt = float(tilt_deg)
+    if skew < 0.0:
+        tilt, skew = tilt + 180.0, -skew
+    tilt = (tilt + 180.0) % 360.0 - 180.0
+    if tilt <= -180.0:
+        tilt += 360.0
+    return tilt, skew
