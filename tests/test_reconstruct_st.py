@@ -193,3 +193,61 @@ def test_estimated_light_outside_the_half_plane(hump_250, tmp_path, side):
     else:
         assert _tilt_off(tilt, 250.0) < 15.0, tilt
         assert corr >= 0.85, corr
+
+
+def test_pixels_that_are_not_water_carry_no_data():
+    """With a water mask the solve does not see the data of the other pixels at all (any E
+    there gives the same heights); without it the same data do change them."""
+    frames = list(_wave_frames(8))
+    E = np.stack([e for e, _ in frames])
+    rows, cols = E.shape[1:]
+    y, x = np.mgrid[0:rows, 0:cols]
+    land = (x - 40) ** 2 + (y - 30) ** 2 < 12 ** 2
+    ps, qs = ShadingParams(tilt_deg=35.0, slant_deg=45.0).ps_qs
+    noisy = E.copy()
+    noisy[:, land] = np.random.default_rng(0).uniform(0.0, 1.0, (E.shape[0], int(land.sum())))
+    kw = dict(wave_speed=math.sqrt(981.0 * 10.0) / 25.0, window=8, iterations=10)
+    st = SpaceTimeSFS((rows, cols), ps, qs, water=~land, **kw)
+    z1, z2 = st.solve_window(E)[0], st.solve_window(noisy)[0]
+    assert np.abs(z1 - z2).max() < 1e-6 * np.abs(z1).max()
+    plain = SpaceTimeSFS((rows, cols), ps, qs, **kw)
+    assert np.abs(plain.solve_window(E)[0] - plain.solve_window(noisy)[0]).max() \
+        > 0.1 * np.abs(z1).max()
+    # the prior fills the hole: finite, and the water's heights still follow the truth
+    eta = np.stack([h for _, h in frames])
+    assert np.isfinite(z1).all()
+    assert np.median([np.corrcoef(a[~land], b[~land])[0, 1] for a, b in zip(z1, eta)]) > 0.85
+
+
+def test_island_masked_out_at_the_defaults(tmp_path):
+    """A held-out wave clip with an island of rocks in the middle (a bright random texture),
+    masked out by ``input.mask``: at the defaults the stage's heights on the water follow the
+    truth, right up to the shore."""
+    import cv2
+    import yaml
+    from vidfluid_cli.io.video import iter_frames, write_video
+    waves = spread_waves(ROWS, COLS, seed=1)
+    top = make_clip(tmp_path / "waves", rows=ROWS, cols=COLS, frames=16, tilt_deg=35.0,
+                    slant_deg=45.0, waves=waves, seed=1)
+    y, x = np.mgrid[0:ROWS, 0:COLS]
+    r = np.hypot(x - COLS / 2, y - 0.45 * ROWS)
+    land = r < 15
+    ring = ~land & (r < 25)
+    rocks = np.random.default_rng(5).integers(0, 255, (ROWS, COLS, 3), dtype=np.uint8)
+    frames = [np.where(land[..., None], rocks, f.bgr) for f in iter_frames(top / "clip.mkv")]
+    video = write_video(tmp_path / "island.mkv", frames, 25.0)
+    cv2.imwrite(str(tmp_path / "water.png"), np.where(land, 0, 255).astype(np.uint8))
+    conf = yaml.safe_load((top / "config.yaml").read_text())
+    conf["input"] = {"mask": "water.png"}
+    (tmp_path / "island.yaml").write_text(yaml.safe_dump(conf))
+    cfg = load_config(tmp_path / "island.yaml", {"scene.albedo": 0.7})
+    run(video, tmp_path / "r.h5", cfg)
+    eta = read_truth(top)["height"]
+    with h5py.File(tmp_path / "r.h5", "r") as f:
+        h, water = f["height"][()], f["water_mask"][()]
+    np.testing.assert_array_equal(water, ~land)
+    assert np.all(h[:, land] == 0)
+    c_water = np.median([np.corrcoef(a[water], b[water])[0, 1] for a, b in zip(h, eta)])
+    c_ring = np.median([np.corrcoef(a[ring], b[ring])[0, 1] for a, b in zip(h, eta)])
+    print(f"island: water {c_water:.3f}, within 10 px of the shore {c_ring:.3f}")
+    assert c_water > 0.85 and c_ring > 0.8, (c_water, c_ring)

@@ -16,8 +16,9 @@ the pool: memory is still bounded by the window, not the clip.
 Real footage (issue 14, docs/footage.md): before anything else each decoded frame is cut to the
 water (``input.roi``, ``input.mask``: the grid is their bounding box) or warped to a top-down grid
 (``input.rectify``); the pixels of the grid that are not water are left out of the light estimate,
-of shape from shading (their E is the water's mean, so they carry no slope) and of the quality
-figure, and their height is 0. Per frame the stage re-renders the reconstructed surface with the
+of shape from shading (their E is the water's mean, so they carry no slope; ``fourier-st`` gives
+them no data weight at all, its prior fills them) and of the quality figure, and their height
+is 0. Per frame the stage re-renders the reconstructed surface with the
 light and compares it with E (:mod:`~vidfluid_cli.vision.quality`).
 """
 from __future__ import annotations
@@ -530,8 +531,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     # shallow-water wave speed sqrt(g d) in px per frame, for the solvers that use time
     wave_speed = (math.sqrt(G * cfg.scene.bed_depth_m) / geometry.meters_per_pixel / fps
                   if fps and fps > 0 else 0.0)
-    solver = SFS_METHODS[cfg.reconstruct.method]((H, W), ps, qs, cfg.reconstruct,
-                                                 wave_speed=wave_speed)
+    solver = SFS_METHODS[cfg.reconstruct.method](
+        (H, W), ps, qs, cfg.reconstruct, wave_speed=wave_speed,
+        water=geometry.water if geometry.masked else None)
     totals: dict[str, float] = {}
     n_outliers = 0
     n_nonfinite = 0

@@ -1,7 +1,8 @@
 """Registries of the vision methods: one line per method (style.md, point 3).
 
 :data:`SFS_METHODS` (``reconstruct.method``): a factory takes the frame shape, the light gradient (ps, qs) and the ``reconstruct`` config
-section (and, as the keyword ``wave_speed``, the shallow-water wave speed in px per frame) and
+section (and, as keywords, ``wave_speed``, the shallow-water wave speed in px per frame, and
+``water``, the (H, W) bool water pixels or None, which a method may leave out of its data) and
 returns a callable ``E (H, W) -> Z (H, W)`` (height in px, any offset) that is reused for every
 frame of a clip (so per-clip set-up, e.g. a Fourier filter, is paid once), or, for the methods of
 :data:`SPACE_TIME_METHODS`, an object whose ``stream(iterable of E) -> iterator of Z`` solves over
@@ -30,11 +31,13 @@ def _fourier(shape: tuple[int, int], ps: float, qs: float, cfg: Any, **_: Any) -
 
 
 def _fourier_st(shape: tuple[int, int], ps: float, qs: float, cfg: Any, *,
-                wave_speed: float = 0.0, **_: Any) -> SpaceTimeSFS:
+                wave_speed: float = 0.0, water: np.ndarray | None = None,
+                **_: Any) -> SpaceTimeSFS:
     # the window is solved on one thread of the stage: its batched FFTs use the stage's workers
     return SpaceTimeSFS(shape, ps, qs, wave_speed=wave_speed, window=cfg.st_window,
                         lam=cfg.st_lambda, mu=cfg.st_mu, pad=cfg.st_pad,
-                        iterations=cfg.st_iterations, workers=cfg.workers or os.cpu_count() or 1)
+                        iterations=cfg.st_iterations, workers=cfg.workers or os.cpu_count() or 1,
+                        water=water)
 
 
 def _tsai_shah(shape: tuple[int, int], ps: float, qs: float, cfg: Any, **_: Any) -> SfsSolver:

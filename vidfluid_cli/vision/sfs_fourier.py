@@ -157,7 +157,9 @@ class SpaceTimeSFS:
         + lam |L|^2 sum_t ||grad z_t||^2
         + mu  |L|^2 sum_{t=1}^{n-2} || z_{t+1} + z_{t-1} - 2 cos(Omega(k) dt) z_t ||^2_k
 
-    where M keeps the frame's pixels only (the data outside the frame are unknown, not mirrored),
+    where M keeps the frame's water pixels only (the data outside the frame are unknown, not
+    mirrored, and so are those of pixels that are not water: banks, islands, which ``water``
+    leaves out: the prior fills them as it fills the border),
     d_t = (E_t - mean E_t) sqrt(1 + ps^2 + qs^2) as in :class:`FourierSFS`, and the last term,
     written per spatial frequency k, vanishes exactly for waves that obey the dispersion relation
     Omega(k) = c |k| (linear shallow water, c = sqrt(g d) in px per frame; method.md §3). One frame
@@ -187,11 +189,15 @@ class SpaceTimeSFS:
         Conjugate-gradient iterations per window (each window starts from zero).
     workers : int
         Threads of scipy.fft.
+    water : (H, W) bool, optional
+        The frame's water pixels (default: all): only they carry data; the mean of each frame's
+        E is taken over them.
     """
 
     def __init__(self, shape: tuple[int, int], ps: float, qs: float, *, wave_speed: float,
                  window: int = 16, lam: float = 0.01, mu: float = 0.1, pad: int = 24,
-                 iterations: int = 15, workers: int = 1) -> None:
+                 iterations: int = 15, workers: int = 1,
+                 water: np.ndarray | None = None) -> None:
         H, W = int(shape[0]), int(shape[1])
         self.shape = (H, W)
         self.ps, self.qs = float(ps), float(qs)
@@ -223,6 +229,12 @@ class SpaceTimeSFS:
         self.wts = w[0]
         self.mask = np.zeros((self.PH, self.PW), dtype=np.float32)
         self.mask[self.pad:self.pad + H, self.pad:self.pad + W] = 1.0
+        self.water = None
+        if water is not None and not np.asarray(water, dtype=bool).all():
+            self.water = np.asarray(water, dtype=bool)
+            if self.water.shape != (H, W):
+                raise ValueError(f"water mask {self.water.shape} for frames {(H, W)}")
+            self.mask[self.pad:self.pad + H, self.pad:self.pad + W] = self.water
         self._precond: dict[int, np.ndarray] = {}
 
     def _apply(self, Z: np.ndarray) -> np.ndarray:
@@ -280,7 +292,13 @@ class SpaceTimeSFS:
         # single precision: ten CG iterations do not need more, and it halves the memory
         # traffic, which is what the iteration costs
         d = np.zeros((n, self.PH, self.PW), dtype=np.float32)
-        d[:, p:p + H, p:p + W] = (E - E.mean(axis=(1, 2), keepdims=True)) * self.norm_s
+        if self.water is None:
+            mean = E.mean(axis=(1, 2), keepdims=True)
+        else:
+            mean = E[:, self.water].mean(axis=1)[:, None, None]
+        # the data term sees d only through the mask M: zero it outside, so that b = A^H M d
+        d[:, p:p + H, p:p + W] = (E - mean) * self.norm_s
+        d *= self.mask
         b = np.conj(self.A) * sfft.rfft2(d, workers=self.workers)
         b[:, 0, 0] = 0.0
         if Z0 is None:
