@@ -41,18 +41,29 @@ CASES = [(35, 45, 0.0, 0.0, 1), (120, 30, 3 / 255, 0.0, 2), (250, 20, 0.0, 0.02,
 #: seed 0: the project's own three-wave clip (default_waves), for comparison
 
 
-def _clip(root: Path, case, frames: int, codec: str | None) -> tuple[Path, Path, float]:
+def _clip(root: Path, case, frames: int, codec: str | None,
+          stokes: bool = False) -> tuple[Path, Path, float]:
     tilt, slant, noise, glints, seed = case
     waves = spread_waves(H, W, seed=seed) if seed else default_waves(H, W)
-    name = f"t{tilt}s{slant}_{codec or 'ffv1'}"
+    name = f"t{tilt}s{slant}_{codec or 'ffv1'}{'_stokes' if stokes else ''}"
     kw = dict(container="mp4", codec=codec) if codec else {}
     folder = make_clip(root / name, rows=H, cols=W, frames=frames, fps=FPS,
                        meters_per_pixel=MPP, bed_depth_m=DEPTH, tilt_deg=tilt, slant_deg=slant,
-                       noise=noise, glint_fraction=glints, waves=waves, seed=seed, **kw)
+                       noise=noise, glint_fraction=glints, waves=waves, seed=seed, stokes=stokes,
+                       **kw)
     video = next(p for p in folder.iterdir() if p.name.startswith("clip."))
     ceil = linear_ceiling(waves, tilt, H, W, times=np.arange(0, frames, 8) / FPS,
-                          depth_px=DEPTH / MPP, g_px=G / MPP)
+                          depth_px=DEPTH / MPP, g_px=G / MPP, stokes=stokes)
     return folder, video, ceil
+
+
+def _no_light_config(folder: Path) -> str:
+    """A config of the clip without the light (absent keys: estimated by the stage)."""
+    import yaml
+    conf = yaml.safe_load((folder / "config.yaml").read_text())
+    conf["scene"].pop("light_tilt_deg"), conf["scene"].pop("light_slant_deg")
+    (folder / "config_nolight.yaml").write_text(yaml.safe_dump(conf))
+    return "config_nolight.yaml"
 
 
 def _run(folder: Path, video: Path, out: Path, overrides: dict,
@@ -96,20 +107,26 @@ def main() -> None:
                 rows.append((label, case, codec or "FFV1 (lossless)", "given", ceil, c, e, ms))
                 print(rows[-1], flush=True)
     est_rows = []
-    for case in [c for c in cases if c[0] in (35, 300)]:
-        folder, video, ceil = clips[(case, None)]
-        # a config without the light (None on the command line means "not given")
-        import yaml
-        conf = yaml.safe_load((folder / "config.yaml").read_text())
-        conf["scene"].pop("light_tilt_deg"), conf["scene"].pop("light_slant_deg")
-        (folder / "config_nolight.yaml").write_text(yaml.safe_dump(conf))
-        for label, ov in METHODS:
-            c, e, ms = _run(folder, video, root / "r.h5", ov, config="config_nolight.yaml")
-            with h5py.File(root / "r.h5", "r") as f:
-                lt, ls = float(f.attrs["light_tilt_deg"]), float(f.attrs["light_slant_deg"])
-            est_rows.append((label, case, f"estimated: tilt {lt:.0f}, slant {ls:.0f}", ceil, c,
-                             e, ms))
-            print(est_rows[-1], flush=True)
+    # light estimated: the tilt's 180 deg ambiguity under each light_side, on the linear clips
+    # and on the same waves with their Stokes harmonics (crests sharper than troughs)
+    est_cases = [c for c in cases if c[0] in (35, 120, 250, 300)]
+    for stokes in (False, True):
+        for case in est_cases:
+            if stokes and case[0] == 35:
+                continue
+            if stokes:
+                folder, video, ceil = _clip(root, case, frames, None, stokes=True)
+            else:
+                folder, video, ceil = clips[(case, None)]
+            conf = _no_light_config(folder)
+            for side in ("half-plane", "crests"):
+                c, e, ms = _run(folder, video, root / "r.h5", {"reconstruct.light_side": side},
+                                config=conf)
+                with h5py.File(root / "r.h5", "r") as f:
+                    lt, ls = float(f.attrs["light_tilt_deg"]), float(f.attrs["light_slant_deg"])
+                est_rows.append(("Stokes" if stokes else "linear", case, side, lt, ls, ceil, c,
+                                 e, ms))
+                print(est_rows[-1], flush=True)
     vel_rows = []
     folder, video, ceil = clips[(cases[0], None)]
     truth = read_truth(folder)
@@ -146,8 +163,15 @@ def main() -> None:
     for label, (t, s, n, g, _), codec, light, ceil, c, e, ms in rows:
         md += (f"| {label} | {t} | {s} | {n:.3f} | {g} | {codec} | {light} | {ceil:.3f} | "
                f"{c:.3f} | {e:.3f} | {ms:.0f} |\n")
-    for label, (t, s, n, g, _), light, ceil, c, e, ms in est_rows:
-        md += (f"| {label} | {t} | {s} | {n:.3f} | {g} | FFV1 (lossless) | {light} | "
+    md += ("\nLight estimated (`fourier-st`, FFV1, scene.albedo given, tilt and slant not): "
+           "`reconstruct.light_side` half-plane (the default) against crests, on the linear "
+           "clips above and on the same waves with their second-order Stokes harmonics "
+           "(`make_clip(stokes=True)`):\n\n"
+           "| waves | tilt | slant | noise | glints | light_side | estimated tilt, slant | "
+           "linear ceiling | correlation | RMSE / std | ms / frame |\n"
+           "| --- | ---: | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: |\n")
+    for waves, (t, s, n, g, _), side, lt, ls, ceil, c, e, ms in est_rows:
+        md += (f"| {waves} | {t} | {s} | {n:.3f} | {g} | {side} | {lt:.0f}, {ls:.0f} | "
                f"{ceil:.3f} | {c:.3f} | {e:.3f} | {ms:.0f} |\n")
     md += ("\nVelocity end to end (reconstruct as above, light given, then `velocity` at its "
            f"defaults) on the tilt {cases[0][0]}, slant {cases[0][1]} clip, relative RMS error "
