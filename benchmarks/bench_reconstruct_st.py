@@ -31,7 +31,8 @@ from vidfluid_cli.stages import reconstruct, velocity
 from vidfluid_cli.synthetic import make_clip, read_truth
 from vidfluid_cli.synthetic.encode import ffmpeg_available
 from vidfluid_cli.synthetic.scenes import default_waves, linear_ceiling, spread_waves
-from vidfluid_cli.synthetic.waves import G
+from vidfluid_cli.synthetic.waves import G, LinearWaves, Wave
+from vidfluid_cli.vision.methods import VELOCITY_METHODS
 
 H, W = 288, 352
 FPS, MPP, DEPTH = 25.0, 0.01, 0.1
@@ -120,7 +121,11 @@ def main() -> None:
                 folder, video, ceil = clips[(case, None)]
             conf = _no_light_config(folder)
             for side in ("half-plane", "crests"):
-                c, e, ms = _run(folder, video, root / "r.h5", {"reconstruct.light_side": side},
+                # the albedo not given either: the slant is then assumed (45 deg), which sets
+                # only the height's scale (with the albedo given and the ambient unknown the
+                # slant estimate comes out 0 at a true 30 deg, a flat field)
+                c, e, ms = _run(folder, video, root / "r.h5", {"reconstruct.light_side": side,
+                                                               "scene.albedo": None},
                                 config=conf)
                 with h5py.File(root / "r.h5", "r") as f:
                     lt, ls = float(f.attrs["light_tilt_deg"]), float(f.attrs["light_slant_deg"])
@@ -131,6 +136,23 @@ def main() -> None:
     folder, video, ceil = clips[(cases[0], None)]
     truth = read_truth(folder)
     cfg_v = load_config(folder / "config.yaml")
+    # the error budget: the velocity solver at its defaults on the true heights (its own
+    # error), and on the truth's waves at |cos| > 0.15 to the light (the linear ceiling's
+    # heights: what a reconstruction that recovers every visible wave exactly would give)
+    vc = cfg_v.velocity
+    vkw = dict(fps=FPS, depth_px=DEPTH / MPP, g_px=G / MPP, alpha=vc.alpha, tol=vc.tol,
+               maxiter=vc.maxiter, window=vc.window, rest_weight=vc.rest_weight,
+               advection_passes=vc.advection_passes)
+    waves = [Wave(**w) for w in truth["params"]["waves"]]
+    seen = LinearWaves(waves=[w for w in waves if abs(np.cos(np.deg2rad(
+        w.direction_deg - cases[0][0]))) > 0.15], depth_px=DEPTH / MPP, g_px=G / MPP)
+    x, y = seen.grid(H, W)
+    ceiling_h = np.stack([seen.height(k / FPS, x, y) for k in range(frames)])
+    for label, hh in (("true heights (no reconstruct)", truth["height"]),
+                      ("the truth's waves at \\|cos\\| > 0.15 (no reconstruct)", ceiling_h)):
+        u, v, _ = VELOCITY_METHODS[vc.method](np.asarray(hh, np.float32), **vkw)
+        vel_rows.append((label, _rel_rms(u, v, truth["u"], truth["v"])))
+        print(vel_rows[-1], flush=True)
     for label, ov in METHODS:
         _run(folder, video, root / "RECON.h5", ov)
         velocity.run(root / "RECON.h5", root / "VELOCITY.h5", cfg_v, overwrite=True)
@@ -163,7 +185,8 @@ def main() -> None:
     for label, (t, s, n, g, _), codec, light, ceil, c, e, ms in rows:
         md += (f"| {label} | {t} | {s} | {n:.3f} | {g} | {codec} | {light} | {ceil:.3f} | "
                f"{c:.3f} | {e:.3f} | {ms:.0f} |\n")
-    md += ("\nLight estimated (`fourier-st`, FFV1, scene.albedo given, tilt and slant not): "
+    md += ("\nLight estimated (`fourier-st`, FFV1; tilt, slant and albedo not given, so the "
+           "slant is assumed, 45 deg, which scales the height only): "
            "`reconstruct.light_side` half-plane (the default) against crests, on the linear "
            "clips above and on the same waves with their second-order Stokes harmonics "
            "(`make_clip(stokes=True)`):\n\n"
@@ -175,7 +198,9 @@ def main() -> None:
                f"{ceil:.3f} | {c:.3f} | {e:.3f} | {ms:.0f} |\n")
     md += ("\nVelocity end to end (reconstruct as above, light given, then `velocity` at its "
            f"defaults) on the tilt {cases[0][0]}, slant {cases[0][1]} clip, relative RMS error "
-           "of (u, v) against the truth:\n\n| reconstruct method | velocity relative error |\n"
+           "of (u, v) against the truth over the whole frame, with the velocity solver at its "
+           "defaults on two reference height fields (the error budget):\n\n"
+           "| heights from | velocity relative error |\n"
            "| --- | ---: |\n" + "".join(f"| {a} | {b:.3f} |\n" for a, b in vel_rows))
     replace_block(DOCS / "reconstruct.md", "st", md)
     if sweep:
