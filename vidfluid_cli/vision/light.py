@@ -16,7 +16,9 @@ have sharper, higher crests than troughs (the Stokes bound harmonics), a positiv
 skewness. :func:`resolve_tilt_sign` therefore solves the light frames with the single-frame
 Fourier SFS at the estimated tilt and, if the heights come out skewed negative (troughs sharp),
 turns the light by 180 deg. Where the waves are linear the skewness is that of the sample (the
-sign is then a coin toss, and the stage says so when |skewness| is small).
+sign is then a coin toss, and the stage says so when |skewness| is small); on gentle waves with
+Stokes harmonics it is right in 7-8 of 10 held-out fields (benchmarks/bench_light_side.py), so
+the stage's default stays the half-plane (``reconstruct.light_side``).
 
 Slant and albedo: for water (small slopes) one image fixes only the product albedo x sin(slant)
 together with the height scale, not each of them. With a known albedo the slant follows from the
