@@ -127,3 +127,127 @@ def test_depth_is_a_parameter_of_the_space_time_file_only(held_out, tmp_path):
     assert stage_params(st, light, 0, 4)["scene"]["bed_depth_m"] == st.scene.bed_depth_m
     assert "bed_depth_m" not in stage_params(f1, light, 0, 4)["scene"]
 
+
+
+def test_linear_waves_render_the_same_lit_from_either_side():
+    """Why the estimated tilt has a 180 deg ambiguity no image cue resolves: the frames of linear
+    waves eta lit from tau and of -eta lit from tau + 180 deg are the same (glints included),
+    and -eta solves the same wave equation."""
+    rows, cols = 48, 64
+    m = LinearWaves(waves=spread_waves(rows, cols, seed=3), depth_px=10.0, g_px=G / 0.01)
+    x, y = m.grid(rows, cols)
+    eta, (p, q) = m.height(0.2, x, y), m.slopes(0.2, x, y)
+    from vidfluid_cli.synthetic.render import render_frame
+    for tilt, glints in ((250.0, 0.02), (120.0, 0.0)):
+        a, _ = render_frame(eta, p, q, ShadingParams(tilt_deg=tilt, slant_deg=30.0,
+                                                     glint_fraction=glints),
+                            np.random.default_rng(0))
+        b, _ = render_frame(-eta, -p, -q, ShadingParams(tilt_deg=tilt - 180.0, slant_deg=30.0,
+                                                        glint_fraction=glints),
+                            np.random.default_rng(0))
+        assert np.abs(a - b).max() < 1e-12
+    # the Stokes harmonic breaks the symmetry: crests sharper than troughs (one wavelength
+    # across the frame: the linear wave's own skewness is 0)
+    from vidfluid_cli.synthetic.waves import Wave
+    from vidfluid_cli.vision.light import height_skewness
+    wave = [Wave(amplitude=1.0, wavelength=64.0, direction_deg=0.0)]
+    lin = LinearWaves(waves=wave, depth_px=10.0, g_px=G / 0.01).height(0.0, x, y)
+    nonlin = LinearWaves(waves=wave, depth_px=10.0, g_px=G / 0.01, stokes=True).height(0.0, x, y)
+    assert abs(height_skewness([lin])) < 1e-9
+    assert height_skewness([nonlin]) > 0.2 and height_skewness([-nonlin]) < -0.2
+
+
+@pytest.fixture(scope="module")
+def hump_250(tmp_path_factory):
+    """A released hump (the nonlinear shallow-water scene) lit from tilt 250 deg, outside the
+    half-plane (-90, 90], with a config that does not give the light."""
+    import yaml
+    folder = make_clip(tmp_path_factory.mktemp("hump_250"), "hump", rows=72, cols=96,
+                       frames=12, tilt_deg=250.0, slant_deg=35.0, seed=1)
+    conf = yaml.safe_load((folder / "config.yaml").read_text())
+    conf["scene"].pop("light_tilt_deg"), conf["scene"].pop("light_slant_deg")
+    (folder / "no_light.yaml").write_text(yaml.safe_dump(conf))
+    return folder
+
+
+def _tilt_off(a: float, b: float) -> float:
+    return abs((a - b + 180.0) % 360.0 - 180.0)
+
+
+@pytest.mark.parametrize("side", ["half-plane", "crests"])
+def test_estimated_light_outside_the_half_plane(hump_250, tmp_path, side):
+    """Light estimated on a clip lit from tilt 250 deg. At the defaults (``light_side:
+    half-plane``) the stage takes the tilt 70 deg and the height comes out mirrored (the
+    documented ambiguity); ``light_side: crests`` finds the side from the crests of the
+    nonlinear water and the height correlates with the truth."""
+    cfg = load_config(hump_250 / "no_light.yaml", {"reconstruct.light_side": side})
+    run(hump_250 / "clip.mkv", tmp_path / "r.h5", cfg)
+    truth = read_truth(hump_250)
+    with open_stage(tmp_path / "r.h5", "reconstruct") as r:
+        tilt = float(r.attrs["light_tilt_deg"])
+        assert r.attrs["light_estimated"]
+    corr = _median_corr(tmp_path / "r.h5", truth)
+    if side == "half-plane":
+        assert -90.0 < tilt <= 90.0 and _tilt_off(tilt, 70.0) < 15.0, tilt
+        assert corr < -0.8, corr
+    else:
+        assert _tilt_off(tilt, 250.0) < 15.0, tilt
+        assert corr >= 0.85, corr
+
+
+def test_pixels_that_are_not_water_carry_no_data():
+    """With a water mask the solve does not see the data of the other pixels at all (any E
+    there gives the same heights); without it the same data do change them."""
+    frames = list(_wave_frames(8))
+    E = np.stack([e for e, _ in frames])
+    rows, cols = E.shape[1:]
+    y, x = np.mgrid[0:rows, 0:cols]
+    land = (x - 40) ** 2 + (y - 30) ** 2 < 12 ** 2
+    ps, qs = ShadingParams(tilt_deg=35.0, slant_deg=45.0).ps_qs
+    noisy = E.copy()
+    noisy[:, land] = np.random.default_rng(0).uniform(0.0, 1.0, (E.shape[0], int(land.sum())))
+    kw = dict(wave_speed=math.sqrt(981.0 * 10.0) / 25.0, window=8, iterations=10)
+    st = SpaceTimeSFS((rows, cols), ps, qs, water=~land, **kw)
+    z1, z2 = st.solve_window(E)[0], st.solve_window(noisy)[0]
+    assert np.abs(z1 - z2).max() < 1e-6 * np.abs(z1).max()
+    plain = SpaceTimeSFS((rows, cols), ps, qs, **kw)
+    assert np.abs(plain.solve_window(E)[0] - plain.solve_window(noisy)[0]).max() \
+        > 0.1 * np.abs(z1).max()
+    # the prior fills the hole: finite, and the water's heights still follow the truth
+    eta = np.stack([h for _, h in frames])
+    assert np.isfinite(z1).all()
+    assert np.median([np.corrcoef(a[~land], b[~land])[0, 1] for a, b in zip(z1, eta)]) > 0.85
+
+
+def test_island_masked_out_at_the_defaults(tmp_path):
+    """A held-out wave clip with an island of rocks in the middle (a bright random texture),
+    masked out by ``input.mask``: at the defaults the stage's heights on the water follow the
+    truth, right up to the shore."""
+    import cv2
+    import yaml
+    from vidfluid_cli.io.video import iter_frames, write_video
+    waves = spread_waves(ROWS, COLS, seed=1)
+    top = make_clip(tmp_path / "waves", rows=ROWS, cols=COLS, frames=16, tilt_deg=35.0,
+                    slant_deg=45.0, waves=waves, seed=1)
+    y, x = np.mgrid[0:ROWS, 0:COLS]
+    r = np.hypot(x - COLS / 2, y - 0.45 * ROWS)
+    land = r < 15
+    ring = ~land & (r < 25)
+    rocks = np.random.default_rng(5).integers(0, 255, (ROWS, COLS, 3), dtype=np.uint8)
+    frames = [np.where(land[..., None], rocks, f.bgr) for f in iter_frames(top / "clip.mkv")]
+    video = write_video(tmp_path / "island.mkv", frames, 25.0)
+    cv2.imwrite(str(tmp_path / "water.png"), np.where(land, 0, 255).astype(np.uint8))
+    conf = yaml.safe_load((top / "config.yaml").read_text())
+    conf["input"] = {"mask": "water.png"}
+    (tmp_path / "island.yaml").write_text(yaml.safe_dump(conf))
+    cfg = load_config(tmp_path / "island.yaml", {"scene.albedo": 0.7})
+    run(video, tmp_path / "r.h5", cfg)
+    eta = read_truth(top)["height"]
+    with h5py.File(tmp_path / "r.h5", "r") as f:
+        h, water = f["height"][()], f["water_mask"][()]
+    np.testing.assert_array_equal(water, ~land)
+    assert np.all(h[:, land] == 0)
+    c_water = np.median([np.corrcoef(a[water], b[water])[0, 1] for a, b in zip(h, eta)])
+    c_ring = np.median([np.corrcoef(a[ring], b[ring])[0, 1] for a, b in zip(h, eta)])
+    print(f"island: water {c_water:.3f}, within 10 px of the shore {c_ring:.3f}")
+    assert c_water > 0.85 and c_ring > 0.8, (c_water, c_ring)

@@ -16,8 +16,9 @@ the pool: memory is still bounded by the window, not the clip.
 Real footage (issue 14, docs/footage.md): before anything else each decoded frame is cut to the
 water (``input.roi``, ``input.mask``: the grid is their bounding box) or warped to a top-down grid
 (``input.rectify``); the pixels of the grid that are not water are left out of the light estimate,
-of shape from shading (their E is the water's mean, so they carry no slope) and of the quality
-figure, and their height is 0. Per frame the stage re-renders the reconstructed surface with the
+of shape from shading (their E is the water's mean, so they carry no slope; ``fourier-st`` gives
+them no data weight at all, its prior fills them) and of the quality figure, and their height
+is 0. Per frame the stage re-renders the reconstructed surface with the
 light and compares it with E (:mod:`~vidfluid_cli.vision.quality`).
 """
 from __future__ import annotations
@@ -43,7 +44,7 @@ from ..io.video import frame_range, iter_frames, probe_video
 from ..store import StageWriter, describe_inputs, should_write
 from ..sph.constants import G
 from ..vision.cleanup import box_smooth, fill_holes, remove_mean
-from ..vision.light import LOW_SLANT_DEG, estimate_light
+from ..vision.light import LOW_SLANT_DEG, WEAK_SKEWNESS, estimate_light, resolve_tilt_sign
 from ..vision.methods import SFS_METHODS, SPACE_TIME_METHODS
 from ..vision.outliers import highlight_mask, local_outliers, statistical_outliers
 from ..vision.quality import shading_agreement
@@ -220,9 +221,21 @@ def resolve_light(video: Path, start: int, stop: int, cfg: Config,
                                   for g in greys])) - ambient
         albedo = max(mean_lit, 1e-3) / math.cos(math.radians(slant))
     if sc.light_tilt_deg is None:
+        side = "the tilt in (-90, 90]"
+        if rc.light_side == "crests":
+            # the image fixes the tilt modulo 180 deg only: take the side whose heights have
+            # the sharper crests of gravity waves (vision/light.py)
+            tilt, skew = resolve_tilt_sign(greys, tilt, slant, mask=water)
+            side = f"the side giving sharper crests than troughs (height skewness {skew:.2f})"
+            if skew < WEAK_SKEWNESS:
+                log.warning("%s: the heights are nearly symmetric (skewness %.2f < %.2f): the "
+                            "light's side (tilt %.1f or %.1f deg) is a guess; pass --light-tilt "
+                            "if you know it", video, skew, WEAK_SKEWNESS, tilt,
+                            tilt - 180.0 if tilt > 0 else tilt + 180.0)
         log.warning("%s: light tilt estimated as %.1f deg (image anisotropy %.2f); a single image "
-                    "fixes the tilt only modulo 180 deg (the height's sign): pass --light-tilt "
-                    "if the light comes from the other side", video, tilt, est.anisotropy)
+                    "fixes the tilt only modulo 180 deg (the height's sign), taken as %s: pass "
+                    "--light-tilt if the light comes from the other side", video, tilt,
+                    est.anisotropy, side)
         if est.anisotropy < 0.1:
             log.warning("%s: the frames show almost no shading orientation: the light may be "
                         "close to the viewing axis, or the scene is not water", video)
@@ -518,8 +531,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     # shallow-water wave speed sqrt(g d) in px per frame, for the solvers that use time
     wave_speed = (math.sqrt(G * cfg.scene.bed_depth_m) / geometry.meters_per_pixel / fps
                   if fps and fps > 0 else 0.0)
-    solver = SFS_METHODS[cfg.reconstruct.method]((H, W), ps, qs, cfg.reconstruct,
-                                                 wave_speed=wave_speed)
+    solver = SFS_METHODS[cfg.reconstruct.method](
+        (H, W), ps, qs, cfg.reconstruct, wave_speed=wave_speed,
+        water=geometry.water if geometry.masked else None)
     totals: dict[str, float] = {}
     n_outliers = 0
     n_nonfinite = 0
