@@ -352,24 +352,28 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
              f"(density 800) dropped from 10 cm above the water. {frames} intervals per mode "
              f"(the issue asks 50), correction on, stage defaults. Wall times include the "
              f"stage's set-up and SIM.h5 writes; peak RSS is the simulate process's.", "",
-             "| mode | ms per frame | particle-steps | SPH particles per frame | peak RSS MiB |",
-             "| --- | --- | --- | --- | --- |"]
+             "| mode | ms per frame | CPU ms per frame | particle-steps | SPH particles per frame "
+             "| peak RSS MiB |",
+             "| --- | --- | --- | --- | --- | --- |"]
     rows = [("auto (default, margin 12 R)", a)]
     if "full" in res:
         rows.append(("full", res["full"]))
     for name, r in rows:
         sph = r["sph_mean"] if name.startswith("auto") else r["particles"]
-        lines.append(f"| {name} | {per(r, frames):.0f} | {r['particle_steps']:.3g} | {sph:.0f} "
-                     f"| {r['rss_mib']:.0f} |")
+        cpu = 1000.0 * r["cpu"] / frames if "cpu" in r else float("nan")
+        lines.append(f"| {name} | {per(r, frames):.0f} | {cpu:.0f} | {r['particle_steps']:.3g} "
+                     f"| {sph:.0f} | {r['rss_mib']:.0f} |")
     ns = res["nosolid"]
-    lines.append(f"| no solid (auto: the video copied) | {ns['ms']:.1f} | 0 | 0 | "
+    lines.append(f"| no solid (auto: the video copied) | {ns['ms']:.1f} | | 0 | 0 | "
                  f"{ns['rss_mib']:.0f} |")
     lines.append("")
     if "full" in res:
         f = res["full"]
         c = res["cmp"]
         lines.append(f"auto against full: {f['particle_steps'] / max(a['particle_steps'], 1):.1f}x "
-                     f"fewer particle-steps, {f['wall'] / a['wall']:.1f}x less wall time.")
+                     f"fewer particle-steps, {f['wall'] / a['wall']:.1f}x less wall time, "
+                     f"{f['cpu'] / a['cpu']:.1f}x less CPU time (the load of the shared machine "
+                     f"stretches the wall times of the two runs unevenly; CPU time much less).")
         lines.append("")
         floor = res.get("floor")
         lines += ["| difference from full | box R RMS | box deg | ball R RMS | ball deg | "
