@@ -13,6 +13,10 @@ Both scenes are built by ``tests/test_sph_physics.py`` (``run_dam_break``, ``mea
 through ``stages.simulate.solver_params(SimulateConfig())``, the way the stage builds its solver.
 Writes docs/sph_dam_break.png, docs/sph_stability.png and the ``simulate-validation`` section
 of docs/performance.md. Takes ~10 min on one core (``NUMBA_NUM_THREADS=1``).
+
+``--solver NAME`` (a ``simulate.solver`` other than the shipped one): issue 19's accuracy lines
+for that solver at its defaults instead, the dam break at 20 and 30 across and the tank at the
+three spacings, into the section ``simulate-validation-NAME`` (~2 min).
 """
 from __future__ import annotations
 
@@ -137,13 +141,63 @@ def stability_chart(dam: list, tank: list, default: float) -> None:
     fig.savefig(DOCS / "sph_stability.png", dpi=110)
 
 
+def solver_lines(name: str, load: float) -> list[str]:
+    """Issue 19's accuracy lines for ``simulate.solver`` = ``name`` at its defaults: the dam
+    break at 20 and 30 across, the tank at :data:`TANK_SPACINGS` (markdown lines)."""
+    lines = [f"Measured on: {machine()}, NUMBA_NUM_THREADS="
+             f"{os.environ.get('NUMBA_NUM_THREADS', 'all')}, load average {load:.1f} at the "
+             f"start. Command: `NUMBA_NUM_THREADS=1 .venv/bin/python -m "
+             f"benchmarks.bench_sph_validation --solver {name}` (`simulate.solver: {name}`, "
+             "the rest at the defaults; scenes of tests/test_sph_physics.py).", "",
+             "| scene | result | bound (issue 19) | holds |", "| --- | --- | --- | --- |"]
+    for res in (20, 30):
+        t0 = time.perf_counter()
+        T, Z, steps = run_dam_break(resolution=res, solver=name, stop_on_blowup=True)
+        done = T[-1] >= 3.0
+        ref = martin_moyce_n2_2()
+        err = front_error(T, Z, ref) if done else float("nan")
+        m = (ref[:, 0] >= 0.8) & (ref[:, 0] <= 3.0)
+        bias = float(np.mean(np.interp(ref[m, 0], T, Z) / ref[m, 1] - 1)) if done else np.nan
+        lines.append(f"| dam break, {res} across a ({steps} sub-steps, "
+                     f"{time.perf_counter() - t0:.0f} s) | front error {100 * err:.1f} % (mean "
+                     f"bias {100 * bias:+.1f} %)" + ("" if done else f", blew up at T = "
+                                                       f"{T[-1]:.2f}")
+                     + f" | <= {100 * FRONT_BOUND:g} % | {'yes' if err <= FRONT_BOUND else '**no**'} |")
+        print(lines[-1], flush=True)
+    for sp in TANK_SPACINGS:
+        try:
+            r = measure_tank(spacing=sp, width=max(0.05, 8 * sp), solver=name)
+        except BlowUp as e:
+            lines.append(f"| tank {1e3 * sp:.0f} mm | **blew up** at t = {e.time:.2f} s | | **no** |")
+            continue
+        ratio = r["ratio"]
+        worst = float(np.max(np.abs(ratio - 1)))
+        mean = float(np.mean(ratio) - 1)
+        slabs = ", ".join(f"{x:.3f}" for x in ratio)
+        lines.append(f"| tank {1e3 * sp:.0f} mm ({r['substeps']} sub-steps) | deep slabs p / "
+                     f"rho g d = {slabs}: worst {100 * worst:.1f} %, mean {100 * mean:+.1f} %; "
+                     f"top speed {r['vmax']:.3f} m/s (limit {r['vlimit']:.3f}) | within "
+                     f"{100 * PRESSURE_BOUND:g} % | worst "
+                     f"{'yes' if worst <= PRESSURE_BOUND else '**no**'}, mean "
+                     f"{'yes' if abs(mean) <= PRESSURE_BOUND else '**no**'} |")
+        print(lines[-1], flush=True)
+    return lines
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--solver", default=None,
+                    help="simulate.solver to validate (default: the shipped one, full sweep)")
     ap.add_argument("--sweep-only", action="store_true", help="skip the dam-break figure")
     ap.add_argument("--reuse", help="the sweep's JSON lines from an earlier run's output")
     args = ap.parse_args()
     load = os.getloadavg()[0]
+    if args.solver is not None and args.solver != SimulateConfig().solver:
+        lines = solver_lines(args.solver, load)
+        if not args.no_write:
+            write_section(f"simulate-validation-{args.solver}", "\n".join(lines))
+        return
     lines = [f"Measured on: {machine()}, NUMBA_NUM_THREADS="
              f"{os.environ.get('NUMBA_NUM_THREADS', 'all')}, load average {load:.1f} at the "
              f"start.", "Command: `NUMBA_NUM_THREADS=1 .venv/bin/python -m "

@@ -80,7 +80,7 @@ simulate:
   sound_speed: null    # [m/s] speed of sound; default: 10 x the largest expected speed
   viscosity: 0.01    # [Pa s] dynamic viscosity mu
   viscosity_model: muller2003    # laminar viscosity term: Müller 2003's Laplacian, or Morris 1997's first-derivative form (docs/simulate.md)
-  artificial_viscosity: 1.0    # Monaghan alpha of the artificial viscosity, on approaching pairs only and against the box walls' normal (the numerical damping WCSPH needs)
+  artificial_viscosity: 1.0    # Monaghan alpha of the artificial viscosity, on approaching pairs only and against the box walls' normal (the numerical damping WCSPH needs); dfsph: the viscosity it stands for, alpha c h_s / 20, on all pairs
   wall_pressure: hydrostatic    # pressure of the boundary particles: the fluid particle's, extrapolated hydrostatically (default), mirrored, or Akinci 2012's published one-sided term
   gradient_correction: true    # divide the pressure force by the rest lattice's kernel-gradient normalisation (0.947 for the Müller kernels), so a still tank settles at rho g d
   wall_viscosity: 0.0    # [Pa s] friction of the box walls and solids' boundary particles (0: free slip)

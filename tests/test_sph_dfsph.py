@@ -83,10 +83,10 @@ def test_momentum_conserved_without_gravity_or_walls():
 def test_hydrostatic_tank_at_rest():
     """Still water 0.1 m deep (8 x 8 x 10 particles) from the lattice start, as the WCSPH test:
     after 1 s of settling, over the next second the mean height drifts < 2 %, and the time-mean
-    pressure in two-layer slabs away from the side walls, deeper than 2 h and above the floor
-    slab, is within 10 % of rho g d (measured 0.98 and 0.92). The floor slab is left out: with
-    Akinci's boundary term a wall particle's kappa alone holds it against the floor, so its
-    pressure reads high (measured 1.27 rho g d) though the density there is held."""
+    pressure in two-layer slabs away from the side walls and deeper than 2 h, the floor slab
+    included, is within 10 % of rho g d (measured 0.98, 1.06, 1.01). The floor slab was left
+    out while the walls pushed with Akinci's one-sided kappa_i (it read 1.27 rho g d); with the
+    mirrored, hydrostatically extrapolated wall stiffness it reads like the others."""
     depth, width, s = 0.1, 0.08, 0.01
     pos = lattice_block([0, 0, 0], [width, width, depth], s)
     solver = dfsph_solver(pos, s, [0, 0, 0], [width, width, 1.3 * depth])
@@ -111,8 +111,7 @@ def test_hydrostatic_tank_at_rest():
     height = 2.0 * np.mean(zmeans)
     zc = zsum / np.maximum(count, 1)
     deep = (count > 0) & (height - zc > 2 * h)
-    deep[0] = False
-    assert deep.sum() >= 2
+    assert deep.sum() >= 3
     ratio = psum[deep] / count[deep] / (1000.0 * G * (height - zc[deep]))
     assert np.all(np.abs(ratio - 1) < 0.10), ratio
 
@@ -120,8 +119,8 @@ def test_hydrostatic_tank_at_rest():
 @pytest.mark.slow
 def test_dam_break_front_against_martin_moyce():
     """The n^2 = 2 slab of the WCSPH test at DFSPH's 5 ms cap: the front never retreats and its
-    mean error over 0.8 <= T <= 3 is < 15 % (measured 11.7 %, ahead of the experiment; WCSPH's
-    is 3.4 %, docs/performance.md)."""
+    mean error over 0.8 <= T <= 3 is within issue 19's 5 % (measured 2.7 %; WCSPH's 3.4 %,
+    docs/performance.md). Without the artificial viscosity DFSPH's front ran 11.7 % ahead."""
     a, res, layers = 0.05715, 20, 4
     dx = a / res
     pos = lattice_block([0, 0, 0], [a, layers * dx, 2 * a], dx)
@@ -134,7 +133,7 @@ def test_dam_break_front_against_martin_moyce():
         T.append(T[-1] + 0.1)
         Z.append((state.position[:, 0].max() + dx / 2) / a)
     err = front_error(np.array(T), np.array(Z), martin_moyce_n2_2())
-    assert err < 0.15, err
+    assert err < 0.05, err
     assert np.all(np.diff(Z) >= -1e-9)
 
 
@@ -142,7 +141,7 @@ def test_dam_break_front_against_martin_moyce():
 def test_archimedes_box_floats_with_dfsph():
     """The WCSPH Archimedes scene (tests/test_rigid_coupling.py) with ``simulate.solver: dfsph``:
     the box of density 0.5 rho0 settles with its immersed fraction within 0.05 of 0.5
-    (measured 0.477) -- the direct forcing and reaction forces of the step hook unchanged."""
+    (measured 0.466) -- the direct forcing and reaction forces of the step hook unchanged."""
     ratio, hb, depth = 0.5, 0.12, 0.16
     solid = dict(name="box", shape="box", size=[0.15, 0.06, hb], density=1000 * ratio,
                  center=[0.12, 0.04, depth + (0.5 - (ratio - 0.1)) * hb])

@@ -14,7 +14,8 @@ from vidfluid_cli.sph.constants import G
 from vidfluid_cli.sph.solver import BlowUp, WCSPHSolver, expected_speed
 from vidfluid_cli.sph.state import FluidState
 from vidfluid_cli.sph.viscosity import VISCOSITY_MODELS
-from vidfluid_cli.stages.simulate import solver_params
+from vidfluid_cli.sph.solvers import make_solver
+from vidfluid_cli.stages.simulate import dfsph_params, solver_params
 
 DATA = Path(__file__).parent / "data"
 
@@ -27,12 +28,13 @@ def martin_moyce_n2_2() -> np.ndarray:
 
 def run_dam_break(*, a=0.05715, resolution=20, depth_layers=4, t_end_T=3.1, step_T=0.1,
                   alpha=None, kernel="muller2003", smoothing=2.0, adaptive=True, dt_max=None,
-                  stop_on_blowup=False, **over):
+                  stop_on_blowup=False, solver=None, **over):
     """Front Z(T) of an n^2 = 2 dam break in a frictionless slab; returns (T, Z, substeps).
 
     The stage's scheme; ``over`` replaces further :class:`SolverParams` fields (``cfl``).
     ``dt_max`` None keeps the stage's. With ``stop_on_blowup`` a :class:`BlowUp` ends the run
-    and the arrays end at the last frame before it (``T[-1] < t_end_T``).
+    and the arrays end at the last frame before it (``T[-1] < t_end_T``). ``solver`` names
+    ``simulate.solver`` (None: the shipped one), built as the stage builds it.
     """
     dx = a / resolution
     pos = lattice_block([0, 0, 0], [a, depth_layers * dx, 2 * a], dx)
@@ -44,7 +46,7 @@ def run_dam_break(*, a=0.05715, resolution=20, depth_layers=4, t_end_T=3.1, step
     params = stage_params(pos, dx, smoothing=smoothing, kernel=kernel, sound_speed=c,
                           viscosity=1e-3, artificial_viscosity=alpha, adaptive=adaptive,
                           dt_max=sc.dt_max if dt_max is None else dt_max, **over)
-    solver = WCSPHSolver([0, 0, 0], [6 * a, depth_layers * dx, 2.5 * a], params)
+    solver = stage_solver(solver, [0, 0, 0], [6 * a, depth_layers * dx, 2.5 * a], params)
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     tscale = np.sqrt(2 * G / a)
     T, Z, substeps = [0.0], [1.0], 0
@@ -83,11 +85,21 @@ def stage_params(pos, spacing, **over):
     return dataclasses.replace(solver_params(sc, spacing=spacing, sound_speed=c), **over)
 
 
+def stage_solver(name, lo, hi, params):
+    """The solver ``simulate.solver`` = ``name`` (None: the shipped one) as the stage builds
+    it (``make_solver`` with ``dfsph_params`` of SimulateConfig)."""
+    sc = SimulateConfig()
+    if name is not None:
+        sc = dataclasses.replace(sc, solver=name)
+    return make_solver(sc.solver, lo, hi, params, dfsph_params(sc))
+
+
 def measure_tank(*, depth=0.1, width=0.08, spacing=0.01, settle=1.0, window=1.0,
-                 **over):
+                 solver=None, **over):
     """Still water ``depth`` m deep on a ``width`` x ``width`` floor (m), lattice start at
     ``spacing`` m, the stage's scheme with the fields ``over`` changed; ``settle`` s of
-    settling, then a ``window`` s window sampled every 20 ms.
+    settling, then a ``window`` s window sampled every 20 ms. ``solver`` as
+    :func:`run_dam_break`'s.
 
     Returns a dict: ``drift_settled``, ``drift_start`` (relative change of the mean particle
     height), ``vmax`` (m/s, top speed in the window), ``vlimit`` = 0.05 sqrt(g H), ``ratio``
@@ -95,7 +107,7 @@ def measure_tank(*, depth=0.1, width=0.08, spacing=0.01, settle=1.0, window=1.0,
     """
     pos = lattice_block([0, 0, 0], [width, width, depth], spacing)
     params = stage_params(pos, spacing, **over)
-    solver = WCSPHSolver([0, 0, 0], [width, width, 1.3 * depth], params)
+    solver = stage_solver(solver, [0, 0, 0], [width, width, 1.3 * depth], params)
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     z_start = pos[:, 2].mean()
     h = solver.h

@@ -276,7 +276,9 @@ class SimulateConfig:
     artificial_viscosity: float = opt(1.0, lo=0, hi=10,
                                       help="Monaghan alpha of the artificial viscosity, on "
                                            "approaching pairs only and against the box walls' "
-                                           "normal (the numerical damping WCSPH needs)")
+                                           "normal (the numerical damping WCSPH needs); dfsph: "
+                                           "the viscosity it stands for, alpha c h_s / 20, on "
+                                           "all pairs")
     wall_pressure: str = opt("hydrostatic", choices=tuple(WALL_PRESSURE),
                              help="pressure of the boundary particles: the fluid particle's, "
                                   "extrapolated hydrostatically (default), mirrored, or "

@@ -15,16 +15,23 @@ volume psi_b in place of V_j:
   particle may expand), with D_i = sum_j V_j v_ij . grad W_ij + sum_b psi_b v_ib . grad W_ib;
 * :func:`pressure_kick` -- one Jacobi sweep of either solve: k_i = s_i f_i / dt^q
   (q = 2 density, 1 divergence) and
-  v_i += dt [sum_j V_j (k_i + k_j) grad W_ij + k_i sum_b psi_b grad W_ib],
-  the symmetric pair form (momentum is conserved between fluid particles); the solver adds k_i
-  into kappa_i, the stiffness of the step (m^2/s^2);
+  v_i += dt [sum_j V_j (k_i + k_j) grad W_ij + 2 k_i sum_b psi_b grad W_ib],
+  the symmetric pair form (momentum is conserved between fluid particles), a boundary
+  particle's stiffness mirrored from the fluid particle's (:data:`WALL_KAPPA`); the solver adds
+  k_i into kappa_i, the stiffness of the step (m^2/s^2);
 * :func:`kappa_kick` -- the same update with a given kappa (the warm start);
+* :func:`wall_kick` -- the hydrostatic rest of the boundary particles' stiffness
+  (:func:`wall_offset`: kappa_b = kappa_i + rho0 g . (x_i - x_b) / rho_i, as WCSPH's
+  ``wall_pressure: hydrostatic``), applied once per step;
 * :func:`boundary_reaction` -- the force those pressure kicks put on each moving boundary
-  particle, F_b = -sum_i m_i kappa_i psi_b grad W(x_i - x_b), minus the fluid's change of
-  momentum from b over the step (the kick from b is dt kappa_i psi_b grad W_ib).
+  particle, F_b = -sum_i m_i (2 kappa_i + e_ib) psi_b grad W(x_i - x_b), minus the fluid's
+  change of momentum from b over the step.
 
-A fluid particle's pressure is p_i = -kappa_i rho_i^2 / rho0 (Pa): the kick above is then
-Monaghan's symmetric -sum_j m_j (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij. kappa <= 0 (the
+A fluid particle's pressure is p_i = -kappa_i rho_i^2 / (rho0 gscale) (Pa), gscale = 1 / gamma
+the gradient correction of WCSPH (:func:`.kernels.gradient_normalisation`,
+``simulate.gradient_correction``): the kick above is then WCSPH's corrected pressure force
+-gscale sum_j m_j (p_i / rho_i^2 + p_j / rho_j^2) grad W_ij, so both solvers' pressures are
+that of the same force law (a still tank reads rho g d, not rho g d / gamma). kappa <= 0 (the
 residuals are clamped at 0), so p >= 0 as WCSPH's clamped Tait pressure.
 """
 from __future__ import annotations
@@ -42,6 +49,16 @@ from .neighbours import cell_of, offset, row_run
 #: (SPlisHSPlasH's 3-D value): their neighbourhood is deficient (free surface), and forcing
 #: div v = 0 there glues them to the bulk
 MIN_NEIGHBOURS = 20
+
+#: the boundary pair's kick in units of kappa_i: (kappa_i + kappa_b) with the mirrored
+#: kappa_b = kappa_i (its hydrostatic rest, :func:`wall_offset`, is :func:`wall_kick`'s).
+#: Akinci's published term is 1 (kappa_i alone): half a fluid pair's push at the same
+#: stiffness, so the water sank into the wall layer (a still tank lost 5.6 % of its height
+#: from the lattice start, the floor slab read 1.27 rho g d), as WCSPH's wall term did
+#: (docs/simulate.md "Boundary"); the factor keeps Bender's |sum V grad W|^2 + sum |V grad W|^2
+#: (the exact derivative with the mirror, (A + 2B).(A + B), changes sign near edges and let a
+#: corner particle overshoot to 3.1 % compression; measured)
+WALL_KAPPA = 2.0
 
 #: :func:`source` modes
 DENSITY, DIVERGENCE = 0, 1
@@ -242,7 +259,7 @@ def kick(fluid, boundary, pairs, phys, k, dt):
                     az += g * (zi - pos[j, 2])
             elif ki != 0.0:
                 b = -1 - j
-                g = ki * bpsi[b] * grad[q]
+                g = WALL_KAPPA * ki * bpsi[b] * grad[q]
                 ax += g * (xi - bpos[b, 0])
                 ay += g * (yi - bpos[b, 1])
                 az += g * (zi - bpos[b, 2])
@@ -268,16 +285,68 @@ def kappa_kick(fluid, boundary, pairs, phys, kappa, dt):
     kick(fluid, boundary, pairs, phys, np.ascontiguousarray(kappa, dtype=np.float64), dt)
 
 
+@njit(cache=True, inline="always")
+def wall_offset(dx, dy, dz, rho_i, kappa_est, phys):
+    """kappa_b - kappa_i (m^2/s^2) of a boundary particle at x_i - (dx, dy, dz) m: the
+    hydrostatic extrapolation p_b = p_i + rho_i g . (x_b - x_i) in stiffness units,
+    e = rho0 g . (x_i - x_b) / rho_i, clamped so that p_b >= 0: where kappa_est + e >= 0
+    (``kappa_est`` the fluid particle's expected stiffness, last step's) the offset is
+    -kappa_est, i.e. kappa_b = 0."""
+    g = phys.gravity
+    e = phys.gscale * phys.rho0 * (g[0] * dx + g[1] * dy + g[2] * dz) / rho_i
+    return e if kappa_est + e < 0.0 else -kappa_est
+
+
 @njit(cache=True, parallel=True)
-def boundary_reaction(moving, fluid, grid, phys, kappa, force_out):
+def wall_kick(fluid, boundary, pairs, phys, kappa_est, acc_out):
+    """The walls' share of the pressure that does not scale with kappa_i, added into
+    ``acc_out`` (N, 3) m/s^2: sum_b psi_b e_ib grad W_ib with e_ib = :func:`wall_offset`, the
+    hydrostatic part of the boundary particle's stiffness kappa_b = kappa_i + e_ib (the
+    mirrored part kappa_i is the solves', :data:`WALL_KAPPA`). ``kappa_est`` (N,) m^2/s^2 the
+    expected stiffness (last step's); the solver applies it once per step with gravity, so
+    a wall carries the water's weight beside it as the fluid below would (WCSPH's
+    ``wall_pressure: hydrostatic``, Adami et al. 2012's gravity term)."""
+    pos = fluid.pos
+    rho = fluid.rho
+    bpos = boundary.pos
+    bpsi = boundary.psi
+    start = pairs.start
+    nbr = pairs.nbr
+    grad = pairs.grad
+    for i in prange(pos.shape[0]):
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        ax = 0.0
+        ay = 0.0
+        az = 0.0
+        for q in range(start[i], start[i + 1]):
+            j = nbr[q]
+            if j < 0:
+                b = -1 - j
+                dx = xi - bpos[b, 0]
+                dy = yi - bpos[b, 1]
+                dz = zi - bpos[b, 2]
+                g = wall_offset(dx, dy, dz, rho[i], kappa_est[i], phys) * bpsi[b] * grad[q]
+                ax += g * dx
+                ay += g * dy
+                az += g * dz
+        acc_out[i, 0] += ax
+        acc_out[i, 1] += ay
+        acc_out[i, 2] += az
+
+
+@njit(cache=True, parallel=True)
+def boundary_reaction(moving, fluid, grid, phys, kappa, kappa_est, force_out):
     """Force (K, 3) N of the step's pressure kicks on each moving boundary particle, into
-    ``force_out``: F_b = -sum_i m_i kappa_i psi_b grad W(x_i - x_b), kappa (N,) m^2/s^2 the
-    stiffness the fluid particles applied this step (both solves together).
+    ``force_out``: F_b = -sum_i m_i (WALL_KAPPA kappa_i + e_ib) psi_b grad W(x_i - x_b),
+    kappa (N,) m^2/s^2 the stiffness the fluid particles applied this step (both solves
+    together), e_ib the :func:`wall_offset` of ``kappa_est`` (N,) that :func:`wall_kick`
+    applied.
 
     ``moving`` need not be sorted; ``fluid`` and ``grid`` are the cell-sorted fluid.
     """
     pos = fluid.pos
     mass = fluid.mass
+    rho = fluid.rho
     bpos = moving.pos
     bpsi = moving.psi
     cs = grid.cell_start
@@ -295,7 +364,9 @@ def boundary_reaction(moving, fluid, grid, phys, kappa, force_out):
             for i in range(lo, hi):
                 dx, dy, dz, r2 = offset(pos[i, 0], pos[i, 1], pos[i, 2], bpos, b)
                 if r2 < h2:
-                    g = mass[i] * kappa[i] * bpsi[b] * gradient_factor(math.sqrt(r2), h, kernel)
+                    k = WALL_KAPPA * kappa[i] + wall_offset(
+                        dx, dy, dz, rho[i], kappa_est[i], phys)
+                    g = mass[i] * k * bpsi[b] * gradient_factor(math.sqrt(r2), h, kernel)
                     fx -= g * dx
                     fy -= g * dy
                     fz -= g * dz

@@ -7,18 +7,30 @@ pressure solve in place of the equation of state:
 
 1. fluid sorted by cell; ``hook.boundary_particles()`` joins the box's boundary particles;
 2. density rho_i, DFSPH factor, neighbour counts; blow-up checks;
-3. dt = min(dt_max, cfl 0.4 spacing / (|v|max + |g| dt_last), 0.125 h^2 rho0 / mu)
-   (SPlisHSPlasH's velocity CFL: no sound speed, so steps near dt_max in slow flow);
+3. dt = min(dt_max, cfl 0.4 spacing / (|v|max + |g| dt_last), 0.125 h^2 rho0 / mu,
+   FORCE_STEP sqrt(spacing / |g|))
+   (SPlisHSPlasH's velocity CFL: no sound speed, so steps near dt_max in slow flow; mu the
+   laminar viscosity plus the artificial one, below);
 4. divergence-free solve on v (warm start: half of last step's kappa_v);
-5. v += dt (g + viscosity + wall friction), WCSPH's terms with the pressure off;
+5. v += dt (g + viscosity + wall friction), WCSPH's terms with the pressure off; the
+   viscosity is ``simulate.viscosity`` plus the artificial viscosity's, rho0 nu_av with
+   nu_av = alpha c_flow h_s / 20 (``simulate.artificial_viscosity`` = alpha, c_flow the
+   fluid's 10 x expected speed as WCSPH's Monaghan term; :attr:`DFSPHSolver.nu_av`), on all
+   pairs through the laminar model;
 6. density-invariant solve to a mean density error of ``tolerance`` (warm start: half of last step's
    kappa, carried in ``state.pressure`` so it follows the particles through the correction);
 7. ``hook.apply(state, reaction, dt)``: the reaction is the viscous reaction plus
    :func:`.dfsph_bender2017.boundary_reaction` of both solves' kappa (momentum balances);
 8. x += v dt, box walls enforced.
 
+The walls (box, banks, solids) act in both solves with the fluid particle's stiffness
+mirrored, kappa_b = kappa_i, and their hydrostatic rest (:func:`.dfsph_bender2017.wall_kick`,
+of last step's kappa) is kicked once with gravity in 5: WCSPH's ``wall_pressure:
+hydrostatic`` in stiffness form. Step 3 further holds dt <= :data:`FORCE_STEP`
+sqrt(spacing / |g|).
+
 ``state.acceleration`` records (v_new - v_old) / dt of the step, ``state.pressure``
-p_i = -kappa_i rho_i^2 / rho0.
+p_i = -kappa_i rho_i^2 / (rho0 gscale), the pressure of WCSPH's gradient-corrected force law.
 """
 from __future__ import annotations
 
@@ -35,6 +47,14 @@ from .neighbours import sort_by_cell
 from .solver import BlowUp, SolverParams, WCSPHSolver
 from .state import FluidState
 from .timestep import split_remaining
+
+
+#: force condition of the step, dt <= FORCE_STEP sqrt(spacing / |g|), i.e. gravity moves a
+#: particle at most FORCE_STEP^2 / 2 = 0.8 % of the spacing in one step: the solve predicts the
+#: density to first order in dt, and against the mirrored walls that prediction failed for
+#: g dt^2 >= ~3 % of the spacing (measured: a still tank at 7 mm boiled at 4.9 ms steps,
+#: 3.5 %, and stayed still at 2 ms; at 10 mm and 5 ms, 2.5 %, it stayed still)
+FORCE_STEP = 0.125
 
 
 @dataclass(kw_only=True)
@@ -71,11 +91,20 @@ class DFSPHSolver(WCSPHSolver):
             raise ValueError("DFSPH needs the boundary particles (simulate.boundary: akinci2012)")
         super().__init__(domain_min, domain_max, params)
         self.d = dfsph_params
-        # WCSPH's loops with the pressure and artificial viscosity off give the non-pressure
+        # WCSPH's loops with the pressure and Monaghan's term off give the non-pressure
         # accelerations (gravity, viscosity, wall friction); Akinci's wall term (mode 0) is
-        # linear in p_i, so p = 0 leaves no wall pressure
-        self.physics = self.physics._replace(stiffness=0.0, av=0.0, av_wall=0.0, wall_mode=0,
-                                             gscale=1.0)
+        # linear in p_i, so p = 0 leaves no wall pressure. The artificial viscosity enters as
+        # the kinematic viscosity Monaghan's Pi_ij stands for, added to the laminar term:
+        # alpha c h_s / (2 (d + 2)) on every pair (Monaghan 2005, Rep. Prog. Phys. 68, 1703),
+        # halved because Pi_ij acts on approaching pairs only (half of them in a shear flow),
+        # so nu_av = av / 20 in 3-D. Explicit Pi_ij at DFSPH's steps blew the dam break up;
+        # without any, DFSPH is nearly inviscid (front +11.7 %, a still tank stirred at
+        # 0.1 m/s) and with the mirrored walls unstable (docs/simulate.md "DFSPH")
+        self.nu_av = self.av / 20.0
+        self._g = float(np.linalg.norm(self.gravity))
+        self.physics = self.physics._replace(
+            stiffness=0.0, av=0.0, av_wall=0.0, wall_mode=0,
+            mu=float(params.viscosity + params.rho0 * self.nu_av))
         self._kappa_v = np.zeros(0)
         self._dt_last = 0.0
         self.steps = 0
@@ -165,7 +194,7 @@ class DFSPHSolver(WCSPHSolver):
         # solve can only add pressure, and a full warm start would keep every overshoot forever
         # (measured: a still tank's pressure grew to 7 rho g d and the water boiled)
         dens = state.density
-        kappa = np.where(dens > 0.0, -0.5 * state.pressure * rho0
+        kappa = np.where(dens > 0.0, -0.5 * self.gscale * state.pressure * rho0
                          / np.maximum(dens, 1e-30) ** 2, 0.0)
         factor = np.empty(n)
         count = np.empty(n, dtype=np.int64)
@@ -189,9 +218,11 @@ class DFSPHSolver(WCSPHSolver):
             dt = d.dt_max
             if vref > 0.0:
                 dt = min(dt, d.cfl * 0.4 * p.spacing / vref)
-            mu = max(p.viscosity, p.wall_viscosity)
+            mu = max(self.physics.mu, p.wall_viscosity)
             if mu > 0.0:
                 dt = min(dt, 0.125 * self.h * self.h * rho0 / mu)
+            if self._g > 0.0:
+                dt = min(dt, FORCE_STEP * math.sqrt(p.spacing / self._g))
         else:
             dt = d.dt_max
         dt = split_remaining(remaining, dt)
@@ -201,16 +232,22 @@ class DFSPHSolver(WCSPHSolver):
         self.iterations_divergence += self._solve(state, boundary, pairs, factor, count, dt,
                                                   dfsph.DIVERGENCE, kv)
         reaction = self._nonpressure(state, boundary, grid, moving, pairs)
+        # last step's full stiffness (kappa holds half of it, the warm start): the walls'
+        # hydrostatic kick needs where the fluid particle's pressure stands
+        kappa_est = np.ascontiguousarray(2.0 * kappa)
+        dfsph.wall_kick(self._fluid(state), boundary, pairs, self.physics, kappa_est,
+                        state.acceleration)
         wcsph.kick(state.velocity, state.acceleration, state.active, dt)
         self.iterations += self._solve(state, boundary, pairs, factor, count, dt,
                                        dfsph.DENSITY, kappa)
-        state.pressure = np.ascontiguousarray(-kappa * state.density ** 2 / rho0)
+        state.pressure = np.ascontiguousarray(-kappa * state.density ** 2
+                                              / (rho0 * self.gscale))
         if moving is not None:
             force = np.zeros_like(moving[0])
             solids = Boundary(moving[0], moving[1], moving[2], np.zeros_like(moving[0]),
                               boundary.cell_start)
             dfsph.boundary_reaction(solids, self._fluid(state), grid, self.physics,
-                                    np.ascontiguousarray(kappa + kv), force)
+                                    np.ascontiguousarray(kappa + kv), kappa_est, force)
             reaction = reaction + force
         # inactive particles keep their velocity (their neighbours still feel them)
         state.velocity[~state.active] = v_old[~state.active]
