@@ -1,8 +1,10 @@
 """Issue 12's rigid acceptance, through ``vidfluid simulate`` at the shipped defaults.
 
 Run: ``NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_rigid_acceptance [--quick]
-[--only archimedes|drop|sink|pair]``. Writes the ``acceptance`` section of docs/rigid.md and
-docs/rigid_acceptance.png.
+[--solver wcsph|dfsph]``. Writes the ``acceptance`` section of docs/rigid.md and
+docs/rigid_acceptance.png; with ``--solver`` other than the shipped ``simulate.solver``, the
+section ``acceptance-SOLVER`` and docs/rigid_acceptance_SOLVER.png instead (every scene run
+with ``simulate.solver: SOLVER``, the rest at the defaults).
 
 Every scene is a still tank VOLUME.h5 plus a scene YAML run by the stage
 (:func:`vidfluid_cli.scenarios.tank.simulate_tank`, ``--no-correction``, spacing 1 cm) and read
@@ -27,7 +29,9 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._common import DOCS, machine, write_section
+from vidfluid_cli.config import SimulateConfig
 from vidfluid_cli.scenarios.tank import simulate_tank
+from vidfluid_cli.sph.solvers import SOLVERS
 
 #: a flat box (12 x 12 x 8 cm, 8 particles tall) in a 20 x 20 cm tank with 10 cm of water:
 #: wide enough to float upright at every density (metacentric height > 0 for B / H > 1.2 at
@@ -35,7 +39,7 @@ from vidfluid_cli.scenarios.tank import simulate_tank
 BOX = dict(size=[0.12, 0.12, 0.08], width=0.20, depth=0.10)
 
 
-def archimedes(work: Path, densities, duration: float) -> list[dict]:
+def archimedes(work: Path, densities, duration: float, simulate=None) -> list[dict]:
     """One run per density; the immersed-fraction series and its late mean."""
     out = []
     w, d = BOX["width"], BOX["depth"]
@@ -44,7 +48,7 @@ def archimedes(work: Path, densities, duration: float) -> list[dict]:
                      center=[w / 2, w / 2, d])
         t0 = time.perf_counter()
         run = simulate_tank(work / f"box{rho}", solid, width=w, depth=d, height=d + 0.1,
-                            duration=duration, fps=50)
+                            duration=duration, fps=50, simulate=simulate)
         frac = np.array([run.fraction(k, "box") for k in range(len(run.time))])
         frames = np.flatnonzero(run.time >= run.time[-1] - 0.3)
         late = frac[frames]
@@ -71,7 +75,7 @@ def archimedes(work: Path, densities, duration: float) -> list[dict]:
 
 
 def sphere(work: Path, name: str, density: float, drop: float, width: float,
-           duration: float) -> dict:
+           duration: float, simulate=None) -> dict:
     """A sphere r = 3 cm in 8 cm of water: its bottom ``drop`` m above the water, or placed
     half-immersed when ``drop`` is 0."""
     r, d = 0.03, 0.08
@@ -80,7 +84,7 @@ def sphere(work: Path, name: str, density: float, drop: float, width: float,
                  center=[width / 2, width / 2, z0])
     t0 = time.perf_counter()
     run = simulate_tank(work / name, solid, width=width, depth=d, height=d + 0.05,
-                        duration=duration, fps=50)
+                        duration=duration, fps=50, simulate=simulate)
     z = run.solids["ball"]["position"][:, 2]
     vz = run.solids["ball"]["velocity"][:, 2]
     level = np.array([run.surface(k, "ball") for k in range(len(z))])
@@ -90,7 +94,7 @@ def sphere(work: Path, name: str, density: float, drop: float, width: float,
                 seconds=time.perf_counter() - t0)
 
 
-def pair(work: Path) -> dict:
+def pair(work: Path, simulate=None) -> dict:
     r, d = 0.03, 0.04
     z = d + r + 0.02
     solids = [dict(name="a", shape="sphere", radius=r, density=500, center=[0.05, 0.08, z],
@@ -98,7 +102,7 @@ def pair(work: Path) -> dict:
               dict(name="b", shape="sphere", radius=r, density=500, center=[0.12, 0.11, z])]
     t0 = time.perf_counter()
     run = simulate_tank(work / "pair", solids, width=(0.30, 0.16), depth=d, height=0.12,
-                        duration=0.12, fps=100)
+                        duration=0.12, fps=100, simulate=simulate)
     pa, pb = run.solids["a"]["position"], run.solids["b"]["position"]
     dist = np.linalg.norm(pa - pb, axis=1)
     k = int(np.argmin(dist))
@@ -140,19 +144,24 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true", help="shorter runs (0.8 s boxes)")
     ap.add_argument("--no-docs", action="store_true")
+    ap.add_argument("--solver", choices=tuple(SOLVERS), default=SimulateConfig().solver,
+                    help="simulate.solver of every scene (default: the shipped one)")
     a = ap.parse_args(argv)
+    shipped = a.solver == SimulateConfig().solver
+    sim = None if shipped else {"solver": a.solver}
     t_all = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        arch = archimedes(work, (300, 500, 700, 900), 0.8 if a.quick else 1.5)
-        drop = sphere(work, "drop", 400, 0.3, 0.16, 1.0)
-        sink = sphere(work, "sink", 2500, 0.0, 0.12, 1.0)
-        pr = pair(work)
+        arch = archimedes(work, (300, 500, 700, 900), 0.8 if a.quick else 1.5, sim)
+        drop = sphere(work, "drop", 400, 0.3, 0.16, 1.0, sim)
+        sink = sphere(work, "sink", 2500, 0.0, 0.12, 1.0, sim)
+        pr = pair(work, sim)
     total = time.perf_counter() - t_all
     env = (f"NUMBA_NUM_THREADS={os.environ['NUMBA_NUM_THREADS']} "
            if "NUMBA_NUM_THREADS" in os.environ else "")
     md = [f"Command: `{env}.venv/bin/python -m benchmarks.bench_rigid_acceptance"
-          + (" --quick" if a.quick else "") + f"` ({total / 60:.1f} min on {machine()}, "
+          + (" --quick" if a.quick else "") + ("" if shipped else f" --solver {a.solver}")
+          + f"` (simulate.solver: {a.solver}; {total / 60:.1f} min on {machine()}, "
           "shared). Each scene: a still-tank VOLUME.h5 + scene YAML through `vidfluid simulate "
           "--no-correction` at the defaults, spacing 1 cm, read back from SIM.h5.", "",
           "Boxes: immersed share of the volume (`StageTankRun.fraction_below`) against "
@@ -198,12 +207,19 @@ def main(argv=None) -> None:
               f"separate | closest centres {pr['dist'][pr['k']]:.4f} m (2r = 0.06), struck one "
               f"leaves at {pr['vb'][0]:.2f} m/s, {pr['dist'][-1]:.4f} m apart at "
               f"{pr['time'][-1]:.2f} s | {'yes' if ok else '**no**'} |")
-    md += ["", "![acceptance runs](rigid_acceptance.png)"]
+    png = "rigid_acceptance.png" if shipped else f"rigid_acceptance_{a.solver}.png"
+    if not shipped:
+        md += ["", "The hydrostatic line recomputes WCSPH's Tait pressure from each frame's "
+               "positions (`StageTankRun.pressure`); a DFSPH run holds the density within "
+               "0.05 %, so that pressure is not its hydrostatic one and the column does not "
+               "judge it: the top and mass lines do."]
+    md += ["", f"![acceptance runs]({png})"]
     text = "\n".join(md)
     print(text)
     if not a.no_docs:
-        plot(arch, drop, sink, DOCS / "rigid_acceptance.png")
-        write_section("acceptance", text, DOCS / "rigid.md")
+        plot(arch, drop, sink, DOCS / png)
+        write_section("acceptance" if shipped else f"acceptance-{a.solver}", text,
+                      DOCS / "rigid.md")
 
 
 if __name__ == "__main__":
