@@ -207,6 +207,7 @@ def main() -> None:
     base = SimulateConfig()
     load = os.getloadavg()[0]
     threads = os.environ.get("NUMBA_NUM_THREADS", "all")
+    omp = os.environ.get("OMP_NUM_THREADS", "all")
     dam = []
     if not args.skip_dam:
         for label, change in VARIANTS:
@@ -228,9 +229,10 @@ def main() -> None:
     md = ["### Solvers (issue 19): WCSPH against DFSPH per simulated second", "",
           f"Machine: {machine()}, shared with other sessions; load average {load:.1f} at the "
           f"start (per run in brackets). NUMBA_NUM_THREADS={threads} for vidfluid; "
-          "SPlisHSPlasH uses OpenMP over all cores. Command: `NUMBA_NUM_THREADS="
-          f"{threads} .venv/bin/python -m benchmarks.bench_solvers --sides {args.sides} "
-          f"--rounds {args.rounds} --duration {args.duration}`.", ""]
+          f"SPlisHSPlasH's OpenMP threads: OMP_NUM_THREADS={omp}. Command: `"
+          + (f"OMP_NUM_THREADS={omp} " if omp != "all" else "")
+          + f"NUMBA_NUM_THREADS={threads} .venv/bin/python -m benchmarks.bench_solvers "
+          f"--sides {args.sides} --rounds {args.rounds} --duration {args.duration}`.", ""]
     if sides:
         md += [f"**Collapsing block**, SIDE^3 particles, spacing 0.01 m, 2.5 L x 1.5 L x L "
                f"tank (L = 2 block sides), first {args.duration} s from rest, at the stage "
