@@ -209,3 +209,40 @@ def test_pair_lists_hold_every_neighbour_within_h_and_its_gradient():
             assert pairs.grad[q] == pytest.approx(gradient_factor(r, h, solver.kernel),
                                                   rel=1e-12)
     assert walls_seen > 0
+
+
+def test_reaction_on_solids_balances_fluid():
+    """The solids' reaction is minus what the fluid felt from their boundary particles in a
+    step: both solves' mirrored stiffness and the walls' hydrostatic kick (gravity on, so it
+    acts), plus the friction. A compressed block around a small solid, clear of the box."""
+    dx = 0.01
+    pos = lattice_block([0.3, 0.3, 0.3], [0.5, 0.5, 0.5], dx)
+    solid = lattice_block([0.42, 0.42, 0.42], [0.46, 0.46, 0.46], dx)
+    pos = pos[~np.all((pos > 0.41) & (pos < 0.47), axis=1)]
+
+    class Hook:
+        def boundary_particles(self):
+            return solid, np.full_like(solid, 0.1), np.full(len(solid), dx ** 3)
+
+        def apply(self, fluid, force, dt):
+            self.force = force
+
+        def max_speed(self):
+            return 0.1
+
+        def state(self):
+            return {}
+
+        def restore(self, s):
+            pass
+
+    solver = dfsph_solver(pos, dx, [0, 0, 0], [1, 1, 1], wall_viscosity=0.5)
+    state = FluidState(pos * 0.98 + 0.008, np.zeros_like(pos), solver.mass)
+    hook = Hook()
+    solver.advance(state, 0.004, hook)
+    assert solver.iterations > 0
+    gravity = state.mass.sum() * np.asarray(solver.gravity)
+    fluid_force = (state.mass[:, None] * state.acceleration).sum(axis=0) - gravity
+    total = hook.force.sum(axis=0)
+    assert np.abs(total).max() > 1e-3
+    np.testing.assert_allclose(fluid_force, -total, rtol=1e-8, atol=1e-9 * np.abs(gravity).max())
