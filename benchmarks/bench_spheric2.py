@@ -256,7 +256,8 @@ def peer(folder: Path, spacing: float, seconds: float, fps: float, vidfluid_wall
              f"particles, both codes from the same particles and with the same boundary layers "
              f"(benchmarks/splishsplash_spheric2_runner.py says how): vidfluid `simulate "
              f"--no-correction` at the stage defaults, SPlisHSPlasH 2.19 DFSPH at its usual "
-             f"settings (CFL 0.5, cap 5 ms, 0.05 % density error, viscosity 0.01 Pa s). RMS "
+             f"settings (CFL 0.5, cap 5 ms, 0.05 % density error, its Standard viscosity at 0.01, "
+             f"a kinematic coefficient, as in benchmarks/splishsplash_dfsph_runner.py). RMS "
              f"error against the experiment (averaged over each {1000 * width:.0f} ms frame), "
              f"water height by the top particle (kernel-summed depth in brackets).", "",
              "| solver | H2 m | H3 m | H4 m | front at H2 s (experiment "

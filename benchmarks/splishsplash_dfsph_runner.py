@@ -6,7 +6,7 @@ Optional peer (``pip install pysplishsplash==2.19`` in another venv, import with
 vidfluid's: a cube of SIDE^3 particles of radius 0.005 m (spacing 0.01 m, support 0.02 m) in the
 corner of a 2.5 L x 1.5 L x L tank, L = 2 SIDE spacings, Akinci 2012 walls, DFSPH with CFL
 factor 0.5, step cap 5 ms, 0.05 % mean density error, divergence solve at 0.1 %, viscosity
-0.01 Pa s (standard method).
+0.01 (the Standard method; its coefficient is kinematic, m^2/s, not vidfluid's Pa s).
 """
 from __future__ import annotations
 

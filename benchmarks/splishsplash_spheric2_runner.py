@@ -15,7 +15,8 @@ a wall (``splishsplash_dfsph_runner``), are not; so its tank mesh is the domain 
 spacing on every side and the same water starts 1.5 spacings from its walls. DFSPH at
 SPlisHSPlasH's usual settings (as in ``splishsplash_dfsph_runner``):
 CFL factor 0.5, step cap 5 ms, 0.05 % mean density error, divergence solve at 0.1 %, viscosity
-0.01 Pa s (standard method), Akinci 2012 boundaries. ``OUT.npz``: ``time`` (F,), ``offsets``
+0.01 (the Standard method; its coefficient is kinematic, m^2/s, not vidfluid's Pa s), Akinci 2012
+boundaries. ``OUT.npz``: ``time`` (F,), ``offsets``
 (F + 1,) and ``position`` (sum, 3) of the fluid at every output frame (t = k / fps).
 """
 from __future__ import annotations
