@@ -210,6 +210,29 @@ def test_usd_without_usd_core_is_a_one_line_error(demo_chain, tmp_path, invoke, 
     assert not out.exists()
 
 
+def test_a_failing_usd_writer_process_is_exit_1_quoting_it(demo_chain, tmp_path, invoke,
+                                                            monkeypatch):
+    """The file is written by a child process (store/usdfile.py, UsdSceneProcess): when it
+    fails, the stage fails with its error in one line, and leaves no OUTDIR and no process."""
+    import multiprocessing
+    from vidfluid_cli.store import meshdir
+
+    def broken(path):
+        raise ValueError(f"{path}: cannot read this")
+    monkeypatch.setattr(meshdir, "read_ply", broken)  # the forked writer inherits it
+    if multiprocessing.get_start_method() != "fork":
+        pytest.skip("the writer process is not forked here: a patch would not reach it")
+    out = tmp_path / "mesh"
+    res = invoke("mesh", demo_chain["SIM.h5"], "-o", out, "--config", demo_chain["config"],
+                 "--usd", "--no-render")
+    assert res.exit_code == 1, res.output
+    err = res.stderr.strip().splitlines()[-1]  # after the stage's progress lines
+    assert err.startswith("vidfluid: error: scene.usdc: the USD writer process failed"), err
+    assert "ValueError" in err and "cannot read this" in err and "Traceback" not in res.stderr
+    assert not out.exists()
+    assert not multiprocessing.active_children()
+
+
 def test_solid_names_usd_cannot_spell(tmp_path):
     """Names the scene allows but USD prim names do not ('-', a leading digit) still export, each
     to its own prim, with the original name kept."""

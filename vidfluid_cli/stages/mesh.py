@@ -35,12 +35,11 @@ from ..store import (describe_inputs, find_upstream, load_mesh, open_stage,
                      remove_dead_temporaries, require_finite, upstream_attr)
 from ..store.meshdir import replace_dir, should_write_dir, temp_dir, write_manifest, write_ply
 from ..store.simfile import read_solids
-from ..store.usdfile import UsdSceneWriter, require_usd
+from ..store.usdfile import UsdSceneProcess, require_usd
 from ..surface.field import zhu_bridson_field
 from ..surface.marching import marching_cubes
 from ..surface.render import SOLID, WATER, Camera, SceneMesh, Shading, paper_camera, render
 from ..surface.solids import body_mesh, posed_vertices
-from ..surface.velocity import vertex_velocity
 from . import StageResult
 
 #: Bytes per field-grid node: the splat sums (4 float32), phi (float32) and the marching cubes'
@@ -301,12 +300,13 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading,
     try:
         if mcfg.usd:
             t0 = time.perf_counter()
-            usd = UsdSceneWriter(out / "scene.usdc", fps=sim.fps, n_frames=n_frames,
-                                 particle_radius=radius,
-                                 camera=dict(position=camera.position, target=camera.target,
-                                             fov_deg=camera.fov_deg, width=camera.width,
-                                             height=camera.height),
-                                 water_color=shading.water, solid_color=shading.solid)
+            # written by a child process beside this loop (store/usdfile.py says why)
+            usd = UsdSceneProcess(out / "scene.usdc", kernel_radius=kernel, fps=sim.fps,
+                                  n_frames=n_frames, particle_radius=radius,
+                                  camera=dict(position=camera.position, target=camera.target,
+                                              fov_deg=camera.fov_deg, width=camera.width,
+                                              height=camera.height),
+                                  water_color=shading.water, solid_color=shading.solid)
             for s in solids:
                 usd.add_solid(s["name"], s["mesh"].vertices, s["mesh"].faces, s["mesh"].normals,
                               s["position"], s["orientation"], color=shading.solid,
@@ -341,14 +341,10 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading,
             timing["write"] += t3 - t2
             stats.append(dict(particles=int(len(pos)), vertices=int(len(verts)),
                               triangles=int(len(faces))))
-            if usd is not None:
-                vel = np.asarray(sim["velocity"][sl])
-                origin = (np.asarray(sim["origin"][sl]) if "origin" in sim
-                          else np.zeros(len(pos), np.uint8))
-                usd.add_frame(k, water_vertices=verts, water_faces=faces, water_normals=normals,
-                              water_velocity=vertex_velocity(verts, pos, vel,
-                                                             kernel_radius=kernel),
-                              particles=stored, particle_velocity=vel, origin=origin)
+            if usd is not None:  # after write_ply: the writer reads fluid_%05d.ply
+                usd.add_frame(k, particles=stored, particle_velocity=sim["velocity"][sl],
+                              origin=(sim["origin"][sl] if "origin" in sim
+                                      else np.zeros(len(pos), np.uint8)))
                 t_usd = time.perf_counter()
                 timing["usd"] += t_usd - t3
                 t3 = t_usd
@@ -363,8 +359,9 @@ def _mesh_all(sim, input_path: Path, out: Path, mcfg, shading: Shading,
         if usd is not None:
             t0 = time.perf_counter()
             usd.save()
-            usd = None
             timing["usd"] += time.perf_counter() - t0
+            timing["usd_process_cpu"] = usd.cpu_seconds
+            usd = None
         render_seconds = None
         if mcfg.render and blender is not None:
             render_seconds = _render_blender(blender, out, mcfg, camera, shading, n_frames,

@@ -107,3 +107,67 @@ def write_ply(path: Path, verts: np.ndarray, faces: np.ndarray, normals: np.ndar
                            process=False)
     Path(path).write_bytes(trimesh.exchange.ply.export_ply(mesh, encoding="binary",
                                                           include_attributes=True))
+
+
+#: the vertex and face records :func:`write_ply` writes (trimesh's binary PLY with normals)
+_PLY_VERTEX = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                        ("nx", "<f4"), ("ny", "<f4"), ("nz", "<f4")])
+_PLY_FACE = np.dtype([("n", "u1"), ("i", "<i4", (3,))])
+_PLY_VERTEX_PROPS = ["property float x", "property float y", "property float z",
+                     "property float nx", "property float ny", "property float nz"]
+
+
+def read_ply(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The arrays :func:`write_ply` wrote, read back without trimesh (a header check and two
+    ``numpy.frombuffer`` views: ~0.3 ms for the demo's 24k vertices).
+
+    Parameters
+    ----------
+    path : Path
+        A ``.ply`` file written by :func:`write_ply`.
+
+    Returns
+    -------
+    verts : (V, 3) float32
+        m.
+    faces : (F, 3) int32
+        Triangles.
+    normals : (V, 3) float32
+        Unit vertex normals.
+
+    Raises
+    ------
+    ValueError
+        The file is not laid out as :func:`write_ply` writes it (another writer's PLY).
+    """
+    data = Path(path).read_bytes()
+    end = data.find(b"end_header\n")
+    if not data.startswith(b"ply\n") or end < 0:
+        raise ValueError(f"{path}: not a binary PLY file")
+    header = [ln.strip() for ln in data[:end].decode("ascii", "replace").splitlines()]
+    header = [ln for ln in header if ln and not ln.startswith("comment")]
+    counts, props, element = {}, {}, None
+    for ln in header[1:]:
+        word = ln.split()
+        if word[0] == "element":
+            element = word[1]
+            counts[element], props[element] = int(word[2]), []
+        elif word[0] == "property" and element is not None:
+            props[element].append(" ".join(word))
+        elif ln != "format binary_little_endian 1.0":
+            raise ValueError(f"{path}: unexpected PLY header line {ln!r}")
+    nv, nf = counts.get("vertex", 0), counts.get("face", 0)
+    vprops = props.get("vertex", [])
+    if (nv and vprops != _PLY_VERTEX_PROPS) or (nf and props.get("face") !=
+                                                  ["property list uchar int vertex_indices"]):
+        raise ValueError(f"{path}: PLY properties {props} are not write_ply's")
+    body = end + len(b"end_header\n")
+    vdtype = _PLY_VERTEX if vprops == _PLY_VERTEX_PROPS else np.dtype(
+        [(p.split()[-1], "<f4") for p in vprops])
+    v = np.frombuffer(data, vdtype, nv, offset=body)
+    f = np.frombuffer(data, _PLY_FACE, nf, offset=body + nv * vdtype.itemsize)
+    if nf and not (f["n"] == 3).all():
+        raise ValueError(f"{path}: not a triangle mesh")
+    flat = v.view("<f4").reshape(nv, -1) if nv else np.zeros((0, 6), np.float32)
+    return (np.ascontiguousarray(flat[:, :3]), np.ascontiguousarray(f["i"]),
+            np.ascontiguousarray(flat[:, 3:6]) if nv else np.zeros((0, 3), np.float32))

@@ -22,18 +22,24 @@ k / fps seconds, ``timeCodesPerSecond`` = ``framesPerSecond`` = the clip's fps):
     /World/Looks/{Water,Solid}  UsdPreviewSurface materials (water: IOR 1.33, partly opaque)
 
 The file is written under a temporary name beside its path (ending ``.usdc``, so USD picks the
-crate format) and renamed into place when complete.
+crate format) and renamed into place when complete. A crate file is saved every
+:data:`SAVE_EVERY` frames while the frames come: USD's crate writer appends the new values to
+the file it saved before and rewrites only its table of contents, so the last save writes the
+last few frames instead of the whole file (demo: 0.02-0.06 s instead of 0.10-0.25 s, the same
+45.6 MB file).
 """
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
+import time
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, RunFailure
 
 #: the install hint every "no USD library" message gives
 INSTALL_HINT = "pip install 'vidfluid[usd]' (the usd-core package)"
@@ -42,16 +48,30 @@ INSTALL_HINT = "pip install 'vidfluid[usd]' (the usd-core package)"
 #: length matters (it fixes the field of view)
 APERTURE = 24.0
 
+#: frames between two saves of a crate file (about 9 MB of the demo's arrays each)
+SAVE_EVERY = 8
 
-def require_usd(where: str = "mesh.usd") -> Any:
-    """The ``pxr`` package, or a one-line :class:`ConfigError` (exit 2) saying how to get it."""
+#: niceness of the writer process: it should take the core the stage leaves idle, not the one
+#: the stage's parallel kernels want (at nice 10 Linux gives it a tenth of a contended core)
+NICE = 10
+
+_serial = iter(range(1 << 62))  # distinct temporary names for writers of one process
+
+
+def require_usd(where: str = "mesh.usd") -> None:
+    """A one-line :class:`ConfigError` (exit 2) saying how to get USD, unless ``pxr`` is there.
+
+    Looks the package up without importing it: the import (~0.1-0.15 s, mostly its one 54 MB
+    shared library) is paid by the process that writes the file (:class:`UsdSceneProcess`), not
+    by the stage that asks.
+    """
     try:
-        import pxr  # noqa: F401
-        from pxr import Usd  # noqa: F401
-    except ImportError:
+        found = importlib.util.find_spec("pxr") is not None
+    except (ImportError, ValueError):
+        found = False
+    if not found:
         raise ConfigError(f"{where}: writing USD needs the USD Python library: "
-                          f"{INSTALL_HINT}") from None
-    return pxr
+                          f"{INSTALL_HINT}")
 
 
 def _vec3f(a: np.ndarray):
@@ -124,10 +144,16 @@ class UsdSceneWriter:
         from pxr import Gf, Sdf, Usd, UsdGeom, UsdShade
 
         self.path = Path(path)
-        self._tmp = self.path.with_name(f".{self.path.stem}.{os.getpid()}.tmp{self.path.suffix}")
-        # authored in memory (an anonymous layer: nothing registered under the file's name, so
-        # a second export in the same process starts clean) and exported once in save()
-        self.stage = stage = Usd.Stage.Open(Sdf.Layer.CreateAnonymous(".usdc"))
+        self._tmp = self.path.with_name(f".{self.path.stem}.{os.getpid()}.{next(_serial)}"
+                                        f".tmp{self.path.suffix}")
+        # authored into the temporary file itself (a crate file is saved along the way, see
+        # SAVE_EVERY) under a name no other writer uses, renamed into place by save()
+        self._layer = Sdf.Layer.CreateNew(str(self._tmp))
+        if self._layer is None:
+            raise OSError(f"{self._tmp}: USD could not create the file")
+        self._incremental = self.path.suffix == ".usdc"
+        self._unsaved = 0
+        self.stage = stage = Usd.Stage.Open(self._layer)
         UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
         UsdGeom.SetStageMetersPerUnit(stage, 1.0)
         stage.SetTimeCodesPerSecond(float(fps))
@@ -270,6 +296,14 @@ class UsdSceneWriter:
         with Sdf.ChangeBlock():  # one change notice for the frame's ten values, not ten
             self._author_frame(k, water_vertices, water_faces, water_normals, water_velocity,
                                particles, particle_velocity, origin)
+        self._unsaved += 1
+        if self._incremental and self._unsaved >= SAVE_EVERY:
+            self._save_layer()
+            self._unsaved = 0
+
+    def _save_layer(self) -> None:
+        if not self._layer.Save():
+            raise OSError(f"{self.path}: USD could not write the file")
 
     def _author_frame(self, k, water_vertices, water_faces, water_normals, water_velocity,
                       particles, particle_velocity, origin) -> None:
@@ -289,8 +323,7 @@ class UsdSceneWriter:
     def save(self) -> Path:
         """Write the file and rename it into place; returns its path."""
         try:
-            if not self.stage.GetRootLayer().Export(str(self._tmp)):
-                raise OSError(f"{self.path}: USD could not write the file")
+            self._save_layer()
             os.replace(self._tmp, self.path)
         finally:
             self._tmp.unlink(missing_ok=True)
@@ -304,3 +337,183 @@ class UsdSceneWriter:
 def _float_array(values: Sequence[float]):
     from pxr import Vt
     return Vt.FloatArray([float(v) for v in values])
+
+
+class UsdSceneProcess:
+    """:class:`UsdSceneWriter` in a child process, beside the ``mesh`` stage's loop.
+
+    Why a process: written in the stage's own process, the USD file cost the demo's stage about
+    a fifth of its time (the ``pxr`` import ~0.1-0.15 s, the vertex velocities ~0.1 s, USD's
+    element-by-element array copies ~0.1 s, the crate file ~0.1 s), all of it holding the GIL,
+    so a thread could not overlap it, while the stage keeps about one of the 2 cores busy.
+
+    The child is forked where the platform forks (Linux), so it starts with the stage's
+    modules and numba's compiled kernels already loaded (a fresh interpreter spent ~0.9 s of
+    CPU importing them and loading numba's cache) and imports only ``pxr``; it uses no thread,
+    HDF5 handle or lock of the parent. Per frame the stage sends the frame index and the
+    particles it read from SIM.h5 (positions, velocities, origins: ~0.2 MB through a pipe
+    widened to 1 MB, so the stage does not wait for a busy child); the child reads the water
+    from the ``fluid_%05d.ply`` the stage has just written (:func:`.meshdir.read_ply`: the very
+    arrays :func:`.meshdir.write_ply` got), computes the vertex velocities
+    (:func:`vidfluid_cli.surface.velocity.vertex_velocity`) and authors the frame. The stage
+    pays the fork, the pipe and, at :meth:`save`, what the child has left: the last frames and
+    the last save (:data:`SAVE_EVERY`).
+
+    Parameters
+    ----------
+    path : Path
+        The ``.usdc`` file; the PLY files are read from its folder.
+    kernel_radius : float
+        h of the vertex velocities' kernel, m (the surface field's).
+    **writer_args
+        :class:`UsdSceneWriter`'s keyword arguments (``fps``, ``n_frames``, ...).
+    """
+
+    def __init__(self, path: str | os.PathLike, *, kernel_radius: float,
+                 **writer_args: Any) -> None:
+        import multiprocessing
+
+        require_usd()
+        self.path = Path(path)
+        self.cpu_seconds: float | None = None
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        calls_in, self._calls = ctx.Pipe(duplex=False)
+        self._replies, reply_out = ctx.Pipe(duplex=False)
+        _widen_pipe(self._calls.fileno())
+        self._proc = ctx.Process(target=_serve, args=(calls_in, reply_out, self._calls),
+                                 name="vidfluid-usd", daemon=True)
+        self._proc.start()
+        calls_in.close()
+        reply_out.close()
+        self._send("init", dict(path=str(self.path), kernel_radius=float(kernel_radius),
+                                **writer_args))
+
+    def _send(self, op: str, args: dict[str, Any]) -> None:
+        try:
+            self._calls.send((op, args))
+        except OSError:  # the child is gone: say why
+            self._fail()
+
+    def add_solid(self, name: str, vertices: np.ndarray, faces: np.ndarray,
+                  normals: np.ndarray, positions: np.ndarray, orientations: np.ndarray, *,
+                  color: Sequence[float], flat: bool = False) -> None:
+        """:meth:`UsdSceneWriter.add_solid`, in the child (a few kB: the body mesh, the poses)."""
+        self._send("add_solid", dict(name=name, vertices=np.asarray(vertices),
+                                     faces=np.asarray(faces), normals=np.asarray(normals),
+                                     positions=np.asarray(positions),
+                                     orientations=np.asarray(orientations),
+                                     color=tuple(map(float, color)), flat=bool(flat)))
+
+    def add_frame(self, k: int, *, particles: np.ndarray, particle_velocity: np.ndarray,
+                  origin: np.ndarray) -> None:
+        """Frame ``k``: the water from ``fluid_%05d.ply`` (written by now), the particles given.
+
+        Parameters
+        ----------
+        k : int
+            Output frame (time code).
+        particles, particle_velocity : (N, 3) float32
+            World m, m/s (as SIM.h5 stores them).
+        origin : (N,) int
+            SIM.h5 ``origin``.
+        """
+        self._send("add_frame", dict(k=int(k), particles=np.asarray(particles),
+                                     particle_velocity=np.asarray(particle_velocity),
+                                     origin=np.asarray(origin)))
+
+    def save(self) -> Path:
+        """Wait for the child to write the file (renamed into place); returns its path.
+
+        Raises
+        ------
+        RunFailure
+            The child failed; the message quotes its error.
+        """
+        self._send("save", {})
+        self._calls.close()
+        reply = self._reply()
+        self._proc.join()
+        if reply[0] != "ok":
+            self._fail(reply)
+        self.cpu_seconds = float(reply[1])
+        return self.path
+
+    def _reply(self) -> tuple[str, Any]:
+        try:
+            return self._replies.recv()
+        except (EOFError, OSError):
+            return ("error", "it ended without a word")
+
+    def _fail(self, reply: tuple[str, Any] | None = None) -> None:
+        if reply is None:
+            self._proc.join(5.0)
+            reply = self._reply() if self._replies.poll(0) else ("error", "it ended")
+        self.discard()
+        raise RunFailure(f"{self.path.name}: the USD writer process failed (exit "
+                         f"{self._proc.exitcode}): {reply[1]}")
+
+    def discard(self) -> None:
+        """Stop the child and drop its temporary file (after a failure)."""
+        if self._proc.is_alive():
+            self._proc.kill()
+        self._proc.join()
+        for conn in (self._calls, self._replies):
+            conn.close()
+        for tmp in self.path.parent.glob(f".{self.path.stem}.*.tmp{self.path.suffix}"):
+            tmp.unlink(missing_ok=True)
+
+
+def _widen_pipe(fd: int, size: int = 1 << 20) -> None:
+    """Give a pipe a 1 MB buffer (Linux's default limit; 64 kB otherwise), where Linux allows."""
+    try:
+        import fcntl
+        fcntl.fcntl(fd, getattr(fcntl, "F_SETPIPE_SZ", 1031), size)
+    except (ImportError, OSError):
+        pass  # another system, or a lower limit: the sender waits a little more
+
+
+def _serve(calls, replies, parent_end) -> None:
+    """The child of :class:`UsdSceneProcess`: ``(op, args)`` calls on ``calls``.
+
+    ``init`` makes the writer, ``add_solid`` and ``add_frame`` author, ``save`` writes the
+    file and answers ``("ok", cpu_seconds)``; any error answers ``("error", text)``.
+    """
+    from .meshdir import read_ply
+    from ..surface.velocity import vertex_velocity
+
+    if parent_end is not None:
+        parent_end.close()  # a forked child holds the stage's end too: EOF needs it closed
+    if NICE:
+        try:
+            os.nice(NICE)
+        except (AttributeError, OSError):
+            pass
+    try:
+        while True:
+            op, args = calls.recv()
+            if op == "init":
+                kernel = args.pop("kernel_radius")
+                writer = UsdSceneWriter(args.pop("path"), **args)
+            elif op == "add_solid":
+                writer.add_solid(**args)
+            elif op == "add_frame":
+                k = args.pop("k")
+                verts, faces, normals = read_ply(writer.path.with_name(f"fluid_{k:05d}.ply"))
+                pos = args["particles"]
+                writer.add_frame(k, water_vertices=verts, water_faces=faces,
+                                 water_normals=normals,
+                                 water_velocity=vertex_velocity(
+                                     verts, pos.astype(np.float64), args["particle_velocity"],
+                                     kernel_radius=kernel), **args)
+            elif op == "save":
+                writer.save()
+                replies.send(("ok", time.process_time()))
+                return
+            else:
+                raise ValueError(f"unknown call {op!r}")
+    except BaseException as e:  # noqa: BLE001 - every failure goes back to the stage
+        if "writer" in locals():
+            writer.discard()
+        replies.send(("error", f"{type(e).__name__}: {e}"))
+        raise SystemExit(1)

@@ -30,7 +30,6 @@ import math
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 #: grid nodes per kernel radius h (node spacing h / NODES_PER_H); 3 halves the difference from
 #: the per-vertex average and doubles the cost
@@ -164,6 +163,9 @@ def vertex_velocity(vertices: np.ndarray, positions: np.ndarray, velocities: np.
     found = np.zeros(len(vertices), np.bool_)
     _interpolate(vertices, origin, cell, acc, out, found)
     if not found.all():
+        # imported here: scipy.spatial is 0.2 s of the USD writer process's start, and a
+        # surface meshed with the same h never gets here
+        from scipy.spatial import cKDTree
         _, nearest = cKDTree(positions).query(vertices[~found], k=1)
         out[~found] = velocities[nearest]
     return out.astype(np.float32)
