@@ -4,7 +4,9 @@ takes less than 10 % of the mesh stage's time").
 Each run is a fresh Python process (so the USD library's import, which ``mesh.run`` does when
 ``mesh.usd`` is on, is paid as a user pays it) timing ``mesh.run`` on the demo's SIM.h5 with the
 demo's config, USD on and off alternately; the stage's wall time and its ``timing_s.usd`` (the
-per-frame USD work and the file) are taken from each run. The demo is made first when
+time the stage spends in its USD calls: starting the writer process, handing it each frame's
+particles, waiting for the last frames and the last save) and ``timing_s.usd_process_cpu`` (the
+writer process's own CPU seconds, spent beside the stage) are taken from each run. The demo is made first when
 ``--workdir`` holds none (``vidfluid synth`` + ``vidfluid run configs/demo.yaml``, as ``make demo``).
 
 Run: ``.venv/bin/python -m benchmarks.bench_export_usd [--workdir demo] [--rounds 3]`` (writes the
@@ -83,16 +85,20 @@ def main(argv=None) -> None:
           f"{args.rounds}`. Machine: {machine()}; NUMBA_NUM_THREADS="
           f"{os.environ.get('NUMBA_NUM_THREADS', 'all')}. The demo's `mesh` stage (40 frames, "
           "configs/demo.yaml: preview render on), each run a fresh process timing `mesh.run` "
-          "(the USD library's import included when USD is on), USD off and on alternately; "
+          "(the USD file written by its child process, store/usdfile.py), USD off and on "
+          "alternately; "
           f"`scene.usdc` {size / 1e6:.1f} MB.", "",
           "| round | stage, USD off (load) | stage, USD on (load) | `timing_s.usd` | "
-          "USD's share of the stage (on - off) / on |", "|---|---|---|---|---|"]
+          "writer process CPU | USD's share of the stage (on - off) / on |",
+          "|---|---|---|---|---|---|"]
     for k, ((off, on), s) in enumerate(zip(rows, share)):
         md.append(f"| {k + 1} | {off['wall']:.2f} s ({off['load']:.1f}) | {on['wall']:.2f} s "
-                  f"({on['load']:.1f}) | {on['timing']['usd']:.3f} s | {100 * s:.0f} % |")
+                  f"({on['load']:.1f}) | {on['timing']['usd']:.3f} s | "
+                  f"{on['timing'].get('usd_process_cpu', 0.0):.2f} s | {100 * s:.0f} % |")
     md.append(f"| median | {median(o['wall'] for o, _ in rows):.2f} s | "
               f"{median(o['wall'] for _, o in rows):.2f} s | "
               f"{median(o['timing']['usd'] for _, o in rows):.3f} s | "
+              f"{median(o['timing'].get('usd_process_cpu', 0.0) for _, o in rows):.2f} s | "
               f"**{100 * median(share):.0f} %** |")
     print("\n".join(md))
     if not args.no_write:
