@@ -51,10 +51,6 @@ APERTURE = 24.0
 #: frames between two saves of a crate file (about 9 MB of the demo's arrays each)
 SAVE_EVERY = 8
 
-#: niceness of the writer process: it should take the core the stage leaves idle, not the one
-#: the stage's parallel kernels want (at nice 10 Linux gives it a tenth of a contended core)
-NICE = 10
-
 _serial = iter(range(1 << 62))  # distinct temporary names for writers of one process
 
 
@@ -371,13 +367,30 @@ class UsdSceneProcess:
 
     def __init__(self, path: str | os.PathLike, *, kernel_radius: float,
                  **writer_args: Any) -> None:
-        import multiprocessing
-
         require_usd()
         self.path = Path(path)
         self.cpu_seconds: float | None = None
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
+        self._proc = None
+        self._pending: list[tuple[str, dict[str, Any]]] = []
+        self._send("init", dict(path=str(self.path), kernel_radius=float(kernel_radius),
+                                **writer_args))
+
+    def _start(self) -> None:
+        """Fork (or spawn) the child and hand it the calls made so far.
+
+        Called by the first :meth:`add_frame`: by then the stage has loaded numba and its
+        kernels for the frame, which the forked child inherits with the two kernels of the
+        vertex velocities, loaded here first (a child that loads them itself initialises numba
+        again: ~0.8 s of CPU).
+        """
+        import multiprocessing
+
+        fork = "fork" in multiprocessing.get_all_start_methods()
+        if fork:
+            from ..surface.velocity import vertex_velocity
+            one = np.zeros((1, 3))
+            vertex_velocity(one, one, one, kernel_radius=1.0)
+        ctx = multiprocessing.get_context("fork" if fork else "spawn")
         calls_in, self._calls = ctx.Pipe(duplex=False)
         self._replies, reply_out = ctx.Pipe(duplex=False)
         _widen_pipe(self._calls.fileno())
@@ -386,10 +399,14 @@ class UsdSceneProcess:
         self._proc.start()
         calls_in.close()
         reply_out.close()
-        self._send("init", dict(path=str(self.path), kernel_radius=float(kernel_radius),
-                                **writer_args))
+        pending, self._pending = self._pending, []
+        for op, args in pending:
+            self._send(op, args)
 
     def _send(self, op: str, args: dict[str, Any]) -> None:
+        if self._proc is None:
+            self._pending.append((op, args))
+            return
         try:
             self._calls.send((op, args))
         except OSError:  # the child is gone: say why
@@ -418,6 +435,8 @@ class UsdSceneProcess:
         origin : (N,) int
             SIM.h5 ``origin``.
         """
+        if self._proc is None:
+            self._start()
         self._send("add_frame", dict(k=int(k), particles=np.asarray(particles),
                                      particle_velocity=np.asarray(particle_velocity),
                                      origin=np.asarray(origin)))
@@ -430,6 +449,8 @@ class UsdSceneProcess:
         RunFailure
             The child failed; the message quotes its error.
         """
+        if self._proc is None:
+            self._start()
         self._send("save", {})
         self._calls.close()
         reply = self._reply()
@@ -455,11 +476,12 @@ class UsdSceneProcess:
 
     def discard(self) -> None:
         """Stop the child and drop its temporary file (after a failure)."""
-        if self._proc.is_alive():
-            self._proc.kill()
-        self._proc.join()
-        for conn in (self._calls, self._replies):
-            conn.close()
+        if self._proc is not None:
+            if self._proc.is_alive():
+                self._proc.kill()
+            self._proc.join()
+            for conn in (self._calls, self._replies):
+                conn.close()
         for tmp in self.path.parent.glob(f".{self.path.stem}.*.tmp{self.path.suffix}"):
             tmp.unlink(missing_ok=True)
 
@@ -484,11 +506,6 @@ def _serve(calls, replies, parent_end) -> None:
 
     if parent_end is not None:
         parent_end.close()  # a forked child holds the stage's end too: EOF needs it closed
-    if NICE:
-        try:
-            os.nice(NICE)
-        except (AttributeError, OSError):
-            pass
     try:
         while True:
             op, args = calls.recv()
