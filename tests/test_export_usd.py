@@ -233,6 +233,37 @@ def test_a_failing_usd_writer_process_is_exit_1_quoting_it(demo_chain, tmp_path,
     assert not multiprocessing.active_children()
 
 
+def _write_two_frames(folder):
+    """UsdSceneProcess driven by hand: two frames of a random mesh and particles."""
+    from vidfluid_cli.store.meshdir import write_ply
+    from vidfluid_cli.store.usdfile import UsdSceneProcess
+    rng = np.random.default_rng(0)
+    w = UsdSceneProcess(folder / "scene.usdc", kernel_radius=0.3, fps=10.0, n_frames=2,
+                        particle_radius=0.01)
+    for k in range(2):
+        v = rng.random((30, 3)).astype(np.float32)
+        write_ply(folder / f"fluid_{k:05d}.ply", v, rng.integers(0, 30, (20, 3)), v)
+        p = rng.random((50, 3)).astype(np.float32)
+        w.add_frame(k, particles=p, particle_velocity=p, origin=np.full(50, 2, np.uint8))
+    w.save()
+    return w.cpu_seconds
+
+
+def test_writer_in_a_daemonic_process_writes_in_that_process(tmp_path):
+    """A daemonic process (a multiprocessing pool's worker) may not start children: the file is
+    then written in that process, the same file."""
+    import multiprocessing
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        cpu = pool.apply(_write_two_frames, (tmp_path,))
+    assert cpu == 0.0  # no writer process: its CPU is the caller's
+    stage = Usd.Stage.Open(str(tmp_path / "scene.usdc"))
+    assert stage.GetPrimAtPath("/World/Water").GetAttribute("points").GetTimeSamples() == [0, 1]
+    origin = stage.GetPrimAtPath("/World/Particles").GetAttribute("primvars:origin").Get(1)
+    assert list(origin) == [2] * 50
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fluid_00000.ply", "fluid_00001.ply",
+                                                         "scene.usdc"]
+
+
 def test_solid_names_usd_cannot_spell(tmp_path):
     """Names the scene allows but USD prim names do not ('-', a leading digit) still export, each
     to its own prim, with the original name kept."""

@@ -370,7 +370,7 @@ class UsdSceneProcess:
         require_usd()
         self.path = Path(path)
         self.cpu_seconds: float | None = None
-        self._proc = None
+        self._proc = self._local = None
         self._pending: list[tuple[str, dict[str, Any]]] = []
         self._send("init", dict(path=str(self.path), kernel_radius=float(kernel_radius),
                                 **writer_args))
@@ -385,6 +385,13 @@ class UsdSceneProcess:
         """
         import multiprocessing
 
+        if multiprocessing.current_process().daemon:
+            # a daemonic process may not have children: write in this process instead
+            self._local = _Calls()
+            for op, args in self._pending:
+                self._local(op, args)
+            self._pending = []
+            return
         fork = "fork" in multiprocessing.get_all_start_methods()
         if fork:
             from ..surface.velocity import vertex_velocity
@@ -404,6 +411,9 @@ class UsdSceneProcess:
             self._send(op, args)
 
     def _send(self, op: str, args: dict[str, Any]) -> None:
+        if self._local is not None:
+            self._local(op, args)
+            return
         if self._proc is None:
             self._pending.append((op, args))
             return
@@ -435,7 +445,7 @@ class UsdSceneProcess:
         origin : (N,) int
             SIM.h5 ``origin``.
         """
-        if self._proc is None:
+        if self._proc is None and self._local is None:
             self._start()
         self._send("add_frame", dict(k=int(k), particles=np.asarray(particles),
                                      particle_velocity=np.asarray(particle_velocity),
@@ -449,8 +459,12 @@ class UsdSceneProcess:
         RunFailure
             The child failed; the message quotes its error.
         """
-        if self._proc is None:
+        if self._proc is None and self._local is None:
             self._start()
+        if self._local is not None:
+            self._local("save", {})
+            self.cpu_seconds = 0.0  # spent in this process, inside timing_s.usd
+            return self.path
         self._send("save", {})
         self._calls.close()
         reply = self._reply()
@@ -476,7 +490,9 @@ class UsdSceneProcess:
 
     def discard(self) -> None:
         """Stop the child and drop its temporary file (after a failure)."""
-        if self._proc is not None:
+        if self._local is not None:
+            self._local.discard()
+        elif self._proc is not None:
             if self._proc.is_alive():
                 self._proc.kill()
             self._proc.join()
@@ -495,42 +511,58 @@ def _widen_pipe(fd: int, size: int = 1 << 20) -> None:
         pass  # another system, or a lower limit: the sender waits a little more
 
 
+class _Calls:
+    """What the writer process does with each call: ``init`` makes the writer, ``add_solid``
+    and ``add_frame`` author (the water from the frame's PLY file, its vertex velocities from
+    the particles), ``save`` writes the file."""
+
+    def __init__(self) -> None:
+        self.writer: UsdSceneWriter | None = None
+        self.kernel = 0.0
+
+    def __call__(self, op: str, args: dict[str, Any]) -> None:
+        from .meshdir import read_ply
+        from ..surface.velocity import vertex_velocity
+
+        if op == "init":
+            self.kernel = args.pop("kernel_radius")
+            self.writer = UsdSceneWriter(args.pop("path"), **args)
+        elif op == "add_solid":
+            self.writer.add_solid(**args)
+        elif op == "add_frame":
+            k = args.pop("k")
+            verts, faces, normals = read_ply(self.writer.path.with_name(f"fluid_{k:05d}.ply"))
+            pos = args["particles"]
+            self.writer.add_frame(k, water_vertices=verts, water_faces=faces,
+                                  water_normals=normals,
+                                  water_velocity=vertex_velocity(
+                                      verts, pos.astype(np.float64), args["particle_velocity"],
+                                      kernel_radius=self.kernel), **args)
+        elif op == "save":
+            self.writer.save()
+        else:
+            raise ValueError(f"unknown call {op!r}")
+
+    def discard(self) -> None:
+        if self.writer is not None:
+            self.writer.discard()
+
+
 def _serve(calls, replies, parent_end) -> None:
-    """The child of :class:`UsdSceneProcess`: ``(op, args)`` calls on ``calls``.
-
-    ``init`` makes the writer, ``add_solid`` and ``add_frame`` author, ``save`` writes the
-    file and answers ``("ok", cpu_seconds)``; any error answers ``("error", text)``.
+    """The child of :class:`UsdSceneProcess`: ``(op, args)`` calls on ``calls`` (see
+    :class:`_Calls`); ``save`` answers ``("ok", cpu_seconds)``, any error ``("error", text)``.
     """
-    from .meshdir import read_ply
-    from ..surface.velocity import vertex_velocity
-
     if parent_end is not None:
         parent_end.close()  # a forked child holds the stage's end too: EOF needs it closed
+    handle = _Calls()
     try:
         while True:
             op, args = calls.recv()
-            if op == "init":
-                kernel = args.pop("kernel_radius")
-                writer = UsdSceneWriter(args.pop("path"), **args)
-            elif op == "add_solid":
-                writer.add_solid(**args)
-            elif op == "add_frame":
-                k = args.pop("k")
-                verts, faces, normals = read_ply(writer.path.with_name(f"fluid_{k:05d}.ply"))
-                pos = args["particles"]
-                writer.add_frame(k, water_vertices=verts, water_faces=faces,
-                                 water_normals=normals,
-                                 water_velocity=vertex_velocity(
-                                     verts, pos.astype(np.float64), args["particle_velocity"],
-                                     kernel_radius=kernel), **args)
-            elif op == "save":
-                writer.save()
+            handle(op, args)
+            if op == "save":
                 replies.send(("ok", time.process_time()))
                 return
-            else:
-                raise ValueError(f"unknown call {op!r}")
     except BaseException as e:  # noqa: BLE001 - every failure goes back to the stage
-        if "writer" in locals():
-            writer.discard()
+        handle.discard()
         replies.send(("error", f"{type(e).__name__}: {e}"))
         raise SystemExit(1)
