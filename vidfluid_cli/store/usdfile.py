@@ -30,6 +30,7 @@ last few frames instead of the whole file (demo: 0.02-0.06 s instead of 0.10-0.2
 """
 from __future__ import annotations
 
+import gc
 import importlib.util
 import math
 import os
@@ -403,7 +404,14 @@ class UsdSceneProcess:
         _widen_pipe(self._calls.fileno())
         self._proc = ctx.Process(target=_serve, args=(calls_in, reply_out, self._calls),
                                  name="vidfluid-usd", daemon=True)
-        self._proc.start()
+        # the stage's objects frozen out of the child's garbage collector: its collections
+        # would touch every inherited page and copy it (copy-on-write); measured on the demo,
+        # the child's CPU 0.73-0.76 -> 0.65-0.70 s, its minor page faults 37-39k -> 15-27k
+        gc.freeze()
+        try:
+            self._proc.start()
+        finally:
+            gc.unfreeze()
         calls_in.close()
         reply_out.close()
         pending, self._pending = self._pending, []
