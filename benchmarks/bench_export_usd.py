@@ -118,7 +118,7 @@ def main(argv=None) -> None:
     share = [(on["wall"] - off["wall"]) / on["wall"] for off, on in rows]
     md = ["Command: `.venv/bin/python -m benchmarks.bench_export_usd --rounds "
           f"{args.rounds}" + (f" --compare {args.compare}" if args.compare else "")
-          + "`. Machine: {machine()}; NUMBA_NUM_THREADS="
+          + f"`. Machine: {machine()}; NUMBA_NUM_THREADS="
           f"{os.environ.get('NUMBA_NUM_THREADS', 'all')}. The demo's `mesh` stage (40 frames, "
           "configs/demo.yaml: preview render on), each run a fresh process timing `mesh.run` "
           "(the USD file written by its child process, store/usdfile.py), USD off and on "
