@@ -345,8 +345,9 @@ class UsdSceneProcess:
     so a thread could not overlap it, while the stage keeps about one of the 2 cores busy.
 
     The child is forked where the platform forks (Linux), so it starts with the stage's
-    modules and numba's compiled kernels already loaded (a fresh interpreter spent ~0.9 s of
-    CPU importing them and loading numba's cache) and imports only ``pxr``; it uses no thread,
+    modules and numba's compiled kernels already loaded (a fresh interpreter as the writer
+    spent 1.2-1.5 s of CPU a run, against 0.65-0.79 s forked: the imports and numba's start)
+    and imports only ``pxr``; it uses no thread,
     HDF5 handle or lock of the parent. Per frame the stage sends the frame index and the
     particles it read from SIM.h5 (positions, velocities, origins: ~0.2 MB through a pipe
     widened to 1 MB, so the stage does not wait for a busy child); the child reads the water
@@ -381,8 +382,8 @@ class UsdSceneProcess:
 
         Called by the first :meth:`add_frame`: by then the stage has loaded numba and its
         kernels for the frame, which the forked child inherits with the two kernels of the
-        vertex velocities, loaded here first (a child that loads them itself initialises numba
-        again: ~0.8 s of CPU).
+        vertex velocities, loaded here first (a child that loaded them itself spent ~0.4 s more
+        CPU starting numba: 1.2 s against 0.8 s, demo, load 5).
         """
         import multiprocessing
 
@@ -479,6 +480,7 @@ class UsdSceneProcess:
         self._proc.join()
         if reply[0] != "ok":
             self._fail(reply)
+        self._replies.close()
         self.cpu_seconds = float(reply[1])
         return self.path
 
@@ -572,5 +574,8 @@ def _serve(calls, replies, parent_end) -> None:
                 return
     except BaseException as e:  # noqa: BLE001 - every failure goes back to the stage
         handle.discard()
-        replies.send(("error", f"{type(e).__name__}: {e}"))
+        try:
+            replies.send(("error", f"{type(e).__name__}: {e}"))
+        except OSError:
+            pass  # the stage is gone
         raise SystemExit(1)
