@@ -30,7 +30,10 @@ from ._common import ROOT, machine, write_section
 #: one timed mesh stage in a fresh process: prints its wall seconds and timing_s as JSON
 _ONE_RUN = """
 import json, sys, time
+if sys.argv[5]:  # another revision first: ahead of the working tree (the cwd) and the install
+    sys.path.insert(0, sys.argv[5])
 from pathlib import Path
+import vidfluid_cli
 from vidfluid_cli.config import load_config
 from vidfluid_cli.stages import mesh
 sim, out, config, usd = sys.argv[1], sys.argv[2], sys.argv[3], sys.argv[4] == "1"
@@ -39,7 +42,7 @@ t0 = time.perf_counter()
 mesh.run(Path(sim), Path(out), cfg, usd=usd, overwrite=True)
 wall = time.perf_counter() - t0
 manifest = json.loads((Path(out) / "manifest.json").read_text())
-print(json.dumps(dict(wall=wall, timing=manifest["timing_s"])))
+print(json.dumps(dict(wall=wall, timing=manifest["timing_s"], package=vidfluid_cli.__file__)))
 """
 
 
@@ -72,19 +75,19 @@ def _busy_seconds() -> float:
 
 
 def _one(sim: Path, out: Path, usd: bool, source: Path | None = None) -> dict:
-    env = dict(os.environ)
-    if source is not None:  # another revision's package first on the path
-        env["PYTHONPATH"] = os.pathsep.join([str(source)] + ([env["PYTHONPATH"]]
-                                                             if env.get("PYTHONPATH") else []))
     busy0, own0 = _busy_seconds(), resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     res = subprocess.run([sys.executable, "-c", _ONE_RUN, str(sim), str(out),
-                          str(ROOT / "configs" / "demo.yaml"), "1" if usd else "0"],
-                         check=True, capture_output=True, text=True, cwd=ROOT, env=env)
+                          str(ROOT / "configs" / "demo.yaml"), "1" if usd else "0",
+                          str(Path(source).resolve()) if source is not None else ""],
+                         check=True, capture_output=True, text=True, cwd=ROOT)
     wall = time.perf_counter() - t0
     busy, own = _busy_seconds() - busy0, resource.getrusage(resource.RUSAGE_CHILDREN)
     own_cpu = (own.ru_utime - own0.ru_utime) + (own.ru_stime - own0.ru_stime)
     r = json.loads(res.stdout.strip().splitlines()[-1])
+    want = Path(source).resolve() if source is not None else ROOT
+    if not Path(r["package"]).resolve().is_relative_to(want):  # the run measured what it says
+        raise RuntimeError(f"the run imported {r['package']}, not the package under {want}")
     # what the rest of the machine ran meanwhile, in cores: the CPU the machine was busy minus
     # this run's own (the process and its USD writer)
     r["load"] = max(busy - own_cpu, 0.0) / wall
@@ -105,6 +108,8 @@ def main(argv=None) -> None:
     rows, others = [], []
     with tempfile.TemporaryDirectory(prefix="bench_usd_") as tmp:
         _one(sim, Path(tmp) / "warm", True)  # numba's cache and the page cache, not counted
+        if args.compare:  # the other revision's numba cache too (it compiles on its first run)
+            _one(sim, Path(tmp) / "warm_cmp", True, args.compare)
         for k in range(args.rounds):
             off = _one(sim, Path(tmp) / f"off{k}", False)
             on = _one(sim, Path(tmp) / f"on{k}", True)
