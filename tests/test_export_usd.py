@@ -210,6 +210,60 @@ def test_usd_without_usd_core_is_a_one_line_error(demo_chain, tmp_path, invoke, 
     assert not out.exists()
 
 
+def test_a_failing_usd_writer_process_is_exit_1_quoting_it(demo_chain, tmp_path, invoke,
+                                                            monkeypatch):
+    """The file is written by a child process (store/usdfile.py, UsdSceneProcess): when it
+    fails, the stage fails with its error in one line, and leaves no OUTDIR and no process."""
+    import multiprocessing
+    from vidfluid_cli.store import meshdir
+
+    def broken(path):
+        raise ValueError(f"{path}: cannot read this")
+    monkeypatch.setattr(meshdir, "read_ply", broken)  # the forked writer inherits it
+    if multiprocessing.get_start_method() != "fork":
+        pytest.skip("the writer process is not forked here: a patch would not reach it")
+    out = tmp_path / "mesh"
+    res = invoke("mesh", demo_chain["SIM.h5"], "-o", out, "--config", demo_chain["config"],
+                 "--usd", "--no-render")
+    assert res.exit_code == 1, res.output
+    err = res.stderr.strip().splitlines()[-1]  # after the stage's progress lines
+    assert err.startswith("vidfluid: error: scene.usdc: the USD writer process failed"), err
+    assert "ValueError" in err and "cannot read this" in err and "Traceback" not in res.stderr
+    assert not out.exists()
+    assert not multiprocessing.active_children()
+
+
+def _write_two_frames(folder):
+    """UsdSceneProcess driven by hand: two frames of a random mesh and particles."""
+    from vidfluid_cli.store.meshdir import write_ply
+    from vidfluid_cli.store.usdfile import UsdSceneProcess
+    rng = np.random.default_rng(0)
+    w = UsdSceneProcess(folder / "scene.usdc", kernel_radius=0.3, fps=10.0, n_frames=2,
+                        particle_radius=0.01)
+    for k in range(2):
+        v = rng.random((30, 3)).astype(np.float32)
+        write_ply(folder / f"fluid_{k:05d}.ply", v, rng.integers(0, 30, (20, 3)), v)
+        p = rng.random((50, 3)).astype(np.float32)
+        w.add_frame(k, particles=p, particle_velocity=p, origin=np.full(50, 2, np.uint8))
+    w.save()
+    return w.cpu_seconds
+
+
+def test_writer_in_a_daemonic_process_writes_in_that_process(tmp_path):
+    """A daemonic process (a multiprocessing pool's worker) may not start children: the file is
+    then written in that process, the same file."""
+    import multiprocessing
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        cpu = pool.apply(_write_two_frames, (tmp_path,))
+    assert cpu == 0.0  # no writer process: its CPU is the caller's
+    stage = Usd.Stage.Open(str(tmp_path / "scene.usdc"))
+    assert stage.GetPrimAtPath("/World/Water").GetAttribute("points").GetTimeSamples() == [0, 1]
+    origin = stage.GetPrimAtPath("/World/Particles").GetAttribute("primvars:origin").Get(1)
+    assert list(origin) == [2] * 50
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fluid_00000.ply", "fluid_00001.ply",
+                                                         "scene.usdc"]
+
+
 def test_solid_names_usd_cannot_spell(tmp_path):
     """Names the scene allows but USD prim names do not ('-', a leading digit) still export, each
     to its own prim, with the original name kept."""
