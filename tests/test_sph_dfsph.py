@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 import pytest
 
-from tests.test_sph_physics import front_error, martin_moyce_n2_2
+from tests.test_sph_physics import MovingSolidHook, front_error, martin_moyce_n2_2
 from vidfluid_cli.config import SimulateConfig, load_config
 from vidfluid_cli.scenarios.tank import tank_with_solid
 from vidfluid_cli.scenarios.volumes import dam_break, lattice_block
@@ -220,25 +220,9 @@ def test_reaction_on_solids_balances_fluid():
     solid = lattice_block([0.42, 0.42, 0.42], [0.46, 0.46, 0.46], dx)
     pos = pos[~np.all((pos > 0.41) & (pos < 0.47), axis=1)]
 
-    class Hook:
-        def boundary_particles(self):
-            return solid, np.full_like(solid, 0.1), np.full(len(solid), dx ** 3)
-
-        def apply(self, fluid, force, dt):
-            self.force = force
-
-        def max_speed(self):
-            return 0.1
-
-        def state(self):
-            return {}
-
-        def restore(self, s):
-            pass
-
     solver = dfsph_solver(pos, dx, [0, 0, 0], [1, 1, 1], wall_viscosity=0.5)
     state = FluidState(pos * 0.98 + 0.008, np.zeros_like(pos), solver.mass)
-    hook = Hook()
+    hook = MovingSolidHook(solid, dx)
     solver.advance(state, 0.004, hook)
     assert solver.iterations > 0
     gravity = state.mass.sum() * np.asarray(solver.gravity)

@@ -20,6 +20,31 @@ from vidfluid_cli.stages.simulate import dfsph_params, solver_params
 DATA = Path(__file__).parent / "data"
 
 
+class MovingSolidHook:
+    """A step hook whose boundary particles ``solid`` (K, 3) m stand still but report a
+    velocity of 0.1 m/s on every axis, with volume ``dx``^3 each; records the boundary force
+    (K, 3) N the solver hands it in ``force``."""
+
+    def __init__(self, solid: np.ndarray, dx: float) -> None:
+        self.solid, self.dx = solid, dx
+
+    def boundary_particles(self):
+        s = self.solid
+        return s, np.full_like(s, 0.1), np.full(len(s), self.dx ** 3)
+
+    def apply(self, fluid, force, dt):
+        self.force = force
+
+    def max_speed(self):
+        return 0.1
+
+    def state(self):
+        return {}
+
+    def restore(self, s):
+        pass
+
+
 def martin_moyce_n2_2() -> np.ndarray:
     """(T, Z) of the n^2 = 2 surge front, Martin & Moyce 1952 (as shipped by lethe)."""
     return np.loadtxt(DATA / "martin_moyce_1952_n2_2_front_lethe.csv", delimiter=",",
@@ -187,28 +212,12 @@ def test_reaction_on_moving_boundary_balances_fluid():
     keep = ~np.all((pos > 0.41) & (pos < 0.47), axis=1)
     pos = pos[keep]
 
-    class Hook:
-        def boundary_particles(self):
-            return solid, np.full_like(solid, 0.1), np.full(len(solid), dx ** 3)
-
-        def apply(self, fluid, force, dt):
-            self.force = force
-
-        def max_speed(self):
-            return 0.1
-
-        def state(self):
-            return {}
-
-        def restore(self, s):
-            pass
-
     # the stage's scheme with friction on (its default is free slip) and no gravity
     params = stage_params(pos, dx, sound_speed=5.0, viscosity=0.5, wall_viscosity=0.5,
                           gravity=(0, 0, 0))
     solver = WCSPHSolver([0, 0, 0], [1, 1, 1], params)
     state = FluidState(pos * 0.98 + 0.008, np.zeros_like(pos), solver.mass)
-    hook = Hook()
+    hook = MovingSolidHook(solid, dx)
     solver.advance(state, 0.002, hook)
     fluid_force = (state.mass[:, None] * state.acceleration).sum(axis=0)
     total = hook.force.sum(axis=0)
