@@ -6,6 +6,8 @@ water; with the mask they see only the water, and the quality figure tells the t
 """
 from __future__ import annotations
 
+import json
+
 import cv2
 import h5py
 import numpy as np
@@ -148,3 +150,24 @@ def test_mask_image_of_the_wrong_size_is_refused(tmp_path, tiny_waves, invoke):
     r = invoke("reconstruct", tiny_waves / "clip.mkv", "-o", tmp_path / "r.h5", "--config",
                _config(tmp_path / "c.yaml", mask="m.png"))
     assert_one_line_error(r, "m.png", "input.mask", "10x10", "40x32")
+
+
+def test_masked_file_of_the_earlier_solve_is_not_current(clips, invoke, tmp_path):
+    """A masked fourier-st RECON.h5 records that its masked pixels carried no data; one without
+    that record (made before the solve left them out) is not current: refused, not skipped."""
+    _, with_bank, _, _ = clips
+    cfg = _config(tmp_path / "masked.yaml", mask=POLYGON)
+    out = tmp_path / "masked.h5"
+    r = invoke("reconstruct", with_bank, "-o", out, "--config", cfg)
+    assert r.exit_code == 0, r.output
+    with h5py.File(out, "r") as f:
+        params = json.loads(f.attrs["params"])
+    assert params["input"]["masked_pixels"] == "no data"
+    r = invoke("reconstruct", with_bank, "-o", out, "--config", cfg)
+    assert r.exit_code == 0 and "skipping" in r.output, r.output
+    del params["input"]["masked_pixels"]
+    with h5py.File(out, "r+") as f:
+        f.attrs["params"] = json.dumps(params)
+    r = invoke("reconstruct", with_bank, "-o", out, "--config", cfg)
+    assert r.exit_code == 2, r.output
+    assert_one_line_error(r, "made with other parameters", "--overwrite")

@@ -267,6 +267,11 @@ def stage_params(cfg: Config, light: Light, start: int, stop: int) -> dict[str, 
         # a mask file enters through its digest in ``inputs``; a polygon is a parameter
         params["input"] = {"roi": ic.roi, "rectify": ic.rectify,
                            "mask": "file" if isinstance(ic.mask, str) else ic.mask}
+        if cfg.reconstruct.method in SPACE_TIME_METHODS:
+            # the space-time solve leaves the pixels that are not water out of its data term
+            # (before, it read them as flat water): the key makes masked files of the older
+            # solve count as not current
+            params["input"]["masked_pixels"] = "no data"
     return params
 
 
