@@ -166,12 +166,17 @@ def probe_heights(frames, radius: float) -> dict:
     return out
 
 
+def experiment_series() -> tuple[np.ndarray, dict]:
+    """The experiment at 1 kHz: (time (T,) s, {"H2", "H3", "H4": (T,) m}); the two files share
+    their rows (benchmarks/data/spheric2/README.md)."""
+    exp, h3 = np.loadtxt(DATA), np.loadtxt(DATA_H3)
+    return exp[:, 0], {"H2": exp[:, 2], "H3": h3[:, 1], "H4": exp[:, 3]}
+
+
 def experiment_heights(times, width: float) -> dict:
     """The experiment's H2, H3, H4 averaged over each frame's interval at ``times`` (m)."""
-    exp, h3 = np.loadtxt(DATA), np.loadtxt(DATA_H3)
-    return {"H2": frame_average(exp[:, 0], exp[:, 2], times, width),
-            "H3": frame_average(h3[:, 0], h3[:, 1], times, width),
-            "H4": frame_average(exp[:, 0], exp[:, 3], times, width)}
+    te, raw = experiment_series()
+    return {name: frame_average(te, y, times, width) for name, y in raw.items()}
 
 
 def peer(folder: Path, spacing: float, seconds: float, fps: float, vidfluid_wall: float,
@@ -204,8 +209,8 @@ def peer(folder: Path, spacing: float, seconds: float, fps: float, vidfluid_wall
     width = 1.0 / fps
     runs = {"vidfluid": (t_vf, vf, experiment_heights(t_vf, width)),
             "SPlisHSPlasH DFSPH": (t_sps, sps, experiment_heights(t_sps, width))}
-    exp_raw = np.loadtxt(DATA)
-    t_exp_arr = arrival(exp_raw[:, 0], exp_raw[:, 2])
+    te, raw = experiment_series()
+    t_exp_arr = arrival(te, raw["H2"])
     rows, res = [], {}
     for label, (t, sig, ref) in runs.items():
         keep = t <= seconds + 1e-9
@@ -225,8 +230,6 @@ def peer(folder: Path, spacing: float, seconds: float, fps: float, vidfluid_wall
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 8.5), sharex=True)
-    te = np.loadtxt(DATA_H3)[:, 0]
-    raw = {"H2": exp_raw[:, 2], "H3": np.loadtxt(DATA_H3)[:, 1], "H4": exp_raw[:, 3]}
     for ax, name in zip(axes, ("H2", "H3", "H4")):
         m = te <= seconds
         ax.plot(te[m], raw[name][m], color="0.6", lw=0.7, label="experiment (1 kHz)")
@@ -324,14 +327,10 @@ def main() -> None:
         substeps = int(f.attrs["substeps"])
         box_pos = f["solids/box/position"][()]
         box_force = f["solids/box/force"][()]
-        h2 = np.array([water_height(f["position"][off[k]:off[k + 1]], H2, radius)
-                       for k in range(len(times))])
-        h4 = np.array([water_height(f["position"][off[k]:off[k + 1]], H4, radius)
-                       for k in range(len(times))])
-        h2v = np.array([water_depth(f["position"][off[k]:off[k + 1]], H2, 2 * radius)
-                        for k in range(len(times))])
-        h4v = np.array([water_depth(f["position"][off[k]:off[k + 1]], H4, 2 * radius)
-                        for k in range(len(times))])
+        heights = probe_heights([f["position"][off[k]:off[k + 1]]
+                                 for k in range(len(times))], radius)
+        h2, h4 = heights["H2"], heights["H4"]
+        h2v, h4v = heights["H2 volume"], heights["H4 volume"]
         n_fluid = int(off[1] - off[0])
     _, p1 = probe_pressures(sim, scene, P1)
 
