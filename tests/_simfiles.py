@@ -1,4 +1,4 @@
-"""Hand-made stage files for the mesh tests: SIM.h5 (and upstream RECON/VOLUME) per the contract."""
+"""Hand-made stage files for the stage tests: SIM.h5 (and upstream RECON/VOLUME) per the contract, and a check that two SIM.h5 files hold the same fluid."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -6,6 +6,16 @@ from pathlib import Path
 import numpy as np
 
 from vidfluid_cli.store import StageWriter, describe_inputs
+
+
+#: SIM.h5's per-frame fluid datasets (docs/contract.md)
+FLUID_DATASETS = ("frame_offsets", "position", "velocity", "origin", "time")
+
+
+def assert_same_fluid(a, b) -> None:
+    """Every per-frame fluid dataset of two open SIM.h5 files (h5py.File) equal to the bit."""
+    for name in FLUID_DATASETS:
+        np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
 
 
 def lattice(lo, hi, spacing):

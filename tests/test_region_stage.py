@@ -10,6 +10,7 @@ import h5py
 import numpy as np
 import pytest
 
+from tests._simfiles import assert_same_fluid
 from tests._region_scenes import (FPS, DEPTH, R, S, column_counts, column_tops, frames_of,
                                   wave_footage)
 from vidfluid_cli.config import from_dict, load_config
@@ -66,8 +67,7 @@ def test_no_solids_copies_the_video(footage, tmp_path):
     stage.run(footage, part, _cfg(), frames=4, progress=False)
     stage.run(footage, part, _cfg(), frames=10, resume=True, progress=False)
     with h5py.File(out) as a, h5py.File(part) as b:
-        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
-            np.testing.assert_array_equal(a[name][()], b[name][()])
+        assert_same_fluid(a, b)
 
 
 def test_no_solids_copy_caps_a_runaway_frame_and_refers_to_the_rest(footage, tmp_path,
@@ -117,8 +117,7 @@ def test_no_solids_copy_caps_a_runaway_frame_and_refers_to_the_rest(footage, tmp
     stage.run(wild, part, _cfg(), frames=3, progress=False)
     stage.run(wild, part, _cfg(), frames=6, resume=True, progress=False)
     with h5py.File(out) as a, h5py.File(part) as b:
-        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
-            np.testing.assert_array_equal(a[name][()], b[name][()])
+        assert_same_fluid(a, b)
 
 
 def test_no_correction_simulates_the_whole_box(footage, tmp_path):
@@ -339,8 +338,7 @@ def test_no_solids_past_the_footage_simulates_from_the_last_copy(tmp_path):
     again = stage.run(short, part, _cfg(), frames=4, resume=True, progress=False)
     assert again.extra["resumed_from"] == 3
     with h5py.File(out) as a, h5py.File(part) as b:
-        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
-            np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
+        assert_same_fluid(a, b)
         for slot in ("slot0", "slot1"):
             for name in a["resume"][slot]:
                 np.testing.assert_array_equal(a["resume"][slot][name][()],

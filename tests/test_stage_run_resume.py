@@ -15,6 +15,7 @@ import h5py
 import numpy as np
 import pytest
 
+from _simfiles import assert_same_fluid
 from vidfluid_cli.store.simpartial import partial_path, progress
 from vidfluid_cli.synthetic import make_clip
 
@@ -72,8 +73,7 @@ def test_killed_run_resumes_to_the_uninterrupted_result(tmp_path):
         table
     with h5py.File(tmp_path / "whole" / "SIM.h5") as a, h5py.File(sim) as b:
         assert a.attrs["complete"] and b.attrs["complete"]
-        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
-            np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
+        assert_same_fluid(a, b)
         assert a.attrs["substeps"] == b.attrs["substeps"]
     assert not partial_path(sim).exists()
     assert (tmp_path / "killed" / "mesh" / "fluid_00009.ply").exists()

@@ -7,6 +7,7 @@ import h5py
 import numpy as np
 import pytest
 
+from tests._simfiles import assert_same_fluid
 from tests.conftest import assert_one_line_error
 from vidfluid_cli.config import load_config
 from vidfluid_cli.scenarios.volumes import dam_break, write_volume, write_volume_frames
@@ -78,8 +79,7 @@ def test_resume_is_bit_identical(column, tmp_path):
     stage.run(column, part, cfg, frames=4, resume=True, progress=False)
     with h5py.File(full) as a, h5py.File(part) as b:
         assert b.attrs["complete"] and b.attrs["frames_done"] == 5
-        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
-            np.testing.assert_array_equal(a[name][()], b[name][()])
+        assert_same_fluid(a, b)
         np.testing.assert_array_equal(a["resume/slot0/position"][()],
                                       b["resume/slot0/position"][()])
         assert a.attrs["substeps"] == b.attrs["substeps"]

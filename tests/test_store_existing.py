@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from _simfiles import assert_same_fluid
 from conftest import assert_one_line_error
 from vidfluid_cli.config import load_config
 from vidfluid_cli.config_scene import parse_scene
@@ -101,8 +102,7 @@ def test_run_resumes_an_interrupted_simulate(tmp_path):
     assert "resumed at frames_done" in r.summary
     with h5py.File(tmp_path / "whole" / "SIM.h5") as a, h5py.File(sim) as b:
         assert b.attrs["complete"] and b.attrs["frames_done"] == n_frames
-        for name in ("frame_offsets", "position", "velocity", "origin", "time"):
-            np.testing.assert_array_equal(a[name][()], b[name][()], err_msg=name)
+        assert_same_fluid(a, b)
         assert int(np.diff(b["frame_offsets"][()])[-1]) == last
     # the uninterrupted run simulated every interval
     assert whole.extra["resumed_from"] == 0 and whole.extra["intervals_simulated"] == n_frames - 1
