@@ -1,4 +1,5 @@
-"""Hand-made stage files for the stage tests: SIM.h5 (and upstream RECON/VOLUME) per the contract, and a check that two SIM.h5 files hold the same fluid."""
+"""Hand-made stage files for the stage tests: SIM.h5 (and upstream RECON/VOLUME) per the
+contract, and a check that two SIM.h5 files hold the same fluid."""
 from __future__ import annotations
 
 from pathlib import Path
