@@ -169,8 +169,9 @@ class ShellHook:
     """A step hook (``sph.hooks.StepHook``): the solids' hook plus the video shell.
 
     The solver sees the solids' boundary particles followed by the shell's; the reaction on
-    the first K (the solids') goes to the solids' hook, the rest is dropped (see the module
-    docstring). ``inner`` may be None (a region around splash only).
+    the first K (the solids') goes to the solids' hook, the rest is never computed
+    (:meth:`reaction_count`; see the module docstring). ``inner`` may be None (a region
+    around splash only).
     """
 
     def __init__(self, inner, shell: VideoShell):
@@ -194,6 +195,11 @@ class ShellHook:
         region's outward normal for the shell's (read by the solver, ``sph.solver``)."""
         k = len(self._inner_particles()[0])
         return np.concatenate([np.zeros((k, 3)), self.shell.normal])
+
+    def reaction_count(self) -> int:
+        """The solids' particles, the first of :meth:`boundary_particles`: the only ones whose
+        reaction :meth:`apply` reads (the solver computes no other)."""
+        return len(self._inner_particles()[0])
 
     def apply(self, fluid, boundary_force, dt: float) -> None:
         k = len(self._inner_particles()[0])

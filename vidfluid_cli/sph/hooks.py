@@ -70,6 +70,9 @@ class StepHook(Protocol):
     # :meth:`boundary_particles` (0 where none), read by the solver when the hook has it. The
     # normal part of the wall artificial viscosity then acts against them as against the box
     # walls (the active region's video shell, vidfluid_cli/region/shell.py); solids have none.
+    # Optional: ``reaction_count() -> int``, K' <= K: ``apply`` reads the reaction of the first K'
+    # particles only, and ``boundary_force`` is (K', 3) (the active region's hook, whose video
+    # shell's reaction is dropped); without it the reaction of all K is computed.
 
     def state(self) -> dict:
         """What SIM.h5 needs per frame (``{"solids": {name: {...}}}``, see module doc)."""

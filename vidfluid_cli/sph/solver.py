@@ -333,7 +333,12 @@ class WCSPHSolver:
         cs = np.empty_like(s_cs)
         _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, mpos, mvel, mpsi, mnrm, order, mcs, bpos,
                        bvel, bpsi, bnrm, cs)
-        return bpos, bvel, bpsi, bnrm, cs, (mpos, mvel, mpsi)
+        # the reaction is computed only for the particles whose reaction the hook reads: the
+        # active region's hook reads its solids' and drops the video shell's, which outnumbers
+        # them (the shell is at least h thick around the whole region)
+        wanted = getattr(hook, "reaction_count", None)
+        k = len(mpos) if wanted is None else int(wanted())
+        return bpos, bvel, bpsi, bnrm, cs, (mpos[:k], mvel[:k], mpsi[:k])
 
     def _density_pressure(self, fluid, boundary, grid, n):
         """Density and pressure into ``fluid`` and the step's neighbour lists
