@@ -148,7 +148,7 @@ def test_bad_input_is_one_line_and_writes_nothing(tmp_path, invoke, tiny_waves):
 
 def test_precompressed_chunks_read_back_as_written(tmp_path):
     """The stage hands HDF5 finished gzip+shuffle chunks; any reader must see the arrays."""
-    from vidfluid_cli.stages.reconstruct import gzip_shuffle_chunk
+    from vidfluid_cli.store.stagefile import gzip_shuffle_chunk
     from vidfluid_cli.store import create_dataset
     rng = np.random.default_rng(0)
     arrays = {"f": rng.normal(size=(3, 5, 7)).astype(np.float32),

@@ -144,3 +144,36 @@ def test_summarize_lists_datasets(tmp_path):
     assert s["attrs"]["vidfluid_stage"] == "reconstruct"
     assert s["datasets"]["remap"] == ((T, H, W, 3), "uint8")
     assert json.loads(s["attrs"]["params"]) == {"method": "fourier"}
+
+
+@pytest.mark.parametrize("filters", ["pipeline", "fletcher32", "prefilled"])
+def test_row_appender_reads_back_as_appended(tmp_path, filters):
+    """Rows appended in uneven pieces across chunk edges read back exactly: chunks compressed on
+    the pool and written whole (an edge chunk padded), or through h5py where the dataset's filters
+    or existing rows rule that out."""
+    from vidfluid_cli.store.stagefile import RowAppender, create_dataset
+    rng = np.random.default_rng(1)
+    pieces = [rng.normal(size=(n, 3)).astype(np.float32) for n in (5, 31, 64, 1, 70, 13)]
+    codes = [rng.integers(0, 3, len(p)).astype(np.uint8) for p in pieces]
+    with h5py.File(tmp_path / "r.h5", "w") as f:
+        if filters == "fletcher32":
+            pos = f.create_dataset("position", (0, 3), "f4", maxshape=(None, 3), chunks=(32, 3),
+                                   compression="gzip", compression_opts=1, shuffle=True,
+                                   fletcher32=True)
+        else:
+            pos = create_dataset(f, "position", (0, 3), "f4", maxshape=(None, 3), chunks=(32, 3))
+        org = create_dataset(f, "origin", (0,), "u1", maxshape=(None,), chunks=(32,))
+        first = []
+        if filters == "prefilled":
+            first = [rng.normal(size=(7, 3)).astype(np.float32)]
+            pos.resize(7, axis=0)
+            pos[:] = first[0]
+        with RowAppender({"position": pos, "origin": org}, workers=2) as rows:
+            assert rows.direct == {"position": filters == "pipeline", "origin": True}
+            for p, c in zip(pieces, codes):
+                rows.append("position", p)
+                rows.append("origin", c)
+    with h5py.File(tmp_path / "r.h5") as f:
+        np.testing.assert_array_equal(f["position"][()], np.concatenate(first + pieces))
+        np.testing.assert_array_equal(f["origin"][()], np.concatenate(codes))
+        assert f["position"].compression == "gzip" and f["position"].shuffle

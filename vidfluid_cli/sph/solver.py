@@ -214,7 +214,7 @@ class WCSPHSolver:
         self.static_psi = np.ascontiguousarray(psi[order])
         self.static_vel = np.zeros_like(self.static_pos)
         self.static_nrm = np.ascontiguousarray(nrm[order])
-        self._walls_near = None  # restrict_walls: (fluid columns ok, the walls near them)
+        self._walls_near = None  # restrict_walls: (fluid cells ok, the walls near them)
         self._gravity_off = not np.any(self.gravity)
         # the density pass's neighbour lists (wcsph.density_pressure), widened on demand: a
         # particle has ~33 fluid neighbours within h = 2 spacings at rest, up to ~60 with a wall
@@ -283,7 +283,10 @@ class WCSPHSolver:
         kept_cs = np.zeros(len(cs), dtype=np.int64)
         np.cumsum(counts, out=kept_cs[1:])
         ok_cells = np.broadcast_to(fluid_ok.ravel(), (int(g.dims[2]), dx * dy)).ravel()
-        self._walls_near = (~ok_cells, np.ascontiguousarray(self.static_pos[keep]),
+        # the cells the fluid may occupy, by index: the check each sub-step makes
+        # (:meth:`_walls`) then costs O(region) instead of O(grid), ~40k cells at paper scale
+        self._walls_near = (np.flatnonzero(ok_cells),
+                            np.ascontiguousarray(self.static_pos[keep]),
                             np.ascontiguousarray(self.static_psi[keep]),
                             np.ascontiguousarray(self.static_nrm[keep]), kept_cs)
         return int(keep.sum())
@@ -293,8 +296,9 @@ class WCSPHSolver:
         (position, psi, normal, cell_start), the kept ones of :meth:`restrict_walls` when the
         fluid lies where they suffice."""
         if self._walls_near is not None and fluid_cs is not None:
-            outside, pos, psi, nrm, cs = self._walls_near
-            if not np.diff(fluid_cs)[outside].any():
+            ok, pos, psi, nrm, cs = self._walls_near
+            # every fluid particle lies in one of the ok cells
+            if int((fluid_cs[ok + 1] - fluid_cs[ok]).sum()) == int(fluid_cs[-1]):
                 return pos, psi, nrm, cs
         return self.static_pos, self.static_psi, self.static_nrm, self._static_cs
 

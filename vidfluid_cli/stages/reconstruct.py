@@ -27,7 +27,6 @@ import logging
 import math
 import os
 import time
-import zlib
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -42,6 +41,7 @@ from ..config import Config, parse_frame_range, resolve_path, to_dict
 from ..errors import ConfigError, InputError
 from ..io.video import frame_range, iter_frames, probe_video
 from ..store import StageWriter, describe_inputs, should_write
+from ..store.stagefile import direct_chunk_writable, gzip_shuffle_chunk
 from ..sph.constants import G
 from ..vision.cleanup import box_smooth, fill_holes, remove_mean
 from ..vision.light import LOW_SLANT_DEG, WEAK_SKEWNESS, estimate_light, resolve_tilt_sign
@@ -457,21 +457,6 @@ def _finite32(a: np.ndarray) -> np.ndarray:
 _DATASETS = ("intensity", "height_raw", "outlier_mask", "height", "remap")
 
 
-def gzip_shuffle_chunk(array: np.ndarray, level: int = 1) -> bytes:
-    """One HDF5 chunk as the shuffle + deflate filter pipeline stores it.
-
-    The datasets are made by :func:`~vidfluid_cli.store.create_dataset` (one frame per chunk,
-    shuffle, gzip level 1). Compressing a frame here, on the worker thread (zlib releases the GIL),
-    and handing HDF5 the finished chunk (``write_direct_chunk``) takes the compression, the
-    largest cost of writing, off the single writer thread. The file is the same standard gzip
-    file any HDF5 tool reads.
-    """
-    a = np.ascontiguousarray(array)
-    size = a.dtype.itemsize
-    raw = a.view(np.uint8).reshape(-1, size).T.tobytes() if size > 1 else a.view(np.uint8).tobytes()
-    return zlib.compress(raw, level)
-
-
 def _process(grey, bgr, solver, light, cfg, geometry) -> tuple[FrameResult, dict[str, bytes]]:
     t0 = time.perf_counter()
     grey, bgr = geometry.apply(grey, bgr)
@@ -575,9 +560,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
         bar = tqdm(total=T, desc="reconstruct", unit="frame", disable=(None if progress is None
                                                                         else not progress))
         workers = cfg.reconstruct.workers or os.cpu_count() or 1
-        direct = {name: (d.chunks == (1,) + d.shape[1:] and d.compression == "gzip"
-                         and d.compression_opts == 1 and d.shuffle and not d.fletcher32
-                         and d.scaleoffset is None) for name, d in ds.items()}
+        direct = {name: d.chunks == (1,) + d.shape[1:] and direct_chunk_writable(d)
+                  for name, d in ds.items()}
         pending: deque = deque()
 
         def write_one() -> None:

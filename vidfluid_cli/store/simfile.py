@@ -25,7 +25,8 @@ import h5py
 import numpy as np
 
 from ..errors import StageFileError
-from .stagefile import _decode, canonical_json, create_dataset, require_finite, write_root_attrs
+from .stagefile import (RowAppender, _decode, canonical_json, create_dataset, require_finite,
+                        write_root_attrs)
 from .existing import same_inputs
 
 #: Root attributes that :func:`~vidfluid_cli.store.stagefile.write_root_attrs` writes (the rest
@@ -87,9 +88,9 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]], *,
     ``body_particles`` and the shape attributes on first sight).
 
     For assembling SIM.h5 (:mod:`.simpartial`): the particle rows of each frame are written as
-    they come, through handles held open for the whole call (HDF5 keeps a dataset's chunk cache
-    only while a handle is open, so each gzip chunk is compressed once), and the per-frame
-    scalars and the solids' series are written once at the end.
+    they come, each full chunk compressed on a thread pool while the next frames are read
+    (:class:`~.stagefile.RowAppender`), and the per-frame scalars and the solids' series are
+    written once at the end.
 
     Parameters
     ----------
@@ -110,34 +111,21 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]], *,
     int
         Frames written.
     """
-    rows = {name: f[name] for name in ("position", "velocity", "origin")}
     offsets, times, hits = [int(f["frame_offsets"][-1])], [], []
     stats: list[list[float]] = []
     series: dict[str, dict[str, list[np.ndarray]]] = {}
     extra: dict[str, dict[str, Any]] = {}  # body_particles (first frame) and attributes (last)
-    for fr in frames:
-        n0 = offsets[-1]
-        if rows_in_place:
-            offsets.append(n0 + int(fr["n"]))
-        else:
-            for name, ds in rows.items():
-                data = np.asarray(fr[name], dtype=np.float32 if name != "origin" else None)
-                ds.resize(n0 + len(data), axis=0)
-                ds[n0:] = data
-            offsets.append(n0 + len(fr["position"]))
-        times.append(float(fr["t"]))
-        hits.append(int(fr.get("wall_hits", 0)))
-        c = fr.get("correction") or {}
-        stats.append([float(c[n]) if c.get(n) is not None else np.nan
-                      for n in CORRECTION_STATS])
-        for name, sd in ((fr.get("solids") or {}).get("solids", {})).items():
-            ser, ex = series.setdefault(name, {}), extra.setdefault(name, {})
-            for key in SOLID_SERIES:
-                if key in sd:
-                    ser.setdefault(key, []).append(np.asarray(sd[key], np.float64).reshape(-1))
-            if "body_particles" in sd and "body_particles" not in ex:
-                ex["body_particles"] = np.asarray(sd["body_particles"], dtype=np.float32)
-            ex.update({key: sd[key] for key in SOLID_ATTRS if key in sd})
+    with RowAppender({} if rows_in_place else
+                     {name: f[name] for name in ("position", "velocity", "origin")}) as rows:
+        for fr in frames:
+            n0 = offsets[-1]
+            if rows_in_place:
+                offsets.append(n0 + int(fr["n"]))
+            else:
+                for name in ("position", "velocity", "origin"):
+                    rows.append(name, fr[name])
+                offsets.append(n0 + len(fr["position"]))
+            _collect(fr, times, hits, stats, series, extra)
     n_new = len(times)
 
     def extend(ds: h5py.Dataset, data: np.ndarray) -> None:
@@ -167,6 +155,25 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]], *,
         for key, v in ex.items():
             g.attrs[key] = v
     return n_new
+
+
+def _collect(fr: Mapping[str, Any], times: list, hits: list, stats: list, series: dict,
+             extra: dict) -> None:
+    """One frame's scalars and solids' series into the lists :func:`write_frames` writes at
+    the end."""
+    times.append(float(fr["t"]))
+    hits.append(int(fr.get("wall_hits", 0)))
+    c = fr.get("correction") or {}
+    stats.append([float(c[n]) if c.get(n) is not None else np.nan
+                  for n in CORRECTION_STATS])
+    for name, sd in ((fr.get("solids") or {}).get("solids", {})).items():
+        ser, ex = series.setdefault(name, {}), extra.setdefault(name, {})
+        for key in SOLID_SERIES:
+            if key in sd:
+                ser.setdefault(key, []).append(np.asarray(sd[key], np.float64).reshape(-1))
+        if "body_particles" in sd and "body_particles" not in ex:
+            ex["body_particles"] = np.asarray(sd["body_particles"], dtype=np.float32)
+        ex.update({key: sd[key] for key in SOLID_ATTRS if key in sd})
 
 
 def _filters(ds: h5py.Dataset) -> list[tuple]:

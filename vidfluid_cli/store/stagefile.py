@@ -21,6 +21,9 @@ import logging
 import os
 import re
 import shutil
+import zlib
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -196,6 +199,131 @@ def create_dataset(f: h5py.File | h5py.Group, name: str, shape: tuple[int, ...],
         if chunks else {}
     return f.create_dataset(name, shape=shape, dtype=dtype, maxshape=maxshape, data=data,
                             track_times=False, **kwargs)
+
+
+def gzip_shuffle_chunk(array: np.ndarray, level: int = 1) -> bytes:
+    """One HDF5 chunk as the shuffle + deflate filter pipeline of :func:`create_dataset` stores
+    it (byte planes, then zlib at ``level``), for ``write_direct_chunk``.
+
+    Compressing on a worker thread (zlib releases the GIL) and handing HDF5 the finished chunk
+    takes the compression, the largest cost of writing, off the single writer thread. The file
+    is the same standard gzip file any HDF5 tool reads.
+    """
+    a = np.ascontiguousarray(array)
+    size = a.dtype.itemsize
+    raw = a.view(np.uint8).reshape(-1, size).T.tobytes() if size > 1 else a.view(np.uint8).tobytes()
+    return zlib.compress(raw, level)
+
+
+def direct_chunk_writable(ds: h5py.Dataset) -> bool:
+    """Whether ``ds`` has exactly :func:`create_dataset`'s filters (shuffle, gzip level 1, no
+    checksum or scale-offset), so chunks from :func:`gzip_shuffle_chunk` may be written as is."""
+    return (ds.chunks is not None and ds.compression == "gzip" and ds.compression_opts == 1
+            and bool(ds.shuffle) and not ds.fletcher32 and ds.scaleoffset is None)
+
+
+class RowAppender:
+    """Rows appended to the datasets of :func:`create_dataset` whose chunks span rows
+    (``chunks = (C, ...)``), compressed on a thread pool and written whole.
+
+    HDF5 compresses a chunk on the writing thread when it leaves the chunk cache; assembling
+    SIM.h5 (a paper-scale clip: 1.9 M rows a run) spent most of its time there, on one core.
+    Here each full chunk of C rows is shuffled and deflated by :func:`gzip_shuffle_chunk` on
+    ``workers`` threads while the caller reads the next rows, then written with
+    ``write_direct_chunk``; the last, partial chunk is written zero-padded to C rows, as HDF5
+    stores an edge chunk. The datasets read back exactly as if written row by row.
+
+    Datasets that are not empty, or whose filters differ (:func:`direct_chunk_writable`), are
+    appended to through h5py as before. Use as a context manager; :meth:`close` writes what is
+    left and sets the datasets' final lengths.
+
+    Parameters
+    ----------
+    datasets : mapping of str to h5py.Dataset
+        Resizable along axis 0.
+    workers : int, optional
+        Compression threads (default: the CPUs, at most 4).
+    """
+
+    #: compressed chunks in flight per worker (bounds the memory: C rows each)
+    QUEUE_PER_WORKER = 2
+
+    def __init__(self, datasets: Mapping[str, h5py.Dataset], workers: int | None = None) -> None:
+        self.datasets = dict(datasets)
+        self.direct = {n: ds.shape[0] == 0 and direct_chunk_writable(ds)
+                       for n, ds in self.datasets.items()}
+        self.rows = {n: int(ds.shape[0]) for n, ds in self.datasets.items()}
+        self._buf = {n: np.empty(ds.chunks, dtype=ds.dtype)
+                     for n, ds in self.datasets.items() if self.direct[n]}
+        self._fill = dict.fromkeys(self._buf, 0)
+        self._chunk = dict.fromkeys(self._buf, 0)
+        self.workers = workers or max(1, min(4, os.cpu_count() or 1))
+        self._pool = ThreadPoolExecutor(self.workers) if self._buf else None
+        self._pending: deque = deque()
+
+    def __enter__(self) -> "RowAppender":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        elif self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def append(self, name: str, data: np.ndarray) -> None:
+        """Rows ``data`` (n, ...) at the end of dataset ``name``."""
+        ds = self.datasets[name]
+        data = np.asarray(data, dtype=ds.dtype)
+        n = len(data)
+        if not self.direct[name]:
+            ds.resize(self.rows[name] + n, axis=0)
+            ds[self.rows[name]:] = data
+            self.rows[name] += n
+            return
+        buf, at = self._buf[name], 0
+        while at < n:
+            take = min(n - at, len(buf) - self._fill[name])
+            buf[self._fill[name]:self._fill[name] + take] = data[at:at + take]
+            self._fill[name] += take
+            self.rows[name] += take
+            at += take
+            if self._fill[name] == len(buf):
+                self._submit(name)
+
+    def _submit(self, name: str) -> None:
+        buf = self._buf[name]
+        chunk = buf.copy()
+        chunk[self._fill[name]:] = 0  # an edge chunk's padding (never read)
+        k = self._chunk[name]
+        self._pending.append((name, k, self._pool.submit(gzip_shuffle_chunk, chunk)))
+        self._chunk[name] += 1
+        self._fill[name] = 0
+        while len(self._pending) > self.QUEUE_PER_WORKER * self.workers:
+            self._write_one()
+
+    def _write_one(self) -> None:
+        name, k, fut = self._pending.popleft()
+        ds = self.datasets[name]
+        c = ds.chunks[0]
+        # a chunk is written only inside the dataset's extent
+        if ds.shape[0] < (k + 1) * c:
+            ds.resize(max(ds.shape[0], min((k + 1) * c, self.rows[name])), axis=0)
+        ds.id.write_direct_chunk((k * c,) + (0,) * (ds.ndim - 1), fut.result())
+
+    def close(self) -> None:
+        """Write the remaining chunks and set each dataset's length to its rows."""
+        if self._pool is None:
+            return
+        for name in self._buf:
+            if self._fill[name]:
+                self._submit(name)
+        while self._pending:
+            self._write_one()
+        for name in self._buf:
+            self.datasets[name].resize(self.rows[name], axis=0)
+        self._pool.shutdown(wait=True)
+        self._pool = None
 
 
 # --------------------------------------------------------------------------- writing
