@@ -225,6 +225,33 @@ def test_reaction_on_moving_boundary_balances_fluid():
     np.testing.assert_allclose(fluid_force, -total, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("solver_name", ["wcsph", "dfsph"])
+def test_reaction_computed_only_for_the_particles_the_hook_reads(solver_name):
+    """A hook with ``reaction_count`` K' (the active region's: solids, then the video shell)
+    gets the (K', 3) reaction of its first K' particles, the very rows the whole reaction has."""
+    dx = 0.01
+    pos = lattice_block([0.3, 0.3, 0.3], [0.5, 0.5, 0.5], dx)
+    solid = lattice_block([0.42, 0.42, 0.42], [0.46, 0.46, 0.46], dx)
+    pos = pos[~np.all((pos > 0.41) & (pos < 0.47), axis=1)]
+
+    class FirstRows(MovingSolidHook):
+        def reaction_count(self):
+            return 20
+
+    forces = []
+    for hook in (MovingSolidHook(solid, dx), FirstRows(solid, dx)):
+        params = stage_params(pos, dx, sound_speed=5.0, viscosity=0.5, wall_viscosity=0.5,
+                              gravity=(0, 0, 0))
+        solver = make_solver(solver_name, [0, 0, 0], [1, 1, 1], params,
+                             dfsph_params(SimulateConfig()) if solver_name == "dfsph" else None)
+        state = FluidState(pos * 0.98 + 0.008, np.zeros_like(pos), solver.mass)
+        solver.advance(state, 0.001, hook)
+        forces.append(hook.force)
+    assert forces[0].shape == (len(solid), 3) and forces[1].shape == (20, 3)
+    assert np.abs(forces[0][:20]).max() > 0
+    np.testing.assert_array_equal(forces[1], forces[0][:20])
+
+
 @pytest.mark.parametrize("boundary", ["akinci2012", "penalty"])
 def test_no_particle_leaves_the_box(boundary):
     dx = 0.01
