@@ -1,0 +1,49 @@
+"""numba's threading layer: vidfluid runs its parallel kernels on "workqueue" unless told otherwise.
+
+numba's own order takes TBB wherever a libtbb is on the library path; with oneTBB 2021.8
+(Debian 12's libtbb12) every parallel launch left work behind and a launch at two threads grew
+from 8 us to 1 ms after 8,000 launches, so long runs crawled (vidfluid_cli/__init__.py,
+docs/performance.md "numba threading layer"). Each case runs in a fresh interpreter, since the
+layer is chosen once per process at the first parallel launch, at two threads (one thread never
+builds a pool), and launches a product kernel (``grid.cellgrid.bin_points``).
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+
+def _run(code: str, **env) -> list[str]:
+    e = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    e.update(NUMBA_NUM_THREADS="2", **env)
+    out = subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
+def _launch_code(first: str = "") -> str:
+    return f"""
+import numpy as np
+{first}
+from vidfluid_cli.grid.cellgrid import CellGrid, bin_points
+pts = np.random.default_rng(0).random((2000, 3))
+bin_points(pts, CellGrid.around(pts, 0.05))
+import numba
+print(numba.config.THREADING_LAYER, numba.threading_layer())
+"""
+
+
+@pytest.mark.parametrize("first", ["", "import numba"], ids=["vidfluid-first", "numba-first"])
+def test_parallel_kernels_run_on_workqueue_by_default(first):
+    """Whether numba or vidfluid is imported first, the first launch picks workqueue."""
+    assert _run(_launch_code(first)) == ["workqueue", "workqueue"]
+
+
+def test_a_layer_the_caller_names_is_kept():
+    """NUMBA_THREADING_LAYER set by the caller stands (here "default": numba's own order)."""
+    chosen, used = _run(_launch_code(), NUMBA_THREADING_LAYER="default")
+    assert chosen == "default" and used in {"tbb", "omp", "workqueue"}
