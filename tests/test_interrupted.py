@@ -298,3 +298,48 @@ def test_simulate_killed_before_each_durable_step_resumes_bit_identical(scene_fi
     assert "partial 0" in outcomes and f"partial {FRAMES + 1}" in outcomes
     assert any(o.startswith("partial") and 0 < int(o.split()[1]) <= FRAMES for o in outcomes)
     assert outcomes[-1] == "complete", outcomes
+
+
+# --------------------------------------------------------------------------- dfsph
+def test_dfsph_run_killed_or_extended_resumes_bit_identical(floating_ball, tmp_path):
+    """``simulate.solver: dfsph`` carries warm starts between sub-steps (the divergence solve's
+    kappa_v, the gamma_i its pressure was read with, the last step): they are in the resume
+    slot (``solver/``), so a run killed after frame 1 and resumed, and a finished 1-frame run
+    extended with --resume, both equal the uninterrupted run bit for bit."""
+    vol, scene = floating_ball
+    cfg = load_config(None, {"simulate.solver": "dfsph"})
+
+    def sim(out, frames=FRAMES, **kw):
+        return simulate_stage.run(vol, out, cfg, frames=frames, scene_path=scene,
+                                  progress=False, **kw)
+
+    ref = tmp_path / "ref" / "SIM.h5"
+    sim(ref)
+    with h5py.File(ref) as f:  # the contract's addition: the solver's own state per slot
+        kv = f[f"resume/slot{FRAMES % 2}/solver/kappa_v"][()]
+        assert len(kv) == f["frame_offsets"][-1] - f["frame_offsets"][-2] and np.any(kv)
+    # killed before frame 2 is written (header, then a frame and its state per frame: step 6)
+    out = tmp_path / "killed" / "SIM.h5"
+    out.parent.mkdir()
+    pid = os.fork()
+    if pid == 0:
+        code = 0
+        try:
+            with _steps(die_at=2 * FRAMES + 2):
+                sim(out)
+        except BaseException:
+            code = 1
+        os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 137
+    assert progress(out) == FRAMES
+    res = sim(out, resume=True)
+    assert res.extra["resumed_from"] == FRAMES
+    same_datasets(out, ref)
+    # a finished shorter run extended: its SIM.h5's resume slot, not the sidecar's
+    ext = tmp_path / "extended" / "SIM.h5"
+    ext.parent.mkdir()
+    sim(ext, frames=FRAMES - 1)
+    res = sim(ext, resume=True)
+    assert res.extra["resumed_from"] == FRAMES
+    same_datasets(ext, ref)

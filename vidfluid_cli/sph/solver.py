@@ -415,6 +415,14 @@ class WCSPHSolver:
                            self.box_hi)
         return dt, int(hits)
 
+    def state(self) -> dict | None:
+        """What the next sub-step reads of the last one besides the :class:`FluidState`, for
+        ``--resume``: None, WCSPH carries nothing (a sub-step depends only on the state)."""
+        return None
+
+    def restore(self, saved: dict | None) -> None:
+        """Take up what :meth:`state` returned; nothing for WCSPH."""
+
     def advance(self, state: FluidState, duration: float, hook: StepHook | None = None,
                 time: float = 0.0,
                 on_step: Callable[[float], None] | None = None) -> IntervalStats:

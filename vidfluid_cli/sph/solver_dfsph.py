@@ -35,6 +35,7 @@ own kernel-gradient normalisation gamma_i (:func:`.dfsph_bender2017.normalisatio
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 
@@ -109,6 +110,13 @@ class DFSPHSolver(WCSPHSolver):
         self._kappa_v = np.zeros(0)
         self._gamma = None
         self._dt_last = 0.0
+        # the fluid positions the last sub-step left (its x += v dt): the per-particle arrays
+        # above belong to a state whose positions are these, in this order; a state changed
+        # in between (the correction, the active region's new fluid, a resumed run's state
+        # read back) is recognised by them. ``_end_key`` the digest of them a resumed
+        # solver got from :meth:`restore` (the positions themselves are not kept twice)
+        self._end_pos = None
+        self._end_key = None
         self.steps = 0
         self.iterations = 0
         self.iterations_divergence = 0
@@ -116,19 +124,34 @@ class DFSPHSolver(WCSPHSolver):
         self.max_error = 0.0
 
     # ------------------------------------------------------------------ pieces
+    def _carried(self, state: FluidState) -> bool:
+        """Whether ``state`` is the one the last sub-step left (same positions, same order),
+        so that the solver's per-particle arrays (kappa_v, gamma_i) belong to its particles."""
+        if len(self._kappa_v) != state.n:
+            return False
+        if self._end_pos is not None:
+            return bool(np.array_equal(self._end_pos, state.position))
+        return self._end_key is not None and _digest(state.position) == self._end_key
+
     def _prepare(self, state: FluidState, hook: StepHook | None):
         g = self.grid
         order, cs = sort_by_cell(state.position, g)
-        kv = self._kappa_v if len(self._kappa_v) == state.n else np.zeros(state.n)
+        carried = self._carried(state)
+        kv = self._kappa_v if carried else np.zeros(state.n)
         # kappa_v is the solver's own array: it follows the sort here, and starts at 0 when
-        # the correction changed the particle count
+        # the state is not the one the last sub-step left (the correction moved, added or
+        # dropped particles, the active region took a new fluid): matched by count alone, a
+        # reordered state would take other particles' stiffness
         self._kappa_v = np.ascontiguousarray(kv[order])
-        # gamma_i with which state.pressure was read (None: the count changed, or a new
-        # solver on a resumed state; then this step's own gamma_i is used)
+        # gamma_i with which state.pressure was read (None: not the last sub-step's state, or
+        # a new solver; then this step's own gamma_i is used)
         gm = self._gamma
-        self._gamma = (np.ascontiguousarray(gm[order])
-                       if gm is not None and len(gm) == state.n else None)
+        self._gamma = (np.ascontiguousarray(gm[order]) if gm is not None and carried
+                       else None)
         state.permute(order)
+        # still the carried state after the sort (compute_forces, then step, keep it)
+        self._end_pos = state.position.copy() if carried else None
+        self._end_key = None
         bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook, cs)
         boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
         grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
@@ -279,5 +302,40 @@ class DFSPHSolver(WCSPHSolver):
         hits = wcsph.drift(state.position, state.velocity, state.active, dt, self.box_lo,
                            self.box_hi)
         self._dt_last = dt
+        self._end_pos = state.position.copy()
         self.steps += 1
         return dt, int(hits)
+
+    # ------------------------------------------------------------------ resume
+    def state(self) -> dict | None:
+        """What the next sub-step reads of the last one, for ``--resume`` (the stage stores it
+        in the frame's resume slot, ``solver/``; docs/contract.md): ``kappa_v`` (N,) m^2/s^2
+        the divergence solve's stiffness (its warm start), ``gamma`` (N,) or (0,) the gamma_i
+        ``state.pressure`` was read with, ``dt_last`` s (the step's velocity bound), ``key``
+        (32,) uint8 the digest of the positions they belong to. None before any sub-step."""
+        if self._end_pos is None and self._end_key is None:
+            return None
+        key = self._end_key if self._end_pos is None else _digest(self._end_pos)
+        return {"kappa_v": self._kappa_v.copy(),
+                "gamma": (self._gamma.copy() if self._gamma is not None else np.zeros(0)),
+                "dt_last": float(self._dt_last),
+                "key": np.frombuffer(key, dtype=np.uint8).copy()}
+
+    def restore(self, saved: dict | None) -> None:
+        """Take up what :meth:`state` returned (None: nothing, a fresh solver); a resumed run
+        then continues bit for bit as the uninterrupted one."""
+        if not saved:
+            return
+        self._kappa_v = np.ascontiguousarray(saved["kappa_v"], dtype=np.float64)
+        gamma = np.asarray(saved["gamma"], dtype=np.float64)
+        self._gamma = np.ascontiguousarray(gamma) if len(gamma) else None
+        self._dt_last = float(saved["dt_last"])
+        self._end_pos = None
+        self._end_key = np.asarray(saved["key"], dtype=np.uint8).tobytes()
+
+
+def _digest(position: np.ndarray) -> bytes:
+    """A 32-byte digest of the positions (N, 3) float64: whether a state is the one a sub-step
+    left, without keeping its positions."""
+    return hashlib.blake2b(np.ascontiguousarray(position, dtype=np.float64).tobytes(),
+                           digest_size=32).digest()

@@ -556,6 +556,9 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
             state = FluidState(**fields)
             if hook is not None and hook_state is not None:
                 hook.restore(hook_state)
+            # what the solver carries between sub-steps (DFSPH's warm starts): without it a
+            # resumed dfsph run is not the uninterrupted one
+            solver.restore(out.read_solver_state())
         substeps, wall_hits, dt_lo, dt_hi = out.totals()
         if state is not None:
             n_particles = state.n
@@ -624,7 +627,7 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
                 dt_lo = stats.dt_min if math.isnan(dt_lo) else min(dt_lo, stats.dt_min)
                 dt_hi = stats.dt_max if math.isnan(dt_hi) else max(dt_hi, stats.dt_max)
             _record_frame(out, k + 1, (k + 1) / fps, state, hook, cstats, hits, substeps,
-                          dt_lo, dt_hi, video_tail=tail)
+                          dt_lo, dt_hi, video_tail=tail, solver_state=solver.state())
             n_particles = state.n
             bar.update(1)
             if stats is not None:
@@ -660,12 +663,15 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
 
 def _record_frame(out: simpartial.SimWriter, k: int, t: float, state: FluidState, hook,
                   cstats: dict, wall_hits: int, substeps: int, dt_lo: float, dt_hi: float,
-                  video_tail: tuple[int, int, np.ndarray] | None = None) -> None:
+                  video_tail: tuple[int, int, np.ndarray] | None = None,
+                  solver_state: dict | None = None) -> None:
     """Frame ``k``'s data and its resume state, durable in the sidecar (running totals to k);
-    ``video_tail`` as :meth:`~vidfluid_cli.store.simpartial.SimWriter.write_frame` takes it."""
+    ``video_tail`` and ``solver_state`` as
+    :meth:`~vidfluid_cli.store.simpartial.SimWriter.write_frame` takes them."""
     hook_state = hook.state() if hook is not None else None
     out.write_frame(k, t, state, hook_state, cstats, wall_hits=wall_hits, substeps=substeps,
-                    dt_min=dt_lo, dt_max=dt_hi, video_tail=video_tail)
+                    dt_min=dt_lo, dt_max=dt_hi, video_tail=video_tail,
+                    solver_state=solver_state)
 
 
 def _correct(state: FluidState, corrector: Callable, video: dict, info: dict, sc, hook,

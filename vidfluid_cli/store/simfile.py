@@ -275,18 +275,29 @@ def _read_tree(group: h5py.Group) -> dict[str, Any]:
 
 
 def fill_slot(g: h5py.Group, k: int, state: Mapping[str, np.ndarray] | Any,
-              hook_state: Mapping[str, Any] | None) -> None:
+              hook_state: Mapping[str, Any] | None,
+              solver_state: Mapping[str, Any] | None = None) -> None:
     """Write the solver state of frame ``k`` into the empty group ``g`` (a resume slot).
 
     ``state`` is anything with the :data:`STATE_FIELDS` as attributes (a ``FluidState``);
-    ``hook_state`` goes to ``hook/`` (arrays as datasets, strings as attributes). The ``frame``
+    ``hook_state`` goes to ``hook/`` and ``solver_state`` (what the pressure solver carries
+    between sub-steps besides the fluid state, ``solver.state()``: DFSPH's warm starts; None
+    for WCSPH) to ``solver/`` (arrays as datasets, strings as attributes). The ``frame``
     attribute is written last: a slot without it (killed mid-write) is never trusted.
     """
     for field in STATE_FIELDS:
         g.create_dataset(field, data=getattr(state, field))
     if hook_state is not None:
         _write_tree(g.require_group("hook"), hook_state)
+    if solver_state is not None:
+        _write_tree(g.require_group("solver"), solver_state)
     g.attrs["frame"] = k
+
+
+def read_slot_solver(g: h5py.Group) -> dict[str, Any] | None:
+    """The pressure solver's carried state of a slot group (``solver/``, :func:`fill_slot`),
+    None where it has none (WCSPH, a copied frame, a file written before it was recorded)."""
+    return _read_tree(g["solver"]) if "solver" in g else None
 
 
 def read_slot_group(g: h5py.Group) -> tuple[dict[str, np.ndarray], dict[str, Any] | None]:

@@ -588,6 +588,16 @@ class SimWriter:
         with _reading(self.folder / "base.h5") as f:
             return simfile.read_slot(f, k)
 
+    def read_solver_state(self) -> dict[str, Any] | None:
+        """The pressure solver's carried state (``solver.state()``) of the last frame done, None
+        where the slot has none (:func:`.simfile.read_slot_solver`)."""
+        k = self.frames_done - 1
+        if k >= self.base_frames:
+            with _reading(self.folder / _STATE.format(k)) as f:
+                return simfile.read_slot_solver(f["slot"])
+        with _reading(self.folder / "base.h5") as f:
+            return simfile.read_slot_solver(f[f"resume/slot{k % 2}"])
+
     def _video(self) -> h5py.File:
         """VOLUME.h5 open for reading (the rows copied frames refer to)."""
         if self.video is None:
@@ -633,7 +643,8 @@ class SimWriter:
     def write_frame(self, k: int, t: float, state: Any, hook_state: Mapping[str, Any] | None,
                     correction: Mapping[str, Any], *, wall_hits: int, substeps: int,
                     dt_min: float, dt_max: float,
-                    video_tail: tuple[int, int, np.ndarray] | None = None) -> None:
+                    video_tail: tuple[int, int, np.ndarray] | None = None,
+                    solver_state: Mapping[str, Any] | None = None) -> None:
         """Make output frame ``k`` durable: its data, then its resume state, each renamed in.
 
         Parameters
@@ -661,6 +672,9 @@ class SimWriter:
             applied), ``origin`` 1, no density, pressure or acceleration, active, one mass:
             the frame and its state refer to those rows instead of holding them (module
             docstring). A state whose tail is not such (checked here) is written whole.
+        solver_state : mapping, optional
+            What the pressure solver carries between sub-steps (``solver.state()``), into the
+            slot's ``solver/`` (:func:`.simfile.fill_slot`); None for WCSPH.
         """
         if k != self.frames_done:
             raise ValueError(f"frame {k} written after {self.frames_done} frames")
@@ -704,7 +718,7 @@ class SimWriter:
             if tail is not None:
                 refer(g)
                 g.attrs["video_tail_mass"] = tail[4]
-            simfile.fill_slot(g, k, head, None)
+            simfile.fill_slot(g, k, head, None, solver_state)
             if hook_state is not None:
                 _pack(g, "hook_packed", hook_state)  # one dataset, not ~15 a solid
             total = self._totals["wall_hits"] + int(wall_hits)
@@ -946,14 +960,15 @@ class SimWriter:
                         fields, hook = _read_slot(g, items=False)
                         simfile.fill_slot(f["resume"].create_group(name), int(g.attrs["frame"]),
                                           types.SimpleNamespace(**self._with_tail(g, fields)),
-                                          hook)
+                                          hook, simfile.read_slot_solver(g))
                         continue
                     if rows is None:
                         if "hook_packed" in s["slot"].attrs:  # written out as fill_slot does
                             fields, hook = _read_slot(s["slot"], items=False)
                             simfile.fill_slot(f["resume"].create_group(name),
                                               int(s["slot"].attrs["frame"]),
-                                              types.SimpleNamespace(**fields), hook)
+                                              types.SimpleNamespace(**fields), hook,
+                                              simfile.read_slot_solver(s["slot"]))
                         else:
                             s.copy(s["slot"], f["resume"], name=name)
                         continue
