@@ -345,13 +345,19 @@ def test_auto_past_the_footage_simulates_the_whole_box(tmp_path):
     take from the video, so the whole box is simulated (and the run does not fail)."""
     short = wave_footage(tmp_path / "VOLUME.h5", frames=3)
     out = tmp_path / "SIM.h5"
-    res = stage.run(short, out, _cfg(BOX), frames=4, progress=False)
+    # the two footage intervals, then the two past it (resumed, so that the second call's
+    # particle_steps and sub-steps are those of intervals 3 and 4 alone)
+    first = stage.run(short, out, _cfg(BOX), frames=2, progress=False)
+    res = stage.run(short, out, _cfg(BOX), frames=4, resume=True, progress=False)
     sim, origin = frames_of(out), frames_of(out, "origin")
-    assert len(sim) == 5 and res.extra["substeps"] > 0
-    # frames 1, 2 are auto (the video outside the region); intervals 3, 4 simulate every
-    # particle (at least 40 sub-steps of 1 ms each per 40 ms interval)
+    steps = res.extra["substeps"] - first.extra["substeps"]
+    assert len(sim) == 5 and res.extra["intervals_simulated"] == 2 and steps >= 2
+    # frames 1, 2 are auto (the video outside the region); every sub-step of intervals 3, 4
+    # simulates every particle (the whole box: 0.9 for the particles the correction of
+    # interval 2 may have dropped), whatever the solver's step
     assert np.any(origin[2] == 1)
-    assert res.extra["particle_steps"] >= 2 * 40 * 0.9 * len(sim[4])
+    assert res.extra["particle_steps"] >= 0.9 * len(sim[4]) * steps
+    assert first.extra["particle_steps"] < 0.9 * len(sim[2]) * first.extra["substeps"]
     with h5py.File(out) as f:
         assert np.all(np.isnan(f["correction/matched"][()][3:]))
 
@@ -364,7 +370,12 @@ def test_no_solids_past_the_footage_simulates_from_the_last_copy(tmp_path):
     out = tmp_path / "SIM.h5"
     res = stage.run(short, out, _cfg(), frames=4, progress=False)
     video, sim = frames_of(short), frames_of(out)
-    assert len(sim) == 5 and res.extra["substeps"] >= 2 * 40
+    # the two intervals past the footage are simulated, every sub-step on the whole box, and
+    # their sub-steps (at most the run's largest step each) cover both: whatever the solver
+    steps = res.extra["substeps"]
+    assert len(sim) == 5 and steps >= 2
+    assert res.extra["particle_steps"] == len(video[2]) * steps
+    assert steps * res.extra["dt_max"] >= 2.0 / FPS * (1 - 1e-9)
     for k in range(3):
         np.testing.assert_array_equal(sim[k], video[k])
     assert len(sim[3]) == len(video[2]) and not np.array_equal(sim[3], video[2])
@@ -375,6 +386,9 @@ def test_no_solids_past_the_footage_simulates_from_the_last_copy(tmp_path):
     with h5py.File(out) as a, h5py.File(part) as b:
         assert_same_fluid(a, b)
         for slot in ("slot0", "slot1"):
-            for name in a["resume"][slot]:
+            names = []  # every dataset of the slot, its solver/ group (dfsph) included
+            a["resume"][slot].visititems(
+                lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
+            for name in names:
                 np.testing.assert_array_equal(a["resume"][slot][name][()],
-                                              b["resume"][slot][name][()])
+                                              b["resume"][slot][name][()], err_msg=name)
