@@ -354,9 +354,29 @@ scenes = st.one_of(
 )
 
 
+@pytest.fixture(scope="module")
+def simulate_compiled(files):
+    """One simulate with a sane solid, untimed, before the hostile scenes: the first process
+    to step the SPH with a solid compiles its numba kernels (measured on a cold cache at load
+    5 on 2 cores: 61 s for wcsph, 70 s for dfsph, of the 90 s an example may take), and
+    whether an earlier test already cached them for the default solver depends on the order
+    the suite runs in. Each hostile scene then runs on the cache under the usual timeout."""
+    d = _workdir()
+    try:
+        shutil.copy(files["volumize"], d / "VOLUME.h5")
+        (d / "scene.yaml").write_text(json.dumps({"solids": [
+            {"name": "ball", "shape": "sphere", "radius": 0.03, "center": [0.08, 0.06, 0.12],
+             "density": 700}]}))
+        res = run_cli(["simulate", "VOLUME.h5", "-o", "out.h5", "--scene", "scene.yaml",
+                       "--frames", "1"], d, timeout=900)
+        assert res.rc == 0, res.stderr
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
 @fuzz_settings(8)
 @given(scene=scenes)
-def test_hostile_scenes(files, scene):
+def test_hostile_scenes(files, simulate_compiled, scene):
     d = _workdir()
     try:
         shutil.copy(files["volumize"], d / "VOLUME.h5")
