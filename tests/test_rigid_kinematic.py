@@ -235,7 +235,11 @@ def test_floating_body_collides_with_a_fixed_one_and_does_not_pass_through(tmp_p
     # outermost particle lies up to R inside its radius, so its centre stays >= face - radius
     gap = face - (ball[:, 0] + radius)
     assert gap.min() > -R, f"the sphere entered the pier by {-gap.min():.4f} m"
-    assert ball[:, 0].max() > face - radius - S          # it did reach the pier
+    # it did reach the pier: at its closest at most one layer of water is left between them
+    # (one water particle on the axis in both solvers, measured). An incompressible solve
+    # keeps that layer at its spacing (dfsph: surface gap 1.02 S); WCSPH squeezes it (0.59
+    # S); a second layer would leave 2 S
+    assert ball[:, 0].max() > face - radius - 1.5 * S
     assert ball_v[-1, 0] < 0.2                          # and stopped there
 
 
