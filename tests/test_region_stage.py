@@ -239,8 +239,11 @@ def floating_pair(footage, tmp_path_factory):
     auto, full, full2 = d / "auto.h5", d / "full.h5", d / "full2.h5"
     ra = stage.run(footage, auto, _cfg(BOX), frames=25, progress=False)
     rf = stage.run(footage, full, _cfg(BOX, region="full"), frames=25, progress=False)
-    stage.run(footage, full2, _cfg(BOX, region="full", dt_max=0.99e-3), frames=25,
-              progress=False)
+    # the step cap of the solver the defaults run (dfsph ignores dt_max, wcsph dfsph_dt_max)
+    sc = _cfg().simulate
+    key = "dfsph_dt_max" if sc.solver == "dfsph" else "dt_max"
+    stage.run(footage, full2, _cfg(BOX, region="full", **{key: 0.99 * getattr(sc, key)}),
+              frames=25, progress=False)
     return auto, full, ra, rf, full2
 
 
