@@ -133,7 +133,7 @@ class DFSPHSolver(WCSPHSolver):
             return bool(np.array_equal(self._end_pos, state.position))
         return self._end_key is not None and _digest(state.position) == self._end_key
 
-    def _prepare(self, state: FluidState, hook: StepHook | None):
+    def _prepare(self, state: FluidState, hook: StepHook | None, keep: bool = False):
         g = self.grid
         order, cs = sort_by_cell(state.position, g)
         carried = self._carried(state)
@@ -149,8 +149,9 @@ class DFSPHSolver(WCSPHSolver):
         self._gamma = (np.ascontiguousarray(gm[order]) if gm is not None and carried
                        else None)
         state.permute(order)
-        # still the carried state after the sort (compute_forces, then step, keep it)
-        self._end_pos = state.position.copy() if carried else None
+        # still the carried state after the sort: ``keep`` (compute_forces, whose state a
+        # step may take next) remembers it; a step sets it anew at its end
+        self._end_pos = state.position.copy() if carried and keep else None
         self._end_key = None
         bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook, cs)
         boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
@@ -191,7 +192,7 @@ class DFSPHSolver(WCSPHSolver):
         """Sort, density and the non-pressure accelerations of ``state`` (in place); the
         pressure is the solve's and stays as the last step left it. Returns the (K, 3) N
         viscous reaction on the hook's boundary particles (or None)."""
-        boundary, grid, moving = self._prepare(state, hook)
+        boundary, grid, moving = self._prepare(state, hook, keep=True)
         factor = np.empty(state.n)
         count = np.empty(state.n, dtype=np.int64)
         pairs = dfsph.density_factor(self._fluid(state), boundary, grid, self.physics, factor,
