@@ -34,7 +34,10 @@ def test_cli_simulates_hand_written_volume(column, tmp_path, invoke):
     with open_stage(out, "simulate") as s:
         assert s.attrs["frames_done"] == 4 and s.n_frames == 4
         np.testing.assert_allclose(s["time"][()], np.arange(4) / 200.0)
-        assert s.attrs["substeps"] >= 3 and 0 < s.attrs["dt_min"] <= s.attrs["dt_max"] <= 1e-3
+        # at most the step cap of the solver the defaults run (dt_max; dfsph: dfsph_dt_max)
+        sc = _cfg().simulate
+        cap = sc.dfsph_dt_max if sc.solver == "dfsph" else sc.dt_max
+        assert s.attrs["substeps"] >= 3 and 0 < s.attrs["dt_min"] <= s.attrs["dt_max"] <= cap
         assert s.attrs["particle_radius"] == pytest.approx(0.0025)
         assert s.attrs["smoothing_length"] == pytest.approx(0.01)
         pos = s["position"][()]
