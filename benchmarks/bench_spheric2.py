@@ -193,26 +193,43 @@ def experiment_heights(times, width: float) -> dict:
 
 
 def peer(folder: Path, spacing: float, seconds: float, fps: float, vidfluid_wall: float,
-         substeps: int, config: Path | None = None, same_tank: bool = False) -> None:
+         substeps: int, config: Path | None = None, same_tank: bool = False,
+         cache: Path | None = None) -> dict:
     """SPlisHSPlasH DFSPH on the same start (``splishsplash_spheric2_runner``), side by side with
     the vidfluid run in ``folder``: water heights H2, H3, H4 against the experiment over the
     run, the front's arrival at H2; the ``spheric2-peer`` section and
     docs/rigid_spheric2_peer.png. ``same_tank``: vidfluid ran in the peer's effective tank
     (:data:`PEER_TANK_GROW`); the ``spheric2-peer-same-tank`` section and
-    docs/rigid_spheric2_peer_same_tank.png."""
+    docs/rigid_spheric2_peer_same_tank.png. ``cache``: a folder holding the peer's output of an
+    earlier call at the same spacing, duration and fps (``peer_out.npz``, ``peer_info.json``),
+    reused instead of running SPlisHSPlasH again (the peer's run does not depend on vidfluid's
+    settings or tank), or filled by this call. Returns the two codes' results (``peer.json``)."""
     suffix = "-same-tank" if same_tank else ""
     py = os.environ.get("SPLISHSPLASH_PYTHON", "/tmp/sph_venv_dfsph/bin/python")
     box_min = np.array(BOX_CENTER) - np.array(BOX_SIZE) / 2
     pos0 = column_particles(spacing)
     np.savez(folder / "peer_in.npz", position=pos0, spacing=spacing, tank=TANK,
              box_min=box_min, box_size=np.array(BOX_SIZE), fps=fps, seconds=seconds)
-    env = {**os.environ, "LD_PRELOAD": "/lib/x86_64-linux-gnu/libGLdispatch.so.0"}
-    p = subprocess.run([py, str(ROOT / "benchmarks" / "splishsplash_spheric2_runner.py"),
-                        str(folder / "peer_in.npz"), str(folder / "peer_out.npz")],
-                       env=env, capture_output=True, text=True, check=True,
-                       cwd=ROOT / "benchmarks")
-    info = json.loads(p.stdout.strip().splitlines()[-1])
-    d = np.load(folder / "peer_out.npz")
+    key = dict(spacing=float(spacing), seconds=float(seconds), fps=float(fps))
+    cached = cache is not None and (cache / "peer_info.json").exists() and \
+        json.loads((cache / "peer_info.json").read_text()).get("key") == key
+    if cached:
+        info = json.loads((cache / "peer_info.json").read_text())["info"]
+        out = cache / "peer_out.npz"
+        print(f"SPlisHSPlasH's run reused from {cache}", flush=True)
+    else:
+        env = {**os.environ, "LD_PRELOAD": "/lib/x86_64-linux-gnu/libGLdispatch.so.0"}
+        p = subprocess.run([py, str(ROOT / "benchmarks" / "splishsplash_spheric2_runner.py"),
+                            str(folder / "peer_in.npz"), str(folder / "peer_out.npz")],
+                           env=env, capture_output=True, text=True, check=True,
+                           cwd=ROOT / "benchmarks")
+        info = json.loads(p.stdout.strip().splitlines()[-1])
+        out = folder / "peer_out.npz"
+        if cache is not None:
+            cache.mkdir(parents=True, exist_ok=True)
+            (cache / "peer_out.npz").write_bytes(out.read_bytes())
+            (cache / "peer_info.json").write_text(json.dumps(dict(key=key, info=info)))
+    d = np.load(out)
     off = d["offsets"]
     t_sps = d["time"]
     sps = probe_heights([d["position"][off[k]:off[k + 1]].astype(np.float64)
@@ -305,8 +322,9 @@ def peer(folder: Path, spacing: float, seconds: float, fps: float, vidfluid_wall
     print("\n".join(lines))
     if config is not None:
         print(f"(vidfluid with {config}, not the defaults: docs not written)")
-        return
+        return res
     write_section("spheric2-peer" + suffix, "\n".join(lines))
+    return res
 
 
 def main() -> None:
@@ -325,6 +343,9 @@ def main() -> None:
     ap.add_argument("--peer-tank", action="store_true",
                     help="with --peer: vidfluid in the peer's effective tank (PEER_TANK_GROW "
                          "spacings larger on every side), section spheric2-peer-same-tank")
+    ap.add_argument("--peer-cache", type=Path, default=None,
+                    help="with --peer: reuse SPlisHSPlasH's run kept in this folder (same "
+                         "spacing, seconds, fps), or keep it there")
     args = ap.parse_args()
     frames = int(round(args.seconds * args.fps))
     folder = args.keep or Path(tempfile.mkdtemp(prefix="spheric2_"))
@@ -346,8 +367,9 @@ def main() -> None:
     if args.peer:
         with h5py.File(sim, "r") as f:
             substeps = int(f.attrs["substeps"])
-        return peer(folder, args.spacing, args.seconds, args.fps, wall, substeps, args.config,
-                    args.peer_tank)
+        peer(folder, args.spacing, args.seconds, args.fps, wall, substeps, args.config,
+             args.peer_tank, args.peer_cache)
+        return
     with h5py.File(sim, "r") as f:
         radius = float(f.attrs["particle_radius"])
         off = f["frame_offsets"][()]

@@ -52,26 +52,30 @@ def martin_moyce_n2_2() -> np.ndarray:
 
 
 def run_dam_break(*, a=0.05715, resolution=20, depth_layers=4, t_end_T=3.1, step_T=0.1,
-                  alpha=None, kernel="muller2003", smoothing=2.0, adaptive=True, dt_max=None,
-                  stop_on_blowup=False, solver=None, **over):
+                  alpha=None, kernel=None, smoothing=2.0, adaptive=True, dt_max=None,
+                  stop_on_blowup=False, solver=None, sc=None, **over):
     """Front Z(T) of an n^2 = 2 dam break in a frictionless slab; returns (T, Z, substeps).
 
     The stage's scheme; ``over`` replaces further :class:`SolverParams` fields (``cfl``).
     ``dt_max`` None keeps the stage's. With ``stop_on_blowup`` a :class:`BlowUp` ends the run
     and the arrays end at the last frame before it (``T[-1] < t_end_T``). ``solver`` names
-    ``simulate.solver`` (None: the shipped one), built as the stage builds it.
+    ``simulate.solver`` (None: the shipped one), built as the stage builds it. ``sc`` a
+    :class:`SimulateConfig` to build from (None: the defaults); ``kernel`` and ``alpha`` None
+    take its ``kernel`` and ``artificial_viscosity``.
     """
     dx = a / resolution
     pos = lattice_block([0, 0, 0], [a, depth_layers * dx, 2 * a], dx)
     c = 10 * expected_speed(pos, np.zeros_like(pos), 0.0)
-    sc = SimulateConfig()
+    sc = SimulateConfig() if sc is None else sc
     alpha = sc.artificial_viscosity if alpha is None else alpha
+    kernel = sc.kernel if kernel is None else kernel
     # the stage's scheme; water's viscosity 1e-3 Pa s instead of the shipped 0.01 (the
     # experiment's fluid), and the kernel/step arguments the callers vary
     params = stage_params(pos, dx, smoothing=smoothing, kernel=kernel, sound_speed=c,
                           viscosity=1e-3, artificial_viscosity=alpha, adaptive=adaptive,
-                          dt_max=sc.dt_max if dt_max is None else dt_max, **over)
-    solver = stage_solver(solver, [0, 0, 0], [6 * a, depth_layers * dx, 2.5 * a], params)
+                          dt_max=sc.dt_max if dt_max is None else dt_max, sc=sc, **over)
+    solver = stage_solver(solver, [0, 0, 0], [6 * a, depth_layers * dx, 2.5 * a], params,
+                          sc=sc)
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     tscale = np.sqrt(2 * G / a)
     T, Z, substeps = [0.0], [1.0], 0
@@ -102,28 +106,28 @@ def test_dam_break_front_matches_martin_moyce():
     assert np.all(np.diff(Z) >= -1e-9)  # the front never retreats before the far wall
 
 
-def stage_params(pos, spacing, **over):
-    """SolverParams as the simulate stage builds them (``solver_params`` of SimulateConfig's
-    defaults), with the fields ``over`` a test deliberately changes."""
-    sc = SimulateConfig()
+def stage_params(pos, spacing, sc=None, **over):
+    """SolverParams as the simulate stage builds them (``solver_params`` of ``sc``, None:
+    SimulateConfig's defaults), with the fields ``over`` a test deliberately changes."""
+    sc = SimulateConfig() if sc is None else sc
     c = sc.sound_speed or 10.0 * expected_speed(pos, np.zeros_like(pos), 0.0)
     return dataclasses.replace(solver_params(sc, spacing=spacing, sound_speed=c), **over)
 
 
-def stage_solver(name, lo, hi, params):
-    """The solver ``simulate.solver`` = ``name`` (None: the shipped one) as the stage builds
-    it (``make_solver`` with ``dfsph_params`` of SimulateConfig)."""
-    sc = SimulateConfig()
+def stage_solver(name, lo, hi, params, sc=None):
+    """The solver ``simulate.solver`` = ``name`` (None: ``sc``'s) as the stage builds it
+    (``make_solver`` with ``dfsph_params`` of ``sc``, None: SimulateConfig's defaults)."""
+    sc = SimulateConfig() if sc is None else sc
     if name is not None:
         sc = dataclasses.replace(sc, solver=name)
     return make_solver(sc.solver, lo, hi, params, dfsph_params(sc))
 
 
 def measure_tank(*, depth=0.1, width=0.08, spacing=0.01, settle=1.0, window=1.0,
-                 solver=None, **over):
+                 solver=None, sc=None, **over):
     """Still water ``depth`` m deep on a ``width`` x ``width`` floor (m), lattice start at
     ``spacing`` m, the stage's scheme with the fields ``over`` changed; ``settle`` s of
-    settling, then a ``window`` s window sampled every 20 ms. ``solver`` as
+    settling, then a ``window`` s window sampled every 20 ms. ``solver`` and ``sc`` as
     :func:`run_dam_break`'s.
 
     Returns a dict: ``drift_settled``, ``drift_start`` (relative change of the mean particle
@@ -131,8 +135,8 @@ def measure_tank(*, depth=0.1, width=0.08, spacing=0.01, settle=1.0, window=1.0,
     (pressure / rho g d of the deep two-layer slabs, see the test), ``substeps``.
     """
     pos = lattice_block([0, 0, 0], [width, width, depth], spacing)
-    params = stage_params(pos, spacing, **over)
-    solver = stage_solver(solver, [0, 0, 0], [width, width, 1.3 * depth], params)
+    params = stage_params(pos, spacing, sc=sc, **over)
+    solver = stage_solver(solver, [0, 0, 0], [width, width, 1.3 * depth], params, sc=sc)
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     z_start = pos[:, 2].mean()
     h = solver.h

@@ -1,0 +1,238 @@
+"""DFSPH settings against every accuracy bound of issue 19, one candidate at a time:
+``NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_dfsph_tune
+[--candidate "LABEL:key=value,key=value" ...] [--skip spheric,archimedes] [--no-write]``.
+
+A candidate is a set of ``simulate`` keys over the defaults (``solver: dfsph`` always). Per
+candidate:
+
+* Martin & Moyce dam break at 20 and 30 particles across a (``tests/test_sph_physics.py``'s
+  ``run_dam_break``, built from the candidate's SimulateConfig): mean front error over
+  0.8 <= T <= 3 (bound 5 %), and beside it the error with lethe's gate-release shift
+  T + 0.175 (``bench_sph_validation.GATE_T``; not the bound);
+* the still tank at 10, 7, 5 mm (``measure_tank``): worst deep slab |p / rho g d - 1|
+  (bound 2 %), the top speed;
+* SPHERIC test 2, the first 2 s at 2R = 1/22 m (``bench_spheric2`` with ``--config``), in the
+  experiment's tank and in SPlisHSPlasH's effective tank (``--peer-tank``): RMS of H2, H3, H4
+  (top particle) and the front's arrival at H2, against SPlisHSPlasH DFSPH's, run once and
+  reused (``--peer-cache``);
+* Archimedes (``bench_rigid_acceptance.archimedes``, boxes of 300 to 900 kg/m^3, 1.5 s):
+  immersed fraction by the mass line within +-0.05.
+
+Writes the ``dfsph-tuning`` section of docs/performance.md; every row's numbers also go to
+stdout as a JSON line (``--reuse FILE`` redraws the table from such lines).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from benchmarks._common import ROOT, machine, write_section
+from benchmarks.bench_sph_validation import FRONT_BOUND, GATE_T, PRESSURE_BOUND, TANK_SPACINGS
+from tests.test_sph_physics import front_error, martin_moyce_n2_2, measure_tank, run_dam_break
+from vidfluid_cli.config import SimulateConfig
+from vidfluid_cli.sph.solver import BlowUp
+
+#: the sweep of the brief: the cubic kernel, alpha stepped between SPHERIC-2's choice (0.1)
+#: and the Martin & Moyce front's (1)
+DEFAULT_CANDIDATES = [f"cubic a{a:g}:kernel=cubic,artificial_viscosity={a:g}"
+                      for a in (0.1, 0.2, 0.3, 0.5)]
+#: the peer's SPHERIC-2 run, kept between candidates (it does not depend on them)
+PEER_CACHE = Path(tempfile.gettempdir()) / "vidfluid_spheric2_peer_cache"
+SPHERIC_SECONDS = 2.0
+ARCHIMEDES_BOUND = 0.05
+
+
+def parse_candidate(text: str) -> tuple[str, dict]:
+    """``"LABEL:key=value,key=value"`` -> (label, {key: value}) with YAML-typed values;
+    ``solver: dfsph`` added."""
+    label, _, body = text.partition(":")
+    keys = {"solver": "dfsph"}
+    for item in filter(None, body.split(",")):
+        k, _, v = item.partition("=")
+        keys[k.strip()] = yaml.safe_load(v)
+    return label.strip(), keys
+
+
+def config_of(keys: dict) -> SimulateConfig:
+    return dataclasses.replace(SimulateConfig(), **keys)
+
+
+def dam(sc: SimulateConfig) -> dict:
+    out = {}
+    ref = martin_moyce_n2_2()
+    for res in (20, 30):
+        t0 = time.process_time()
+        T, Z, steps = run_dam_break(resolution=res, sc=sc, stop_on_blowup=True)
+        done = T[-1] >= 3.0
+        out[f"dam{res}"] = dict(
+            error=front_error(T, Z, ref) if done else float("nan"),
+            gated=front_error(T + GATE_T, Z, ref) if done else float("nan"),
+            blew=None if done else float(T[-1]), substeps=steps,
+            cpu_s=time.process_time() - t0)
+        print(f"  dam {res}: {out[f'dam{res}']}", flush=True)
+    return out
+
+
+def tank(sc: SimulateConfig) -> dict:
+    out = {}
+    for sp in TANK_SPACINGS:
+        try:
+            r = measure_tank(spacing=sp, width=max(0.05, 8 * sp), sc=sc)
+        except BlowUp as e:
+            out[f"tank{1e3 * sp:.0f}"] = dict(blew=e.time)
+            continue
+        ratio = r["ratio"]
+        out[f"tank{1e3 * sp:.0f}"] = dict(
+            worst=float(np.max(np.abs(ratio - 1))), mean=float(np.mean(ratio) - 1),
+            vmax=r["vmax"], vlimit=r["vlimit"], blew=None, substeps=r["substeps"])
+        print(f"  tank {1e3 * sp:.0f} mm: {out[f'tank{1e3 * sp:.0f}']}", flush=True)
+    return out
+
+
+def spheric(keys: dict, peer_tank: bool) -> dict:
+    """bench_spheric2 with the candidate's config: {'vidfluid': ..., 'SPlisHSPlasH DFSPH': ...}."""
+    with tempfile.TemporaryDirectory(prefix="dfsph_tune_") as tmp:
+        folder = Path(tmp)
+        cfg = folder / "cand.yaml"
+        cfg.write_text(yaml.safe_dump({"simulate": keys}))
+        cmd = [sys.executable, "-m", "benchmarks.bench_spheric2", "--seconds",
+               f"{SPHERIC_SECONDS:g}", "--peer", "--config", str(cfg), "--keep",
+               str(folder / "run"), "--peer-cache", str(PEER_CACHE)]
+        if peer_tank:
+            cmd.append("--peer-tank")
+        subprocess.run(cmd, check=True, cwd=ROOT, stdout=subprocess.DEVNULL)
+        res = json.loads((folder / "run" / "peer.json").read_text())
+    print(f"  spheric (peer tank {peer_tank}): {json.dumps(res)}", flush=True)
+    return res
+
+
+def archimedes_fractions(keys: dict) -> dict:
+    from benchmarks.bench_rigid_acceptance import archimedes
+    with tempfile.TemporaryDirectory(prefix="dfsph_tune_arch_") as tmp:
+        rows = archimedes(Path(tmp), (300, 500, 700, 900), 1.5, keys)
+    out = {str(r["rho"]): dict(top=float(r["late"]), mass=float(r["mass"])) for r in rows}
+    print(f"  archimedes: {out}", flush=True)
+    return out
+
+
+def row_cells(r: dict) -> list[str]:
+    """Markdown cells of one candidate's results (and whether each bound holds)."""
+    def mark(ok, text):
+        return text if ok else f"**{text}**"
+    cells = []
+    for res in (20, 30):
+        d = r.get(f"dam{res}")
+        if d is None:
+            cells.append("")
+        elif d["blew"] is not None:
+            cells.append(f"**blew up T = {d['blew']:.2f}**")
+        else:
+            cells.append(mark(d["error"] <= FRONT_BOUND, f"{100 * d['error']:.1f} %")
+                         + f" ({100 * d['gated']:.1f} %)")
+    for sp in TANK_SPACINGS:
+        t = r.get(f"tank{1e3 * sp:.0f}")
+        if t is None:
+            cells.append("")
+        elif t["blew"] is not None:
+            cells.append(f"**blew up t = {t['blew']:.2f} s**")
+        else:
+            cells.append(mark(t["worst"] <= PRESSURE_BOUND and t["vmax"] < t["vlimit"],
+                              f"{100 * t['worst']:.1f} %, {t['vmax']:.3f} m/s"))
+    for key in ("spheric", "spheric_peer_tank"):
+        s = r.get(key)
+        if s is None:
+            cells.append("")
+            continue
+        v, q = s["vidfluid"], s["SPlisHSPlasH DFSPH"]
+        ok = all(v[n] <= q[n] for n in ("H2", "H3", "H4")) and v["arrival"] <= q["arrival"]
+        cells.append(mark(ok, f"{v['H2']:.3f} / {v['H3']:.3f} / {v['H4']:.3f}, "
+                              f"{v['arrival']:.2f} s"))
+    a = r.get("archimedes")
+    if a is None:
+        cells.append("")
+    else:
+        worst = max(abs(x["mass"] - int(k) / 1000) for k, x in a.items())
+        cells.append(mark(worst <= ARCHIMEDES_BOUND, f"worst {worst:.3f}"))
+    return cells
+
+
+def table(rows: list[dict], load: float) -> list[str]:
+    peer = next((r[k]["SPlisHSPlasH DFSPH"] for r in rows for k in ("spheric", "spheric_peer_tank")
+                 if k in r), None)
+    lines = [
+        f"Measured on: {machine()}, NUMBA_NUM_THREADS="
+        f"{os.environ.get('NUMBA_NUM_THREADS', 'all')}, OMP_NUM_THREADS="
+        f"{os.environ.get('OMP_NUM_THREADS', 'all')}, load average {load:.1f} at the start "
+        "(the machine shared with other sessions). Command: `NUMBA_NUM_THREADS=1 "
+        "OMP_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_dfsph_tune` with the "
+        "candidates below (`--candidate \"LABEL:key=value,...\"`, `simulate.solver: dfsph` and "
+        "the rest at the defaults).", "",
+        "Issue 19's accuracy bounds for DFSPH settings. Dam break (Martin & Moyce n^2 = 2): "
+        f"mean front error over 0.8 <= T <= 3, bound {100 * FRONT_BOUND:g} % (in brackets, "
+        f"with lethe's gate-release shift T + {GATE_T:g}, not the bound). Tank: worst deep "
+        f"slab |p / rho g d - 1| (bound {100 * PRESSURE_BOUND:g} %) and the top speed (limit "
+        "0.05 sqrt(gH) = 0.049 m/s). SPHERIC test 2 (2R = 1/22 m, first 2 s): RMS of H2 / H3 "
+        "/ H4 against the experiment, m (top particle), and the front's arrival at H2; bound: "
+        "each no larger, the front no later, than SPlisHSPlasH DFSPH's"
+        + (f" ({peer['H2']:.3f} / {peer['H3']:.3f} / {peer['H4']:.3f} m, {peer['arrival']:.2f}"
+           " s, the same run for both tanks)" if peer else "")
+        + ". Archimedes: worst |immersed fraction - rho / rho0| by the mass line, boxes 300 to "
+        f"900 kg/m³, bound {ARCHIMEDES_BOUND:g}. **Bold**: the bound fails.", "",
+        "| candidate | dam 20 across | dam 30 across | tank 10 mm | tank 7 mm | tank 5 mm | "
+        "SPHERIC-2 (experiment's tank) | SPHERIC-2 (peer's tank) | Archimedes |",
+        "|---" * 9 + "|"]
+    for r in rows:
+        lines.append(f"| {r['label']} (`{r['keys_text']}`) | " + " | ".join(row_cells(r)) + " |")
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--candidate", action="append", default=None,
+                    help='"LABEL:key=value,..." (simulate keys; repeatable)')
+    ap.add_argument("--skip", default="", help="comma list of dam,tank,spheric,archimedes")
+    ap.add_argument("--reuse", type=Path, default=None,
+                    help="JSON lines of an earlier run's stdout: redraw their table")
+    ap.add_argument("--no-write", action="store_true")
+    args = ap.parse_args()
+    load = os.getloadavg()[0]
+    skip = set(filter(None, args.skip.split(",")))
+    rows = []
+    if args.reuse:
+        rows = [json.loads(ln[len("ROW "):]) for ln in args.reuse.read_text().splitlines()
+                if ln.startswith("ROW ")]
+    for text in args.candidate or ([] if args.reuse else DEFAULT_CANDIDATES):
+        label, keys = parse_candidate(text)
+        sc = config_of(keys)
+        print(f"candidate {label}: {keys}", flush=True)
+        r = dict(label=label, keys=keys,
+                 keys_text=", ".join(f"{k}: {v}" for k, v in keys.items()))
+        if "dam" not in skip:
+            r.update(dam(sc))
+        if "tank" not in skip:
+            r.update(tank(sc))
+        if "spheric" not in skip:
+            r["spheric"] = spheric(keys, False)
+            r["spheric_peer_tank"] = spheric(keys, True)
+        if "archimedes" not in skip:
+            r["archimedes"] = archimedes_fractions(keys)
+        print("ROW " + json.dumps(r), flush=True)
+        rows.append(r)
+    lines = table(rows, load)
+    print("\n".join(lines))
+    if not args.no_write:
+        write_section("dfsph-tuning", "\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
