@@ -154,9 +154,14 @@ def row_cells(r: dict) -> list[str]:
             cells.append("")
             continue
         v, q = s["vidfluid"], s["SPlisHSPlasH DFSPH"]
-        ok = all(v[n] <= q[n] for n in ("H2", "H3", "H4")) and v["arrival"] <= q["arrival"]
-        cells.append(mark(ok, f"{v['H2']:.3f} / {v['H3']:.3f} / {v['H4']:.3f}, "
-                              f"{v['arrival']:.2f} s"))
+        # the kernel-summed depth is what a wave gauge reads (bench_spheric2); the top particle
+        # also counts single drops over the probe
+        cell = []
+        for n in ("H2", "H3", "H4"):
+            cell.append(mark(v[n + " volume"] <= q[n + " volume"], f"{v[n + ' volume']:.3f}")
+                        + f" ({v[n]:.3f})")
+        cells.append(" / ".join(cell) + ", "
+                     + mark(v["arrival"] <= q["arrival"] + 1e-9, f"{v['arrival']:.2f} s"))
     a = r.get("archimedes")
     if a is None:
         cells.append("")
@@ -182,10 +187,12 @@ def table(rows: list[dict], load: float) -> list[str]:
         f"with lethe's gate-release shift T + {GATE_T:g}, not the bound). Tank: worst deep "
         f"slab |p / rho g d - 1| (bound {100 * PRESSURE_BOUND:g} %) and the top speed (limit "
         "0.05 sqrt(gH) = 0.049 m/s). SPHERIC test 2 (2R = 1/22 m, first 2 s): RMS of H2 / H3 "
-        "/ H4 against the experiment, m (top particle), and the front's arrival at H2; bound: "
-        "each no larger, the front no later, than SPlisHSPlasH DFSPH's"
-        + (f" ({peer['H2']:.3f} / {peer['H3']:.3f} / {peer['H4']:.3f} m, {peer['arrival']:.2f}"
-           " s, the same run for both tanks)" if peer else "")
+        "/ H4 against the experiment, m, by the kernel-summed depth (what a gauge reads; the "
+        "top particle in brackets), and the front's arrival at H2 (50 fps frames); bound: "
+        "each depth no larger, the front no later, than SPlisHSPlasH DFSPH's"
+        + (f" ({peer['H2 volume']:.3f} ({peer['H2']:.3f}) / {peer['H3 volume']:.3f} "
+           f"({peer['H3']:.3f}) / {peer['H4 volume']:.3f} ({peer['H4']:.3f}) m, "
+           f"{peer['arrival']:.2f} s, the same run for both tanks)" if peer else "")
         + ". Archimedes: worst |immersed fraction - rho / rho0| by the mass line, boxes 300 to "
         f"900 kg/m³, bound {ARCHIMEDES_BOUND:g}. **Bold**: the bound fails.", "",
         "| candidate | dam 20 across | dam 30 across | tank 10 mm | tank 7 mm | tank 5 mm | "
@@ -211,6 +218,10 @@ def main() -> None:
     if args.reuse:
         rows = [json.loads(ln[len("ROW "):]) for ln in args.reuse.read_text().splitlines()
                 if ln.startswith("ROW ")]
+    merged = {}
+    for r in rows:   # a later line of the same label adds to (replaces) an earlier one's
+        merged.setdefault(r["label"], {}).update(r)
+    rows = list(merged.values())
     for text in args.candidate or ([] if args.reuse else DEFAULT_CANDIDATES):
         label, keys = parse_candidate(text)
         sc = config_of(keys)
