@@ -50,6 +50,10 @@ DEFAULT_CANDIDATES = [f"cubic a{a:g}:kernel=cubic,artificial_viscosity={a:g}"
 PEER_CACHE = Path(tempfile.gettempdir()) / "vidfluid_spheric2_peer_cache"
 SPHERIC_SECONDS = 2.0
 ARCHIMEDES_BOUND = 0.05
+#: start of the run-out, T: the collapse's acceleration is over (the front's speed is near
+#: constant in the experiment from T ~ 1.2 on: its Z(T) there is a straight line, dZ/dT =
+#: 1.31, within 3 %)
+RUNOUT_T = 1.2
 
 
 def parse_candidate(text: str) -> tuple[str, dict]:
@@ -67,6 +71,15 @@ def config_of(keys: dict) -> SimulateConfig:
     return dataclasses.replace(SimulateConfig(), **keys)
 
 
+def front_speed(T, Z, ref, lo=RUNOUT_T, hi=3.0) -> float:
+    """The run-out's front speed dZ/dT over ``lo`` <= T <= ``hi`` (least squares through the
+    experiment's times) over the experiment's own: 1 = the experiment's speed. Independent of
+    a shift in time (the gate's release), unlike the front error."""
+    m = (ref[:, 0] >= lo) & (ref[:, 0] <= hi)
+    t = ref[m, 0]
+    return float(np.polyfit(t, np.interp(t, T, Z), 1)[0] / np.polyfit(t, ref[m, 1], 1)[0])
+
+
 def dam(sc: SimulateConfig) -> dict:
     out = {}
     ref = martin_moyce_n2_2()
@@ -77,8 +90,9 @@ def dam(sc: SimulateConfig) -> dict:
         out[f"dam{res}"] = dict(
             error=front_error(T, Z, ref) if done else float("nan"),
             gated=front_error(T + GATE_T, Z, ref) if done else float("nan"),
+            speed=front_speed(T, Z, ref) if done else float("nan"),
             blew=None if done else float(T[-1]), substeps=steps,
-            cpu_s=time.process_time() - t0)
+            cpu_s=time.process_time() - t0, T=T.tolist(), Z=Z.tolist())
         print(f"  dam {res}: {out[f'dam{res}']}", flush=True)
     return out
 
@@ -138,7 +152,8 @@ def row_cells(r: dict) -> list[str]:
             cells.append(f"**blew up T = {d['blew']:.2f}**")
         else:
             cells.append(mark(d["error"] <= FRONT_BOUND, f"{100 * d['error']:.1f} %")
-                         + f" ({100 * d['gated']:.1f} %)")
+                         + f" ({100 * d['gated']:.1f} %)"
+                         + (f", speed {d['speed']:.2f}" if "speed" in d else ""))
     for sp in TANK_SPACINGS:
         t = r.get(f"tank{1e3 * sp:.0f}")
         if t is None:
@@ -184,7 +199,9 @@ def table(rows: list[dict], load: float) -> list[str]:
         "the rest at the defaults).", "",
         "Issue 19's accuracy bounds for DFSPH settings. Dam break (Martin & Moyce n^2 = 2): "
         f"mean front error over 0.8 <= T <= 3, bound {100 * FRONT_BOUND:g} % (in brackets, "
-        f"with lethe's gate-release shift T + {GATE_T:g}, not the bound). Tank: worst deep "
+        f"with lethe's gate-release shift T + {GATE_T:g}, not the bound), and the run-out's front "
+        f"speed dZ/dT over {RUNOUT_T:g} <= T <= 3 over the experiment's (1 = its speed; not a "
+        "bound). Tank: worst deep "
         f"slab |p / rho g d - 1| (bound {100 * PRESSURE_BOUND:g} %) and the top speed (limit "
         "0.05 sqrt(gH) = 0.049 m/s). SPHERIC test 2 (2R = 1/22 m, first 2 s): RMS of H2 / H3 "
         "/ H4 against the experiment, m, by the kernel-summed depth (what a gauge reads; the "

@@ -91,12 +91,15 @@ def _peak_rss_kb() -> float:
     return 0.0
 
 
-def block_in_process(solver_name: str, side: int, duration: float) -> dict:
+def block_in_process(solver_name: str, side: int, duration: float,
+                     keys: dict | None = None) -> dict:
     """:func:`collapsing_block` in a fresh interpreter (own peak RSS), after a 6^3 warm-up
-    block that compiles the loops (so the RSS growth is the scene's, not numba's)."""
+    block that compiles the loops (so the RSS growth is the scene's, not numba's). ``keys``:
+    further ``simulate`` keys over the defaults (a candidate setting)."""
+    keys = {**(keys or {}), "solver": solver_name}
     code = ("import json, dataclasses; from benchmarks.bench_solvers import collapsing_block;"
             "from vidfluid_cli.config import SimulateConfig;"
-            f"sc = dataclasses.replace(SimulateConfig(), solver={solver_name!r});"
+            f"sc = dataclasses.replace(SimulateConfig(), **{keys!r});"
             "collapsing_block(sc, 6, 0.002);"
             f"print(json.dumps(collapsing_block(sc, {side}, {duration})))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -240,6 +243,11 @@ def main() -> None:
     ap.add_argument("--memory", default="",
                     help="only the peak-RSS growth per particle of each solver at these block "
                          "sides (comma separated), over --duration s (section solvers-memory)")
+    ap.add_argument("--candidate", default=None,
+                    help="'LABEL:key=value,...': also run vidfluid dfsph with these simulate "
+                         "keys in every round (benchmarks.bench_dfsph_tune's candidates)")
+    ap.add_argument("--who", default="wcsph,dfsph,splishsplash",
+                    help="which runs each round makes (wcsph, dfsph, candidate, splishsplash)")
     args = ap.parse_args()
     if args.memory:
         memory([int(x) for x in args.memory.split(",")], args.no_write, args.duration)
@@ -255,24 +263,38 @@ def main() -> None:
             dam.append((label, r))
             print(label, json.dumps(r), flush=True)
     sides = [int(x) for x in args.sides.split(",")] if not args.skip_block else []
+    whos = args.who.split(",")
+    cand_label, cand_keys = None, None
+    if args.candidate:
+        from benchmarks.bench_dfsph_tune import parse_candidate
+        cand_label, cand_keys = parse_candidate(args.candidate)
+        if "candidate" not in whos:
+            whos.insert(-1 if "splishsplash" in whos else len(whos), "candidate")
     runs = {}   # (side, who) -> list of results
     for side in sides:
         for k in range(args.rounds):
-            for who in ("wcsph", "dfsph", "splishsplash"):
-                r = (splishsplash(side, args.duration) if who == "splishsplash"
-                     else block_in_process(who, side, args.duration))
+            for who in whos:
+                if who == "splishsplash":
+                    r = splishsplash(side, args.duration)
+                elif who == "candidate":
+                    r = block_in_process("dfsph", side, args.duration, cand_keys)
+                else:
+                    r = block_in_process(who, side, args.duration)
                 if r is not None:
                     runs.setdefault((side, who), []).append(r)
                 print(side, who, k, json.dumps(r), flush=True)
     if args.no_write:
         return
-    md = ["### Solvers (issue 19): WCSPH against DFSPH per simulated second", "",
+    md = [("### Solvers (issue 19): a DFSPH candidate per simulated second" if args.candidate
+           else "### Solvers (issue 19): WCSPH against DFSPH per simulated second"), "",
           f"Machine: {machine()}, shared with other sessions; load average {load:.1f} at the "
           f"start (per run in brackets). NUMBA_NUM_THREADS={threads} for vidfluid; "
           f"SPlisHSPlasH's OpenMP threads: OMP_NUM_THREADS={omp}. Command: `"
           + (f"OMP_NUM_THREADS={omp} " if omp != "all" else "")
           + f"NUMBA_NUM_THREADS={threads} .venv/bin/python -m benchmarks.bench_solvers "
-          f"--sides {args.sides} --rounds {args.rounds} --duration {args.duration}`.", ""]
+          f"--sides {args.sides} --rounds {args.rounds} --duration {args.duration}"
+          + (f" --who {args.who} --candidate \"{args.candidate}\"" if args.candidate else "")
+          + "`.", ""]
     if sides:
         md += [f"**Collapsing block**, SIDE^3 particles, spacing 0.01 m, 2.5 L x 1.5 L x L "
                f"tank (L = 2 block sides), first {args.duration} s from rest, at the stage "
@@ -284,13 +306,16 @@ def main() -> None:
         for side in sides:
             for who, label in (("wcsph", f"vidfluid wcsph (default, cfl {base.cfl:g})"),
                                ("dfsph", "vidfluid dfsph (cfl 0.5, max 5 ms, 0.05 %)"),
+                               ("candidate", f"vidfluid dfsph, {cand_label} (`"
+                                + ", ".join(f"{k}: {v}" for k, v in (cand_keys or {}).items())
+                                + "`)"),
                                ("splishsplash", "SPlisHSPlasH 2.19 DFSPH (cfl 0.5, max 5 ms, "
                                                 "0.05 %)")):
                 rs = runs.get((side, who), [])
                 if not rs:
                     continue
                 per = ", ".join(f"{r['wall_per_simulated_s']:.1f} ({r['load']:.1f})" for r in rs)
-                its = ("-" if who != "dfsph" else
+                its = ("-" if who not in ("dfsph", "candidate") else
                        f"{median([r['iterations'] for r in rs]):.1f} + "
                        f"{median([r['iterations_divergence'] for r in rs]):.1f}")
                 steps = rs[0].get("substeps", rs[0].get("steps"))
@@ -301,7 +326,7 @@ def main() -> None:
                           f"**{median([r['wall_per_simulated_s'] for r in rs]):.1f}** | "
                           f"{rss:.2f} |")
             sp = runs.get((side, "splishsplash"), [])
-            for who in ("wcsph", "dfsph"):
+            for who in ("wcsph", "dfsph", "candidate"):
                 ours = runs.get((side, who), [])
                 if sp and ours:
                     ratios = [a["wall_per_simulated_s"] / b["wall_per_simulated_s"]
@@ -309,7 +334,7 @@ def main() -> None:
                     md.append(f"| | SPlisHSPlasH / vidfluid {who}, per round | | | "
                               + ", ".join(f"{x:.2f}" for x in ratios)
                               + f" | **{median(ratios):.2f}** | |")
-    if dam:
+    if dam and not args.candidate:
         md += ["", "**Dam break** (n^2 = 2 slab, a = 57 mm, 20 particles across, 4 deep; water "
                "mu 1e-3 Pa s), front error against Martin & Moyce and cost, one run each "
                "(chart: docs/sph_solvers.png):", "",
@@ -320,7 +345,8 @@ def main() -> None:
                       f"{100 * r['error']:.1f} % ({100 * r['bias']:+.1f} %) | "
                       f"{r['wall_per_simulated_s']:.1f} |")
         chart(dam, DOCS / "sph_solvers.png", base.cfl)
-    write_section("solvers", "\n".join(md))
+    # a candidate's rounds go to their own section: "solvers" stays the defaults' table
+    write_section("solvers-dfsph-candidate" if args.candidate else "solvers", "\n".join(md))
 
 
 if __name__ == "__main__":
