@@ -19,7 +19,9 @@ candidate:
   immersed fraction by the mass line within +-0.05.
 
 Writes the ``dfsph-tuning`` section of docs/performance.md; every row's numbers also go to
-stdout as a JSON line (``--reuse FILE`` redraws the table from such lines).
+stdout as a JSON line (``ROW {...}``; ``--reuse FILE`` redraws the table from such lines, a
+later line of a label adding to an earlier one's). Session 7's lines:
+benchmarks/data/dfsph_tune_rows.jsonl. ~4 min a candidate at load 4.
 """
 from __future__ import annotations
 
@@ -162,7 +164,7 @@ def row_cells(r: dict) -> list[str]:
             cells.append(f"**blew up t = {t['blew']:.2f} s**")
         else:
             cells.append(mark(t["worst"] <= PRESSURE_BOUND and t["vmax"] < t["vlimit"],
-                              f"{100 * t['worst']:.1f} %, {t['vmax']:.3f} m/s"))
+                              f"{100 * t['worst']:.2f} %, {t['vmax']:.3f} m/s"))
     for key in ("spheric", "spheric_peer_tank"):
         s = r.get(key)
         if s is None:
@@ -186,14 +188,15 @@ def row_cells(r: dict) -> list[str]:
     return cells
 
 
-def table(rows: list[dict], load: float) -> list[str]:
+def table(rows: list[dict], load: float | str) -> list[str]:
     peer = next((r[k]["SPlisHSPlasH DFSPH"] for r in rows for k in ("spheric", "spheric_peer_tank")
                  if k in r), None)
     lines = [
         f"Measured on: {machine()}, NUMBA_NUM_THREADS="
         f"{os.environ.get('NUMBA_NUM_THREADS', 'all')}, OMP_NUM_THREADS="
-        f"{os.environ.get('OMP_NUM_THREADS', 'all')}, load average {load:.1f} at the start "
-        "(the machine shared with other sessions). Command: `NUMBA_NUM_THREADS=1 "
+        f"{os.environ.get('OMP_NUM_THREADS', 'all')}, "
+        + (f"load average {load:.1f} at the start" if isinstance(load, float) else load)
+        + " (the machine shared with other sessions). Command: `NUMBA_NUM_THREADS=1 "
         "OMP_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_dfsph_tune` with the "
         "candidates below (`--candidate \"LABEL:key=value,...\"`, `simulate.solver: dfsph` and "
         "the rest at the defaults).", "",
@@ -227,9 +230,14 @@ def main() -> None:
     ap.add_argument("--skip", default="", help="comma list of dam,tank,spheric,archimedes")
     ap.add_argument("--reuse", type=Path, default=None,
                     help="JSON lines of an earlier run's stdout: redraw their table")
+    ap.add_argument("--load-note", default=None,
+                    help="with --reuse: the load the reused rows ran at (for the header)")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args()
     load = os.getloadavg()[0]
+    if args.reuse:
+        load = (f"rows redrawn from {args.reuse.name} (`--reuse`), measured at "
+                f"{args.load_note or 'an unrecorded load'}")
     skip = set(filter(None, args.skip.split(",")))
     rows = []
     if args.reuse:
