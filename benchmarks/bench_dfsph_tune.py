@@ -18,7 +18,7 @@ candidate:
 * Archimedes (``bench_rigid_acceptance.archimedes``, boxes of 300 to 900 kg/m^3, 1.5 s):
   immersed fraction by the mass line within +-0.05.
 
-Writes the ``dfsph-tuning`` section of docs/performance.md; every row's numbers also go to
+Writes the ``dfsph-tuning`` section of docs/performance.md and docs/dfsph_tuning.png; every row's numbers also go to
 stdout as a JSON line (``ROW {...}``; ``--reuse FILE`` redraws the table from such lines, a
 later line of a label adding to an earlier one's). Session 7's lines:
 benchmarks/data/dfsph_tune_rows.jsonl. ~4 min a candidate at load 4.
@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from benchmarks._common import ROOT, machine, write_section
+from benchmarks._common import DOCS, ROOT, machine, write_section
 from benchmarks.bench_sph_validation import FRONT_BOUND, GATE_T, PRESSURE_BOUND, TANK_SPACINGS
 from tests.test_sph_physics import front_error, martin_moyce_n2_2, measure_tank, run_dam_break
 from vidfluid_cli.config import SimulateConfig
@@ -223,6 +223,83 @@ def table(rows: list[dict], load: float | str) -> list[str]:
     return lines
 
 
+def _kept(x, y):
+    """(x, y) without the points where y is NaN (a row that did not run that scene)."""
+    k = np.isfinite(np.asarray(y, dtype=float))
+    return np.asarray(x)[k], np.asarray(y, dtype=float)[k]
+
+
+def chart(rows: list[dict], path: Path) -> None:
+    """docs/dfsph_tuning.png: the bounds against alpha for the cubic-spline rows (front, tank,
+    SPHERIC-2's H2 and H3), and the front Z(T) of a low and a high alpha beside the experiment."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    sweep = sorted((r for r in rows if set(r["keys"]) == {"solver", "kernel", "artificial_viscosity"}
+                    and r["keys"]["kernel"] == "cubic"),
+                   key=lambda r: r["keys"]["artificial_viscosity"])
+    al = [r["keys"]["artificial_viscosity"] for r in sweep]
+    fig, ax = plt.subplots(2, 2, figsize=(10, 7.5))
+    a = ax[0, 0]
+    for res, c in ((20, "C0"), (30, "C1")):
+        e = [100 * min(r[f"dam{res}"]["error"], 0.2) if f"dam{res}" in r else np.nan for r in sweep]
+        g = [100 * min(r[f"dam{res}"]["gated"], 0.2) if f"dam{res}" in r else np.nan
+             for r in sweep]
+        a.plot(*_kept(al, e), "o-", color=c, label=f"{res} across a (capped at 20 %)")
+        a.plot(*_kept(al, g), "s:", color=c, alpha=0.6,
+               label=f"{res} across, gate time T + {GATE_T:g}")
+    a.axhline(100 * FRONT_BOUND, color="red", ls="--", lw=0.8, label="bound 5 %")
+    a.set_title("Martin & Moyce front error (0.8 <= T <= 3)", fontsize=9)
+    a.set_ylabel("%")
+    a = ax[0, 1]
+    for sp, c in zip(TANK_SPACINGS, ("C0", "C1", "C2")):
+        key = f"tank{1e3 * sp:.0f}"
+        w = [100 * r[key]["worst"] if key in r and r[key]["blew"] is None else np.nan
+             for r in sweep]
+        a.plot(*_kept(al, w), "o-", color=c, label=f"tank {1e3 * sp:.0f} mm")
+    a.axhline(100 * PRESSURE_BOUND, color="red", ls="--", lw=0.8, label="bound 2 %")
+    a.set_title("still tank, worst deep slab |p / rho g d - 1|", fontsize=9)
+    a.set_ylabel("%")
+    a = ax[1, 0]
+    peer = None
+    for key, ls, name in (("spheric", "-", "experiment's tank"),
+                          ("spheric_peer_tank", "--", "peer's tank")):
+        for g, c in (("H2", "C0"), ("H3", "C1")):
+            v = [r[key]["vidfluid"][g + " volume"] if key in r else np.nan for r in sweep]
+            a.plot(*_kept(al, v), "o" + ls, color=c, label=f"{g}, {name}")
+            peer = next((r[key]["SPlisHSPlasH DFSPH"] for r in sweep if key in r), peer)
+    if peer:
+        for g, c in (("H2", "C0"), ("H3", "C1")):
+            a.axhline(peer[g + " volume"], color=c, ls=":", lw=1,
+                      label=f"SPlisHSPlasH DFSPH {g} (the bound)")
+    a.set_title("SPHERIC test 2, RMS of the kernel-summed depth, first 2 s", fontsize=9)
+    a.set_ylabel("m")
+    for a in (ax[0, 0], ax[0, 1], ax[1, 0]):
+        a.set_xlabel("artificial_viscosity alpha (dfsph, cubic spline)")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=7)
+    a = ax[1, 1]
+    ref = martin_moyce_n2_2()
+    a.plot(ref[:, 0], ref[:, 1], "ko", label="Martin & Moyce 1952 (n² = 2)")
+    for r in sweep + [x for x in rows if x["keys"].get("solver") == "wcsph"]:
+        d = r.get("dam20")
+        if d is None or "T" not in d or r["label"] not in (sweep[0]["label"], "cubic a0.1",
+                                                            "cubic a1") and \
+                r["keys"].get("solver") != "wcsph":
+            continue
+        a.plot(d["T"], d["Z"], "-", label=f"{r['label']} (20 across)")
+    a.axvspan(RUNOUT_T, 3.0, color="0.9", label="run-out (speed column)")
+    a.set_xlabel("T = t sqrt(2g/a)")
+    a.set_ylabel("Z = front / a")
+    a.set_xlim(0, 3.2)
+    a.set_ylim(0.9, 4.2)
+    a.grid(alpha=0.3)
+    a.legend(fontsize=7)
+    a.set_title("front Z(T): the lead is made before T ~ 1.2", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--candidate", action="append", default=None,
@@ -267,6 +344,8 @@ def main() -> None:
     lines = table(rows, load)
     print("\n".join(lines))
     if not args.no_write:
+        chart(rows, DOCS / "dfsph_tuning.png")
+        lines += ["", "![DFSPH settings against the bounds](dfsph_tuning.png)"]
         write_section("dfsph-tuning", "\n".join(lines))
 
 
