@@ -310,6 +310,12 @@ class SimulateConfig:
     max_density_ratio: float = opt(1.5, lo=1.01, hi=100,
                                    help="blow-up detection: stop when a density exceeds this "
                                         "many rho0")
+    neighbour_skin: float = opt(0.1, unit="h", lo=0, hi=1,
+                                help="wcsph: Verlet skin of the neighbour lists, in h: pairs "
+                                     "within h + skin are listed once and reused over the "
+                                     "sub-steps until the particles moved farther than the "
+                                     "skin (0: the 27-cell search every sub-step; "
+                                     "docs/simulate.md \"Neighbour lists\")")
     correction: bool = opt(True, help="correct the fluid toward the video every frame")
     region: str = opt("auto", choices=REGION_MODES,
                       help="where the SPH runs: auto = only in the water columns within "

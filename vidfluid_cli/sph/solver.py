@@ -30,13 +30,14 @@ from .viscosity import VISCOSITY_MODELS
 
 @njit(cache=True)
 def _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, m_pos, m_vel, m_psi, m_nrm, m_order, m_cs,
-                   out_pos, out_vel, out_psi, out_nrm, out_cs):
+                   out_pos, out_vel, out_psi, out_nrm, out_cs, out_slot):
     """Merge the cell-sorted static walls (velocity 0) and the moving particles into one
     cell-sorted boundary: per cell the walls' particles, then the moving ones in ``m_order``.
 
     ``s_cs`` / ``m_cs`` are the cell starts of the two sets; ``m_nrm`` the moving particles'
-    wall normals (0 for solids). Writes ``out_*`` (len(s) + len(m) rows) and ``out_cs`` =
-    s_cs + m_cs.
+    wall normals (0 for solids). Writes ``out_*`` (len(s) + len(m) rows), ``out_cs`` =
+    s_cs + m_cs and ``out_slot[k]``, the merged row of moving particle k (what the Verlet
+    lists' sub-steps update in place).
     """
     n_cells = s_cs.shape[0] - 1
     d = 0
@@ -51,6 +52,7 @@ def _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, m_pos, m_vel, m_psi, m_nrm, m_orde
             d += 1
         for j in range(m_cs[c], m_cs[c + 1]):
             k = m_order[j]
+            out_slot[k] = d
             for a in range(3):
                 out_pos[d, a] = m_pos[k, a]
                 out_vel[d, a] = m_vel[k, a]
@@ -73,6 +75,26 @@ def _dilate_columns(cols: np.ndarray) -> np.ndarray:
 
 #: starting width of the WCSPH neighbour lists (slots per particle; widened when exceeded)
 NEIGHBOUR_WIDTH = 64
+#: starting width of the Verlet lists (pairs within h + skin; widened when exceeded)
+CANDIDATE_WIDTH = 80
+
+
+@dataclass
+class _VerletLists:
+    """The Verlet lists of the last build (:meth:`WCSPHSolver._build_lists`).
+
+    Fluid and boundary indices are those of the build: the fluid as sorted then (the state is
+    not re-sorted until the next build), the boundary merged then, whose moving rows ``slot``
+    are overwritten each sub-step.
+    """
+
+    fluid0: np.ndarray      # (N, 3) m, fluid positions at the build
+    moving0: np.ndarray     # (K, 3) m, the hook's particles at the build
+    boundary: Boundary      # merged boundary (moving rows updated in place)
+    slot: np.ndarray        # (K,) int64, merged row of the hook's particle k
+    grid: GridView          # the build's grid and the fluid's cell starts then
+    cand: np.ndarray        # (N, W) int32 candidate rows
+    count: np.ndarray       # (N,) int64 candidates per row
 
 
 class BlowUp(Exception):
@@ -123,6 +145,7 @@ class SolverParams:
     wall_pressure: str              # boundary_akinci2012.WALL_PRESSURE
     gradient_correction: bool       # divide grad p by the rest lattice's normalisation
     max_density_ratio: float        # blow-up when rho / rho0 exceeds this
+    neighbour_skin: float           # Verlet skin in h (0: the 27-cell search every sub-step)
     pressure_force: str = "monaghan"  # or "muller2003" (method.md's formula, see wcsph)
     wall_artificial_viscosity: bool = True  # the same alpha against the box walls (normal part)
     rho0: float = RHO0
@@ -164,6 +187,9 @@ BOUNDARY_MODELS = ("akinci2012", "penalty")
 class WCSPHSolver:
     """WCSPH in the box [domain_min, domain_max] (m) with boundary particles or penalty walls."""
 
+    #: whether ``neighbour_skin`` applies (the subclass DFSPH keeps the per-step search)
+    verlet_lists = True
+
     def __init__(self, domain_min, domain_max, params: SolverParams) -> None:
         self.p = params
         self.lo = np.asarray(domain_min, dtype=np.float64).copy()
@@ -195,8 +221,15 @@ class WCSPHSolver:
         self.mass = lattice_mass(params.spacing, self.h, self.kernel, params.rho0)
         self.layers = max(1, math.ceil(self.h / params.spacing))
         margin = (self.layers + 1) * params.spacing + self.h
-        self.grid = Grid.covering(self.lo - margin, self.hi + margin, self.h,
+        # Verlet lists (WCSPH only; DFSPH keeps its per-step search): the grid's cells are
+        # h + skin, so a build's 27 cells hold every pair within h + skin
+        self.skin = (float(params.neighbour_skin) * self.h
+                     if self.verlet_lists and params.neighbour_skin > 0 else 0.0)
+        self.grid = Grid.covering(self.lo - margin, self.hi + margin, self.h + self.skin,
                                   max_cells=params.max_grid_cells)
+        self._lists: _VerletLists | None = None
+        self._cand = np.empty((0, CANDIDATE_WIDTH), dtype=np.int32)
+        self.builds = 0  # Verlet list builds so far (benchmarks report builds per sub-step)
         if params.boundary == "akinci2012":
             b, cell = sample_box(self.lo, self.hi, params.spacing, self.layers)
             # The box sampling continues the fluid lattice through the walls, so each boundary
@@ -242,6 +275,7 @@ class WCSPHSolver:
         self.static_vel = np.zeros_like(self.static_pos)
         self.static_nrm = np.ascontiguousarray(nrm[order])
         self._walls_near = None
+        self._lists = None
 
     def restrict_walls(self, points: np.ndarray | None) -> int:
         """Give the fluid only the static walls near the grid columns of ``points``, until the
@@ -263,6 +297,7 @@ class WCSPHSolver:
             m; the positions whose columns the fluid of the next sub-steps is expected in
             (the region's particles and its shell).
         """
+        self._lists = None  # the lists hold the walls of the build
         if points is None or len(self.static_pos) == 0:
             self._walls_near = None
             return len(self.static_pos)
@@ -303,15 +338,10 @@ class WCSPHSolver:
         return self.static_pos, self.static_psi, self.static_nrm, self._static_cs
 
     # ------------------------------------------------------------------ one sub-step pieces
-    def _boundary(self, hook: StepHook | None, fluid_cs: np.ndarray | None = None):
-        """The boundary particles of a sub-step, sorted by cell: the static walls (those
-        :meth:`_walls` gives for the fluid's cell starts ``fluid_cs``) and the hook's."""
-        s_pos, s_psi, s_nrm, s_cs = self._walls(fluid_cs)
-        if hook is None:
-            if s_pos is not self.static_pos:
-                return s_pos, np.zeros_like(s_pos), s_psi, s_nrm, s_cs, None
-            return (self.static_pos, self.static_vel, self.static_psi, self.static_nrm,
-                    self._static_cs, None)
+    @staticmethod
+    def _moving(hook: StepHook):
+        """The hook's boundary particles of this sub-step: (position, velocity, psi, normal,
+        K' the count whose reaction is read), contiguous float64."""
         mpos, mvel, mpsi = hook.boundary_particles()
         mpos = np.ascontiguousarray(mpos, dtype=np.float64).reshape(-1, 3)
         mvel = np.ascontiguousarray(mvel, dtype=np.float64).reshape(-1, 3)
@@ -322,6 +352,31 @@ class WCSPHSolver:
         normals = getattr(hook, "boundary_normals", None)
         mnrm = (np.zeros_like(mpos) if normals is None
                 else np.ascontiguousarray(normals(), dtype=np.float64).reshape(-1, 3))
+        # the reaction is computed only for the particles whose reaction the hook reads: the
+        # active region's hook reads its solids' and drops the video shell's, which outnumbers
+        # them (the shell is at least h thick around the whole region)
+        wanted = getattr(hook, "reaction_count", None)
+        k = len(mpos) if wanted is None else int(wanted())
+        return mpos, mvel, mpsi, mnrm, k
+
+    def _boundary(self, hook: StepHook | None, fluid_cs: np.ndarray | None = None,
+                  slots: bool = False):
+        """The boundary particles of a sub-step, sorted by cell: the static walls (those
+        :meth:`_walls` gives for the fluid's cell starts ``fluid_cs``) and the hook's.
+
+        Returns (position, velocity, psi, normal, cell_start, moving) with ``moving`` the
+        (position, velocity, psi) of the hook's first K' particles (None without a hook);
+        with ``slots`` also the (K,) merged row of each hook particle and their positions.
+        """
+        s_pos, s_psi, s_nrm, s_cs = self._walls(fluid_cs)
+        if hook is None:
+            if s_pos is not self.static_pos:
+                out = (s_pos, np.zeros_like(s_pos), s_psi, s_nrm, s_cs, None)
+            else:
+                out = (self.static_pos, self.static_vel, self.static_psi, self.static_nrm,
+                       self._static_cs, None)
+            return out + (np.zeros(0, np.int64), np.zeros((0, 3))) if slots else out
+        mpos, mvel, mpsi, mnrm, k = self._moving(hook)
         # The box walls were sorted once in __init__; only the solids' particles move. Sort
         # those alone and merge them cell by cell behind the walls' (O(walls + solids + cells)
         # copies): re-sorting walls + solids together every sub-step cost 0.16 ms at 1.9k
@@ -335,14 +390,11 @@ class WCSPHSolver:
         bpsi = np.empty(n)
         bnrm = np.empty((n, 3))
         cs = np.empty_like(s_cs)
+        slot = np.empty(len(mpos), dtype=np.int64)
         _merge_by_cell(s_pos, s_psi, s_nrm, s_cs, mpos, mvel, mpsi, mnrm, order, mcs, bpos,
-                       bvel, bpsi, bnrm, cs)
-        # the reaction is computed only for the particles whose reaction the hook reads: the
-        # active region's hook reads its solids' and drops the video shell's, which outnumbers
-        # them (the shell is at least h thick around the whole region)
-        wanted = getattr(hook, "reaction_count", None)
-        k = len(mpos) if wanted is None else int(wanted())
-        return bpos, bvel, bpsi, bnrm, cs, (mpos[:k], mvel[:k], mpsi[:k])
+                       bvel, bpsi, bnrm, cs, slot)
+        out = (bpos, bvel, bpsi, bnrm, cs, (mpos[:k], mvel[:k], mpsi[:k]))
+        return out + (slot, mpos) if slots else out
 
     def _density_pressure(self, fluid, boundary, grid, n):
         """Density and pressure into ``fluid`` and the step's neighbour lists
@@ -362,20 +414,100 @@ class WCSPHSolver:
                 return nbrs
             self._nbr = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
 
+    def _density_pressure_listed(self, fluid, boundary, n):
+        """:meth:`_density_pressure` over the Verlet lists of the last build."""
+        lists = self._lists
+        while True:
+            if self._nbr.shape[0] != n:
+                self._nbr = np.empty((n, self._nbr.shape[1]), dtype=np.int32)
+            count = np.empty(n, dtype=np.int64)
+            wcsph.density_pressure_listed(fluid, boundary, lists.cand, lists.count,
+                                          self.physics, self._nbr, count)
+            nbrs = wcsph.neighbour_ranges(self._nbr, count)
+            if nbrs is not None:
+                return nbrs
+            self._nbr = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
+
+    def _build_lists(self, state: FluidState, hook: StepHook | None):
+        """Sort the fluid by cell, merge the boundary and list every pair within h + skin
+        (:func:`.wcsph.candidate_lists`); returns the hook's first K' particles as
+        :meth:`_boundary` does."""
+        g = self.grid
+        order, cs = sort_by_cell(state.position, g)
+        state.permute(order)
+        bpos, bvel, bpsi, bnrm, bcs, moving, slot, mpos = self._boundary(hook, cs, slots=True)
+        boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
+        grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
+        n = state.n
+        while True:
+            if self._cand.shape[0] != n:
+                self._cand = np.empty((n, self._cand.shape[1]), dtype=np.int32)
+            count = np.empty(n, dtype=np.int64)
+            wcsph.candidate_lists(state.position, boundary, grid, self.h + self.skin,
+                                  self._cand, count)
+            if n == 0 or int(count.max()) <= self._cand.shape[1]:
+                break
+            self._cand = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
+        self._lists = _VerletLists(fluid0=state.position.copy(), moving0=mpos.copy(),
+                                   boundary=boundary, slot=slot, grid=grid, cand=self._cand,
+                                   count=count)
+        self.builds += 1
+        return moving
+
+    def _listed(self, state: FluidState, hook: StepHook | None):
+        """The sub-step's (fluid, boundary, grid, moving) on the Verlet lists, rebuilt when
+        they may miss a pair within h.
+
+        A pair not listed was at least h + skin apart at the build; it comes within h only
+        after the two moved more than the skin relative to each other, at most d_f + max(d_f,
+        d_b) with d_f the largest fluid and d_b the largest moving-boundary displacement since
+        (static walls do not move). So the lists are rebuilt when that exceeds the skin, or
+        when the fluid's or the hook's particle count changed; otherwise the fluid keeps the
+        build's order and only the hook's rows of the merged boundary are overwritten.
+        """
+        lists = self._lists
+        mv = self._moving(hook) if hook is not None else None
+        moving = None
+        rebuild = lists is None or len(lists.fluid0) != state.n
+        if not rebuild and mv is not None and len(mv[0]) != len(lists.moving0):
+            rebuild = True
+        if not rebuild:
+            d_f = wcsph.max_displacement(state.position, lists.fluid0)
+            d_b = wcsph.max_displacement(mv[0], lists.moving0) if mv is not None else 0.0
+            rebuild = d_f + max(d_f, d_b) > self.skin
+        if rebuild:
+            moving = self._build_lists(state, hook)
+            lists = self._lists
+        elif mv is not None:
+            mpos, mvel, mpsi, mnrm, k = mv
+            b, slot = lists.boundary, lists.slot
+            b.pos[slot] = mpos
+            b.vel[slot] = mvel
+            b.psi[slot] = mpsi
+            b.normal[slot] = mnrm
+            moving = (mpos[:k], mvel[:k], mpsi[:k])
+        fluid = Particles(state.position, state.velocity, state.mass, state.density,
+                          state.pressure)
+        return fluid, lists.boundary, lists.grid, moving
+
     def compute_forces(self, state: FluidState, hook: StepHook | None = None):
         """Sort, density, pressure and accelerations of ``state`` (in place).
 
         Returns the (K, 3) N reaction on the hook's boundary particles (or None).
         """
         p, g = self.p, self.grid
-        order, cs = sort_by_cell(state.position, g)
-        state.permute(order)
-        bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook, cs)
-        fluid = Particles(state.position, state.velocity, state.mass, state.density,
-                          state.pressure)
-        boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
-        grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
-        nbrs = self._density_pressure(fluid, boundary, grid, state.n)
+        if self.skin > 0.0:
+            fluid, boundary, grid, moving = self._listed(state, hook)
+            nbrs = self._density_pressure_listed(fluid, boundary, state.n)
+        else:
+            order, cs = sort_by_cell(state.position, g)
+            state.permute(order)
+            bpos, bvel, bpsi, bnrm, bcs, moving = self._boundary(hook, cs)
+            fluid = Particles(state.position, state.velocity, state.mass, state.density,
+                              state.pressure)
+            boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
+            grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
+            nbrs = self._density_pressure(fluid, boundary, grid, state.n)
         wcsph.accelerations(fluid, boundary, nbrs, self.physics, state.acceleration)
         if p.boundary == "penalty":
             c_h = p.sound_speed / self.h
@@ -384,8 +516,12 @@ class WCSPHSolver:
         if moving is None:
             return None
         force = np.zeros_like(moving[0])
-        # solids' boundary particles carry no wall normal (their artificial viscosity is off)
-        solids = Boundary(moving[0], moving[1], moving[2], np.zeros_like(moving[0]), bcs)
+        # solids' boundary particles carry no wall normal (their artificial viscosity is off).
+        # With Verlet lists ``grid`` is the build's: the fluid is still in the order sorted
+        # then and has moved less than the skin, so each particle within h of a moving one
+        # lies in the build's 27 cells (of h + skin) around the moving one
+        solids = Boundary(moving[0], moving[1], moving[2], np.zeros_like(moving[0]),
+                          boundary.cell_start)
         wcsph.boundary_reaction(solids, fluid, grid, self.physics, force)
         return force
 
@@ -436,6 +572,10 @@ class WCSPHSolver:
         """
         stats = IntervalStats()
         elapsed = 0.0
+        # the Verlet lists are rebuilt at every interval's start: the correction and the active
+        # region change the fluid between intervals, and a resumed run rebuilds where the
+        # uninterrupted one did (bit-identical resume)
+        self._lists = None
         while duration - elapsed > 1e-12 * max(duration, 1e-9):
             dt, hits = self.step(state, duration - elapsed, hook, time + elapsed)
             elapsed += dt

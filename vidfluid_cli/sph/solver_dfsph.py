@@ -86,6 +86,10 @@ class DFSPHSolver(WCSPHSolver):
     ``max_error`` (largest final mean density error of a density solve, fraction).
     """
 
+    #: DFSPH keeps the 27-cell search of cells h every step (``simulate.neighbour_skin`` is
+    #: WCSPH's): its pressure solve's passes already share one pair list per step
+    verlet_lists = False
+
     def __init__(self, domain_min, domain_max, params: SolverParams,
                  dfsph_params: DFSPHParams) -> None:
         if params.boundary != "akinci2012":

@@ -17,6 +17,8 @@ The loops take the bundles of :mod:`.bundles` (:class:`Particles`, :class:`Bound
 
 * :func:`density_pressure` -- rho_i = sum_j m_j W(x_ij) + sum_b rho0 psi_b W(x_ib), then p_i;
 * :func:`neighbour_ranges` -- the density pass's neighbour lists as :class:`Neighbours`;
+* :func:`candidate_lists` / :func:`density_pressure_listed` -- the Verlet lists (pairs within
+  h + skin, kept over sub-steps) and the density pass over them (``simulate.neighbour_skin``);
 * :func:`accelerations` -- a_i = g - sum_j m_j (P_ij / gamma + Pi_ij) grad W_ij
   - sum_j f_ij (v_i - v_j) + the boundary terms, with P_ij the pressure form, gamma the rest
   lattice's gradient normalisation (:func:`.kernels.gradient_normalisation`, 1 when the
@@ -110,6 +112,119 @@ def density_pressure(fluid, boundary, grid, phys, nbr, count_out):
         count_out[i] = q
         rho_out[i] = rho
         p_out[i] = tait_pressure(rho, rho0, stiffness)
+
+
+@njit(cache=True, parallel=True)
+def candidate_lists(pos, boundary, grid, cutoff, cand, count_out):
+    """Verlet lists: each fluid particle's fluid and boundary particles closer than ``cutoff``
+    (h + skin), for :func:`density_pressure_listed` over the sub-steps until the next build.
+
+    One scan of the 27 cells of ``grid`` (cells >= ``cutoff``), in the order
+    :func:`density_pressure` scans them (row by row, a row's fluid then its boundary
+    particles; ``j >= 0`` the fluid particle j != i, ``j < 0`` the boundary particle -1 - j).
+
+    Parameters
+    ----------
+    pos : (N, 3) float64 array
+        Fluid positions, m, sorted by cell of ``grid``.
+    boundary : Boundary
+        Boundary particles sorted by cell of the same grid (``pos``, ``cell_start``).
+    grid : GridView
+        The grid (cell >= ``cutoff``) and the fluid's cell starts.
+    cutoff : float
+        m, h + skin.
+    cand : (N, K) int32 array
+        Out: the first K candidates of particle i in ``cand[i, :count_out[i]]``.
+    count_out : (N,) int64 array
+        Out: the number of candidates; where it exceeds K the row is truncated and the caller
+        repeats the scan with a wider ``cand``.
+    """
+    width = cand.shape[1]
+    cs = grid.cell_start
+    bcs = boundary.cell_start
+    bpos = boundary.pos
+    c2 = cutoff * cutoff
+    for i in prange(pos.shape[0]):
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        cx, cy, cz = cell_of(xi, yi, zi, grid.origin, grid.inv_cell, grid.dims)
+        q = 0
+        for run in range(9):
+            lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
+            for j in range(lo, hi):
+                if j != i and offset(xi, yi, zi, pos, j)[3] < c2:
+                    if q < width:
+                        cand[i, q] = j
+                    q += 1
+            lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
+            for b in range(lo, hi):
+                if offset(xi, yi, zi, bpos, b)[3] < c2:
+                    if q < width:
+                        cand[i, q] = -1 - b
+                    q += 1
+        count_out[i] = q
+
+
+@njit(cache=True, parallel=True)
+def density_pressure_listed(fluid, boundary, cand, cand_count, phys, nbr, count_out):
+    """:func:`density_pressure` over the Verlet lists of :func:`candidate_lists` instead of
+    the 27 cells: the same sums (the particle's own term first, then its candidates within h
+    in the lists' order) and the same neighbour lists ``nbr`` / ``count_out`` for
+    :func:`accelerations`.
+
+    ``fluid`` and ``boundary`` need not be sorted by cell: the lists index them as they were
+    at the build, and every pair within h is in them while the particles moved less than the
+    skin since (the solver rebuilds before). ``cand`` (N, K) int32 and ``cand_count`` (N,)
+    int64 as :func:`candidate_lists` wrote them; the other arguments as
+    :func:`density_pressure`.
+    """
+    pos = fluid.pos
+    mass = fluid.mass
+    rho_out = fluid.rho
+    p_out = fluid.p
+    width = nbr.shape[1]
+    bpos = boundary.pos
+    bpsi = boundary.psi
+    h = phys.h
+    kernel = phys.kernel
+    rho0 = phys.rho0
+    stiffness = phys.stiffness
+    h2 = h * h
+    w0 = density_kernel(0.0, h, kernel)
+    for i in prange(pos.shape[0]):
+        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
+        rho = mass[i] * w0
+        q = 0
+        for k in range(cand_count[i]):
+            j = cand[i, k]
+            if j >= 0:
+                r2 = offset(xi, yi, zi, pos, j)[3]
+                if r2 < h2:
+                    rho += mass[j] * density_kernel(r2, h, kernel)
+                    if q < width:
+                        nbr[i, q] = j
+                    q += 1
+            else:
+                r2 = offset(xi, yi, zi, bpos, -1 - j)[3]
+                if r2 < h2:
+                    rho += boundary_density(r2, bpsi[-1 - j], h, kernel, rho0)
+                    if q < width:
+                        nbr[i, q] = j
+                    q += 1
+        count_out[i] = q
+        rho_out[i] = rho
+        p_out[i] = tait_pressure(rho, rho0, stiffness)
+
+
+@njit(cache=True)
+def max_displacement(pos, pos0):
+    """Largest |pos[i] - pos0[i]| over the rows of two (N, 3) arrays, m (0 when N = 0)."""
+    d2 = 0.0
+    for i in range(pos.shape[0]):
+        dx = pos[i, 0] - pos0[i, 0]
+        dy = pos[i, 1] - pos0[i, 1]
+        dz = pos[i, 2] - pos0[i, 2]
+        d2 = max(d2, dx * dx + dy * dy + dz * dz)
+    return math.sqrt(d2)
 
 
 def neighbour_ranges(nbr: np.ndarray, count: np.ndarray) -> Neighbours | None:

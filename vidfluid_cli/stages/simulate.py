@@ -267,6 +267,7 @@ def solver_params(sc, *, spacing: float, sound_speed: float,
                         gradient_correction=sc.gradient_correction,
                         wall_viscosity=sc.wall_viscosity,
                         max_density_ratio=sc.max_density_ratio, av_sound_speed=av_sound_speed,
+                        neighbour_skin=sc.neighbour_skin,
                         max_grid_cells=max(int(memory_budget() // BYTES_PER_GRID_CELL), 1))
 
 
