@@ -89,6 +89,7 @@ simulate:
   wall_viscosity: 0.0    # [Pa s] friction of the box walls and solids' boundary particles (0: free slip)
   adaptive_dt: true    # CFL-adaptive step capped at dt_max; false: the paper's fixed step dt_max
   max_density_ratio: 1.5    # blow-up detection: stop when a density exceeds this many rho0
+  neighbour_skin: 0.1    # [h] wcsph: Verlet skin of the neighbour lists, in h: pairs within h + skin are listed once and reused over the sub-steps until the particles moved farther than the skin (0: the 27-cell search every sub-step; docs/simulate.md "Neighbour lists")
   correction: true    # correct the fluid toward the video every frame
   region: auto    # where the SPH runs: auto = only in the water columns within region_margin of a solid or a splash particle, the rest of each frame is the video's particles (no solids: the video copied, no SPH); full = the whole box (the paper's). Without correction (--no-correction) or past the video's last frame there is nothing to take from the video and auto simulates the whole box too (docs/region.md)
   region_margin: 12.0    # [R] auto region: columns within this distance of a solid's boundary particles or a splash particle (now and along its velocity over the next frame) are simulated, in particle radii R; at least correct.protect_radius keeps the solid's wake inside the region (docs/region.md)
