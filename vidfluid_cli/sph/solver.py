@@ -360,13 +360,14 @@ class WCSPHSolver:
         return mpos, mvel, mpsi, mnrm, k
 
     def _boundary(self, hook: StepHook | None, fluid_cs: np.ndarray | None = None,
-                  slots: bool = False):
+                  slots: bool = False, moving=None):
         """The boundary particles of a sub-step, sorted by cell: the static walls (those
         :meth:`_walls` gives for the fluid's cell starts ``fluid_cs``) and the hook's.
 
         Returns (position, velocity, psi, normal, cell_start, moving) with ``moving`` the
         (position, velocity, psi) of the hook's first K' particles (None without a hook);
         with ``slots`` also the (K,) merged row of each hook particle and their positions.
+        ``moving``: the hook's :meth:`_moving` of this sub-step when already read.
         """
         s_pos, s_psi, s_nrm, s_cs = self._walls(fluid_cs)
         if hook is None:
@@ -376,7 +377,7 @@ class WCSPHSolver:
                 out = (self.static_pos, self.static_vel, self.static_psi, self.static_nrm,
                        self._static_cs, None)
             return out + (np.zeros(0, np.int64), np.zeros((0, 3))) if slots else out
-        mpos, mvel, mpsi, mnrm, k = self._moving(hook)
+        mpos, mvel, mpsi, mnrm, k = self._moving(hook) if moving is None else moving
         # The box walls were sorted once in __init__; only the solids' particles move. Sort
         # those alone and merge them cell by cell behind the walls' (O(walls + solids + cells)
         # copies): re-sorting walls + solids together every sub-step cost 0.16 ms at 1.9k
@@ -428,14 +429,15 @@ class WCSPHSolver:
                 return nbrs
             self._nbr = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
 
-    def _build_lists(self, state: FluidState, hook: StepHook | None):
+    def _build_lists(self, state: FluidState, hook: StepHook | None, mv=None):
         """Sort the fluid by cell, merge the boundary and list every pair within h + skin
         (:func:`.wcsph.candidate_lists`); returns the hook's first K' particles as
-        :meth:`_boundary` does."""
+        :meth:`_boundary` does (``mv`` the hook's :meth:`_moving`, when already read)."""
         g = self.grid
         order, cs = sort_by_cell(state.position, g)
         state.permute(order)
-        bpos, bvel, bpsi, bnrm, bcs, moving, slot, mpos = self._boundary(hook, cs, slots=True)
+        bpos, bvel, bpsi, bnrm, bcs, moving, slot, mpos = self._boundary(hook, cs, slots=True,
+                                                                     moving=mv)
         boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
         grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
         n = state.n
@@ -476,7 +478,7 @@ class WCSPHSolver:
             d_b = wcsph.max_displacement(mv[0], lists.moving0) if mv is not None else 0.0
             rebuild = d_f + max(d_f, d_b) > self.skin
         if rebuild:
-            moving = self._build_lists(state, hook)
+            moving = self._build_lists(state, hook, mv)
             lists = self._lists
         elif mv is not None:
             mpos, mvel, mpsi, mnrm, k = mv
