@@ -430,9 +430,12 @@ class WCSPHSolver:
             self._nbr = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
 
     def _build_lists(self, state: FluidState, hook: StepHook | None, mv=None):
-        """Sort the fluid by cell, merge the boundary and list every pair within h + skin
-        (:func:`.wcsph.candidate_lists`); returns the hook's first K' particles as
-        :meth:`_boundary` does (``mv`` the hook's :meth:`_moving`, when already read)."""
+        """Sort the fluid by cell, merge the boundary, list every pair within h + skin and do
+        the sub-step's density pass in the same scan (:func:`.wcsph.candidate_lists`).
+
+        Returns (moving, neighbours): the hook's first K' particles as :meth:`_boundary` does
+        (``mv`` the hook's :meth:`_moving`, when already read) and the pairs within h.
+        """
         g = self.grid
         order, cs = sort_by_cell(state.position, g)
         state.permute(order)
@@ -441,24 +444,35 @@ class WCSPHSolver:
         boundary = Boundary(bpos, bvel, bpsi, bnrm, bcs)
         grid = GridView(cs, g.origin, 1.0 / g.cell, g.dims)
         n = state.n
+        fluid = Particles(state.position, state.velocity, state.mass, state.density,
+                          state.pressure)
         while True:
             if self._cand.shape[0] != n:
                 self._cand = np.empty((n, self._cand.shape[1]), dtype=np.int32)
+            if self._nbr.shape[0] != n:
+                self._nbr = np.empty((n, self._nbr.shape[1]), dtype=np.int32)
             count = np.empty(n, dtype=np.int64)
-            wcsph.candidate_lists(state.position, boundary, grid, self.h + self.skin,
-                                  self._cand, count)
-            if n == 0 or int(count.max()) <= self._cand.shape[1]:
+            within = np.empty(n, dtype=np.int64)
+            wcsph.candidate_lists(fluid, boundary, grid, self.h + self.skin, self.physics,
+                                  self._cand, count, self._nbr, within)
+            nbrs = wcsph.neighbour_ranges(self._nbr, within)
+            fits = n == 0 or int(count.max()) <= self._cand.shape[1]
+            if fits and nbrs is not None:
                 break
-            self._cand = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
+            # widened to 1.25 x the largest count, the scan repeated (same sums)
+            if not fits:
+                self._cand = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
+            if nbrs is None:
+                self._nbr = np.empty((n, int(1.25 * within.max()) + 1), dtype=np.int32)
         self._lists = _VerletLists(fluid0=state.position.copy(), moving0=mpos.copy(),
                                    boundary=boundary, slot=slot, grid=grid, cand=self._cand,
                                    count=count)
         self.builds += 1
-        return moving
+        return moving, nbrs
 
     def _listed(self, state: FluidState, hook: StepHook | None):
-        """The sub-step's (fluid, boundary, grid, moving) on the Verlet lists, rebuilt when
-        they may miss a pair within h.
+        """The sub-step's (fluid, boundary, grid, moving, neighbours) on the Verlet lists,
+        rebuilt when they may miss a pair within h; density and pressure into ``state``.
 
         A pair not listed was at least h + skin apart at the build; it comes within h only
         after the two moved more than the skin relative to each other, at most d_f + max(d_f,
@@ -478,7 +492,7 @@ class WCSPHSolver:
             d_b = wcsph.max_displacement(mv[0], lists.moving0) if mv is not None else 0.0
             rebuild = d_f + max(d_f, d_b) > self.skin
         if rebuild:
-            moving = self._build_lists(state, hook, mv)
+            moving, nbrs = self._build_lists(state, hook, mv)
             lists = self._lists
         elif mv is not None:
             mpos, mvel, mpsi, mnrm, k = mv
@@ -488,9 +502,12 @@ class WCSPHSolver:
             b.psi[slot] = mpsi
             b.normal[slot] = mnrm
             moving = (mpos[:k], mvel[:k], mpsi[:k])
+        # after the build: it permuted the state's arrays (new arrays)
         fluid = Particles(state.position, state.velocity, state.mass, state.density,
                           state.pressure)
-        return fluid, lists.boundary, lists.grid, moving
+        if not rebuild:
+            nbrs = self._density_pressure_listed(fluid, lists.boundary, state.n)
+        return fluid, lists.boundary, lists.grid, moving, nbrs
 
     def compute_forces(self, state: FluidState, hook: StepHook | None = None):
         """Sort, density, pressure and accelerations of ``state`` (in place).
@@ -499,8 +516,7 @@ class WCSPHSolver:
         """
         p, g = self.p, self.grid
         if self.skin > 0.0:
-            fluid, boundary, grid, moving = self._listed(state, hook)
-            nbrs = self._density_pressure_listed(fluid, boundary, state.n)
+            fluid, boundary, grid, moving, nbrs = self._listed(state, hook)
         else:
             order, cs = sort_by_cell(state.position, g)
             state.permute(order)

@@ -18,7 +18,8 @@ The loops take the bundles of :mod:`.bundles` (:class:`Particles`, :class:`Bound
 * :func:`density_pressure` -- rho_i = sum_j m_j W(x_ij) + sum_b rho0 psi_b W(x_ib), then p_i;
 * :func:`neighbour_ranges` -- the density pass's neighbour lists as :class:`Neighbours`;
 * :func:`candidate_lists` / :func:`density_pressure_listed` -- the Verlet lists (pairs within
-  h + skin, kept over sub-steps) and the density pass over them (``simulate.neighbour_skin``);
+  h + skin, kept over sub-steps; built in the build's density pass) and the density pass over
+  them (``simulate.neighbour_skin``);
 * :func:`accelerations` -- a_i = g - sum_j m_j (P_ij / gamma + Pi_ij) grad W_ij
   - sum_j f_ij (v_i - v_j) + the boundary terms, with P_ij the pressure form, gamma the rest
   lattice's gradient normalisation (:func:`.kernels.gradient_normalisation`, 1 when the
@@ -115,53 +116,89 @@ def density_pressure(fluid, boundary, grid, phys, nbr, count_out):
 
 
 @njit(cache=True, parallel=True)
-def candidate_lists(pos, boundary, grid, cutoff, cand, count_out):
-    """Verlet lists: each fluid particle's fluid and boundary particles closer than ``cutoff``
-    (h + skin), for :func:`density_pressure_listed` over the sub-steps until the next build.
+def candidate_lists(fluid, boundary, grid, cutoff, phys, cand, cand_count, nbr, count_out):
+    """Build the Verlet lists and do this sub-step's density pass, in one 27-cell scan.
 
-    One scan of the 27 cells of ``grid`` (cells >= ``cutoff``), in the order
-    :func:`density_pressure` scans them (row by row, a row's fluid then its boundary
-    particles; ``j >= 0`` the fluid particle j != i, ``j < 0`` the boundary particle -1 - j).
+    Lists each fluid particle's fluid and boundary particles closer than ``cutoff``
+    (h + skin), for :func:`density_pressure_listed` over the sub-steps until the next build,
+    in the order :func:`density_pressure` scans them (row by row, a row's fluid then its
+    boundary particles; ``j >= 0`` the fluid particle j != i, ``j < 0`` the boundary particle
+    -1 - j); and, as :func:`density_pressure`, sums the density and pressure of the pairs
+    within h and records them in ``nbr`` / ``count_out``.
 
     Parameters
     ----------
-    pos : (N, 3) float64 array
-        Fluid positions, m, sorted by cell of ``grid``.
+    fluid : Particles
+        Sorted by cell of ``grid``; as :func:`density_pressure`.
     boundary : Boundary
-        Boundary particles sorted by cell of the same grid (``pos``, ``cell_start``).
+        Boundary particles sorted by cell of the same grid (``pos``, ``psi``, ``cell_start``).
     grid : GridView
         The grid (cell >= ``cutoff``) and the fluid's cell starts.
     cutoff : float
         m, h + skin.
+    phys : Physics
+        ``h``, ``kernel``, ``rho0``, ``stiffness``.
     cand : (N, K) int32 array
-        Out: the first K candidates of particle i in ``cand[i, :count_out[i]]``.
-    count_out : (N,) int64 array
+        Out: the first K candidates of particle i in ``cand[i, :cand_count[i]]``.
+    cand_count : (N,) int64 array
         Out: the number of candidates; where it exceeds K the row is truncated and the caller
         repeats the scan with a wider ``cand``.
+    nbr, count_out
+        Out: the pairs within h, as :func:`density_pressure`.
     """
+    pos = fluid.pos
+    mass = fluid.mass
+    rho_out = fluid.rho
+    p_out = fluid.p
     width = cand.shape[1]
+    nwidth = nbr.shape[1]
     cs = grid.cell_start
     bcs = boundary.cell_start
     bpos = boundary.pos
+    bpsi = boundary.psi
+    h = phys.h
+    kernel = phys.kernel
+    rho0 = phys.rho0
+    stiffness = phys.stiffness
+    h2 = h * h
     c2 = cutoff * cutoff
     for i in prange(pos.shape[0]):
         xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
         cx, cy, cz = cell_of(xi, yi, zi, grid.origin, grid.inv_cell, grid.dims)
+        rho = 0.0
         q = 0
+        m = 0
         for run in range(9):
             lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
             for j in range(lo, hi):
-                if j != i and offset(xi, yi, zi, pos, j)[3] < c2:
-                    if q < width:
-                        cand[i, q] = j
-                    q += 1
+                r2 = offset(xi, yi, zi, pos, j)[3]
+                if r2 < c2:
+                    if r2 < h2:
+                        rho += mass[j] * density_kernel(r2, h, kernel)
+                    if j != i:
+                        if q < width:
+                            cand[i, q] = j
+                        q += 1
+                        if r2 < h2:
+                            if m < nwidth:
+                                nbr[i, m] = j
+                            m += 1
             lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
             for b in range(lo, hi):
-                if offset(xi, yi, zi, bpos, b)[3] < c2:
+                r2 = offset(xi, yi, zi, bpos, b)[3]
+                if r2 < c2:
                     if q < width:
                         cand[i, q] = -1 - b
                     q += 1
-        count_out[i] = q
+                    if r2 < h2:
+                        rho += boundary_density(r2, bpsi[b], h, kernel, rho0)
+                        if m < nwidth:
+                            nbr[i, m] = -1 - b
+                        m += 1
+        cand_count[i] = q
+        count_out[i] = m
+        rho_out[i] = rho
+        p_out[i] = tait_pressure(rho, rho0, stiffness)
 
 
 @njit(cache=True, parallel=True)
