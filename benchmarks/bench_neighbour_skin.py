@@ -4,6 +4,7 @@ particle-step, for an interleaved A/B against a tree without the lists.
     NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_neighbour_skin block LABEL SKIN 22,31
     NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_neighbour_skin steps LABEL SKIN
     NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_neighbour_skin parts LABEL SKIN
+    NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_neighbour_skin peer LABEL 0
 
 * ``block``: bench_solvers' collapsing block (SIDE^3 particles, spacing 0.01 m, in the corner
   of a 2.5 L x 1.5 L x L tank, L = 2 SIDE spacings), 0.1 s after one warm-up sub-step, built
@@ -12,7 +13,12 @@ particle-step, for an interleaved A/B against a tree without the lists.
 * ``steps``: bench_sph_terms' still and falling blocks at 10k and 30k, 3 warm-up and 60 timed
   sub-steps, CPU ms per sub-step;
 * ``parts``: the 29.8k block's second 0.03 s, CPU s in the builds, the density pass, the force
-  pass and the whole sub-steps.
+  pass and the whole sub-steps;
+* ``peer``: bench_sph's per particle-step block (still water, wall time of 3 x 10 sub-steps
+  after a warm-up) beside SPlisHSPlasH's WCSPH (``benchmarks/splishsplash_runner.py``, 20
+  steps, ``$SPLISHSPLASH_PYTHON``, default /tmp/sph_venv_dfsph/bin/python; run with
+  ``OMP_NUM_THREADS=1``), 3 passes at 10k and 30k, the ratio per pass (SKIN ignored: the
+  tree's default).
 
 Run the tree before with ``PYTHONPATH=<tree>`` and its own interpreter: a tree without
 ``SolverParams.neighbour_skin`` runs its per-step search (SKIN ignored). Alternate the trees a
@@ -120,6 +126,24 @@ def parts(label: str, skin: float) -> None:
           {k: round(v, 3) for k, v in spent.items()}, flush=True)
 
 
+def peer(label: str) -> None:
+    import os
+    os.environ.setdefault("SPLISHSPLASH_PYTHON", "/tmp/sph_venv_dfsph/bin/python")
+    from benchmarks.bench_sph import block as still_block, splishsplash, time_steps
+    for k in range(3):
+        for n in (10_000, 30_000):
+            solver, state = still_block(n)
+            sec = time_steps(solver, state, 10)
+            sps = splishsplash(state.n, 20)
+            if sps is None:
+                print("SPlisHSPlasH did not run")
+                return
+            v = state.n / sec / 1e6
+            s = sps["particle_steps_per_s"] / 1e6
+            print(label, k, state.n, f"vidfluid {v:.3f} M/s", f"sps {s:.3f} M/s "
+                  f"({sps['particles']})", f"ratio {v / s:.2f}", flush=True)
+
+
 if __name__ == "__main__":
     mode, label, skin = sys.argv[1], sys.argv[2], float(sys.argv[3])
     if mode == "block":
@@ -127,5 +151,7 @@ if __name__ == "__main__":
                             .split(",")])
     elif mode == "steps":
         steps(label, skin)
+    elif mode == "peer":
+        peer(label)
     else:
         parts(label, skin)
