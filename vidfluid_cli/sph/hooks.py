@@ -4,7 +4,9 @@ Agreed between the SPH, rigid-body and correction engineers; add to it, never re
 
 Order of one sub-step of :class:`~vidfluid_cli.sph.solver.WCSPHSolver` with a hook:
 
-1. fluid arrays are sorted by grid cell (indices change every sub-step: do not keep them);
+1. fluid arrays are sorted by grid cell (WCSPH: at the builds of its Verlet lists, every few
+   sub-steps and at each interval's start; indices may change at any sub-step: do not keep
+   them);
 2. ``hook.boundary_particles()`` is read; those particles join the static box boundary particles
    and are treated exactly like them (Akinci et al. 2012: density ``rho0 psi W``, pressure force
    with the fluid particle's own pressure, boundary viscosity ``simulate.wall_viscosity``);

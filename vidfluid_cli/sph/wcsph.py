@@ -361,7 +361,10 @@ def boundary_reaction(moving, fluid, grid, phys, force_out):
     :func:`.boundary_akinci2012.boundary_pair_acceleration` -- the very terms
     :func:`accelerations` adds to the fluid, so fluid + boundary momentum balances.
     ``moving`` is a :class:`Boundary` that need not be sorted (its ``cell_start`` is unused);
-    ``fluid`` and ``grid`` are the cell-sorted fluid as in :func:`accelerations`.
+    ``fluid`` and ``grid`` are the cell-sorted fluid as in :func:`density_pressure`, or with
+    Verlet lists the fluid in the order of the last build and that build's grid (cells
+    h + skin) and cell starts: the fluid has moved less than the skin since, so a fluid
+    particle within h of a moving one lies in the build's 27 cells around it.
     """
     pos = fluid.pos
     vel = fluid.vel
