@@ -4,7 +4,8 @@ particle-step, for an interleaved A/B against a tree without the lists.
     NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_neighbour_skin block LABEL SKIN 22,31
     NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_neighbour_skin steps LABEL SKIN
     NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_neighbour_skin parts LABEL SKIN
-    NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_neighbour_skin peer LABEL 0
+    NUMBA_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_neighbour_skin \
+        peer LABEL 0
 
 * ``block``: bench_solvers' collapsing block (SIDE^3 particles, spacing 0.01 m, in the corner
   of a 2.5 L x 1.5 L x L tank, L = 2 SIDE spacings), 0.1 s after one warm-up sub-step, built

@@ -16,6 +16,7 @@ without correction, simulates the whole box.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 
 import logging
 import math
@@ -158,8 +159,9 @@ def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 <<
 
 
 def _check_memory(path: Path, info: dict, spacing: float, support: float, solids,
-                  scene_src: str) -> None:
-    """Refuse (exit 2) a box wall or solid whose particle samples exceed the memory budget.
+                  scene_src: str) -> float:
+    """Refuse (exit 2) a box wall or solid whose particle samples exceed the memory budget;
+    returns the box walls' bytes (the neighbour grid gets the budget they leave).
 
     The counts are those of the samplers (``sph.boundary_akinci2012.sample_box``: ``layers``
     shells of the box at the spacing; ``rigid.sampling``: the solid's lattice), computed in
@@ -202,6 +204,7 @@ def _check_memory(path: Path, info: dict, spacing: float, support: float, solids
                              f"{np.round(ext, 4).tolist()} m cannot fit in the fluid's box "
                              f"{np.round(box, 4).tolist()} m (domain_min..domain_max of "
                              f"{path.name}); make it smaller, or fixed: true")
+    return shell * BYTES_PER_SAMPLE
 
 
 class _VolumeFrames:
@@ -483,12 +486,19 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     # a solid's mesh file is an input: editing it reruns the stage
     inputs = describe_inputs({"volume": input_path, "scene": scene_path, **mesh_inputs(solids)})
     # the box may have grown to hold the solids: its walls and grid are checked again
-    _check_memory(input_path, info, spacing, params.h, solids, scene_src)
+    walls = _check_memory(input_path, info, spacing, params.h, solids, scene_src)
+    # the grid gets what the walls leave of the budget: each alone may fit while both do not
+    # (a deep box whose grid of cells h + skin passed the cap alone ran out of memory
+    # sampling its walls)
+    params = dataclasses.replace(
+        params, max_grid_cells=max(int((memory_budget() - walls) // BYTES_PER_GRID_CELL), 1))
     try:
         solver = build_solver(sc, info["domain_min"], info["domain_max"], params)
     except GridTooLarge as e:
         raise InputError(f"{input_path}: domain_min/domain_max: SPH neighbour grid: {e} "
-                         f"(the cell is the kernel support, from particle_radius)") from None
+                         f"(the cell is the kernel support plus the neighbour skin, from "
+                         f"particle_radius; the grid gets the budget the box walls leave)"
+                         ) from None
     # the banks (water_mask false) are static walls up to the box top (docs/footage.md)
     bank_walls = add_bank_walls(solver, info, input_path)
 
