@@ -35,9 +35,14 @@ demo: $(STAMP)
 	@echo "  one USD file:         $(DEMO)/work/mesh/scene.usdc"
 	@echo "  input | height | render: $(DEMO)/work/mesh/side_by_side.mp4"
 
-# One numba thread unless the caller sets NUMBA_NUM_THREADS: in one long pytest process, after
-# the later test files, numba's two-thread kernels were found spinning (test_rigid_coupling 4 min
-# a test instead of 6 s; session 6's closing note); with one thread the same run takes 75 s.
+# One numba thread unless the caller sets NUMBA_NUM_THREADS. The crawl that first prompted this
+# (test_rigid_coupling minutes a test in one long pytest process) was numba's TBB layer on this
+# machine's libtbb 2021.8, whose cost per parallel launch grew with every launch; vidfluid now
+# runs on numba's workqueue layer (vidfluid_cli/__init__.py) and two threads no longer crawl.
+# One thread stays the default because it is the faster suite on the shared 2-core machine the
+# suite runs on: the whole suite at load 3.7-3.9 took 406 s (252 s CPU) at one thread against
+# 459 s (275 s CPU) at two (docs/performance.md "`make test` at one and two numba threads").
+# The layer is still checked at two threads (tests/test_threading_layer.py).
 test: $(STAMP)
 	NUMBA_NUM_THREADS=$${NUMBA_NUM_THREADS:-1} $(BIN)/python -m pytest $(PYTEST_ARGS)
 
