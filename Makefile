@@ -40,7 +40,7 @@ demo: $(STAMP)
 # machine's libtbb 2021.8, whose cost per parallel launch grew with every launch; vidfluid now
 # runs on numba's workqueue layer (vidfluid_cli/__init__.py) and two threads no longer crawl.
 # One thread stays the default because it is the faster suite on the shared 2-core machine the
-# suite runs on: the whole suite at load 3.7-3.9 took 406 s (252 s CPU) at one thread against
+# suite runs on: the whole suite at load 2.5-3.9 took 406 s (252 s CPU) at one thread against
 # 459 s (275 s CPU) at two (docs/performance.md "`make test` at one and two numba threads").
 # The layer is still checked at two threads (tests/test_threading_layer.py).
 test: $(STAMP)

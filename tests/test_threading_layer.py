@@ -47,3 +47,20 @@ def test_a_layer_the_caller_names_is_kept():
     """NUMBA_THREADING_LAYER set by the caller stands (here "default": numba's own order)."""
     chosen, used = _run(_launch_code(), NUMBA_THREADING_LAYER="default")
     assert chosen == "default" and used in {"tbb", "omp", "workqueue"}
+
+
+def test_reconstruct_frame_workers_run_beside_the_main_thread_on_workqueue(tiny_waves, tmp_path):
+    """workqueue aborts the process when two threads launch parallel kernels at once: reconstruct
+    with two frame workers (``reconstruct.workers: 2``) at two numba threads, as a user runs it,
+    exits 0 and writes RECON.h5 (its workers run serial kernels only)."""
+    clip = next(tiny_waves.glob("clip.*")) if tiny_waves.is_dir() else tiny_waves
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text("reconstruct:\n  workers: 2\n")
+    e = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
+    e.update(NUMBA_NUM_THREADS="2")
+    out = subprocess.run([sys.executable, "-m", "vidfluid_cli.cli", "-qq", "reconstruct", str(clip),
+                          "-o", str(tmp_path / "RECON.h5"), "--config", str(cfg),
+                          "--light-tilt", "30", "--light-slant", "45"],
+                         env=e, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert (tmp_path / "RECON.h5").is_file()
