@@ -4,8 +4,8 @@ numba's own order takes TBB wherever a libtbb is on the library path; with oneTB
 (Debian 12's libtbb12) every parallel launch left work behind and a launch at two threads grew
 from 8 us to 1 ms after 8,000 launches, so long runs crawled (vidfluid_cli/__init__.py,
 docs/performance.md "numba threading layer"). Each case runs in a fresh interpreter, since the
-layer is chosen once per process at the first parallel launch, at two threads (one thread never
-builds a pool), and launches a product kernel (``grid.cellgrid.bin_points``).
+layer is chosen once per process at the first parallel launch, at two threads (the crawl needs
+a worker thread), and launches a product kernel (``grid.cellgrid.bin_points``).
 """
 from __future__ import annotations
 
