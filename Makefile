@@ -38,7 +38,8 @@ demo: $(STAMP)
 # One numba thread unless the caller sets NUMBA_NUM_THREADS. The crawl that first prompted this
 # (test_rigid_coupling minutes a test in one long pytest process) was numba's TBB layer on this
 # machine's libtbb 2021.8, whose cost per parallel launch grew with every launch; vidfluid now
-# runs on numba's workqueue layer (vidfluid_cli/__init__.py) and two threads no longer crawl.
+# runs on numba's workqueue layer at two or more threads (vidfluid_cli/__init__.py; its fork-safe
+# order, TBB here, at one) and two threads no longer crawl.
 # One thread stays the default because it is the faster suite on the shared 2-core machine the
 # suite runs on: the whole suite at load 2.5-3.9 took 406 s (252 s CPU) at one thread against
 # 459 s (275 s CPU) at two (docs/performance.md "`make test` at one and two numba threads").

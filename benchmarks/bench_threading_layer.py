@@ -105,9 +105,17 @@ threads (load 6.8, 4.2) and 36 s and 21 s at one thread (load 6.4, 3.8); in a se
 load 2.7-3.3: omp 49.5 s, workqueue 16.6 s at two threads and 16.8 s at one, TBB 11.0 s at two
 (a fresh process, before launches pile up: TBB is the fastest layer for a short run and the
 slowest for a long one). So vidfluid sets
-`NUMBA_THREADING_LAYER=workqueue` unless the caller sets it (vidfluid_cli/__init__.py): a cost
-that does not grow, fork-safe (the USD writer forks); it is not thread-safe, and vidfluid launches parallel
-kernels from one thread at a time (reconstruct's frame workers run serial kernels only).
+`NUMBA_THREADING_LAYER=workqueue` at two or more numba threads unless the caller sets it
+(vidfluid_cli/__init__.py): a cost that does not grow, fork-safe (the USD writer forks); it is not
+thread-safe, and vidfluid launches parallel kernels from one thread at a time (reconstruct's frame
+workers run serial kernels only). At one thread (`NUMBA_NUM_THREADS=1`, what `make test`, CI and
+the benchmarks run) it sets numba's `forksafe` order instead (TBB, a fork-safe OpenMP, else
+workqueue): no worker joins the arena, so TBB does not grow there, and workqueue's launches cost
+14-84 us at one thread against TBB's and OpenMP's 1-2 us (a 1,000-element prange kernel, 5,000
+launches, load 1-2), which the active region's small kernels feel: the paper-scale auto run of
+`benchmarks/bench_region.py` (49 intervals, `/usr/bin/time`-style wall and CPU of the stage call)
+took 12.2 / 12.1 s wall on workqueue against 7.4 / 7.5 s on TBB at one thread, two rounds
+interleaved at load 1-2.
 """
     write_section("threading-layer", md)
 

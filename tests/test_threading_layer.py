@@ -1,4 +1,5 @@
-"""numba's threading layer: vidfluid runs its parallel kernels on "workqueue" unless told otherwise.
+"""numba's threading layer: vidfluid runs its parallel kernels on "workqueue" at two or more numba
+threads and on numba's fork-safe order ("forksafe": TBB first) at one, unless told otherwise.
 
 numba's own order takes TBB wherever a libtbb is on the library path; with oneTBB 2021.8
 (Debian 12's libtbb12) every parallel launch left work behind and a launch at two threads grew
@@ -18,7 +19,7 @@ import pytest
 
 def _run(code: str, **env) -> list[str]:
     e = {k: v for k, v in os.environ.items() if k != "NUMBA_THREADING_LAYER"}
-    e.update(NUMBA_NUM_THREADS="2", **env)
+    e.update({"NUMBA_NUM_THREADS": "2", **env})
     out = subprocess.run([sys.executable, "-c", code], env=e, capture_output=True, text=True,
                          timeout=120)
     assert out.returncode == 0, out.stderr
@@ -41,6 +42,13 @@ print(numba.config.THREADING_LAYER, numba.threading_layer())
 def test_parallel_kernels_run_on_workqueue_by_default(first):
     """Whether numba or vidfluid is imported first, the first launch picks workqueue."""
     assert _run(_launch_code(first)) == ["workqueue", "workqueue"]
+
+
+def test_one_thread_takes_the_fork_safe_order():
+    """At one numba thread the crawl cannot happen (it needs a worker thread) and workqueue's
+    launches cost 10x TBB's: numba's fork-safe order is taken (TBB where a libtbb is found)."""
+    chosen, used = _run(_launch_code(), NUMBA_NUM_THREADS="1")
+    assert chosen == "forksafe" and used in {"tbb", "omp", "workqueue"}
 
 
 def test_a_layer_the_caller_names_is_kept():
