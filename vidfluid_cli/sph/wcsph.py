@@ -44,10 +44,10 @@ from .pressure import PRESSURE_FORMS, pressure_coefficient  # noqa: F401 (re-exp
 from .viscosity import viscosity_pair_factor
 
 
-@njit(cache=True, parallel=True)
-def density_pressure(fluid, boundary, grid, phys, nbr, count_out):
+def density_pressure(fluid, boundary, grid, phys, nbr, count_out) -> None:
     """Density (kg/m^3) and pressure (Pa) of every fluid particle, into ``fluid.rho``/``fluid.p``,
-    and the step's neighbour lists for :func:`accelerations`.
+    and the step's neighbour lists for :func:`accelerations`: :func:`candidate_lists` with the
+    cutoff h and no candidate list kept (the per-step search, ``simulate.neighbour_skin`` 0).
 
     The same scan that sums the density records each particle's neighbours within h
     (``j >= 0`` a fluid particle j != i, ``j < 0`` the boundary particle -1 - j) in the 27-cell
@@ -73,46 +73,9 @@ def density_pressure(fluid, boundary, grid, phys, nbr, count_out):
         truncated, and the caller repeats the pass with a wider ``nbr``
         (:func:`neighbour_ranges` checks).
     """
-    pos = fluid.pos
-    mass = fluid.mass
-    rho_out = fluid.rho
-    p_out = fluid.p
-    width = nbr.shape[1]
-    cs = grid.cell_start
-    bcs = boundary.cell_start
-    bpos = boundary.pos
-    bpsi = boundary.psi
-    h = phys.h
-    kernel = phys.kernel
-    rho0 = phys.rho0
-    stiffness = phys.stiffness
-    h2 = h * h
-    for i in prange(pos.shape[0]):
-        xi, yi, zi = pos[i, 0], pos[i, 1], pos[i, 2]
-        cx, cy, cz = cell_of(xi, yi, zi, grid.origin, grid.inv_cell, grid.dims)
-        rho = 0.0
-        q = 0
-        for run in range(9):
-            lo, hi = row_run(cs, cx, cy, cz, grid.dims, run)
-            for j in range(lo, hi):
-                dx, dy, dz, r2 = offset(xi, yi, zi, pos, j)
-                if r2 < h2:
-                    rho += mass[j] * density_kernel(r2, h, kernel)
-                    if j != i:
-                        if q < width:
-                            nbr[i, q] = j
-                        q += 1
-            lo, hi = row_run(bcs, cx, cy, cz, grid.dims, run)
-            for b in range(lo, hi):
-                dx, dy, dz, r2 = offset(xi, yi, zi, bpos, b)
-                if r2 < h2:
-                    rho += boundary_density(r2, bpsi[b], h, kernel, rho0)
-                    if q < width:
-                        nbr[i, q] = -1 - b
-                    q += 1
-        count_out[i] = q
-        rho_out[i] = rho
-        p_out[i] = tait_pressure(rho, rho0, stiffness)
+    n = fluid.pos.shape[0]
+    candidate_lists(fluid, boundary, grid, phys.h, phys, np.empty((n, 0), dtype=np.int32),
+                    np.empty(n, dtype=np.int64), nbr, count_out)
 
 
 @njit(cache=True, parallel=True)
