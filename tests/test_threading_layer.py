@@ -30,8 +30,9 @@ def _launch_code(first: str = "") -> str:
     return f"""
 import numpy as np
 {first}
-from vidfluid_cli.grid.cellgrid import CellGrid, bin_points
-pts = np.random.default_rng(0).random((2000, 3))
+from vidfluid_cli.grid.cellgrid import _PARALLEL_MIN, CellGrid, bin_points
+# enough points for bin_points' parallel kernel (fewer take its serial twin: no launch)
+pts = np.random.default_rng(0).random((_PARALLEL_MIN + 1, 3))
 bin_points(pts, CellGrid.around(pts, 0.05))
 import numba
 print(numba.config.THREADING_LAYER, numba.threading_layer())
