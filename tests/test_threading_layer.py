@@ -35,6 +35,10 @@ from vidfluid_cli.grid.cellgrid import _PARALLEL_MIN, CellGrid, bin_points
 pts = np.random.default_rng(0).random((_PARALLEL_MIN + 1, 3))
 bin_points(pts, CellGrid.around(pts, 0.05))
 import numba
+from numba.np.ufunc.parallel import _launch_threads
+# what numba runs before a parallel launch (a no-op once it ran): a kernel loaded from the
+# on-disk cache of a fresh clone's suite left the layer unreported ("not initialized")
+_launch_threads()
 print(numba.config.THREADING_LAYER, numba.threading_layer())
 """
 
