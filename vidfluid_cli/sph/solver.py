@@ -73,10 +73,13 @@ def _dilate_columns(cols: np.ndarray) -> np.ndarray:
     return grown
 
 
-#: starting width of the WCSPH neighbour lists (slots per particle; widened when exceeded)
-NEIGHBOUR_WIDTH = 64
-#: starting width of the Verlet lists (pairs within h + skin; widened when exceeded)
-CANDIDATE_WIDTH = 80
+#: starting widths of the WCSPH neighbour lists (pairs within h) and of the Verlet lists (pairs
+#: within h + skin), slots of 4 bytes per particle, widened to 1.25 x the largest count when a
+#: particle exceeds them (the scan repeated: the same sums). The collapsing 30k block of
+#: benchmarks/bench_solvers.py peaks at 39 and 51 (0.1 s at the stage defaults); 64 and 80 slots
+#: took the 300k block's peak RSS growth to 1.04 kB per particle, over issue 19's 1 kB
+NEIGHBOUR_WIDTH = 48
+CANDIDATE_WIDTH = 56
 
 
 @dataclass
