@@ -193,8 +193,7 @@ class ShellHook:
     def boundary_normals(self) -> np.ndarray:
         """(K + Ks, 3) wall normals of :meth:`boundary_particles`: 0 for the solids', the
         region's outward normal for the shell's (read by the solver, ``sph.solver``)."""
-        k = len(self._inner_particles()[0])
-        return np.concatenate([np.zeros((k, 3)), self.shell.normal])
+        return np.concatenate([np.zeros((self.reaction_count(), 3)), self.shell.normal])
 
     def reaction_count(self) -> int:
         """The solids' particles, the first of :meth:`boundary_particles`: the only ones whose
@@ -202,7 +201,7 @@ class ShellHook:
         return len(self._inner_particles()[0])
 
     def apply(self, fluid, boundary_force, dt: float) -> None:
-        k = len(self._inner_particles()[0])
+        k = self.reaction_count()
         if self.inner is not None:
             self.inner.apply(fluid, np.asarray(boundary_force)[:k], dt)
         self.shell.advance(dt)

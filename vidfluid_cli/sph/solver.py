@@ -400,9 +400,10 @@ class WCSPHSolver:
         out = (bpos, bvel, bpsi, bnrm, cs, (mpos[:k], mvel[:k], mpsi[:k]))
         return out + (slot, mpos) if slots else out
 
-    def _density_pressure(self, fluid, boundary, grid, n):
-        """Density and pressure into ``fluid`` and the step's neighbour lists
-        (:class:`~.bundles.Neighbours`), in one scan of the 27 cells.
+    def _pairs_within_h(self, n, scan):
+        """``scan(nbr, count)`` (a density pass writing each particle's pairs within h into
+        ``nbr`` (n, K) int32 and their number into ``count`` (n,)), repeated until every list
+        fits; returns them as :class:`~.bundles.Neighbours`.
 
         The lists are rows of a fixed width kept between sub-steps (4 bytes per slot); a
         particle with more neighbours than the width (compressed water, a wall corner) widens
@@ -412,25 +413,23 @@ class WCSPHSolver:
             if self._nbr.shape[0] != n:
                 self._nbr = np.empty((n, self._nbr.shape[1]), dtype=np.int32)
             count = np.empty(n, dtype=np.int64)
-            wcsph.density_pressure(fluid, boundary, grid, self.physics, self._nbr, count)
+            scan(self._nbr, count)
             nbrs = wcsph.neighbour_ranges(self._nbr, count)
             if nbrs is not None:
                 return nbrs
             self._nbr = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
 
+    def _density_pressure(self, fluid, boundary, grid, n):
+        """Density and pressure into ``fluid`` and the step's neighbour lists
+        (:class:`~.bundles.Neighbours`), in one scan of the 27 cells."""
+        return self._pairs_within_h(n, lambda nbr, count: wcsph.density_pressure(
+            fluid, boundary, grid, self.physics, nbr, count))
+
     def _density_pressure_listed(self, fluid, boundary, n):
         """:meth:`_density_pressure` over the Verlet lists of the last build."""
         lists = self._lists
-        while True:
-            if self._nbr.shape[0] != n:
-                self._nbr = np.empty((n, self._nbr.shape[1]), dtype=np.int32)
-            count = np.empty(n, dtype=np.int64)
-            wcsph.density_pressure_listed(fluid, boundary, lists.cand, lists.count,
-                                          self.physics, self._nbr, count)
-            nbrs = wcsph.neighbour_ranges(self._nbr, count)
-            if nbrs is not None:
-                return nbrs
-            self._nbr = np.empty((n, int(1.25 * count.max()) + 1), dtype=np.int32)
+        return self._pairs_within_h(n, lambda nbr, count: wcsph.density_pressure_listed(
+            fluid, boundary, lists.cand, lists.count, self.physics, nbr, count))
 
     def _build_lists(self, state: FluidState, hook: StepHook | None, mv=None):
         """Sort the fluid by cell, merge the boundary, list every pair within h + skin and do
