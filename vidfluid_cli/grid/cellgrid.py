@@ -124,8 +124,10 @@ class CellGrid:
         cell = float(cell)
         if pts.shape[0] == 0:
             return cls(origin=np.zeros(3), cell=cell, dims=np.ones(3, np.int64))
-        lo = pts.min(axis=0)
-        extent = pts.max(axis=0) - lo
+        # one pass in numba: numpy's min / max along axis 0 of an (M, 3) array cost ~40 us
+        # each at M ~ 1k, and the contact grid is rebuilt every sub-step
+        lo, hi = _bounds(pts)
+        extent = hi - lo
         if not np.all(np.isfinite(extent)):
             raise ValueError("points must be finite")
         max_cells = max(int(max_cells_per_point) * pts.shape[0], 64)
@@ -145,6 +147,29 @@ class CellGrid:
 
 
 # --------------------------------------------------------------------------- numba helpers
+@njit(cache=True)
+def _bounds(pts):
+    """(lo, hi): the per-axis minimum and maximum of ``pts`` (M >= 1, 3); NaN on an axis
+    with a NaN (as numpy's min / max), so that the caller's finiteness check sees it."""
+    lo = pts[0].copy()
+    hi = pts[0].copy()
+    for i in range(1, pts.shape[0]):
+        for a in range(3):
+            v = pts[i, a]
+            if v < lo[a]:
+                lo[a] = v
+            elif v > hi[a]:
+                hi[a] = v
+            elif v != v:
+                lo[a] = v
+                hi[a] = v
+    for a in range(3):
+        if lo[a] != lo[a] or hi[a] != hi[a]:
+            lo[a] = np.nan
+            hi[a] = np.nan
+    return lo, hi
+
+
 @njit(cache=True, inline="always")
 def cell_of(x, y, z, origin, inv_cell, dims):
     """Integer cell coordinates ``(cx, cy, cz)`` of the point (x, y, z), clamped into the grid."""

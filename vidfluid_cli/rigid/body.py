@@ -12,9 +12,11 @@ sum ``m_s Σ (q_iᵀq_i E − q_i q_iᵀ)`` (plus each particle's own cell), whi
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .scene import SolidSpec
 from . import sampling
@@ -47,10 +49,97 @@ def quat_from_rotation_vector(theta: np.ndarray) -> np.ndarray:
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     """(3, 3) rotation matrix of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return _quat_to_matrix(np.asarray(q, dtype=np.float64).reshape(4))
+
+
+# The same formulas compiled: a body's sub-step (hook.RigidHook.apply) evaluates them ~15 times,
+# and numpy's scalar arithmetic costs microseconds each time where numba costs a call.
+
+@njit(cache=True)
+def _quat_to_matrix(q):
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    r = np.empty((3, 3))
+    r[0, 0] = 1 - 2 * (y * y + z * z)
+    r[0, 1] = 2 * (x * y - w * z)
+    r[0, 2] = 2 * (x * z + w * y)
+    r[1, 0] = 2 * (x * y + w * z)
+    r[1, 1] = 1 - 2 * (x * x + z * z)
+    r[1, 2] = 2 * (y * z - w * x)
+    r[2, 0] = 2 * (x * z - w * y)
+    r[2, 1] = 2 * (y * z + w * x)
+    r[2, 2] = 1 - 2 * (x * x + y * y)
+    return r
+
+
+@njit(cache=True)
+def _sandwich(r, a):
+    """R A Rᵀ of (3, 3) matrices, summed in the order of numpy's ``r @ a @ r.T``."""
+    t = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += r[i, k] * a[k, j]
+            t[i, j] = acc
+    out = np.zeros((3, 3))
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(3):
+                acc += t[i, k] * r[j, k]
+            out[i, j] = acc
+    return out
+
+
+@njit(cache=True)
+def _matvec(a, v):
+    out = np.zeros(3)
+    for i in range(3):
+        acc = 0.0
+        for k in range(3):
+            acc += a[i, k] * v[k]
+        out[i] = acc
+    return out
+
+
+@njit(cache=True)
+def _quat_multiply(a, b):
+    w1, x1, y1, z1 = a[0], a[1], a[2], a[3]
+    w2, x2, y2, z2 = b[0], b[1], b[2], b[3]
+    out = np.empty(4)
+    out[0] = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    out[1] = w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2
+    out[2] = w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2
+    out[3] = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    return out
+
+
+@njit(cache=True)
+def _quat_from_rotation_vector(theta):
+    angle = math.sqrt(theta[0] * theta[0] + theta[1] * theta[1] + theta[2] * theta[2])
+    out = np.empty(4)
+    if angle < 1e-14:
+        d = math.sqrt(1.0 + 0.25 * angle * angle)
+        out[0] = 1.0 / d
+        for a in range(3):
+            out[a + 1] = 0.5 * theta[a] / d
+        return out
+    s = math.sin(0.5 * angle)
+    out[0] = math.cos(0.5 * angle)
+    for a in range(3):
+        out[a + 1] = (theta[a] / angle) * s
+    return out
+
+
+@njit(cache=True)
+def _midpoint_rotation(q, ang_mom, inertia_body_inv, dt):
+    """The orientation after ``dt`` at constant angular momentum (:meth:`RigidBody.rotate`)."""
+    w0 = _matvec(_sandwich(_quat_to_matrix(q), inertia_body_inv), ang_mom)
+    q_half = _quat_multiply(_quat_from_rotation_vector(0.5 * dt * w0), q)
+    w_half = _matvec(_sandwich(_quat_to_matrix(q_half), inertia_body_inv), ang_mom)
+    out = _quat_multiply(_quat_from_rotation_vector(dt * w_half), q)
+    n = math.sqrt(out[0] * out[0] + out[1] * out[1] + out[2] * out[2] + out[3] * out[3])
+    return out / n
 
 
 # --------------------------------------------------------------------------------------------
@@ -183,22 +272,22 @@ class RigidBody:
     @property
     def rotation(self) -> np.ndarray:
         """(3, 3) body-to-world rotation."""
-        return quat_to_matrix(self.orientation)
+        return _quat_to_matrix(self.orientation)
 
     def inertia_world(self, orientation: np.ndarray | None = None) -> np.ndarray:
         """I_world = R I_body Rᵀ, kg m²."""
         r = quat_to_matrix(self.orientation if orientation is None else orientation)
-        return r @ self.inertia_body @ r.T
+        return _sandwich(r, self.inertia_body)
 
     def inertia_world_inv(self, orientation: np.ndarray | None = None) -> np.ndarray:
         """I_world⁻¹ = R I_body⁻¹ Rᵀ, 1/(kg m²)."""
         r = quat_to_matrix(self.orientation if orientation is None else orientation)
-        return r @ self._inertia_body_inv @ r.T
+        return _sandwich(r, self._inertia_body_inv)
 
     @property
     def angular_velocity(self) -> np.ndarray:
         """ω = I_world⁻¹ L, rad/s, world frame."""
-        return self.inertia_world_inv() @ self.angular_momentum
+        return _matvec(self.inertia_world_inv(), self.angular_momentum)
 
     def set_angular_velocity(self, omega: np.ndarray) -> None:
         """Set ω (rad/s, world frame) by setting L = I_world ω."""
@@ -252,12 +341,8 @@ class RigidBody:
 
     def rotate(self, dt: float) -> None:
         """Advance the orientation by dt at constant angular momentum (midpoint rule)."""
-        L = self.angular_momentum
-        w0 = self.inertia_world_inv() @ L
-        q_half = quat_multiply(quat_from_rotation_vector(0.5 * dt * w0), self.orientation)
-        w_half = self.inertia_world_inv(q_half) @ L
-        q = quat_multiply(quat_from_rotation_vector(dt * w_half), self.orientation)
-        self.orientation = q / np.linalg.norm(q)
+        self.orientation = _midpoint_rotation(self.orientation, self.angular_momentum,
+                                              self._inertia_body_inv, float(dt))
 
     # -- state for SIM.h5 / resume -------------------------------------------------------
     def state(self) -> dict[str, np.ndarray]:

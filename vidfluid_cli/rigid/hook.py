@@ -25,11 +25,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..sph.constants import GRAVITY as SPH_GRAVITY
 from ..sph.kernels import KERNEL_IDS, lattice_mass
 from . import contact
-from .body import RigidBody, make_body
+from .body import RigidBody, _matvec, make_body
 from .kinematic import Keyframes, KinematicBody
 from .direct_forcing import direct_forcing
 from .sampling import shell_mask
@@ -192,13 +193,13 @@ class RigidHook:
             if b.kinematic:
                 b.particle_velocities(self._pos[sl], out=self._vel[sl])
             else:
-                # RigidBody.particle_velocities (v_o + w x r), without np.cross's overhead
-                self._vel[sl] = _cross(b.angular_velocity, self._pos[sl] - b.position)
-                self._vel[sl] += b.velocity
+                # RigidBody.particle_velocities (v_o + w x r), compiled
+                _rigid_velocities(self._pos[sl], b.position, b.angular_velocity, b.velocity,
+                                  self._vel[sl])
 
     def _shell_positions(self, i: int) -> np.ndarray:
         b = self.solids[i].body
-        return self._shell_offsets[i] @ b.rotation.T + b.position
+        return _rigid_positions(self._shell_offsets[i], b.rotation, b.position)
 
     def _apart(self, i: int, j: int) -> bool:
         """Whether bodies i and j are too far apart for any two of their particles to touch
@@ -234,15 +235,9 @@ class RigidHook:
         f = np.asarray(boundary_force, dtype=np.float64).reshape(-1, 3)
         # 1. fluid pressure/viscosity + gravity (kinematic solids: recorded only)
         bpos = np.array([s.body.position for s in self.solids])
-        r = self._pos - bpos[self._body_of]
-        torque_p = _cross(r, f)
-        force = np.zeros((nb, 3))
-        torque = np.zeros((nb, 3))
+        force, torque = _force_and_torque(self._pos, f, self._body_of, bpos)
         for i, s in enumerate(self.solids):
-            sl = slice(self._slices[i], self._slices[i + 1])
             b = s.body
-            force[i] = f[sl].sum(axis=0)
-            torque[i] = torque_p[sl].sum(axis=0)
             if not b.kinematic:
                 b.velocity += (force[i] / b.mass + self.gravity) * dt
                 b.angular_momentum += torque[i] * dt
@@ -254,7 +249,7 @@ class RigidHook:
         # a free body's world inverse inertia once: omega = I^-1 L is the same product
         iinvs = [s.body.contact_inertia_inv() for s in self.solids]
         bome = np.array([s.body.angular_velocity if s.body.kinematic
-                         else iinv @ s.body.angular_momentum
+                         else _matvec(iinv, s.body.angular_momentum)
                          for iinv, s in zip(iinvs, self.solids)])
         biinv = np.array(iinvs)
         if self.forcing:
@@ -353,17 +348,50 @@ class RigidHook:
 
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for (3,) or (K, 3) arrays a and b, (K, 3): the products and differences of
-    ``np.cross`` in its order (so the same to the bit), without its axis handling, which
-    costs more than the products on a body's ~1k particles every sub-step."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
+@njit(cache=True)
+def _force_and_torque(pos, force, body_of, body_pos):
+    """Per body, the sum of ``force`` (K, 3) N over its particles and of (x_i - x_o) x f_i
+    about its centre ``body_pos`` (B, 3): ((B, 3) N, (B, 3) N m), summed in particle order."""
+    nb = body_pos.shape[0]
+    f_sum = np.zeros((nb, 3))
+    t_sum = np.zeros((nb, 3))
+    for i in range(pos.shape[0]):
+        o = body_of[i]
+        rx = pos[i, 0] - body_pos[o, 0]
+        ry = pos[i, 1] - body_pos[o, 1]
+        rz = pos[i, 2] - body_pos[o, 2]
+        fx, fy, fz = force[i, 0], force[i, 1], force[i, 2]
+        f_sum[o, 0] += fx
+        f_sum[o, 1] += fy
+        f_sum[o, 2] += fz
+        t_sum[o, 0] += ry * fz - rz * fy
+        t_sum[o, 1] += rz * fx - rx * fz
+        t_sum[o, 2] += rx * fy - ry * fx
+    return f_sum, t_sum
+
+
+@njit(cache=True)
+def _rigid_positions(offsets, rot, centre):
+    """x_i = x_o + Rot q_i for body-frame offsets (K, 3), Rot (3, 3), x_o (3,): (K, 3) m."""
+    out = np.empty_like(offsets)
+    for i in range(offsets.shape[0]):
+        for a in range(3):
+            out[i, a] = (rot[a, 0] * offsets[i, 0] + rot[a, 1] * offsets[i, 1]
+                         + rot[a, 2] * offsets[i, 2]) + centre[a]
     return out
+
+
+@njit(cache=True)
+def _rigid_velocities(pos, centre, omega, vel, out):
+    """out_i = v_o + w x (x_i - x_o) at positions (K, 3), m/s, written into ``out`` (K, 3)."""
+    wx, wy, wz = omega[0], omega[1], omega[2]
+    for i in range(pos.shape[0]):
+        rx = pos[i, 0] - centre[0]
+        ry = pos[i, 1] - centre[1]
+        rz = pos[i, 2] - centre[2]
+        out[i, 0] = (wy * rz - wz * ry) + vel[0]
+        out[i, 1] = (wz * rx - wx * rz) + vel[1]
+        out[i, 2] = (wx * ry - wy * rx) + vel[2]
 
 
 def _kinematic(spec: SolidSpec, body: RigidBody) -> KinematicBody:
