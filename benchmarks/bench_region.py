@@ -17,7 +17,8 @@ clip with no solid (the video copied) against volumize's time per frame, both re
 side three times (medians). The chaos floor: a second full run whose time step is 1 % smaller
 (``dt_max`` 0.99 ms, ``cfl`` 0.396), compared with full by the same measures over the same
 region columns as auto, says how far two equally valid full runs part, which auto's difference
-is read against. A margin sweep (auto at several ``simulate.region_margin`` values, fewer
+is read against. The surface is compared twice: by the highest particle per column and by
+the fluid mesh (the mesh stage at its defaults, the water's largest connected piece). A margin sweep (auto at several ``simulate.region_margin`` values, fewer
 frames) gives the speed-against-accuracy chart. Writes the ``region`` section of docs/performance.md, ``region-summary`` of
 docs/simulate.md and docs/region_tradeoff.png.
 """
@@ -182,6 +183,75 @@ def compare(auto: Path, full: Path, region: Path | None = None) -> dict:
     return out
 
 
+def mesh_of(sim: Path) -> Path:
+    """The fluid meshes of ``sim`` by the mesh stage at its defaults (made once, in
+    ``<sim>_mesh/``)."""
+    out = sim.with_name(sim.stem + "_mesh")
+    first = out / "fluid_00001.ply"
+    if not first.exists() or first.stat().st_mtime < sim.stat().st_mtime:
+        from vidfluid_cli.config import load_config
+        from vidfluid_cli.stages import mesh
+        mesh.run(sim, out, load_config(None), overwrite=True, render_frames=False)
+    return out
+
+
+def mesh_surface(a: Path, b: Path, region: Path) -> dict:
+    """The surface difference the user sees: the fluid mesh of ``a`` against that of ``b``
+    (the mesh stage at its defaults, the water's largest connected piece, its highest vertex per
+    column of width 2R), RMS over the columns where ``region`` holds SPH particles, in R; and
+    within / beyond 12 R of a solid's centre. The top particle of :func:`compare` is one drop
+    in flight over a splash; the mesh is the surface the kernel makes of the particles."""
+    import h5py
+    import trimesh
+    ma, mb = mesh_of(a), mesh_of(b)
+    with h5py.File(region) as g:
+        R = float(g.attrs["particle_radius"])
+        lo = np.asarray(g.attrs["domain_min"], float)
+        hi = np.asarray(g.attrs["domain_max"], float)
+        shape = tuple(np.maximum(np.ceil((hi[:2] - lo[:2]) / (2 * R)), 1).astype(int))
+        og = g["frame_offsets"][()]
+        cx = lo[0] + (np.arange(shape[0]) + 0.5) * 2 * R
+        cy = lo[1] + (np.arange(shape[1]) + 0.5) * 2 * R
+        ccx, ccy = (c.ravel() for c in np.meshgrid(cx, cy, indexing="ij"))
+        centres = [g[f"solids/{name}/position"][()] for name in g["solids"]]
+        errs, dists = [], []
+        for k in range(1, len(og) - 1):
+            fa, fb = ma / f"fluid_{k:05d}.ply", mb / f"fluid_{k:05d}.ply"
+            if not (fa.exists() and fb.exists()):
+                break
+            pg = g["position"][og[k]:og[k + 1]].astype(float)
+            org = g["origin"][og[k]:og[k + 1]]
+            tops = [_tops(_largest_piece(trimesh.load(fp, process=False)), lo, shape, 2 * R)
+                    for fp in (fa, fb)]
+            inside = np.isfinite(_tops(pg[org != 1], lo, shape, 2 * R))
+            m = inside & np.isfinite(tops[0]) & np.isfinite(tops[1])
+            errs.append((tops[0] - tops[1])[m])
+            near = np.min([np.hypot(ccx - c[k, 0], ccy - c[k, 1]) for c in centres], axis=0)
+            dists.append(near[m] / R)
+    e = np.concatenate(errs) if errs else np.zeros(0)
+    d = np.concatenate(dists) if dists else np.zeros(0)
+    rms = lambda x: float(np.sqrt(np.mean(x ** 2))) / R if len(x) else float("nan")  # noqa: E731
+    return dict(mesh_surface_R=rms(e), mesh_surface_R_within_12R=rms(e[d < 12]),
+                mesh_surface_R_beyond_12R=rms(e[d >= 12]))
+
+
+def _largest_piece(mesh) -> np.ndarray:
+    """(V', 3) the vertices of the mesh's largest connected piece (by vertices; the
+    components of the graph of its faces' edges: trimesh's split takes seconds here)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    f = np.asarray(mesh.faces)
+    n = len(mesh.vertices)
+    i = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+    j = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+    _, label = connected_components(coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)),
+                                    directed=False)
+    used = np.zeros(n, bool)
+    used[f.ravel()] = True
+    counts = np.bincount(label[used])
+    return np.asarray(mesh.vertices)[used & (label == np.argmax(counts))]
+
+
 def _tops(p, lo, shape, cell):
     ij = np.floor((p[:, :2] - lo[:2]) / cell).astype(int)
     ij[:, 0] = np.clip(ij[:, 0], 0, shape[0] - 1)
@@ -259,6 +329,11 @@ def main() -> None:
             res["floor_noicp"] = compare(w / "full_noicp_dt.h5", w / "full_noicp.h5",
                                          region=w / "auto.h5")
             print("cmp_ref", res["cmp_ref"], "floor_noicp", res["floor_noicp"], flush=True)
+            # the same two comparisons by the fluid mesh (the surface a user sees)
+            res["mesh_ref"] = mesh_surface(w / "auto.h5", w / "full_noicp.h5", w / "auto.h5")
+            res["mesh_floor"] = mesh_surface(w / "full_noicp_dt.h5", w / "full_noicp.h5",
+                                             w / "auto.h5")
+            print("mesh_ref", res["mesh_ref"], "mesh_floor", res["mesh_floor"], flush=True)
     (w / "results.json").write_text(json.dumps(res, indent=1))
     sweep = []
     sf = min(args.sweep_frames, frames)
@@ -415,6 +490,20 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
                      f"{fl['surface_R_beyond_12R']:.2f}); over the first 12 frames "
                      f"{c['surface_R_first_12_frames']:.2f} R (floor "
                      f"{fl['surface_R_first_12_frames']:.2f}).")
+        if "mesh_ref" in res:
+            mr, mf = res["mesh_ref"], res["mesh_floor"]
+            lines.append("")
+            lines.append(
+                f"The surface by the fluid mesh (the mesh stage at its defaults, the water's "
+                f"largest connected piece, its highest vertex per column of width 2R, over the "
+                f"same region columns and frames; the top particle above is one drop in flight "
+                f"over a splash): auto (default) against the reference "
+                f"**{mr['mesh_surface_R']:.2f} R** RMS (the issue's bound 0.5 R), the "
+                f"reference's chaos floor {mf['mesh_surface_R']:.2f} R; within 12 R of a "
+                f"solid {mr['mesh_surface_R_within_12R']:.2f} R (floor "
+                f"{mf['mesh_surface_R_within_12R']:.2f}), beyond it "
+                f"{mr['mesh_surface_R_beyond_12R']:.2f} R (floor "
+                f"{mf['mesh_surface_R_beyond_12R']:.2f}).")
         lines.append("")
     lines.append(f"Target 1 s per frame on 2 cores: auto {per(a, frames) / 1000:.2f} s per frame "
                  f"(the paper's GPU: {PAPER_GPU_MS} ms per frame for 223k particles). No solid "
