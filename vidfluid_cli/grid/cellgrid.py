@@ -126,7 +126,7 @@ class CellGrid:
             return cls(origin=np.zeros(3), cell=cell, dims=np.ones(3, np.int64))
         # one pass in numba: numpy's min / max along axis 0 of an (M, 3) array cost ~40 us
         # each at M ~ 1k, and the contact grid is rebuilt every sub-step
-        lo, hi = _bounds(pts)
+        lo, hi = bounding_box(pts)
         extent = hi - lo
         if not np.all(np.isfinite(extent)):
             raise ValueError("points must be finite")
@@ -148,9 +148,10 @@ class CellGrid:
 
 # --------------------------------------------------------------------------- numba helpers
 @njit(cache=True)
-def _bounds(pts):
-    """(lo, hi): the per-axis minimum and maximum of ``pts`` (M >= 1, 3); NaN on an axis
-    with a NaN (as numpy's min / max), so that the caller's finiteness check sees it."""
+def bounding_box(pts):
+    """(lo, hi), each (3,): the per-axis minimum and maximum of the points ``pts`` (M >= 1,
+    3), in one pass; NaN on an axis with a NaN (as numpy's min / max, so that a caller's
+    finiteness check sees it)."""
     lo = pts[0].copy()
     hi = pts[0].copy()
     for i in range(1, pts.shape[0]):

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 
@@ -62,16 +63,38 @@ class ColumnGrid:
         if p.shape[0] == 0:
             return np.zeros(0, dtype=np.int64)
         p = p.reshape(len(p), -1)
-        ij = np.floor((p[:, :2] - self.origin) / self.spacing).astype(np.int64)
-        np.clip(ij[:, 0], 0, self.shape[0] - 1, out=ij[:, 0])
-        np.clip(ij[:, 1], 0, self.shape[1] - 1, out=ij[:, 1])
-        return ij[:, 0] * self.shape[1] + ij[:, 1]
+        out = np.empty(len(p), dtype=np.int64)
+        _column_index(p, float(self.origin[0]), float(self.origin[1]), float(self.spacing),
+                       self.shape[0], self.shape[1], out)
+        return out
 
     def centres(self) -> np.ndarray:
         """(nx, ny, 2) x, y of every column's centre, m."""
         ax = [self.origin[d] + (np.arange(self.shape[d]) + 0.5) * self.spacing for d in (0, 1)]
         X, Y = np.meshgrid(ax[0], ax[1], indexing="ij")
         return np.stack([X, Y], axis=-1)
+
+
+@njit(cache=True)
+def _column_index(p, ox, oy, spacing, nx, ny, out):
+    # ColumnGrid.index, one pass (the region finds the columns of ~40k particles five times a
+    # frame): floor((x - origin) / spacing) per axis, clamped into the footprint
+    for i in range(p.shape[0]):
+        ix = min(max(int(math.floor((p[i, 0] - ox) / spacing)), 0), nx - 1)
+        iy = min(max(int(math.floor((p[i, 1] - oy) / spacing)), 0), ny - 1)
+        out[i] = ix * ny + iy
+
+
+def near_columns(grid: ColumnGrid, points: np.ndarray, reach: float) -> np.ndarray:
+    """(nx, ny) bool: the columns that can hold a point within ``reach`` (m) of one of
+    ``points`` ((N, 3) m): those within ``ceil(reach / spacing) + 1`` columns (Chebyshev) of a
+    point's column, a superset (clamping into the footprint moves two columns no farther
+    apart)."""
+    seeds = mark(grid, points)
+    if not seeds.any():
+        return seeds
+    n = int(math.ceil(reach / grid.spacing - 1e-9)) + 1
+    return ndimage.binary_dilation(seeds, structure=np.ones((2 * n + 1, 2 * n + 1), bool))
 
 
 def mark(grid: ColumnGrid, points: np.ndarray) -> np.ndarray:

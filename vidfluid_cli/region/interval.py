@@ -33,8 +33,10 @@ from typing import Callable
 import numpy as np
 
 from ..correct.merge import ORIGIN_SPLASH, ORIGIN_VIDEO
+from ..grid.cellgrid import bounding_box
 from ..sph.state import FluidState
-from .columns import ColumnGrid, band_normals, mark, region_mask, shell_band, swept_points
+from .columns import (ColumnGrid, band_normals, mark, near_columns, region_mask, shell_band,
+                      swept_points)
 from .shell import ShellHook, VideoShell, fill_gaps
 
 STATE_FIELDS = ("position", "velocity", "mass", "density", "pressure", "acceleration", "origin",
@@ -99,7 +101,8 @@ def _concat(a: FluidState, b: FluidState) -> FluidState:
 
 def _columns(solver, video_position: np.ndarray) -> ColumnGrid:
     """The region's columns over the solver's box, centred on the video's lattice columns."""
-    anchor = video_position[:, :2].min(axis=0) if len(video_position) else None
+    # the lowest x, y in one numba pass (numpy's axis-0 min of ~40k rows costs ~1 ms a frame)
+    anchor = bounding_box(video_position)[0][:2] if len(video_position) else None
     return ColumnGrid.covering(solver.lo, solver.hi, solver.p.spacing, anchor=anchor)
 
 
@@ -196,7 +199,8 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
     rs.mask = region
     rs.columns = int(region.sum())
     flat = region.ravel()
-    vnext_in = flat[grid.index(video_next["position"])]
+    cols_next = grid.index(video_next["position"])
+    vnext_in = flat[cols_next]
     if not region.any():
         # no solid, no splash: the footage is the fluid (the cost of a copy)
         fluid = _video_state(video_next, mass)
@@ -215,9 +219,13 @@ def advance_interval(solver, state: FluidState, hook, video_now: dict, video_nex
                                           spacing=solver.p.spacing, bed_z=float(solver.lo[2]))
     psi = (mass / solver.p.rho0) * np.concatenate([np.ones(len(spos)), extra_w])
     spos, svel = np.concatenate([spos, extra_p]), np.concatenate([svel, extra_v])
-    shell = VideoShell.from_frames(spos, svel, video_next["position"], video_next["velocity"],
-                                   psi=psi, duration=duration,
-                                   search=2.0 * solver.p.spacing,
+    # the shell's search in frame k + 1 reads only the columns near its particles' paths (the
+    # same nearest particles: a subset in order keeps the lowest-index ties)
+    search = 2.0 * solver.p.spacing
+    near = near_columns(grid, spos + duration * svel, search).ravel()[cols_next]
+    shell = VideoShell.from_frames(spos, svel, video_next["position"][near],
+                                   np.asarray(video_next["velocity"])[near],
+                                   psi=psi, duration=duration, search=search,
                                    normal=band_normals(region).reshape(-1, 3)[grid.index(spos)])
     rs.sph, rs.shell = fluid.n, len(shell)
     # the box's walls far from the region cannot reach its fluid: the solver merges only
