@@ -40,8 +40,9 @@ reconstruct:
   cleanup: true    # outlier removal, hole filling and smoothing (method.md §2)
   highlight_sigma: 4.0    # mask specular highlights brighter than median + this many robust standard deviations of E before SFS, and fill them (0 = off; only with cleanup)
   outlier_method: local    # height outliers: local = residual against the median of a window, in robust sigmas; knn = method.md's statistical outlier removal in (x, y, h) (flags mostly the border)
-  outlier_window: 5    # [px] local outliers: median window (odd)
-  outlier_sigma: 6.0    # local outliers: threshold in robust standard deviations (1.4826 MAD) of the residual
+  outlier_window: 5    # local outliers: median window (odd), in steps of outlier_stride px
+  outlier_stride: 2    # [px] local outliers: spacing of the window's neighbours (2: blind to the pixel-to-pixel alternating noise of the Fourier SFS)
+  outlier_sigma: 2.8    # local outliers: threshold in local robust standard deviations (two-pass clipped RMS over 15 x 15 px) of the residual; 2.8 flags 0.5 % of Gaussian noise, half the 1 % false-alarm budget
   outlier_k: 30    # knn outliers: neighbours k
   outlier_std: 2.0    # knn outliers: threshold mean + this many standard deviations
   fill_window: 3    # hole-filling window (odd), px

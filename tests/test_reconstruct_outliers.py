@@ -26,11 +26,13 @@ def _waves(seed: int, noise: float = 0.01) -> np.ndarray:
     return eta + noise * eta.std() * rng.normal(size=eta.shape)
 
 
-def _plant(h: np.ndarray, seed: int):
-    """300 one-pixel spikes (0.3-1 std of the field, either sign; 40 of them on the frame's
-    outer two rows/columns) and eight 3x3 pits one std deep. Returns field, spikes, holes."""
+def _plant(h: np.ndarray, seed: int, n_border: int = 40):
+    """300 one-pixel spikes (0.3-1 std of the field, either sign; ``n_border`` of them on the
+    frame's outer two rows/columns) and eight 3x3 pits one std deep. Returns field, spikes,
+    holes."""
     rng = np.random.default_rng(100 + seed)
     s = float(h.std())
+    W = h.shape[1]
     spikes = np.zeros(h.shape, bool)
     border = np.zeros(h.shape, bool)
     border[:2], border[-2:], border[:, :2], border[:, -2:] = True, True, True, True
@@ -38,7 +40,7 @@ def _plant(h: np.ndarray, seed: int):
     cand = rng.permutation(np.flatnonzero(~border))
     cand_b = rng.permutation(np.flatnonzero(border))
     taken = np.zeros(h.shape, bool)
-    for pool, want in ((cand_b, 40), (cand, 260)):
+    for pool, want in ((cand_b, n_border), (cand, 300 - n_border)):
         n = 0
         for idx in pool:
             i, j = divmod(int(idx), W)
@@ -167,3 +169,44 @@ def test_median_network_is_the_exact_median(window, holes):
     ref = _reference_residual(h, valid, half)
     np.testing.assert_allclose(r[half:-half, half:-half], ref[half:-half, half:-half],
                                rtol=0, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def noisy_sfs_heights(tmp_path_factory):
+    """SFS heights of a noisy clip with glints (sensor noise 0.02, 2 % glints, tilt 0, slant 30,
+    352x288: the benchmark's hardest clip), through the stage at its defaults, light given."""
+    from vidfluid_cli.stages.reconstruct import run
+    from vidfluid_cli.synthetic import make_clip
+    d = tmp_path_factory.mktemp("noisy_sfs")
+    clip = make_clip(d / "clip", "waves", rows=288, cols=352, frames=3, tilt_deg=0, slant_deg=30,
+                     noise=0.02, glint_fraction=0.02)
+    cfg = load_config(clip / "config.yaml", {"scene.albedo": 0.7})
+    run(clip / "clip.mkv", d / "r.h5", cfg, progress=False)
+    with h5py.File(d / "r.h5") as f:
+        return f["height_raw"][()].astype(np.float64)
+
+
+def test_planted_spikes_are_found_in_noisy_sfs_heights(noisy_sfs_heights):
+    """Issue 15's bound on SFS heights whose noise is ~1/10 of the smallest spike: >= 90 % of
+    the spikes, <= 1 % of the clean pixels. The spikes lie where a uniform draw puts them (8 of
+    300 on the two-pixel border, its share of the frame; the border's own bound is tested on the
+    quieter field above, here its SFS noise is 1.1-1.5x the interior's). The old test (5x5 neighbours 1 px apart, global
+    6 sigma, main at 033ce15) found 26-41 % of the spikes and 67-86 % of the pit pixels here
+    (measured): the Fourier SFS's pixel-to-pixel alternating noise widens the
+    residual of a plain window, and a fixed 6 sigma left the false-alarm budget unused."""
+    from vidfluid_cli.vision.outliers import local_scale, median_residual
+    rc = load_config(None).reconstruct
+    found, flagged, pits = [], [], []
+    for k, h in enumerate(noisy_sfs_heights):
+        dirty, spikes, holes = _plant(h, k, n_border=8)
+        mask, _ = clean_height(dirty, rc)
+        found.append(mask[spikes].mean())
+        pits.append(mask[holes].mean())
+        flagged.append(mask[~(spikes | holes)].mean())
+        # the input is as hard as meant: the smallest spikes are near the noise
+        _, ok, r = median_residual(h, window=rc.outlier_window, stride=rc.outlier_stride)
+        size = np.abs(dirty - h)[spikes]
+        assert np.mean(size < 4 * local_scale(r, ok)[spikes]) > 0.05
+    assert np.mean(found) >= 0.90, found  # each frame holds the same number of spikes
+    assert min(pits) >= 0.90, pits
+    assert max(flagged) <= 0.01, flagged

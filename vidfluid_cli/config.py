@@ -145,11 +145,17 @@ class ReconstructConfig:
                               help="height outliers: local = residual against the median of a "
                                    "window, in robust sigmas; knn = method.md's statistical "
                                    "outlier removal in (x, y, h) (flags mostly the border)")
-    outlier_window: int = opt(5, unit="px", lo=3, hi=31,
-                              help="local outliers: median window (odd)")
-    outlier_sigma: float = opt(6.0, lo=0, lo_open=True, hi=1000,
-                               help="local outliers: threshold in robust standard deviations "
-                                    "(1.4826 MAD) of the residual")
+    outlier_window: int = opt(5, lo=3, hi=31,
+                              help="local outliers: median window (odd), in steps of "
+                                   "outlier_stride px")
+    outlier_stride: int = opt(2, unit="px", lo=1, hi=8,
+                              help="local outliers: spacing of the window's neighbours (2: blind "
+                                   "to the pixel-to-pixel alternating noise of the Fourier SFS)")
+    outlier_sigma: float = opt(2.8, lo=0, lo_open=True, hi=1000,
+                               help="local outliers: threshold in local robust standard "
+                                    "deviations (two-pass clipped RMS over 15 x 15 px) of the "
+                                    "residual; 2.8 flags 0.5 % of Gaussian noise, half the 1 % "
+                                    "false-alarm budget")
     outlier_k: int = opt(30, lo=1, hi=200, help="knn outliers: neighbours k")
     outlier_std: float = opt(2.0, lo=0, lo_open=True, hi=100,
                              help="knn outliers: threshold mean + this many standard deviations")

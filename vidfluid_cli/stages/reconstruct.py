@@ -421,7 +421,8 @@ def clean_height(h_raw: np.ndarray, rc, *, holes: np.ndarray | None = None,
     else:
         # land is flattened to the water mean: no outliers there, and not a neighbour either
         valid = ~known if land is None else (~known & ~land)
-        mask = local_outliers(h_raw, window=rc.outlier_window, n_sigma=rc.outlier_sigma,
+        mask = local_outliers(h_raw, window=rc.outlier_window, stride=rc.outlier_stride,
+                              n_sigma=rc.outlier_sigma,
                               valid=None if valid.all() else valid) | known
     if refill is not None:
         mask |= refill

@@ -1,7 +1,8 @@
 """Outlier removal on a height field (method.md §2, step 1), and the highlight mask.
 
 :func:`local_outliers` (the stage's default, ``reconstruct.outlier_method: local``) tests each
-pixel's residual against the median of its window in robust standard deviations.
+pixel's residual against the median of its window (neighbours 2 px apart) in local robust
+standard deviations.
 :func:`statistical_outliers` is method.md's statistical outlier removal on the points (x, y, h),
 kept as ``outlier_method: knn``: with sub-pixel heights the 1 px grid spacing dominates the
 distances, so it flags mainly the frame border (whose points have farther neighbours).
@@ -406,9 +407,34 @@ def _median_residual(h, valid, half, out):
                 out[i, j] = h[i, j] - 0.5 * (buf[n // 2 - 1] + buf[n // 2])
 
 
-def median_residual(height: np.ndarray, *, window: int = 5, valid: np.ndarray | None = None
+def _lattice_residual(h: np.ndarray, ok: np.ndarray, window: int, r: np.ndarray) -> None:
+    """:func:`_median_residual_interior` and :func:`_median_residual` on one lattice, into r."""
+    if ok.any():
+        P, pa, pb = _median_network(window * window - 1)
+        _median_residual_interior(h, ok, bool(ok.all()), window // 2, P, pa, pb, r)
+        _median_residual(h, ok, window // 2, r)
+        r[~ok] = 0.0
+
+
+def median_residual(height: np.ndarray, *, window: int = 5, stride: int = 1,
+                    valid: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Residual of each pixel against the median of its window (see :func:`local_outliers`).
+
+    Parameters
+    ----------
+    height : (H, W) array
+        Height, px.
+    window : int
+        Odd window size in lattice steps (>= 3): the neighbours are the pixels at offsets
+        ``stride * (di, dj)``, ``|di|, |dj| <= window // 2``, the centre left out.
+    stride : int
+        Lattice spacing, px (>= 1). With ``stride`` s the residual of pixel (i, j) is taken on
+        the sub-lattice ``h[i % s::s, j % s::s]``, whose every pixel is an s-th one of the
+        frame: 1 is the plain window; 2 is blind to a pattern that alternates sign from pixel to
+        pixel (see :func:`local_outliers`).
+    valid : (H, W) bool, optional
+        Pixels that may serve as neighbours and get a residual (default all).
 
     Returns
     -------
@@ -424,6 +450,8 @@ def median_residual(height: np.ndarray, *, window: int = 5, valid: np.ndarray | 
         raise ValueError(f"height must be 2-D, got shape {h.shape}")
     if window < 3 or window % 2 == 0:
         raise ValueError(f"outlier window must be odd and >= 3, got {window}")
+    if stride < 1:
+        raise ValueError(f"outlier stride must be >= 1, got {stride}")
     ok = np.ones(h.shape, dtype=bool) if valid is None else np.ascontiguousarray(valid, bool)
     if ok.shape != h.shape:
         raise ValueError(f"valid mask shape {ok.shape} != height shape {h.shape}")
@@ -432,36 +460,124 @@ def median_residual(height: np.ndarray, *, window: int = 5, valid: np.ndarray | 
         ok = ok & finite
         h = np.where(finite, h, 0.0)
     r = np.zeros_like(h)
-    if ok.any():
-        P, pa, pb = _median_network(window * window - 1)
-        _median_residual_interior(h, ok, bool(ok.all()), window // 2, P, pa, pb, r)
-        _median_residual(h, ok, window // 2, r)
-        r[~ok] = 0.0
+    if stride == 1:
+        _lattice_residual(h, ok, window, r)
+        return h, ok, r
+    for a in range(min(stride, h.shape[0])):
+        for b in range(min(stride, h.shape[1])):
+            rs = np.zeros(h[a::stride, b::stride].shape)
+            _lattice_residual(np.ascontiguousarray(h[a::stride, b::stride]),
+                              np.ascontiguousarray(ok[a::stride, b::stride]), window, rs)
+            r[a::stride, b::stride] = rs
     return h, ok, r
 
 
-def local_outliers(height: np.ndarray, *, window: int = 5, n_sigma: float = 6.0,
-                   valid: np.ndarray | None = None) -> np.ndarray:
-    """Outliers of a height field: residuals against a robust local fit, in robust sigmas.
+@njit(cache=True, nogil=True)
+def _box_rms(r, ok, clip, half, out):
+    """out = sqrt(mean of min(r^2, clip^2) over the ``ok`` pixels of each (2 half + 1)^2 box).
 
-    Each pixel's residual r = h - median of its ``window`` x ``window`` neighbours (centre left
-    out; a plane is continued exactly across the frame border). Smooth water leaves only a small
-    curvature residual; a spike, or a pit of up to about (window - 2)^2 pixels, stands out by its
-    full height because fewer than half the neighbours share it. The noise scale is robust and
-    global: sigma = 1.4826 median |r| over the valid pixels (the median is blind to the outliers
-    it is meant to find), floored at 1e-3 std(h) so that a noise-free field does not flag its own
-    rounding. Pixels with |r| > n_sigma sigma are outliers. Unlike the mean k-NN distance in
-    (x, y, h) (:func:`statistical_outliers`), whose in-plane spacing of 1 px swamps sub-pixel
-    heights, the test is in height units and does not flag the frame border.
+    Summed-area tables: O(1) per pixel whatever the box. A box with no ``ok`` pixel gets 0.
+    """
+    H, W = r.shape
+    S = np.zeros((H + 1, W + 1))
+    N = np.zeros((H + 1, W + 1))
+    for i in range(H):
+        rs = 0.0
+        rn = 0.0
+        for j in range(W):
+            if ok[i, j]:
+                c = clip[i, j]
+                rs += min(r[i, j] * r[i, j], c * c)
+                rn += 1.0
+            S[i + 1, j + 1] = S[i, j + 1] + rs
+            N[i + 1, j + 1] = N[i, j + 1] + rn
+    for i in range(H):
+        i0 = max(i - half, 0)
+        i1 = min(i + half + 1, H)
+        for j in range(W):
+            j0 = max(j - half, 0)
+            j1 = min(j + half + 1, W)
+            n = N[i1, j1] - N[i0, j1] - N[i1, j0] + N[i0, j0]
+            s = S[i1, j1] - S[i0, j1] - S[i1, j0] + S[i0, j0]
+            out[i, j] = math.sqrt(max(s, 0.0) / n) if n > 0.5 else 0.0
+
+
+_SCALE_HALF = 7         # local noise scale: a 15 x 15 px box
+_SCALE_FIRST_CLIP = 10.0  # first pass: residuals clipped at this many global robust sigmas
+_SCALE_CLIP = 3.0       # second pass: clipped at this many first-pass local sigmas
+
+
+def local_scale(residual: np.ndarray, ok: np.ndarray, *, half: int = _SCALE_HALF
+                ) -> np.ndarray:
+    """Local noise scale of a residual field: a clipped RMS over a box, in two passes.
+
+    Pass 1 clips each squared residual at (10 sigma_g)^2, sigma_g = 1.4826 median |r| over the
+    frame, and averages over the ``ok`` pixels of the (2 half + 1)^2 box; pass 2 clips at
+    (3 sigma_1)^2 with the pass-1 scale of the pixel itself and averages again. The clip keeps
+    the outliers (a one-pixel spike, a 3x3 pit) from raising the scale of their own window by
+    more than a few per cent; the RMS, unlike a median, follows the heavier-than-Gaussian tails
+    of a curvature-dominated residual, so that the crests of clean waves do not pass for spikes.
+
+    Parameters
+    ----------
+    residual : (H, W) array
+        Residual, px (:func:`median_residual`).
+    ok : (H, W) bool
+        Pixels that enter the average.
+    half : int
+        Half-width of the box, px.
+
+    Returns
+    -------
+    (H, W) float64, px; 0 where the box holds no ``ok`` pixel.
+    """
+    r = np.ascontiguousarray(residual, dtype=np.float64)
+    ok = np.ascontiguousarray(ok, dtype=bool)
+    sigma_g = 1.4826 * float(np.median(np.abs(r[ok]))) if ok.any() else 0.0
+    s1 = np.empty_like(r)
+    _box_rms(r, ok, np.full(r.shape, _SCALE_FIRST_CLIP * sigma_g), half, s1)
+    s2 = np.empty_like(r)
+    _box_rms(r, ok, _SCALE_CLIP * s1, half, s2)
+    return s2
+
+
+def local_outliers(height: np.ndarray, *, window: int = 5, stride: int = 2,
+                   n_sigma: float = 2.8, valid: np.ndarray | None = None) -> np.ndarray:
+    """Outliers of a height field: residuals against a robust local fit, in local sigmas.
+
+    Each pixel's residual r = h - median of its neighbours at offsets ``stride * (di, dj)``,
+    ``|di|, |dj| <= window // 2`` (centre left out; a plane is continued exactly across the
+    frame border). Smooth water leaves only a small curvature residual; a spike, or a pit of up
+    to about ((window - 2) stride)^2 pixels, stands out by its full height because fewer than
+    half the neighbours share it.
+
+    Why stride 2: the Fourier SFS uses central differences, whose symbol sin k vanishes at the
+    Nyquist frequency in both the data term and the regulariser, so the SFS height carries
+    amplified noise that alternates sign from pixel to pixel along the light (the residual of
+    a noisy clip is correlated +0.5 to +0.7 at 2 px and negatively at 1 px). Neighbours at even
+    offsets share that pattern and cancel it; on white noise the 24 neighbours of stride 2 are
+    as good as those of stride 1, and only the curvature residual of clean water grows (4x),
+    which the local scale absorbs.
+
+    The noise scale is local (:func:`local_scale`: a two-pass clipped RMS over a 15 x 15 px
+    box), because it is not uniform: a clean wave's residual follows its curvature, glints and
+    texture raise the noise where they are. It is floored at 1e-3 std(h), so that a noise-free
+    field does not flag its own rounding. Pixels with |r| > n_sigma sigma are outliers; on
+    Gaussian noise n_sigma = 3 flags 0.27 % of the pixels, the false-alarm budget spent to find
+    spikes down to about 3 noise sigmas. Unlike the mean k-NN distance in (x, y, h)
+    (:func:`statistical_outliers`), whose in-plane spacing of 1 px swamps sub-pixel heights,
+    the test is in height units and does not flag the frame border.
 
     Parameters
     ----------
     height : (H, W) array
         Height, px.
     window : int
-        Odd window size, px (>= 3).
+        Odd window size in lattice steps (>= 3).
+    stride : int
+        Lattice spacing of the neighbours, px (>= 1).
     n_sigma : float
-        Threshold in robust standard deviations of the residual.
+        Threshold in local robust standard deviations of the residual.
     valid : (H, W) bool, optional
         Pixels that may serve as neighbours and be tested (default all); the others are not
         flagged (the caller already holds them as holes).
@@ -470,11 +586,11 @@ def local_outliers(height: np.ndarray, *, window: int = 5, n_sigma: float = 6.0,
     -------
     (H, W) bool
     """
-    h, ok, r = median_residual(height, window=window, valid=valid)
+    h, ok, r = median_residual(height, window=window, stride=stride, valid=valid)
     if not ok.any():
         return np.zeros(h.shape, dtype=bool)
-    a = np.abs(r[ok])
-    sigma = max(1.4826 * float(np.median(a)), 1e-3 * float(h[ok].std()), 1e-300)
+    floor = max(1e-3 * float(h[ok].std()), 1e-300)
+    sigma = np.maximum(local_scale(r, ok), floor)
     return ok & (np.abs(r) > n_sigma * sigma)
 
 
