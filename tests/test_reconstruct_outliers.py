@@ -187,13 +187,14 @@ def noisy_sfs_heights(tmp_path_factory):
 
 
 def test_planted_spikes_are_found_in_noisy_sfs_heights(noisy_sfs_heights):
-    """Issue 15's bound on SFS heights whose noise is ~1/10 of the smallest spike: >= 90 % of
-    the spikes, <= 1 % of the clean pixels. The spikes lie where a uniform draw puts them (8 of
-    300 on the two-pixel border, its share of the frame; the border's own bound is tested on the
-    quieter field above, here its SFS noise is 1.1-1.5x the interior's). The old test (5x5 neighbours 1 px apart, global
-    6 sigma, main at 033ce15) found 26-41 % of the spikes and 67-86 % of the pit pixels here
-    (measured): the Fourier SFS's pixel-to-pixel alternating noise widens the
-    residual of a plain window, and a fixed 6 sigma left the false-alarm budget unused."""
+    """Issue 15's bound on SFS heights whose residual noise is ~1/3 of the smallest spike:
+    >= 90 % of the spikes, <= 1 % of the clean pixels. The spikes lie where a uniform draw puts
+    them (8 of 300 on the two-pixel border, its share of the frame; the border's own bound is
+    tested on the quieter field above: here its SFS noise is 1.1-1.5x the interior's). The old
+    test (5x5 neighbours 1 px apart, global 6 sigma; main at 033ce15) found 26-41 % of the
+    spikes and 67-86 % of the pit pixels here (measured): the Fourier SFS's pixel-to-pixel
+    alternating noise widens the residual of a plain window, and a fixed 6 sigma left the
+    false-alarm budget unused."""
     from vidfluid_cli.vision.outliers import local_scale, median_residual
     rc = load_config(None).reconstruct
     found, flagged, pits = [], [], []

@@ -472,21 +472,21 @@ def median_residual(height: np.ndarray, *, window: int = 5, stride: int = 1,
     return h, ok, r
 
 
-@njit(cache=True, nogil=True)
-def _box_rms(r, ok, clip, half, out):
-    """out = sqrt(mean of min(r^2, clip^2) over the ``ok`` pixels of each (2 half + 1)^2 box).
+@njit(cache=True, nogil=True, inline="always")
+def _box_rms(r, ok, clip, clip_scale, half, S, N, out):
+    """out = sqrt(mean of min(r^2, c^2) over the ``ok`` pixels of each (2 half + 1)^2 box), with
+    c = clip (a scalar) where ``clip_scale`` is None, else clip * clip_scale[pixel].
 
-    Summed-area tables: O(1) per pixel whatever the box. A box with no ``ok`` pixel gets 0.
+    Summed-area tables S, N ((H + 1, W + 1), first row and column 0): O(1) per pixel whatever
+    the box. A box with no ``ok`` pixel gets 0.
     """
     H, W = r.shape
-    S = np.zeros((H + 1, W + 1))
-    N = np.zeros((H + 1, W + 1))
     for i in range(H):
         rs = 0.0
         rn = 0.0
         for j in range(W):
             if ok[i, j]:
-                c = clip[i, j]
+                c = clip if clip_scale is None else clip * clip_scale[i, j]
                 rs += min(r[i, j] * r[i, j], c * c)
                 rn += 1.0
             S[i + 1, j + 1] = S[i, j + 1] + rs
@@ -498,8 +498,20 @@ def _box_rms(r, ok, clip, half, out):
             j0 = max(j - half, 0)
             j1 = min(j + half + 1, W)
             n = N[i1, j1] - N[i0, j1] - N[i1, j0] + N[i0, j0]
-            s = S[i1, j1] - S[i0, j1] - S[i1, j0] + S[i0, j0]
-            out[i, j] = math.sqrt(max(s, 0.0) / n) if n > 0.5 else 0.0
+            v = S[i1, j1] - S[i0, j1] - S[i1, j0] + S[i0, j0]
+            out[i, j] = math.sqrt(max(v, 0.0) / n) if n > 0.5 else 0.0
+
+
+@njit(cache=True, nogil=True)
+def _two_pass_scale(r, ok, clip1, clip2, half, out):
+    """:func:`local_scale`'s two passes: clipped at the scalar ``clip1``, then at ``clip2``
+    times the first pass's scale of each pixel."""
+    H, W = r.shape
+    S = np.zeros((H + 1, W + 1))
+    N = np.zeros((H + 1, W + 1))
+    s1 = np.empty((H, W))
+    _box_rms(r, ok, clip1, None, half, S, N, s1)
+    _box_rms(r, ok, clip2, s1, half, S, N, out)
 
 
 _SCALE_HALF = 7         # local noise scale: a 15 x 15 px box
@@ -511,8 +523,9 @@ def local_scale(residual: np.ndarray, ok: np.ndarray, *, half: int = _SCALE_HALF
                 ) -> np.ndarray:
     """Local noise scale of a residual field: a clipped RMS over a box, in two passes.
 
-    Pass 1 clips each squared residual at (10 sigma_g)^2, sigma_g = 1.4826 median |r| over the
-    frame, and averages over the ``ok`` pixels of the (2 half + 1)^2 box; pass 2 clips at
+    Pass 1 clips each squared residual at (10 sigma_g)^2, sigma_g = 1.4826 median |r| (over
+    the ``ok`` pixels of every second row and column: a quarter fixes a median well enough),
+    and averages over the ``ok`` pixels of the (2 half + 1)^2 box; pass 2 clips at
     (3 sigma_1)^2 with the pass-1 scale of the pixel itself and averages again. The clip keeps
     the outliers (a one-pixel spike, a 3x3 pit) from raising the scale of their own window by
     more than a few per cent; the RMS, unlike a median, follows the heavier-than-Gaussian tails
@@ -533,12 +546,13 @@ def local_scale(residual: np.ndarray, ok: np.ndarray, *, half: int = _SCALE_HALF
     """
     r = np.ascontiguousarray(residual, dtype=np.float64)
     ok = np.ascontiguousarray(ok, dtype=bool)
-    sigma_g = 1.4826 * float(np.median(np.abs(r[ok]))) if ok.any() else 0.0
-    s1 = np.empty_like(r)
-    _box_rms(r, ok, np.full(r.shape, _SCALE_FIRST_CLIP * sigma_g), half, s1)
-    s2 = np.empty_like(r)
-    _box_rms(r, ok, _SCALE_CLIP * s1, half, s2)
-    return s2
+    sample = r[::2, ::2][ok[::2, ::2]]
+    if sample.size == 0:
+        sample = r[ok]
+    sigma_g = 1.4826 * float(np.median(np.abs(sample))) if sample.size else 0.0
+    out = np.empty_like(r)
+    _two_pass_scale(r, ok, _SCALE_FIRST_CLIP * sigma_g, _SCALE_CLIP, int(half), out)
+    return out
 
 
 def local_outliers(height: np.ndarray, *, window: int = 5, stride: int = 2,
@@ -589,7 +603,7 @@ def local_outliers(height: np.ndarray, *, window: int = 5, stride: int = 2,
     h, ok, r = median_residual(height, window=window, stride=stride, valid=valid)
     if not ok.any():
         return np.zeros(h.shape, dtype=bool)
-    floor = max(1e-3 * float(h[ok].std()), 1e-300)
+    floor = max(1e-3 * float(h.std() if ok.all() else h[ok].std()), 1e-300)
     sigma = np.maximum(local_scale(r, ok), floor)
     return ok & (np.abs(r) > n_sigma * sigma)
 
