@@ -81,7 +81,8 @@ def speed(repeats: int) -> tuple[str, dict]:
     t_np1 = median_time(lambda: tsai_shah_numpy(E, ps, qs, iterations=10),
                         repeats=max(3, repeats // 2)) * 1e3 / 10
     rows.append(("tsai-shah, per iteration (vectorised numpy)", t_np1))
-    t("outlier removal, local median 5x5 (the default)", lambda: local_outliers(z))
+    t("outlier removal, local: median of 5x5 neighbours 2 px apart, local scale (the default)",
+      lambda: local_outliers(z))
     t_o = t("outlier removal, grid k-NN (k 30; outlier_method knn)",
             lambda: statistical_outliers(z))
     t_kd = median_time(lambda: statistical_outliers_kdtree(z), repeats=3, warmup=0) * 1e3

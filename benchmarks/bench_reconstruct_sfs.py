@@ -2,9 +2,10 @@
 
 Run: ``.venv/bin/python -m benchmarks.bench_reconstruct_sfs [--quick] [--part outliers|bitrate]``
 
-``outliers``: on the accuracy clips of :mod:`benchmarks.bench_reconstruct` (352x288, fourier,
-light given), the stage at its defaults with ``reconstruct.outlier_method`` local (the new
-default) and knn (method.md's (x, y, h) statistical removal, the old default): median per-frame
+``outliers``: on the accuracy clips of :mod:`benchmarks.bench_reconstruct` (352x288, light
+given), the stage at its defaults with ``reconstruct.outlier_method`` local (the default), the
+same with ``outlier_stride`` 1 (neighbours 1 px apart) and knn (method.md's (x, y, h)
+statistical removal, the old default): median per-frame
 height correlation and RMSE / std against the truth, the fraction of pixels in
 ``outlier_mask`` (and on the two-pixel frame border), and the outlier step's and the whole
 frame's compute time (one worker). Then spikes and 3x3 pits planted into the SFS heights of
@@ -34,13 +35,18 @@ from vidfluid_cli.config import load_config
 from vidfluid_cli.stages.reconstruct import clean_height, run
 from vidfluid_cli.synthetic import make_clip, read_truth
 from vidfluid_cli.synthetic.encode import ffmpeg_available, ffmpeg_encode
-from vidfluid_cli.vision.outliers import median_residual
+from vidfluid_cli.vision.outliers import local_scale, median_residual
 from vidfluid_cli.io.video import write_video
 
 H, W = 288, 352
 CASES = [(30, 45, 0.0, 0.0), (0, 30, 0.0, 0.0), (120, 60, 0.0, 0.0), (60, 20, 0.0, 0.0),
          (30, 45, 0.02, 0.02), (0, 30, 0.02, 0.02)]
 KBPS = [25, 50, 100, 200, 400, 800, 1600, 3200]
+# the default; the same with neighbours 1 px apart (what the stride buys); method.md's
+# (x, y, h) statistical removal
+METHODS = [("local", {}),
+           ("local, outlier_stride 1", {"reconstruct.outlier_stride": 1}),
+           ("knn", {"reconstruct.outlier_method": "knn"})]
 
 
 def _edge(shape) -> np.ndarray:
@@ -86,11 +92,10 @@ def outliers(tmp: Path, frames: int, quick: bool) -> str:
         clip = make_clip(tmp / f"o{n}", "waves", rows=H, cols=W, frames=frames, tilt_deg=tilt,
                          slant_deg=slant, noise=noise, glint_fraction=glints)
         truth = read_truth(clip)
-        for method in ("local", "knn"):
+        for method, extra in METHODS:
             cfg = load_config(clip / "config.yaml", {"scene.albedo": 0.7,
-                                                     "reconstruct.outlier_method": method,
-                                                     "reconstruct.workers": 1})
-            out = tmp / f"o{n}{method}.h5"
+                                                     "reconstruct.workers": 1, **extra})
+            out = tmp / f"o{n}{len(extra)}.h5"
             # one warm-up run (compiles the numba kernels), then the timed one
             run(clip / "clip.mkv", out, cfg, overwrite=True, progress=False)
             res = run(clip / "clip.mkv", out, cfg, overwrite=True, progress=False)
@@ -108,26 +113,30 @@ def outliers(tmp: Path, frames: int, quick: bool) -> str:
                 dirty, spikes, holes = _plant(h_raw[k], rng)
                 mask, _ = clean_height(dirty, cfg.reconstruct)
                 clean = ~(spikes | holes)
-                # the spikes measured against the frame's own residual noise (robust sigma)
-                _, _, r = median_residual(h_raw[k], window=cfg.reconstruct.outlier_window)
-                sig = 1.4826 * float(np.median(np.abs(r)))
-                big = spikes & (np.abs(dirty - h_raw[k]) > 8 * sig)
+                # each spike measured against the local residual noise of the frame without it
+                # (the local test's sigma): those below the threshold are found only by luck
+                rc = cfg.reconstruct
+                _, ok, r = median_residual(h_raw[k], window=rc.outlier_window,
+                                           stride=rc.outlier_stride)
+                sig = local_scale(r, ok)
+                big = spikes & (np.abs(dirty - h_raw[k]) > rc.outlier_sigma * sig)
                 planted.setdefault((tilt, slant, noise, glints, method), []).append(
                     (mask[spikes].mean(), mask[holes].mean(), mask[clean].mean(),
                      mask[big].mean() if big.any() else np.nan, big.sum() / spikes.sum()))
             print(lines[-1], flush=True)
     lines += ["", "Planted into the SFS heights of every frame above (300 spikes of 0.3-1 std, "
               "eight 3x3 pits of 1 std), stage clean-up at its defaults but the outlier method; "
-              "median over frames (worst frame in brackets); sigma = 1.4826 MAD of the frame's "
-              "residual against its 5x5 median:", "",
-              "| tilt | slant | noise | glints | outliers | spikes found | spikes > 8 sigma "
+              "median over frames (worst frame in brackets); sigma = the local test's scale "
+              "(two-pass clipped RMS over 15x15 px of the residual against the median of the 5x5 "
+              "neighbours 2 px apart) on the frame before planting, t = outlier_sigma:", "",
+              "| tilt | slant | noise | glints | outliers | spikes found | spikes > t sigma "
               "found (share of spikes) | pit pixels found | clean pixels flagged |",
               "| ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: |"]
     for (tilt, slant, noise, glints, method), rows in planted.items():
         a = np.array(rows)
         lines.append(f"| {tilt} | {slant} | {noise} | {glints} | {method} | "
                      f"{np.median(a[:, 0]):.3f} ({a[:, 0].min():.3f}) | "
-                     f"{np.nanmedian(a[:, 3]):.3f} ({np.median(a[:, 4]):.0%}) | "
+                     f"{np.nanmedian(a[:, 3]):.3f} ({np.median(a[:, 4]):.1%}) | "
                      f"{np.median(a[:, 1]):.3f} ({a[:, 1].min():.3f}) | "
                      f"{100 * np.median(a[:, 2]):.3f} % ({100 * a[:, 2].max():.3f} %) |")
     return "\n".join(lines)

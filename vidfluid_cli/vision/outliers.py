@@ -562,23 +562,23 @@ def local_outliers(height: np.ndarray, *, window: int = 5, stride: int = 2,
     Each pixel's residual r = h - median of its neighbours at offsets ``stride * (di, dj)``,
     ``|di|, |dj| <= window // 2`` (centre left out; a plane is continued exactly across the
     frame border). Smooth water leaves only a small curvature residual; a spike, or a pit of up
-    to about ((window - 2) stride)^2 pixels, stands out by its full height because fewer than
-    half the neighbours share it.
+    to 4 x 4 px at the defaults, stands out by its full height because fewer than half the
+    neighbours share it.
 
     Why stride 2: the Fourier SFS uses central differences, whose symbol sin k vanishes at the
     Nyquist frequency in both the data term and the regulariser, so the SFS height carries
-    amplified noise that alternates sign from pixel to pixel along the light (the residual of
-    a noisy clip is correlated +0.5 to +0.7 at 2 px and negatively at 1 px). Neighbours at even
-    offsets share that pattern and cancel it; on white noise the 24 neighbours of stride 2 are
-    as good as those of stride 1, and only the curvature residual of clean water grows (4x),
-    which the local scale absorbs.
+    amplified noise that alternates sign from pixel to pixel along the light (the residual of a
+    noisy clip is correlated +0.5 to +0.7 at 2 px and negatively at 1 px; docs/reconstruct.md).
+    Neighbours at even offsets share that pattern and cancel it; on white noise the 24
+    neighbours of stride 2 are as good as those of stride 1, and only the curvature residual of
+    clean water grows (about 2x), which the local scale absorbs.
 
     The noise scale is local (:func:`local_scale`: a two-pass clipped RMS over a 15 x 15 px
     box), because it is not uniform: a clean wave's residual follows its curvature, glints and
     texture raise the noise where they are. It is floored at 1e-3 std(h), so that a noise-free
     field does not flag its own rounding. Pixels with |r| > n_sigma sigma are outliers; on
-    Gaussian noise n_sigma = 3 flags 0.27 % of the pixels, the false-alarm budget spent to find
-    spikes down to about 3 noise sigmas. Unlike the mean k-NN distance in (x, y, h)
+    Gaussian noise n_sigma = 2.8 flags 0.5 % of the pixels, half of issue 15's 1 % false-alarm
+    budget, spent to find spikes down to about 3 noise sigmas. Unlike the mean k-NN distance in (x, y, h)
     (:func:`statistical_outliers`), whose in-plane spacing of 1 px swamps sub-pixel heights,
     the test is in height units and does not flag the frame border.
 
