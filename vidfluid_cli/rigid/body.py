@@ -72,23 +72,22 @@ def _quat_to_matrix(q):
 
 
 @njit(cache=True)
-def _sandwich(r, a):
-    """R A Rᵀ of (3, 3) matrices, summed in the order of numpy's ``r @ a @ r.T``."""
-    t = np.zeros((3, 3))
-    for i in range(3):
-        for j in range(3):
-            acc = 0.0
-            for k in range(3):
-                acc += r[i, k] * a[k, j]
-            t[i, j] = acc
+def _matmul3(a, b):
+    """A B of (3, 3) matrices."""
     out = np.zeros((3, 3))
     for i in range(3):
         for j in range(3):
             acc = 0.0
             for k in range(3):
-                acc += t[i, k] * r[j, k]
+                acc += a[i, k] * b[k, j]
             out[i, j] = acc
     return out
+
+
+@njit(cache=True)
+def _sandwich(r, a):
+    """R A Rᵀ of (3, 3) matrices, in the order of numpy's ``r @ a @ r.T``."""
+    return _matmul3(_matmul3(r, a), r.T)
 
 
 @njit(cache=True)
