@@ -540,9 +540,12 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     def video_frame(k: int, surface: bool = True) -> dict:
         """VOLUME.h5 frame k, its velocities bounded (the correction's input)."""
         video = frames.read(k, surface=surface)
-        video["velocity"] = _bounded_velocity(video["velocity"], speed_cap,
-                                              what=f"{input_path}: frame {k}",
-                                              warned=cap_warned)
+        # the frame's fastest speed is known from the check (volume.checks.scan_rows, the same
+        # to the bit as _bounded_velocity's): a frame within the cap is not scanned again
+        if float(info["fastest"][k]) > speed_cap:
+            video["velocity"] = _bounded_velocity(video["velocity"], speed_cap,
+                                                  what=f"{input_path}: frame {k}",
+                                                  warned=cap_warned)
         return video
 
     # left early: the sidecar is kept for --resume (unstable: the frames done kept)

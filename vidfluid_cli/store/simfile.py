@@ -90,7 +90,7 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]], *,
     For assembling SIM.h5 (:mod:`.simpartial`): the particle rows of each frame are written as
     they come, each full chunk compressed on a thread pool while the next frames are read
     (:class:`~.stagefile.RowAppender`), and the per-frame scalars and the solids' series are
-    written once at the end.
+    written once at the end (:class:`FrameWriter`, which takes the frames one at a time).
 
     Parameters
     ----------
@@ -111,50 +111,114 @@ def write_frames(f: h5py.File, frames: Iterable[Mapping[str, Any]], *,
     int
         Frames written.
     """
-    offsets, times, hits = [int(f["frame_offsets"][-1])], [], []
-    stats: list[list[float]] = []
-    series: dict[str, dict[str, list[np.ndarray]]] = {}
-    extra: dict[str, dict[str, Any]] = {}  # body_particles (first frame) and attributes (last)
-    with RowAppender({} if rows_in_place else
-                     {name: f[name] for name in ("position", "velocity", "origin")}) as rows:
+    with FrameWriter(f, rows_in_place=rows_in_place) as w:
         for fr in frames:
-            n0 = offsets[-1]
-            if rows_in_place:
-                offsets.append(n0 + int(fr["n"]))
-            else:
-                for name in ("position", "velocity", "origin"):
-                    rows.append(name, fr[name])
-                offsets.append(n0 + len(fr["position"]))
-            _collect(fr, times, hits, stats, series, extra)
-    n_new = len(times)
+            w.append(fr)
+    return w.frames
 
-    def extend(ds: h5py.Dataset, data: np.ndarray) -> None:
-        n = ds.shape[0]
-        ds.resize(n + len(data), axis=0)
-        ds[n:] = data
 
-    extend(f["frame_offsets"], np.array(offsets[1:], dtype=np.int64))
-    extend(f["time"], np.array(times, dtype=np.float64))
-    if "wall_hits" in f:
-        extend(f["wall_hits"], np.array(hits, dtype=np.int64))
-    table = np.array(stats, dtype=np.float64).reshape(n_new, len(CORRECTION_STATS))
-    for j, name in enumerate(CORRECTION_STATS):
-        extend(f["correction"][name], table[:, j])
-    for name, ser in series.items():
-        g = f.require_group(f"solids/{name}")
-        for key, values in ser.items():
-            v = np.stack(values)
-            if key not in g:
-                create_dataset(g, key, (0, v.shape[1]), "f8", maxshape=(None, v.shape[1]),
-                               chunks=(1024, v.shape[1]))
-            extend(g[key], v)
-        ex = extra[name]
-        if "body_particles" not in g and "body_particles" in ex:
-            g.create_dataset("body_particles", data=ex.pop("body_particles"))
-        ex.pop("body_particles", None)
-        for key, v in ex.items():
-            g.attrs[key] = v
-    return n_new
+class FrameWriter:
+    """Output frames appended to SIM.h5 one at a time, as :func:`write_frames` writes them.
+
+    The particle rows go to a :class:`~.stagefile.RowAppender` as each frame comes (memory:
+    a few chunks, whatever the frame count); the per-frame scalars and the solids' series
+    (a few numbers a frame) are kept and written by :meth:`close`. ``simulate`` appends each
+    frame while it runs (:class:`~.simpartial.SimWriter`), so SIM.h5 is not assembled by
+    reading every frame back at the end. Use as a context manager; leaving it with an
+    exception writes nothing more (the file is the caller's to discard).
+
+    Parameters
+    ----------
+    f : h5py.File
+        SIM.h5 made by :func:`create` (without ``wall_hits`` for a file from before it).
+    rows_in_place : bool
+        As for :func:`write_frames`.
+
+    Attributes
+    ----------
+    frames : int
+        Frames appended so far.
+    """
+
+    def __init__(self, f: h5py.File, *, rows_in_place: bool = False) -> None:
+        self.f, self.rows_in_place = f, rows_in_place
+        self._offsets = [int(f["frame_offsets"][-1])]
+        self._times: list[float] = []
+        self._hits: list[int] = []
+        self._stats: list[list[float]] = []
+        self._series: dict[str, dict[str, list[np.ndarray]]] = {}
+        # body_particles (first frame) and attributes (last)
+        self._extra: dict[str, dict[str, Any]] = {}
+        self._rows = RowAppender({} if rows_in_place else
+                                 {name: f[name] for name in ("position", "velocity", "origin")})
+        self._open = True
+
+    @property
+    def frames(self) -> int:
+        return len(self._times)
+
+    def append(self, fr: Mapping[str, Any]) -> None:
+        """One frame's record, as :func:`write_frames` takes each."""
+        n0 = self._offsets[-1]
+        if self.rows_in_place:
+            self._offsets.append(n0 + int(fr["n"]))
+        else:
+            for name in ("position", "velocity", "origin"):
+                self._rows.append(name, fr[name])
+            self._offsets.append(n0 + len(fr["position"]))
+        _collect(fr, self._times, self._hits, self._stats, self._series, self._extra)
+
+    def __enter__(self) -> "FrameWriter":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def abort(self) -> None:
+        """Stop without writing what is left (the compression threads end)."""
+        if self._open:
+            self._open = False
+            self._rows.__exit__(RuntimeError, None, None)
+
+    def close(self) -> None:
+        """Write the remaining rows, the offsets, scalars and series; the frames are then in
+        ``f`` as :func:`write_frames` leaves them."""
+        if not self._open:
+            return
+        self._open = False
+        self._rows.close()
+        f = self.f
+        n_new = len(self._times)
+
+        def extend(ds: h5py.Dataset, data: np.ndarray) -> None:
+            n = ds.shape[0]
+            ds.resize(n + len(data), axis=0)
+            ds[n:] = data
+
+        extend(f["frame_offsets"], np.array(self._offsets[1:], dtype=np.int64))
+        extend(f["time"], np.array(self._times, dtype=np.float64))
+        if "wall_hits" in f:
+            extend(f["wall_hits"], np.array(self._hits, dtype=np.int64))
+        table = np.array(self._stats, dtype=np.float64).reshape(n_new, len(CORRECTION_STATS))
+        for j, name in enumerate(CORRECTION_STATS):
+            extend(f["correction"][name], table[:, j])
+        for name, ser in self._series.items():
+            g = f.require_group(f"solids/{name}")
+            for key, values in ser.items():
+                v = np.stack(values)
+                if key not in g:
+                    create_dataset(g, key, (0, v.shape[1]), "f8", maxshape=(None, v.shape[1]),
+                                   chunks=(1024, v.shape[1]))
+                extend(g[key], v)
+            ex = self._extra[name]
+            if "body_particles" not in g and "body_particles" in ex:
+                g.create_dataset("body_particles", data=ex.pop("body_particles"))
+            ex.pop("body_particles", None)
+            for key, v in ex.items():
+                g.attrs[key] = v
 
 
 def _collect(fr: Mapping[str, Any], times: list, hits: list, stats: list, series: dict,

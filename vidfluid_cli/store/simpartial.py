@@ -190,6 +190,13 @@ def _pack(g: h5py.Group | h5py.File, name: str, tree: Mapping[str, Any]) -> None
     shape and byte range, or its string), instead of one dataset per leaf: the sidecar's
     solids and hook state are ~40 small arrays a frame, and each HDF5 dataset costs ~0.1 ms to
     create (:func:`_unpack` reads it back to the bit)."""
+    raw, index = _pack_bytes(tree)
+    g.create_dataset(name, data=np.frombuffer(raw, dtype=np.uint8))
+    g.attrs[name] = index
+
+
+def _pack_bytes(tree: Mapping[str, Any]) -> tuple[bytes, str]:
+    """(every number's bytes, the JSON index) of :func:`_pack`."""
     index: list = []
     parts: list[bytes] = []
     offset = 0
@@ -213,16 +220,19 @@ def _pack(g: h5py.Group | h5py.File, name: str, tree: Mapping[str, Any]) -> None
                 offset += len(raw)
 
     walk([], tree)
-    g.create_dataset(name, data=np.frombuffer(b"".join(parts), dtype=np.uint8))
-    g.attrs[name] = json.dumps(index)
+    return b"".join(parts), json.dumps(index)
 
 
 def _unpack(g: h5py.Group | h5py.File, name: str, *, items: bool = True) -> dict[str, Any]:
     """The mapping :func:`_pack` wrote as ``name`` in ``g``; with ``items`` a 0-d number comes
     back as a Python scalar, as :func:`.simfile.read_slot_group` reads a dataset."""
-    buf = g[name][()].tobytes()
+    return _unpack_bytes(g[name][()].tobytes(), _decode(g.attrs[name]), items=items)
+
+
+def _unpack_bytes(buf: bytes, index: str, *, items: bool = True) -> dict[str, Any]:
+    """The mapping of :func:`_pack_bytes`'s ``(buf, index)``; ``items`` as :func:`_unpack`."""
     out: dict[str, Any] = {}
-    for entry in json.loads(_decode(g.attrs[name])):
+    for entry in json.loads(index):
         path, kind = entry[0], entry[1]
         node = out
         for key in path[:-1]:
@@ -471,6 +481,8 @@ class SimWriter:
         self.base_frames, self.frames_done, self._fresh_run = base_frames, frames_done, fresh
         self._totals = dict(substeps=0, dt_min=np.nan, dt_max=np.nan, wall_hits=0)
         self._closed = False
+        #: SIM.h5 being assembled while the run goes on (:meth:`write_frame`), else None
+        self._live: _Assembly | None = None
         #: wall seconds spent making frames durable (:meth:`write_frame`) and assembling SIM.h5
         self.seconds = dict(frames=0.0, assembly=0.0)
 
@@ -688,6 +700,18 @@ class SimWriter:
             g.attrs["video_tail"] = np.array(tail[:3], dtype=np.int64)
             g.create_dataset("video_tail", data=tail[3])
 
+        solids: dict[str, dict[str, Any]] = {}
+        for name, s in (hook_state or {}).get("solids", {}).items():
+            sd = solids[name] = {}
+            for key in simfile.SOLID_SERIES:
+                if key in s:
+                    sd[key] = np.asarray(s[key], dtype=np.float64).ravel()
+            if "body_particles" in s:
+                sd["body_particles"] = np.asarray(s["body_particles"], dtype=np.float32)
+            for key in simfile.SOLID_ATTRS:
+                if key in s:
+                    sd[key] = s[key]
+
         def frame(f: h5py.File) -> None:
             f.attrs["time"] = float(t)
             f.attrs["wall_hits"] = np.int64(wall_hits)
@@ -699,17 +723,6 @@ class SimWriter:
             f.create_dataset("correction", data=np.array(
                 [np.nan if correction.get(n) is None else float(correction[n])
                  for n in simfile.CORRECTION_STATS]))
-            solids = {}
-            for name, s in (hook_state or {}).get("solids", {}).items():
-                sd = solids[name] = {}
-                for key in simfile.SOLID_SERIES:
-                    if key in s:
-                        sd[key] = np.asarray(s[key], dtype=np.float64).ravel()
-                if "body_particles" in s:
-                    sd["body_particles"] = np.asarray(s["body_particles"], dtype=np.float32)
-                for key in simfile.SOLID_ATTRS:
-                    if key in s:
-                        sd[key] = s[key]
             if hook_state is not None:
                 _pack(f, "solids_packed", solids)  # one dataset, not ~7 a solid
 
@@ -732,6 +745,21 @@ class SimWriter:
         self._totals = dict(substeps=int(substeps), dt_min=float(dt_min), dt_max=float(dt_max),
                             wall_hits=self._totals["wall_hits"] + int(wall_hits))
         (self.folder / _STATE.format(k - 2)).unlink(missing_ok=True)  # resume needs 2 at most
+        # the frame, durable, into SIM.h5's temporary too, from memory: what the assembly would
+        # read back from the frame file (solids through the same pack and unpack) and, for a
+        # video tail, from VOLUME.h5 (the state's tail holds those rows, as stored: see
+        # video_tail above; float32 to float64 and back is exact)
+        if self._live is None:
+            self._live = _Assembly(self)
+            self._copy_frames(self._live, k, in_place=False)  # this process's earlier frames
+        self._live.append(k, dict(
+            t=float(t), position=state.position, velocity=state.velocity, origin=state.origin,
+            solids=None if hook_state is None else
+            {"solids": _unpack_bytes(*_pack_bytes(solids), items=False)},
+            correction=dict(zip(simfile.CORRECTION_STATS, np.array(
+                [np.nan if correction.get(n) is None else float(correction[n])
+                 for n in simfile.CORRECTION_STATS]))),
+            wall_hits=int(wall_hits)))
         self.seconds["frames"] += time.perf_counter() - t_start
 
     def _tail(self, state: Any, video_tail) -> tuple[int, int, int, np.ndarray, float] | None:
@@ -800,6 +828,9 @@ class SimWriter:
         self._totals = dict(substeps=int(substeps), dt_min=float(dt_min), dt_max=float(dt_max),
                             wall_hits=self._totals["wall_hits"])
         (self.folder / _STATE.format(k - 2)).unlink(missing_ok=True)  # resume needs 2 at most
+        if self._live is not None:  # SIM.h5 is being assembled: the rows, read now
+            for fr in self._frames(None, k + 1, self._live.video(), first=k):
+                self._live.append(k, fr)
         self.seconds["frames"] += time.perf_counter() - t_start
 
     # -- the end --------------------------------------------------------------------------------
@@ -809,37 +840,26 @@ class SimWriter:
 
     def _assemble(self, *, complete: bool) -> None:
         """SIM.h5 from base.h5 and the frame files, via :mod:`.simfile` (the contract's layout),
-        written to ``.SIM.h5.<pid>.tmp.h5``, fsync'ed and renamed; then the sidecar goes."""
+        written to ``.SIM.h5.<pid>.tmp.h5``, fsync'ed and renamed; then the sidecar goes.
+
+        Where the frames were appended to that temporary while the run went on
+        (:meth:`write_frame`), only the resume slots and the totals are left to write."""
         done = self.frames_done
         if done < 1:
             raise ValueError("no frame to assemble")
         t_start = time.perf_counter()
-        tmp = temporary_path(self.path)
-        try:
-            with _reading(self.folder / "header.h5") as h:
-                a = {k: _decode(v) for k, v in h.attrs.items()}
-                root = dict(params=_load_json_attr(a["params"]),
-                            inputs=_load_json_attr(a["inputs"]), fps=a["fps"],
-                            meters_per_pixel=a["meters_per_pixel"], rows=a["rows"],
-                            cols=a["cols"])
-                stage_attrs = {k: v for k, v in h.attrs.items()
-                               if k not in simfile.ROOT_ATTR_NAMES}
-                solid_attrs = {n: dict(g.attrs) for n, g in h["solids"].items()} \
-                    if "solids" in h else {}
-            f = simfile.create(tmp, root, stage_attrs)
+        asm, self._live = self._live, None
+        if asm is not None and asm.done != done:  # (never: each frame is appended when durable)
+            asm.abort()
+            asm = None
+        if asm is None:
+            asm = _Assembly(self)
             try:
-                self._copy_frames(f, solid_attrs, done)
-                self._copy_slots(f)
-                t = self._totals
-                simfile.end_frame(f, done, t["substeps"], t["dt_min"], t["dt_max"])
-                if complete:
-                    simfile.finish(f)
-            finally:
-                f.close()
-            _fsync_file(tmp)
-            os.replace(tmp, self.path)
-        finally:
-            tmp.unlink(missing_ok=True)
+                self._copy_frames(asm, done)
+            except BaseException:
+                asm.abort()
+                raise
+        asm.commit(self, complete)
         _fsync_dir(self.path.parent)
         _remove_folder(self.folder)
         self.close()
@@ -847,33 +867,27 @@ class SimWriter:
         log.debug("%s: assembled from %d frames in %.3f s (the sidecar's frame writes took "
                  "%.3f s)", self.path, done, self.seconds["assembly"], self.seconds["frames"])
 
-    def _copy_frames(self, f: h5py.File, solid_attrs: Mapping[str, Mapping[str, Any]],
-                     done: int) -> None:
-        """Frames 0..done - 1, from base.h5 and the frame files, by :func:`.simfile.write_frames`,
-        then the solids' placement
-        attributes."""
-        with contextlib.ExitStack() as stack:
-            base = None
-            if self.base_frames:
-                with _reading(self.folder / "base.h5"):  # readable (checked when resumed)
-                    pass
-                base = stack.enter_context(h5py.File(self.folder / "base.h5", "r"))
-            if base is not None and "wall_hits" not in base:
-                del f["wall_hits"]  # a file from before wall_hits: resumed without it
-            spans, tails = zip(*[self._video_rows(k) for k in range(self.base_frames, done)]) \
-                if done > self.base_frames else ((), ())
-            video = stack.enter_context(self._video()) if any(
-                s is not None for s in spans + tails) else None
-            # every frame a copy of the video's, in order from its first row (no solid): the
-            # rows are VOLUME.h5's, copied chunk by chunk as stored (no recompression)
-            if (base is None and spans and all(s is not None for s in spans)
-                    and spans[0][0] == 0 and all(a[1] == b[0] for a, b in zip(spans, spans[1:]))
-                    and simfile.copy_video_rows(f, video, int(spans[-1][1]), VIDEO_ORIGIN)):
-                simfile.write_frames(f, self._frames(base, done, video, rows=False),
-                                     rows_in_place=True)
-            else:
-                simfile.write_frames(f, self._frames(base, done, video))
-        simfile.write_solid_attrs(f, solid_attrs)
+    def _copy_frames(self, asm: "_Assembly", done: int, *, in_place: bool = True) -> None:
+        """Frames 0..done - 1, from base.h5 and the frame files, into ``asm`` (its
+        :class:`.simfile.FrameWriter`, made here); with ``in_place`` (no frame appended
+        after them), a run whose every frame is a copy of the video's has its rows copied
+        chunk by chunk (:func:`.simfile.copy_video_rows`)."""
+        base, f = asm.base, asm.f
+        spans, tails = zip(*[self._video_rows(k) for k in range(self.base_frames, done)]) \
+            if done > self.base_frames else ((), ())
+        video = asm.video() if any(s is not None for s in spans + tails) else None
+        # every frame a copy of the video's, in order from its first row (no solid): the
+        # rows are VOLUME.h5's, copied chunk by chunk as stored (no recompression)
+        if (in_place and base is None and spans and all(s is not None for s in spans)
+                and spans[0][0] == 0 and all(a[1] == b[0] for a, b in zip(spans, spans[1:]))
+                and simfile.copy_video_rows(f, video, int(spans[-1][1]), VIDEO_ORIGIN)):
+            asm.start(rows_in_place=True)
+            frames = self._frames(base, done, video, rows=False)
+        else:
+            asm.start()
+            frames = self._frames(base, done, video)
+        for k, fr in enumerate(frames):
+            asm.append(k, fr)
 
     def _video_rows(self, k: int) -> tuple[np.ndarray | None, np.ndarray | None]:
         """[start, stop] of the VOLUME.h5 rows that sidecar frame ``k`` copies, and its
@@ -884,10 +898,12 @@ class SimWriter:
                 None if tail is None else np.asarray(tail, dtype=np.int64))
 
     def _frames(self, base: h5py.File | None, done: int, video: h5py.File | None = None,
-                rows: bool = True):
+                rows: bool = True, first: int | None = None):
         """Each frame's record for :func:`.simfile.write_frames`, in order (copied frames read
-        from ``video``, VOLUME.h5; with ``rows`` false, their row count ``n`` only)."""
-        if base is not None:
+        from ``video``, VOLUME.h5; with ``rows`` false, their row count ``n`` only): base.h5's
+        frames then the sidecar's up to ``done`` - 1, or with ``first`` the sidecar's
+        ``first``..``done`` - 1 only."""
+        if base is not None and first is None:
             off = base["frame_offsets"][:self.base_frames + 1]
             for k in range(self.base_frames):
                 sl = slice(int(off[k]), int(off[k + 1]))
@@ -905,7 +921,7 @@ class SimWriter:
                                        for n in simfile.CORRECTION_STATS
                                        if n in base["correction"]},
                            wall_hits=base["wall_hits"][k] if "wall_hits" in base else 0)
-        for k in range(self.base_frames, done):
+        for k in range(self.base_frames if first is None else first, done):
             with _reading(self.folder / _FRAME.format(k)) as fr:
                 span = fr.attrs.get("video_rows")
                 if span is not None:
@@ -985,6 +1001,9 @@ class SimWriter:
 
     def close(self) -> None:
         """Release the sidecar (kept on disk unless :meth:`finish` removed it)."""
+        if self._live is not None:  # left before finish: SIM.h5's temporary is not kept
+            self._live.abort()
+            self._live = None
         if not self._closed:
             self._lock.release()
             self._closed = True
@@ -1001,3 +1020,108 @@ class SimWriter:
                     _remove_folder(self.folder)
         finally:
             self.close()
+
+
+class _Assembly:
+    """SIM.h5 being assembled into its temporary ``.SIM.h5.<pid>.tmp.h5`` (:meth:`SimWriter._assemble`).
+
+    Made with the root, stage and solid attributes of the sidecar's header, base.h5 open where
+    the run continues an existing SIM.h5 and VOLUME.h5 opened at the first need; frames are
+    appended in order (:class:`.simfile.FrameWriter`), then :meth:`commit` writes the resume
+    slots and totals, fsyncs the temporary and renames it into place, or :meth:`abort`
+    removes it. A ``simulate`` run makes it at its first frame and appends every frame once it
+    is durable in the sidecar, so the end of the run reads no frame back (and VOLUME.h5 not a
+    third time); a kill leaves the temporary of a dead process, which the next run removes
+    (:func:`.stagefile.remove_dead_temporaries`), and the sidecar is what it resumes from.
+
+    Attributes
+    ----------
+    f : h5py.File
+        The temporary, open for writing.
+    base : h5py.File or None
+        base.h5, open for reading.
+    done : int
+        Frames appended (0..done - 1).
+    """
+
+    def __init__(self, writer: SimWriter) -> None:
+        self.writer = writer
+        self.tmp = temporary_path(writer.path)
+        self._stack = contextlib.ExitStack()
+        self._video: h5py.File | None = None
+        self.frames: simfile.FrameWriter | None = None
+        self.f: h5py.File | None = None
+        self.base: h5py.File | None = None
+        self.done = 0
+        try:
+            with _reading(writer.folder / "header.h5") as h:
+                a = {k: _decode(v) for k, v in h.attrs.items()}
+                root = dict(params=_load_json_attr(a["params"]),
+                            inputs=_load_json_attr(a["inputs"]), fps=a["fps"],
+                            meters_per_pixel=a["meters_per_pixel"], rows=a["rows"],
+                            cols=a["cols"])
+                stage_attrs = {k: v for k, v in h.attrs.items()
+                               if k not in simfile.ROOT_ATTR_NAMES}
+                self.solid_attrs = {n: dict(g.attrs) for n, g in h["solids"].items()} \
+                    if "solids" in h else {}
+            self.f = simfile.create(self.tmp, root, stage_attrs)
+            if writer.base_frames:
+                with _reading(writer.folder / "base.h5"):  # readable (checked when resumed)
+                    pass
+                self.base = self._stack.enter_context(h5py.File(writer.folder / "base.h5", "r"))
+                if "wall_hits" not in self.base:
+                    del self.f["wall_hits"]  # a file from before wall_hits: resumed without it
+        except BaseException:
+            self.abort()
+            raise
+
+    def video(self) -> h5py.File:
+        """VOLUME.h5, open for reading (the rows copied frames and video tails refer to)."""
+        if self._video is None:
+            self._video = self._stack.enter_context(self.writer._video())
+        return self._video
+
+    def start(self, *, rows_in_place: bool = False) -> None:
+        """Begin appending frames (``rows_in_place`` as :class:`.simfile.FrameWriter` takes it)."""
+        self.frames = simfile.FrameWriter(self.f, rows_in_place=rows_in_place)
+
+    def append(self, k: int, frame: Mapping[str, Any]) -> None:
+        """Frame ``k`` (the next), a record as :func:`.simfile.write_frames` takes it."""
+        if self.frames is None:
+            self.start()
+        if k != self.done:
+            raise ValueError(f"frame {k} appended after {self.done} frames")
+        self.frames.append(frame)
+        self.done = k + 1
+
+    def commit(self, writer: SimWriter, complete: bool) -> None:
+        """The frames' offsets and series, the solids' placement attributes, the resume slots
+        and totals; fsync'ed and renamed to SIM.h5 (``complete`` as :func:`.simfile.finish`)."""
+        try:
+            if self.frames is None:
+                self.start()
+            self.frames.close()
+            f = self.f
+            simfile.write_solid_attrs(f, self.solid_attrs)
+            writer._copy_slots(f)
+            t = writer._totals
+            simfile.end_frame(f, self.done, t["substeps"], t["dt_min"], t["dt_max"])
+            if complete:
+                simfile.finish(f)
+            f.close()
+            self._stack.close()
+            _fsync_file(self.tmp)
+            os.replace(self.tmp, writer.path)
+        finally:
+            self.abort()
+
+    def abort(self) -> None:
+        """Close everything and remove the temporary (nothing once :meth:`commit` renamed it)."""
+        try:
+            if self.frames is not None:
+                self.frames.abort()
+            if self.f is not None:
+                self.f.close()
+            self._stack.close()
+        finally:
+            self.tmp.unlink(missing_ok=True)
