@@ -58,7 +58,9 @@ BYTES_PER_SAMPLE = 160
 
 
 # --------------------------------------------------------------------------- inputs
-def _read_volume(path: Path):
+def _read_volume(path: Path, keep: "_KeptRows | None" = None):
+    """VOLUME.h5's attributes (``info``), frame 0's positions and velocities (N, 3) float64,
+    the file checked first (:func:`_require_sound_frames`, whose row blocks go to ``keep``)."""
     vol = open_stage(path, "volumize")
     try:
         a = vol.attrs
@@ -74,7 +76,7 @@ def _read_volume(path: Path):
         pos = vol["position"][sl].astype(np.float64)
         vel = vol["velocity"][sl].astype(np.float64)
         info["frame_offsets"], info["fastest"] = _require_sound_frames(
-            vol, info["domain_min"], info["domain_max"])
+            vol, info["domain_min"], info["domain_max"], kept=keep)
     finally:
         vol.close()
     if len(pos) == 0:
@@ -106,8 +108,8 @@ def _require_spread(pos: np.ndarray, radius: float, path: Path) -> None:
                          f"or unwritten particles")
 
 
-def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 << 18
-                          ) -> tuple[np.ndarray, np.ndarray]:
+def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 << 18,
+                          kept: "_KeptRows | None" = None) -> tuple[np.ndarray, np.ndarray]:
     """Refuse NaN/inf in any frame of VOLUME.h5, and positions outside the box ``lo``..``hi``
     (m), naming the first bad frame and dataset.
 
@@ -117,7 +119,8 @@ def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 <<
     Checked once when the file is opened, before any work: the correction reads frame k + 1
     only after k intervals were simulated, so a bad late frame would otherwise fail minutes in
     (or feed NaN into ICP, or one particle 10^17 m away into its grid). Read in blocks of rows,
-    so memory stays bounded.
+    so memory stays bounded; the blocks go to ``kept`` (:class:`_KeptRows`, which holds the
+    first of them, up to its limit, for the run's frame reads).
     """
     offsets = np.asarray(vol["frame_offsets"][()], dtype=np.int64)
 
@@ -134,6 +137,8 @@ def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 <<
         ds = vol[name]
         for start in range(0, ds.shape[0], block):
             rows = ds[start:start + block]
+            if kept is not None:
+                kept.offer(name, start, rows)
             rows = rows.reshape(len(rows), -1)
             if rows.dtype not in (np.float32, np.float64):  # the kernel's two (native order)
                 rows = rows.astype(np.float64)
@@ -207,6 +212,72 @@ def _check_memory(path: Path, info: dict, spacing: float, support: float, solids
     return shell * BYTES_PER_SAMPLE
 
 
+#: bytes of VOLUME.h5's rows that the check (:func:`_require_sound_frames`) keeps for the run's
+#: frame reads (:class:`_KeptRows`; at most an eighth of the memory budget): a paper-scale
+#: clip's 50 frames of positions, velocities and normals are 67 MB
+KEEP_VOLUME_BYTES = 128 << 20
+
+
+class _KeptRows:
+    """The first blocks of rows of VOLUME.h5's ``position``, ``velocity`` and ``normal`` as the
+    check read them (stored dtype), so that the run's frame reads do not read and decompress
+    them a second time (decompressing is most of a frame read: ~5 ms a paper-scale frame).
+
+    Each dataset keeps its blocks from row 0 on while its share (``limit`` / 3 bytes) lasts;
+    frames are read in increasing order, and a block is dropped once the frame read passes
+    it, so the memory held shrinks as the run goes on and never exceeds ``limit``. A frame
+    outside the kept rows is read from the file, as before.
+
+    Parameters
+    ----------
+    limit : int
+        Bytes at most, over the three datasets.
+    """
+
+    NAMES = ("position", "velocity", "normal")
+
+    def __init__(self, limit: int) -> None:
+        self.share = max(int(limit), 0) // len(self.NAMES)
+        self.blocks: dict[str, list[tuple[int, np.ndarray]]] = {n: [] for n in self.NAMES}
+        self.nbytes = dict.fromkeys(self.NAMES, 0)
+        self._closed: set[str] = set()  # a block was refused: no later one (rows from 0 on)
+
+    def offer(self, name: str, start: int, rows: np.ndarray) -> None:
+        """Rows ``start``.. of dataset ``name`` as read, kept while ``name``'s share lasts."""
+        if name not in self.blocks or name in self._closed:
+            return
+        if self.nbytes[name] + rows.nbytes > self.share:
+            self._closed.add(name)
+            return
+        self.blocks[name].append((int(start), rows))
+        self.nbytes[name] += rows.nbytes
+
+    def clear(self) -> None:
+        """Drop every kept block."""
+        for name in self.NAMES:
+            self.blocks[name].clear()
+            self.nbytes[name] = 0
+
+    def take(self, name: str, a: int, b: int) -> np.ndarray | None:
+        """Rows ``a``..``b`` of ``name`` as stored, or None where they are not all kept; the
+        blocks wholly before row ``a`` are dropped."""
+        blocks = self.blocks.get(name)
+        if not blocks:
+            return None
+        while blocks and blocks[0][0] + len(blocks[0][1]) <= a:
+            self.nbytes[name] -= blocks.pop(0)[1].nbytes
+        if not blocks or blocks[0][0] > a:
+            return None
+        parts = []
+        for start, rows in blocks:
+            if start >= b:
+                break
+            parts.append(rows[max(a - start, 0):b - start])
+        if sum(len(p) for p in parts) != b - a:
+            return None
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+
 class _VolumeFrames:
     """VOLUME.h5's frames for one run of the stage, read through one open reader.
 
@@ -217,9 +288,10 @@ class _VolumeFrames:
     footage by reference reads none); :meth:`close` at the end of the run.
     """
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, kept: _KeptRows | None = None) -> None:
         self.path = path
         self._vol = None
+        self.kept = kept
 
     def read(self, k: int, *, surface: bool = True) -> dict[str, np.ndarray]:
         """Frame ``k``: position, velocity and, with ``surface``, normal and surface flags (the
@@ -228,13 +300,17 @@ class _VolumeFrames:
             self._vol = open_stage(self.path, "volumize")
         vol = self._vol
         sl = vol.frame_slice(k)
-        out = {"position": vol["position"][sl].astype(np.float64),
-               "velocity": vol["velocity"][sl].astype(np.float64)}
+
+        def rows(name: str) -> np.ndarray:
+            # the rows the check kept (as stored), else the file's
+            got = None if self.kept is None else self.kept.take(name, sl.start, sl.stop)
+            return (vol[name][sl] if got is None else got).astype(np.float64)
+
+        out = {"position": rows("position"), "velocity": rows("velocity")}
         n = len(out["position"])
         if not surface:
             return out
-        out["normal"] = (vol["normal"][sl].astype(np.float64) if "normal" in vol
-                         else np.zeros((n, 3)))
+        out["normal"] = rows("normal") if "normal" in vol else np.zeros((n, 3))
         out["surface"] = (vol["surface"][sl].astype(bool) if "surface" in vol
                           else np.zeros(n, dtype=bool))
         return out
@@ -409,7 +485,14 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     t_start = time.perf_counter()
     input_path, output_path = Path(input_path), Path(output_path)
     sc = cfg.simulate
-    info, pos0, vel0 = _read_volume(input_path)
+    # the correction reads every frame, except in a run that only copies the footage (region
+    # auto, no solid): for it the check keeps the rows it reads (the config's own scene is
+    # validated with the config, so reading it here raises nothing new)
+    reads = (sc.correction if correction is None else correction) and not (
+        sc.region == "auto" and hook is None and scene_path is None
+        and not scene_solids(cfg, None)[0])
+    kept = _KeptRows(min(KEEP_VOLUME_BYTES, memory_budget() // 8) if reads else 0)
+    info, pos0, vel0 = _read_volume(input_path, keep=kept)
     n_intervals = frames if frames is not None else sc.frames
     if n_intervals is None:
         if info["n_frames"] < 2:
@@ -529,13 +612,15 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     # being read, unless the velocity cap changes it; the state is rebuilt only when the SPH
     # needs it (past the footage's last frame).
     copy_only = region_auto and hook is None
+    if copy_only:
+        kept.clear()  # (a --scene file without solids) no frame is read
     offsets = info["frame_offsets"]
 
     def copied(k: int) -> bool:
         """Whether output frame k is video frame k exactly as VOLUME.h5 stores it."""
         return copy_only and k < info["n_frames"] and float(info["fastest"][k]) <= speed_cap
 
-    frames = _VolumeFrames(input_path)
+    frames = _VolumeFrames(input_path, kept)
 
     def video_frame(k: int, surface: bool = True) -> dict:
         """VOLUME.h5 frame k, its velocities bounded (the correction's input)."""
