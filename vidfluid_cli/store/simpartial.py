@@ -5,9 +5,12 @@ leave the file's object headers half written ("bad object header version number"
 frame in it is lost. So ``simulate`` never writes SIM.h5 in place. Each finished output frame
 is a small HDF5 file of its own in the sidecar folder beside SIM.h5, written under a temporary
 name, fsync'ed and renamed (a rename is atomic: the file is there whole or not at all); the
-frame's full-precision solver state likewise. At the end SIM.h5 is assembled from them into
-``.SIM.h5.<pid>.tmp.h5``, fsync'ed and renamed into place, with exactly the layout of
-docs/contract.md (the functions of :mod:`.simfile` write it), and the sidecar is removed.
+frame's full-precision solver state likewise. SIM.h5 is assembled into
+``.SIM.h5.<pid>.tmp.h5`` (each frame appended once it is durable in the sidecar, from memory;
+the frames of an earlier, killed run read from its sidecar) and at the end fsync'ed and
+renamed into place, with exactly the layout of docs/contract.md (the functions of
+:mod:`.simfile` write it), and the sidecar is removed. The temporary is never what a run
+resumes from: a kill leaves it to the dead-temporary cleanup, and the sidecar holds the run.
 
 Sidecar layout (``NAME.partial/`` for an output ``NAME``; docs/contract.md "Additions",
 docs/robustness.md):
@@ -35,7 +38,11 @@ docs/robustness.md):
     the rows before them, and the attribute ``video_tail`` = [start, stop, count] with the
     dataset ``video_tail`` (the bits, ``np.packbits``, of which of VOLUME.h5 rows
     start..stop follow, in order; ``count`` of them): 0.1 MB instead of 0.9 MB at paper
-    scale. The rows are rebuilt from VOLUME.h5 when SIM.h5 is assembled.
+    scale. The rows are rebuilt from VOLUME.h5 when SIM.h5 is assembled (by a resumed run:
+    the run that writes a frame also appends it to SIM.h5's temporary, below). A frame whose
+    state is small (at most :data:`ONE_FILE_STATE_BYTES`: the active region's) holds its
+    state too, and is its state file as well (two hard links, as a copied frame): one file
+    written and fsync'ed a frame.
 ``state_%06d.h5``
     The resume slot of frame k (group ``slot``, as :func:`.simfile.fill_slot` writes it) and
     the running totals (``substeps``, ``dt_min``, ``dt_max``, ``wall_hits_total``); only the
@@ -49,6 +56,13 @@ docs/robustness.md):
     density, pressure and acceleration 0, active. Referring to VOLUME.h5 is safe: it is the
     run's input, and a resumed run refuses a VOLUME.h5 whose digest differs from the run's
     (``inputs``).
+
+``.SIM.h5.<pid>.tmp.h5`` (beside SIM.h5, not in the sidecar)
+    SIM.h5 being assembled by the running process: each frame is appended to it once durable
+    in the sidecar (from memory: nothing is read back), and at the end it gets the resume
+    slots, is fsync'ed and renamed into place. A kill leaves it to the next run's
+    dead-temporary cleanup; a resumed run assembles the frames of the sidecar it continues
+    into its own.
 
 ``frames_done`` of a sidecar is the largest k + 1 for which frames 0..k all exist (in
 ``base.h5`` or as frame files) and frame k's state exists. A kill at any moment leaves the
@@ -129,6 +143,36 @@ def _write_h5(*files: tuple[Path, Any], sync_folder: bool = True) -> None:
             tmp.unlink(missing_ok=True)
     if sync_folder:
         _fsync_dir(files[0][0].parent)
+
+
+def _link_state(frame_path: Path, state_path: Path) -> None:
+    """The frame file that holds its state, as the state file too: a hard link (a copy, renamed
+    in, where links fail); the caller fsyncs the folder. The frame first: a kill between the
+    two leaves a frame without its state, which does not count and is written again."""
+    try:
+        os.link(frame_path, state_path)
+    except OSError:  # a file system without hard links
+        tmp = temporary_path(state_path)
+        shutil.copyfile(frame_path, tmp)
+        _fsync_file(tmp)
+        os.replace(tmp, state_path)
+
+
+#: a frame's state (its fields, the rows before a video tail, and the solver's arrays) of at
+#: most this many bytes is written into the frame's own file (:meth:`SimWriter.write_frame`):
+#: the active region's ~1.5k SPH particles at paper scale (150 kB; the frame file keeps them,
+#: ~0.3 GB over 2,000 frames), not a whole box's (37k particles, 3.6 MB a frame)
+ONE_FILE_STATE_BYTES = 512 << 10
+
+
+def _state_bytes(head: Any, solver_state: Mapping[str, Any] | None) -> int:
+    """Bytes of a slot's fields and its solver state's arrays."""
+    n = sum(np.asarray(getattr(head, f)).nbytes for f in simfile.STATE_FIELDS)
+
+    def walk(tree: Mapping[str, Any]) -> int:
+        return sum(walk(v) if isinstance(v, Mapping) else
+                   (0 if isinstance(v, str) else np.asarray(v).nbytes) for v in tree.values())
+    return n + (walk(solver_state) if solver_state is not None else 0)
 
 
 class _Lock:
@@ -738,9 +782,21 @@ class SimWriter:
             f.attrs.update(substeps=np.int64(substeps), dt_min=float(dt_min),
                            dt_max=float(dt_max), wall_hits_total=np.int64(total))
 
-        # the frame, then its state: a kill between the two renames leaves the frame without
-        # its state, which does not count (frames_done stays k) and is written again
-        _write_h5((self.folder / _FRAME.format(k), frame), (self.folder / _STATE.format(k), slot))
+        frame_path, state_path = self.folder / _FRAME.format(k), self.folder / _STATE.format(k)
+        if _state_bytes(head, solver_state) <= ONE_FILE_STATE_BYTES:
+            # a small state (the active region's SPH particles) shares the frame's file: one
+            # file written and fsync'ed a frame, not two (the frame keeps the state's bytes)
+            def both(f: h5py.File) -> None:
+                frame(f)
+                slot(f)
+            state_path.unlink(missing_ok=True)  # a dead run's (its frame file was removed)
+            _write_h5((frame_path, both), sync_folder=False)
+            _link_state(frame_path, state_path)
+            _fsync_dir(self.folder)
+        else:
+            # the frame, then its state: a kill between the two renames leaves the frame
+            # without its state, which does not count (frames_done stays k) and is written again
+            _write_h5((frame_path, frame), (state_path, slot))
         self.frames_done = k + 1
         self._totals = dict(substeps=int(substeps), dt_min=float(dt_min), dt_max=float(dt_max),
                             wall_hits=self._totals["wall_hits"] + int(wall_hits))
@@ -816,13 +872,7 @@ class SimWriter:
         # the frame, then its state: a kill between the rename and the link leaves the frame
         # without its state, which does not count (frames_done stays k) and is written again
         _write_h5((frame_path, both), sync_folder=False)
-        try:
-            os.link(frame_path, state_path)
-        except OSError:  # a file system without hard links: a copy, renamed in
-            tmp = temporary_path(state_path)
-            shutil.copyfile(frame_path, tmp)
-            _fsync_file(tmp)
-            os.replace(tmp, state_path)
+        _link_state(frame_path, state_path)
         _fsync_dir(self.folder)
         self.frames_done = k + 1
         self._totals = dict(substeps=int(substeps), dt_min=float(dt_min), dt_max=float(dt_max),
