@@ -318,14 +318,15 @@ def test_dfsph_run_killed_or_extended_resumes_bit_identical(floating_ball, tmp_p
     with h5py.File(ref) as f:  # the contract's addition: the solver's own state per slot
         kv = f[f"resume/slot{FRAMES % 2}/solver/kappa_v"][()]
         assert len(kv) == f["frame_offsets"][-1] - f["frame_offsets"][-2] and np.any(kv)
-    # killed before frame 2 is written (header, then a frame and its state per frame: step 6)
+    # killed before frame 2 is written (the header, then per frame one file holding the frame
+    # and its small state, store.simpartial.ONE_FILE_STATE_BYTES: step 4)
     out = tmp_path / "killed" / "SIM.h5"
     out.parent.mkdir()
     pid = os.fork()
     if pid == 0:
         code = 0
         try:
-            with _steps(die_at=2 * FRAMES + 2):
+            with _steps(die_at=FRAMES + 2):
                 sim(out)
         except BaseException:
             code = 1
