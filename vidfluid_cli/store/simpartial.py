@@ -1073,7 +1073,8 @@ class SimWriter:
 
 
 class _Assembly:
-    """SIM.h5 being assembled into its temporary ``.SIM.h5.<pid>.tmp.h5`` (:meth:`SimWriter._assemble`).
+    """SIM.h5 being assembled into its temporary ``.SIM.h5.<pid>.tmp.h5``
+    (:meth:`SimWriter._assemble`).
 
     Made with the root, stage and solid attributes of the sidecar's header, base.h5 open where
     the run continues an existing SIM.h5 and VOLUME.h5 opened at the first need; frames are
