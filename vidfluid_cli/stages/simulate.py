@@ -123,6 +123,8 @@ def _require_sound_frames(vol, lo: np.ndarray, hi: np.ndarray, block: int = 1 <<
     first of them, up to its limit, for the run's frame reads).
     """
     offsets = np.asarray(vol["frame_offsets"][()], dtype=np.int64)
+    if kept is not None:
+        kept.set_offsets(offsets)
 
     def frame_of(row: int) -> int:
         return int(np.searchsorted(offsets, row, side="right")) - 1
@@ -232,19 +234,32 @@ class _KeptRows:
     ----------
     limit : int
         Bytes at most, over the three datasets.
+    frames : int, optional
+        The run's last frame (its interval count, ``--frames``): the blocks of later rows,
+        which no frame read asks for, are not kept. Default: every frame.
     """
 
     NAMES = ("position", "velocity", "normal")
 
-    def __init__(self, limit: int) -> None:
+    def __init__(self, limit: int, frames: int | None = None) -> None:
         self.share = max(int(limit), 0) // len(self.NAMES)
+        self.frames = frames
+        self.stop_row: int | None = None  # rows from here on are not kept (set_offsets)
         self.blocks: dict[str, list[tuple[int, np.ndarray]]] = {n: [] for n in self.NAMES}
         self.nbytes = dict.fromkeys(self.NAMES, 0)
         self._closed: set[str] = set()  # a block was refused: no later one (rows from 0 on)
 
+    def set_offsets(self, offsets: np.ndarray) -> None:
+        """VOLUME.h5's ``frame_offsets`` (F + 1,): the rows of frames beyond ``frames`` are
+        not kept."""
+        if self.frames is not None and len(offsets):
+            self.stop_row = int(offsets[min(max(int(self.frames), 0) + 1, len(offsets) - 1)])
+
     def offer(self, name: str, start: int, rows: np.ndarray) -> None:
         """Rows ``start``.. of dataset ``name`` as read, kept while ``name``'s share lasts."""
         if name not in self.blocks or name in self._closed:
+            return
+        if self.stop_row is not None and start >= self.stop_row:
             return
         if self.nbytes[name] + rows.nbytes > self.share:
             self._closed.add(name)
@@ -491,7 +506,8 @@ def run(input_path: Path, output_path: Path, cfg: Config, *, overwrite: bool = F
     reads = (sc.correction if correction is None else correction) and not (
         sc.region == "auto" and hook is None and scene_path is None
         and not scene_solids(cfg, None)[0])
-    kept = _KeptRows(min(KEEP_VOLUME_BYTES, memory_budget() // 8) if reads else 0)
+    kept = _KeptRows(min(KEEP_VOLUME_BYTES, memory_budget() // 8) if reads else 0,
+                     frames=frames if frames is not None else sc.frames)
     info, pos0, vel0 = _read_volume(input_path, keep=kept)
     n_intervals = frames if frames is not None else sc.frames
     if n_intervals is None:
