@@ -251,3 +251,35 @@ def test_correction_params_carry_every_correction_setting():
     params = stage.correction_params(cfg.simulate)
     for name in names:
         assert getattr(params, name) == getattr(cfg.simulate.correct, name), name
+
+
+def test_frames_read_from_the_checks_kept_rows_equal_the_files(tmp_path):
+    """The check's row blocks kept for the frame reads (stages.simulate._KeptRows) give every
+    frame exactly as the file does, whatever the block size and limit (blocks spanning frames,
+    a limit that keeps only the first frames, rows beyond the run's last frame), and the blocks
+    a read passes are dropped."""
+    rng = np.random.default_rng(13)
+    sizes = [23, 40, 17, 31, 9]
+    frames = [dict(position=rng.uniform(0.01, 0.09, (n, 3)), velocity=rng.normal(0, 0.1, (n, 3)),
+                   normal=rng.normal(0, 1, (n, 3)), surface=rng.random(n) < 0.3) for n in sizes]
+    vol = write_volume_frames(tmp_path / "VOLUME.h5", frames, particle_radius=0.005,
+                              domain_min=[0, 0, 0], domain_max=[0.1, 0.1, 0.1], fps=10.0)
+    plain = stage._VolumeFrames(vol)
+    want = [plain.read(k) for k in range(len(sizes))]
+    plain.close()
+    lo, hi = np.zeros(3), np.full(3, 0.1)
+    for block, limit, last in [(7, 1 << 20, None), (64, 1 << 20, None), (16, 3 * 12 * 48, None),
+                               (5, 1 << 20, 2)]:
+        kept = stage._KeptRows(limit, frames=last)
+        with open_stage(vol, "volumize") as f:
+            stage._require_sound_frames(f, lo, hi, block=block, kept=kept)
+        assert 0 < sum(kept.nbytes.values()) <= limit
+        held = sum(kept.nbytes.values())
+        reader = stage._VolumeFrames(vol, kept)
+        for k in range(len(sizes)):
+            got = reader.read(k)
+            for name in ("position", "velocity", "normal", "surface"):
+                assert got[name].dtype == want[k][name].dtype
+                assert np.array_equal(got[name], want[k][name]), (block, limit, k, name)
+        reader.close()
+        assert sum(kept.nbytes.values()) < held  # the passed blocks are gone
