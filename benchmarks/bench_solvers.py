@@ -1,6 +1,6 @@
 """WCSPH against DFSPH per simulated second (issue 19):
 ``NUMBA_NUM_THREADS=1 .venv/bin/python -m benchmarks.bench_solvers [--sides 31,46]
-[--rounds 3] [--duration 0.1] [--no-write]``.
+[--rounds 3] [--duration 0.1] [--no-write] [--append] [--redraw]``.
 
 * the collapsing block: a cube of SIDE^3 particles (spacing 0.01 m) in the corner of a
   2.5 L x 1.5 L x L tank, L = 2 SIDE spacings, released at rest; wall seconds per simulated
@@ -15,7 +15,15 @@
   solver and step setting: mean front error over 0.8 <= T <= 3 against wall seconds per
   simulated second.
 
-Writes the ``solvers`` section of docs/performance.md and docs/sph_solvers.png.
+Writes the ``solvers`` section of docs/performance.md and docs/sph_solvers.png. Every run
+(block, dam break, memory) is also appended as a JSON line to ``benchmarks/data/
+solvers_rows.jsonl`` with its run's command, commit, date and start load, as it finishes.
+``--append`` draws the section from that record: each block size from the latest run that
+measured it (so ``--sides 67`` adds 300k beside the 30k and 97k rows of an earlier
+``--sides 31,46`` run, each saying its own run), the dam break from the latest run that ran
+it; ``--redraw`` only redraws the section from the record. ``--import-log LOG:COMMIT`` adds
+the JSON lines an earlier run printed (at COMMIT, with this command line's other options) to
+the record.
 """
 from __future__ import annotations
 
@@ -38,6 +46,8 @@ from vidfluid_cli.sph.state import FluidState
 from vidfluid_cli.stages.simulate import build_solver, solver_params, sound_speeds
 
 DATA = ROOT / "tests" / "data"
+#: every run's result, one JSON line each (see the module docstring)
+RECORD = ROOT / "benchmarks" / "data" / "solvers_rows.jsonl"
 
 
 def build(sc: SimulateConfig, pos, spacing, lo, hi, **over):
@@ -50,6 +60,76 @@ def build(sc: SimulateConfig, pos, spacing, lo, hi, **over):
 
 def counters(solver) -> tuple[int, int]:
     return getattr(solver, "iterations", 0), getattr(solver, "iterations_divergence", 0)
+
+
+def _commit() -> str:
+    """Short hash of the checked-out commit, ``+`` when the tree has uncommitted changes
+    outside the record itself."""
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                             capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "vidfluid_cli",
+                                "benchmarks/bench_solvers.py"], cwd=ROOT,
+                               capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "?"
+    return rev + ("+" if dirty else "")
+
+
+def run_meta(args, command: str, start_load: float | None, date: str | None = None,
+             commit: str | None = None) -> dict:
+    """What identifies one invocation in the record: its command line, commit, date, load."""
+    date = date or time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    commit = commit or _commit()
+    return dict(id=f"{date} {commit}", date=date, commit=commit, command=command,
+                start_load=start_load, machine=machine(),
+                threads=os.environ.get("NUMBA_NUM_THREADS", "all"),
+                omp=os.environ.get("OMP_NUM_THREADS", "all"),
+                duration=args.duration, rounds=args.rounds, candidate=args.candidate)
+
+
+def record(run: dict, kind: str, result: dict | None, path: Path | None = None,
+           **where) -> None:
+    """Append one result (``kind`` block, dam or memory; ``where``: side, who, round or
+    label) to the record, at once, so an interrupted invocation keeps what it measured."""
+    if result is None:
+        return
+    path = path or RECORD
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as f:
+        f.write(json.dumps(dict(run=run, kind=kind, **where, result=result)) + "\n")
+
+
+def load_record(path: Path | None = None) -> list[dict]:
+    path = path or RECORD
+    if not path.exists():
+        return []
+    return [json.loads(ln) for ln in path.read_text().splitlines() if ln.strip()]
+
+
+def import_log(log: Path, commit: str, args, command: str) -> int:
+    """Add the lines ``side who round {json}`` and ``label {json}`` that an earlier
+    invocation (``command`` at ``commit``) printed to the record; its date is the log's
+    modification time, its start load is not in the log (each run's load is)."""
+    date = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime(log.stat().st_mtime))
+    run = run_meta(args, command, None, date=date, commit=commit)
+    run["source"] = f"imported from {log.name} (--import-log)"
+    labels = {lb for lb, _ in VARIANTS}
+    n = 0
+    for line in log.read_text().splitlines():
+        head, brace, rest = line.partition("{")
+        if not brace:
+            continue
+        r = json.loads(brace + rest)
+        words = head.split()
+        if len(words) == 3 and words[0].isdigit():
+            record(run, "block", r, side=int(words[0]), who=words[1], round=int(words[2]))
+        elif head.strip() in labels:
+            record(run, "dam", r, label=head.strip())
+        else:
+            continue
+        n += 1
+    return n
 
 
 def collapsing_block(sc: SimulateConfig, side: int, duration: float) -> dict:
@@ -197,23 +277,33 @@ def median(xs):
     return float(np.median(xs)) if xs else float("nan")
 
 
-def memory(sides: list[int], no_write: bool, duration: float) -> None:
+def memory(sides: list[int], no_write: bool, duration: float, args=None) -> None:
     """Peak RSS growth per particle (issue 19: <= 1 kB at 300k) of vidfluid's two solvers and
     SPlisHSPlasH's DFSPH on the collapsing block, over its first ``duration`` s (as the
     ``solvers`` section runs it: the falling water's compression can widen the neighbour lists),
     each run a fresh process."""
     rows = []
+    run = None
+    if args is not None:
+        run = run_meta(args, f".venv/bin/python -m benchmarks.bench_solvers --memory "
+                             f"{','.join(map(str, sides))} --duration {duration}",
+                       os.getloadavg()[0])
     for side in sides:
         for who in ("wcsph", "dfsph", "splishsplash"):
             r = (splishsplash(side, duration) if who == "splishsplash"
                  else block_in_process(who, side, duration))
+            if run is not None:
+                record(run, "memory", r, side=side, who=who)
             print(side, who, json.dumps(r), flush=True)
             if r is not None:
                 rows.append((side, who, r))
     if no_write:
         return
     md = ["### Solvers (issue 19): memory per particle", "",
-          f"Machine: {machine()}. Command: `.venv/bin/python -m benchmarks.bench_solvers "
+          f"Machine: {machine()}; load average {run['start_load'] if run else float('nan'):.1f} "
+          f"at the start, {os.getloadavg()[0]:.1f} at the end (the machine shared with other "
+          f"sessions); commit {run['commit'] if run else '?'}, {run['date'] if run else ''}. "
+          "Command: `.venv/bin/python -m benchmarks.bench_solvers "
           f"--memory {','.join(map(str, sides))} --duration {duration}`: the collapsing block "
           "of the `solvers` section (2.5 L x 1.5 L x L tank, 30 x the water's volume, walls "
           f"sampled as particles), {duration} s from rest in a fresh process each; peak RSS "
@@ -232,7 +322,138 @@ def memory(sides: list[int], no_write: bool, duration: float) -> None:
     print("\n".join(md))
 
 
+def _block_rows(runs: dict, sides: list[int], base: SimulateConfig, cand_label, cand_keys):
+    """Table rows of the collapsing block: ``runs[(side, who)]`` lists the rounds' results."""
+    md = []
+    for side in sides:
+        for who, label in (("wcsph", f"vidfluid wcsph (default, cfl {base.cfl:g})"),
+                           ("dfsph", "vidfluid dfsph (cfl 0.5, max 5 ms, 0.05 %)"),
+                           ("candidate", f"vidfluid dfsph, {cand_label} (`"
+                            + ", ".join(f"{k}: {v}" for k, v in (cand_keys or {}).items())
+                            + "`)"),
+                           ("splishsplash", "SPlisHSPlasH 2.19 DFSPH (cfl 0.5, max 5 ms, "
+                                            "0.05 %)")):
+            rs = runs.get((side, who), [])
+            if not rs:
+                continue
+            per = ", ".join(f"{r['wall_per_simulated_s']:.1f} ({r['load']:.1f})" for r in rs)
+            its = ("-" if who not in ("dfsph", "candidate") else
+                   f"{median([r['iterations'] for r in rs]):.1f} + "
+                   f"{median([r['iterations_divergence'] for r in rs]):.1f}")
+            steps = rs[0].get("substeps", rs[0].get("steps"))
+            rss = median([r.get("rss_growth_per_particle_kb", r.get("rss_per_particle_kb",
+                                                                   float("nan")))
+                          for r in rs])
+            md.append(f"| {rs[0]['particles']:,} | {label} | {steps} | {its} | {per} | "
+                      f"**{median([r['wall_per_simulated_s'] for r in rs]):.1f}** | "
+                      f"{rss:.2f} |")
+        sp = runs.get((side, "splishsplash"), [])
+        for who in ("wcsph", "dfsph", "candidate"):
+            ours = runs.get((side, who), [])
+            if sp and ours:
+                # rounds are interleaved: the k-th of each solver ran beside the others' k-th
+                ratios = [a["wall_per_simulated_s"] / b["wall_per_simulated_s"]
+                          for a, b in zip(sp, ours)]
+                md.append(f"| | SPlisHSPlasH / vidfluid {who}, per round | | | "
+                          + ", ".join(f"{x:.2f}" for x in ratios)
+                          + f" | **{median(ratios):.2f}** | |")
+    return md
+
+
+def _run_line(run: dict, what: str) -> str:
+    """One provenance line: which invocation measured ``what``."""
+    load = ("not recorded" if run.get("start_load") is None
+            else f"{run['start_load']:.1f}")
+    at = (f"run before commit {run['commit']}, which wrote its section; {run['source']}"
+          if run.get("source") else f"at commit {run['commit']}")
+    return (f"- {what}: `{run['command']}` ({at}), {run['date']}; load average at the start "
+            f"{load} (per run in brackets).")
+
+
+def _newer(a: dict, b: dict, run_now: dict | None) -> bool:
+    """Whether run ``a`` supersedes run ``b``: later, or this invocation at a tie."""
+    now = run_now["id"] if run_now is not None else None
+    return (a["date"], a["id"] == now) > (b["date"], b["id"] == now)
+
+
+def select(rows: list[dict], sides_now: list[int], run_now: dict | None, append: bool,
+           candidate: str | None):
+    """The record's rows the section shows: per block size the rounds of the latest run
+    that measured it (only ``run_now``'s without ``append``), and the dam break of the
+    latest run that ran it. Returns ({side: (run, {who: [results]})}, (run, [(label, r)]))."""
+    rows = [r for r in rows if r["run"].get("candidate") == candidate]
+    if not append:
+        rows = [r for r in rows if run_now is not None and r["run"]["id"] == run_now["id"]]
+    block: dict[int, tuple[dict, dict]] = {}
+    for r in rows:
+        if r["kind"] != "block":
+            continue
+        side, run = r["side"], r["run"]
+        if side not in block or _newer(run, block[side][0], run_now):
+            block[side] = (run, {})
+        if block[side][0]["id"] == run["id"]:
+            block[side][1].setdefault(r["who"], []).append((r["round"], r["result"]))
+    block = {s: (run, {w: [x for _, x in sorted(v, key=lambda t: t[0])] for w, v in d.items()})
+             for s, (run, d) in block.items()}
+    dam_runs: dict[str, tuple[dict, list]] = {}
+    for r in rows:
+        if r["kind"] == "dam":
+            dam_runs.setdefault(r["run"]["id"], (r["run"], []))[1].append((r["label"],
+                                                                           r["result"]))
+    now = run_now["id"] if run_now is not None else None
+    dam = max(dam_runs.values(), key=lambda t: (t[0]["date"], t[0]["id"] == now), default=None)
+    return block, dam
+
+
+def write_solvers(block, dam, base: SimulateConfig, cand_label, cand_keys,
+                  candidate: bool) -> str:
+    """The ``solvers`` (or ``solvers-dfsph-candidate``) section from :func:`select`'s rows."""
+    sides = sorted(block)
+    runs_used: dict[str, tuple[dict, list[str]]] = {}
+    for side in sides:
+        run, got = block[side]
+        n = next((r[0]["particles"] for r in got.values() if r), side ** 3)
+        runs_used.setdefault(run["id"], (run, []))[1].append(f"{n:,}")
+    if dam is not None:
+        runs_used.setdefault(dam[0]["id"], (dam[0], []))[1].append("the dam break")
+    any_run = next(iter(runs_used.values()))[0] if runs_used else None
+    md = [("### Solvers (issue 19): a DFSPH candidate per simulated second" if candidate
+           else "### Solvers (issue 19): WCSPH against DFSPH per simulated second"), ""]
+    if any_run is not None:
+        md += [f"Machine: {any_run['machine']}, shared with other sessions. "
+               f"NUMBA_NUM_THREADS={any_run['threads']} for vidfluid; SPlisHSPlasH's OpenMP "
+               f"threads: OMP_NUM_THREADS={any_run['omp']}. The rows below come from these "
+               "invocations (record: benchmarks/data/solvers_rows.jsonl; `--append` keeps each "
+               "size's latest run):", ""]
+        md += [_run_line(run, ", ".join(what)) for run, what in runs_used.values()]
+        md.append("")
+    if sides:
+        rounds = max(len(v) for _, got in block.values() for v in got.values())
+        duration = any_run["duration"]
+        md += [f"**Collapsing block**, SIDE^3 particles, spacing 0.01 m, 2.5 L x 1.5 L x L "
+               f"tank (L = 2 block sides), first {duration} s from rest, at the stage "
+               f"defaults (wcsph cfl {base.cfl:g}); {rounds} interleaved rounds, each run "
+               "a fresh process; RSS growth = peak RSS over the compiled warm-up, per particle:",
+               "", "| block | solver | sub-steps | iterations / sub-step (density + divergence) | "
+               "wall s / simulated s per round (load) | median | RSS growth kB / particle |",
+               "|---|---|---|---|---|---|---|"]
+        runs = {(side, who): v for side in sides for who, v in block[side][1].items()}
+        md += _block_rows(runs, sides, base, cand_label, cand_keys)
+    if dam is not None and not candidate:
+        md += ["", "**Dam break** (n^2 = 2 slab, a = 57 mm, 20 particles across, 4 deep; water "
+               "mu 1e-3 Pa s), front error against Martin & Moyce and cost, one run each "
+               "(chart: docs/sph_solvers.png):", "",
+               "| solver, step | sub-steps | pressure iterations / sub-step | "
+               "front error (mean bias) | wall s / simulated s |", "|---|---|---|---|---|"]
+        for label, r in dam[1]:
+            md.append(f"| {label} | {r['substeps']} | {r['iterations']:.1f} | "
+                      f"{100 * r['error']:.1f} % ({100 * r['bias']:+.1f} %) | "
+                      f"{r['wall_per_simulated_s']:.1f} |")
+    return "\n".join(md)
+
+
 def main() -> None:
+    global RECORD
     ap = argparse.ArgumentParser()
     ap.add_argument("--sides", default="31,46", help="block sides, comma separated")
     ap.add_argument("--rounds", type=int, default=3)
@@ -240,6 +461,17 @@ def main() -> None:
     ap.add_argument("--no-write", action="store_true")
     ap.add_argument("--skip-block", action="store_true")
     ap.add_argument("--skip-dam", action="store_true")
+    ap.add_argument("--append", action="store_true",
+                    help="draw the section from the record: each block size from the latest "
+                         "run that measured it, the dam break from the latest run of it")
+    ap.add_argument("--redraw", action="store_true",
+                    help="run nothing: redraw the section from the record (as --append)")
+    ap.add_argument("--import-log", default=None, metavar="LOG:COMMIT",
+                    help="add the JSON lines an earlier invocation printed (COMMIT: the one "
+                         "that wrote its section; with this command line's --sides/--rounds/"
+                         "--duration) to the record")
+    ap.add_argument("--record", type=Path, default=None,
+                    help="the JSON-lines record (default benchmarks/data/solvers_rows.jsonl)")
     ap.add_argument("--memory", default="",
                     help="only the peak-RSS growth per particle of each solver at these block "
                          "sides (comma separated), over --duration s (section solvers-memory)")
@@ -249,104 +481,61 @@ def main() -> None:
     ap.add_argument("--who", default="wcsph,dfsph,splishsplash",
                     help="which runs each round makes (wcsph, dfsph, candidate, splishsplash)")
     args = ap.parse_args()
-    if args.memory:
-        memory([int(x) for x in args.memory.split(",")], args.no_write, args.duration)
-        return
-    base = SimulateConfig()
-    load = os.getloadavg()[0]
+    if args.record is not None:
+        RECORD = args.record
     threads = os.environ.get("NUMBA_NUM_THREADS", "all")
     omp = os.environ.get("OMP_NUM_THREADS", "all")
-    dam = []
-    if not args.skip_dam:
-        for label, change in VARIANTS:
-            r = dam_break(dataclasses.replace(base, **change))
-            dam.append((label, r))
-            print(label, json.dumps(r), flush=True)
-    sides = [int(x) for x in args.sides.split(",")] if not args.skip_block else []
-    whos = args.who.split(",")
+    command = ((f"OMP_NUM_THREADS={omp} " if omp != "all" else "")
+               + f"NUMBA_NUM_THREADS={threads} .venv/bin/python -m benchmarks.bench_solvers "
+               f"--sides {args.sides} --rounds {args.rounds} --duration {args.duration}"
+               + (" --skip-dam" if args.skip_dam else "")
+               + (f" --who {args.who} --candidate \"{args.candidate}\"" if args.candidate
+                  else ""))
+    if args.import_log:
+        log, _, commit = args.import_log.rpartition(":")
+        print("imported", import_log(Path(log), commit, args, command), "rows into", RECORD)
+        return
+    if args.memory:
+        memory([int(x) for x in args.memory.split(",")], args.no_write, args.duration, args)
+        return
+    base = SimulateConfig()
     cand_label, cand_keys = None, None
     if args.candidate:
         from benchmarks.bench_dfsph_tune import parse_candidate
         cand_label, cand_keys = parse_candidate(args.candidate)
-        if "candidate" not in whos:
+    run = None
+    sides = []
+    if not args.redraw:
+        run = run_meta(args, command, os.getloadavg()[0])
+        if not args.skip_dam:
+            for label, change in VARIANTS:
+                r = dam_break(dataclasses.replace(base, **change))
+                record(run, "dam", r, label=label)
+                print(label, json.dumps(r), flush=True)
+        sides = [int(x) for x in args.sides.split(",")] if not args.skip_block else []
+        whos = args.who.split(",")
+        if args.candidate and "candidate" not in whos:
             whos.insert(-1 if "splishsplash" in whos else len(whos), "candidate")
-    runs = {}   # (side, who) -> list of results
-    for side in sides:
-        for k in range(args.rounds):
-            for who in whos:
-                if who == "splishsplash":
-                    r = splishsplash(side, args.duration)
-                elif who == "candidate":
-                    r = block_in_process("dfsph", side, args.duration, cand_keys)
-                else:
-                    r = block_in_process(who, side, args.duration)
-                if r is not None:
-                    runs.setdefault((side, who), []).append(r)
-                print(side, who, k, json.dumps(r), flush=True)
+        for side in sides:
+            for k in range(args.rounds):
+                for who in whos:
+                    if who == "splishsplash":
+                        r = splishsplash(side, args.duration)
+                    elif who == "candidate":
+                        r = block_in_process("dfsph", side, args.duration, cand_keys)
+                    else:
+                        r = block_in_process(who, side, args.duration)
+                    record(run, "block", r, side=side, who=who, round=k)
+                    print(side, who, k, json.dumps(r), flush=True)
     if args.no_write:
         return
-    md = [("### Solvers (issue 19): a DFSPH candidate per simulated second" if args.candidate
-           else "### Solvers (issue 19): WCSPH against DFSPH per simulated second"), "",
-          f"Machine: {machine()}, shared with other sessions; load average {load:.1f} at the "
-          f"start (per run in brackets). NUMBA_NUM_THREADS={threads} for vidfluid; "
-          f"SPlisHSPlasH's OpenMP threads: OMP_NUM_THREADS={omp}. Command: `"
-          + (f"OMP_NUM_THREADS={omp} " if omp != "all" else "")
-          + f"NUMBA_NUM_THREADS={threads} .venv/bin/python -m benchmarks.bench_solvers "
-          f"--sides {args.sides} --rounds {args.rounds} --duration {args.duration}"
-          + (f" --who {args.who} --candidate \"{args.candidate}\"" if args.candidate else "")
-          + "`.", ""]
-    if sides:
-        md += [f"**Collapsing block**, SIDE^3 particles, spacing 0.01 m, 2.5 L x 1.5 L x L "
-               f"tank (L = 2 block sides), first {args.duration} s from rest, at the stage "
-               f"defaults (wcsph cfl {base.cfl:g}); {args.rounds} interleaved rounds, each run "
-               "a fresh process; RSS growth = peak RSS over the compiled warm-up, per particle:",
-               "", "| block | solver | sub-steps | iterations / sub-step (density + divergence) | "
-               "wall s / simulated s per round (load) | median | RSS growth kB / particle |",
-               "|---|---|---|---|---|---|---|"]
-        for side in sides:
-            for who, label in (("wcsph", f"vidfluid wcsph (default, cfl {base.cfl:g})"),
-                               ("dfsph", "vidfluid dfsph (cfl 0.5, max 5 ms, 0.05 %)"),
-                               ("candidate", f"vidfluid dfsph, {cand_label} (`"
-                                + ", ".join(f"{k}: {v}" for k, v in (cand_keys or {}).items())
-                                + "`)"),
-                               ("splishsplash", "SPlisHSPlasH 2.19 DFSPH (cfl 0.5, max 5 ms, "
-                                                "0.05 %)")):
-                rs = runs.get((side, who), [])
-                if not rs:
-                    continue
-                per = ", ".join(f"{r['wall_per_simulated_s']:.1f} ({r['load']:.1f})" for r in rs)
-                its = ("-" if who not in ("dfsph", "candidate") else
-                       f"{median([r['iterations'] for r in rs]):.1f} + "
-                       f"{median([r['iterations_divergence'] for r in rs]):.1f}")
-                steps = rs[0].get("substeps", rs[0].get("steps"))
-                rss = median([r.get("rss_growth_per_particle_kb", r.get("rss_per_particle_kb",
-                                                                       float("nan")))
-                              for r in rs])
-                md.append(f"| {rs[0]['particles']:,} | {label} | {steps} | {its} | {per} | "
-                          f"**{median([r['wall_per_simulated_s'] for r in rs]):.1f}** | "
-                          f"{rss:.2f} |")
-            sp = runs.get((side, "splishsplash"), [])
-            for who in ("wcsph", "dfsph", "candidate"):
-                ours = runs.get((side, who), [])
-                if sp and ours:
-                    ratios = [a["wall_per_simulated_s"] / b["wall_per_simulated_s"]
-                              for a, b in zip(sp, ours)]
-                    md.append(f"| | SPlisHSPlasH / vidfluid {who}, per round | | | "
-                              + ", ".join(f"{x:.2f}" for x in ratios)
-                              + f" | **{median(ratios):.2f}** | |")
-    if dam and not args.candidate:
-        md += ["", "**Dam break** (n^2 = 2 slab, a = 57 mm, 20 particles across, 4 deep; water "
-               "mu 1e-3 Pa s), front error against Martin & Moyce and cost, one run each "
-               "(chart: docs/sph_solvers.png):", "",
-               "| solver, step | sub-steps | pressure iterations / sub-step | "
-               "front error (mean bias) | wall s / simulated s |", "|---|---|---|---|---|"]
-        for label, r in dam:
-            md.append(f"| {label} | {r['substeps']} | {r['iterations']:.1f} | "
-                      f"{100 * r['error']:.1f} % ({100 * r['bias']:+.1f} %) | "
-                      f"{r['wall_per_simulated_s']:.1f} |")
-        chart(dam, DOCS / "sph_solvers.png", base.cfl)
+    block, dam = select(load_record(), sides, run, args.append or args.redraw, args.candidate)
+    md = write_solvers(block, dam, base, cand_label, cand_keys, bool(args.candidate))
+    if dam is not None and not args.candidate and run is not None and dam[0]["id"] == run["id"]:
+        chart(dam[1], DOCS / "sph_solvers.png", base.cfl)
     # a candidate's rounds go to their own section: "solvers" stays the defaults' table
-    write_section("solvers-dfsph-candidate" if args.candidate else "solvers", "\n".join(md))
+    write_section("solvers-dfsph-candidate" if args.candidate else "solvers", md)
+    print(md)
 
 
 if __name__ == "__main__":
