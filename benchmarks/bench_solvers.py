@@ -214,7 +214,13 @@ def dam_break(sc: SimulateConfig, *, a=0.05715, resolution=20, depth_layers=4,
     dx = a / resolution
     pos = lattice_block([0, 0, 0], [a, depth_layers * dx, 2 * a], dx)
     # water's viscosity (the experiment's fluid), as tests/test_sph_physics.py
-    solver = build(sc, pos, dx, [0, 0, 0], [6 * a, depth_layers * dx, 2.5 * a], viscosity=1e-3)
+    lo, hi = [0, 0, 0], [6 * a, depth_layers * dx, 2.5 * a]
+    # compile (or load numba's cache) on a throw-away copy first: the first variant's time
+    # would otherwise hold the JIT's seconds (77 against 26 wall s per simulated s measured
+    # in a worktree with an empty cache)
+    warm = build(sc, pos, dx, lo, hi, viscosity=1e-3)
+    warm.advance(FluidState(pos.copy(), np.zeros_like(pos), warm.mass), 0.002)
+    solver = build(sc, pos, dx, lo, hi, viscosity=1e-3)
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     tscale = np.sqrt(2 * G / a)
     T, Z = [0.0], [1.0]
