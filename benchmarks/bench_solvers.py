@@ -143,12 +143,13 @@ def collapsing_block(sc: SimulateConfig, side: int, duration: float) -> dict:
     state = FluidState(pos, np.zeros_like(pos), solver.mass)
     warm, _ = solver.step(state, 1e-4)  # compiles the loops
     it0, iv0 = counters(solver)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     stats = solver.advance(state, duration - warm)
-    sec = time.perf_counter() - t0
+    sec, cpu = time.perf_counter() - t0, time.process_time() - c0
     it1, iv1 = counters(solver)
     n = stats.substeps
-    return dict(solver=sc.solver, particles=state.n, substeps=n, seconds=sec,
+    # CPU seconds beside the wall's: on a shared machine the wall time holds the others' load
+    return dict(solver=sc.solver, particles=state.n, substeps=n, seconds=sec, cpu_seconds=cpu,
                 wall_per_simulated_s=sec / (duration - warm),
                 iterations=(it1 - it0) / n, iterations_divergence=(iv1 - iv0) / n,
                 max_density=float(state.density.max() / 1000.0),
@@ -350,8 +351,11 @@ def _block_rows(runs: dict, sides: list[int], base: SimulateConfig, cand_label, 
             rss = median([r.get("rss_growth_per_particle_kb", r.get("rss_per_particle_kb",
                                                                    float("nan")))
                           for r in rs])
+            cpus = [_cpu_per_simulated(r) for r in rs]
+            cpu = ("-" if None in cpus else ", ".join(f"{c:.1f}" for c in cpus)
+                   + f" (median {median(cpus):.1f})")
             md.append(f"| {rs[0]['particles']:,} | {label} | {steps} | {its} | {per} | "
-                      f"**{median([r['wall_per_simulated_s'] for r in rs]):.1f}** | "
+                      f"**{median([r['wall_per_simulated_s'] for r in rs]):.1f}** | {cpu} | "
                       f"{rss:.2f} |")
         sp = runs.get((side, "splishsplash"), [])
         for who in ("wcsph", "dfsph", "candidate"):
@@ -360,10 +364,24 @@ def _block_rows(runs: dict, sides: list[int], base: SimulateConfig, cand_label, 
                 # rounds are interleaved: the k-th of each solver ran beside the others' k-th
                 ratios = [a["wall_per_simulated_s"] / b["wall_per_simulated_s"]
                           for a, b in zip(sp, ours)]
+                cr = [_cpu_per_simulated(a) / _cpu_per_simulated(b)
+                      for a, b in zip(sp, ours)
+                      if _cpu_per_simulated(a) is not None
+                      and _cpu_per_simulated(b) is not None]
+                cpu = (", ".join(f"{x:.2f}" for x in cr) + f" (median {median(cr):.2f})"
+                       if cr else "-")
                 md.append(f"| | SPlisHSPlasH / vidfluid {who}, per round | | | "
                           + ", ".join(f"{x:.2f}" for x in ratios)
-                          + f" | **{median(ratios):.2f}** | |")
+                          + f" | **{median(ratios):.2f}** | {cpu} | |")
     return md
+
+
+def _cpu_per_simulated(r: dict) -> float | None:
+    """CPU seconds per simulated second of one run (None where the run did not record them):
+    the wall figure scaled by the run's CPU over wall seconds."""
+    if r.get("cpu_seconds") is None or not r.get("seconds"):
+        return None
+    return r["wall_per_simulated_s"] * r["cpu_seconds"] / r["seconds"]
 
 
 def _run_line(run: dict, what: str) -> str:
@@ -439,10 +457,13 @@ def write_solvers(block, dam, base: SimulateConfig, cand_label, cand_keys,
         md += [f"**Collapsing block**, SIDE^3 particles, spacing 0.01 m, 2.5 L x 1.5 L x L "
                f"tank (L = 2 block sides), first {duration} s from rest, at the stage "
                f"defaults (wcsph cfl {base.cfl:g}); {rounds} interleaved rounds, each run "
-               "a fresh process; RSS growth = peak RSS over the compiled warm-up, per particle:",
+               "a fresh process; CPU s beside the wall's (on the shared machine the wall time "
+               "holds the other sessions' load, the process's CPU time much less); RSS growth "
+               "= peak RSS over the compiled warm-up, per particle:",
                "", "| block | solver | sub-steps | iterations / sub-step (density + divergence) | "
-               "wall s / simulated s per round (load) | median | RSS growth kB / particle |",
-               "|---|---|---|---|---|---|---|"]
+               "wall s / simulated s per round (load) | median | CPU s / simulated s per "
+               "round (- : not recorded) | RSS growth kB / particle |",
+               "|---|---|---|---|---|---|---|---|"]
         runs = {(side, who): v for side in sides for who, v in block[side][1].items()}
         md += _block_rows(runs, sides, base, cand_label, cand_keys)
     if dam is not None and not candidate:
@@ -536,6 +557,9 @@ def main() -> None:
     if args.no_write:
         return
     block, dam = select(load_record(), sides, run, args.append or args.redraw, args.candidate)
+    if not block and dam is None:
+        print(f"nothing in {RECORD} to draw: the section is left as it is")
+        return
     md = write_solvers(block, dam, base, cand_label, cand_keys, bool(args.candidate))
     if dam is not None and not args.candidate and run is not None and dam[0]["id"] == run["id"]:
         chart(dam[1], DOCS / "sph_solvers.png", base.cfl)

@@ -65,12 +65,13 @@ def main() -> None:
     # runSimulation hides the sub-steps; its per-step callback counts them (timeStepNoGUI
     # called from Python segfaulted in 2.19)
     base.setTimeStepCB(on_step)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     base.runSimulation()
-    sec = time.perf_counter() - t0
+    sec, cpu = time.perf_counter() - t0, time.process_time() - c0
     simulated = tm.getTime()
     base.cleanup()
-    print(json.dumps({"particles": count, "steps": steps[0], "seconds": sec,
+    # CPU seconds beside the wall's: on a shared machine the wall time holds the others' load
+    print(json.dumps({"particles": count, "steps": steps[0], "seconds": sec, "cpu_seconds": cpu,
                       "simulated": simulated, "wall_per_simulated_s": sec / simulated,
                       # peak RSS over the process's after the import, per particle (kB)
                       "rss_per_particle_kb": (_status_kb("VmHWM") - rss0) / count}))
