@@ -227,12 +227,12 @@ def dam_break(sc: SimulateConfig, *, a=0.05715, resolution=20, depth_layers=4,
     T, Z = [0.0], [1.0]
     steps = 0
     it0, _ = counters(solver)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     while T[-1] < t_end_T:
         steps += solver.advance(state, step_T / tscale).substeps
         T.append(T[-1] + step_T)
         Z.append((state.position[:, 0].max() + dx / 2) / a)
-    sec = time.perf_counter() - t0
+    sec, cpu = time.perf_counter() - t0, time.process_time() - c0
     ref = np.loadtxt(DATA / "martin_moyce_1952_n2_2_front_lethe.csv", delimiter=",",
                      skiprows=2)
     m = (ref[:, 0] >= 0.8) & (ref[:, 0] <= 3.0)
@@ -241,7 +241,8 @@ def dam_break(sc: SimulateConfig, *, a=0.05715, resolution=20, depth_layers=4,
     sim_s = T[-1] / tscale
     it1, _ = counters(solver)
     return dict(solver=sc.solver, particles=state.n, substeps=steps, error=err,
-                wall_per_simulated_s=sec / sim_s, iterations=(it1 - it0) / max(steps, 1),
+                wall_per_simulated_s=sec / sim_s, cpu_per_simulated_s=cpu / sim_s,
+                iterations=(it1 - it0) / max(steps, 1), load=os.getloadavg()[0],
                 bias=float(np.mean(zi / ref[m, 1] - 1)))
 
 
@@ -261,17 +262,21 @@ def chart(rows, path: Path, default_cfl: float) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    # CPU seconds where the run recorded them: on the shared machine the wall time holds the
+    # other sessions' load (one run per setting, so the load would reorder the settings)
+    key = ("cpu_per_simulated_s" if all("cpu_per_simulated_s" in r for _, r in rows)
+           else "wall_per_simulated_s")
     for solver, marker in (("wcsph", "o-"), ("dfsph", "s-")):
         rs = [(lb, r) for lb, r in rows if r["solver"] == solver]
-        ax.plot([r["error"] * 100 for _, r in rs], [r["wall_per_simulated_s"] for _, r in rs],
+        ax.plot([r["error"] * 100 for _, r in rs], [r[key] for _, r in rs],
                 marker, label=solver)
         for lb, r in rs:
             ax.annotate(lb.split(" (")[0].replace(solver + " ", "") or "default",
-                        (r["error"] * 100, r["wall_per_simulated_s"]), fontsize=7,
+                        (r["error"] * 100, r[key]), fontsize=7,
                         xytext=(4, 4), textcoords="offset points")
     ax.axvline(5.0, color="red", ls=":", label="issue 19 bound 5 %")
     ax.set_xlabel("dam-break front error vs Martin & Moyce, mean 0.8 <= T <= 3 (%)")
-    ax.set_ylabel("wall seconds per simulated second")
+    ax.set_ylabel(("CPU" if key.startswith("cpu") else "wall") + " seconds per simulated second")
     ax.set_title(f"n^2 = 2 dam break slab (3,200 particles), per solver and step; "
                  f"wcsph default cfl {default_cfl:g}", fontsize=8)
     ax.legend(fontsize=7)
@@ -391,7 +396,7 @@ def _run_line(run: dict, what: str) -> str:
     at = (f"run before commit {run['commit']}, which wrote its section; {run['source']}"
           if run.get("source") else f"at commit {run['commit']}")
     return (f"- {what}: `{run['command']}` ({at}), {run['date']}; load average at the start "
-            f"{load} (per run in brackets).")
+            f"{load} (each run's 1-min load average as it ended in brackets).")
 
 
 def _newer(a: dict, b: dict, run_now: dict | None) -> bool:
@@ -471,11 +476,14 @@ def write_solvers(block, dam, base: SimulateConfig, cand_label, cand_keys,
                "mu 1e-3 Pa s), front error against Martin & Moyce and cost, one run each "
                "(chart: docs/sph_solvers.png):", "",
                "| solver, step | sub-steps | pressure iterations / sub-step | "
-               "front error (mean bias) | wall s / simulated s |", "|---|---|---|---|---|"]
+               "front error (mean bias) | wall s / simulated s (load) | CPU s / simulated s |",
+               "|---|---|---|---|---|---|"]
         for label, r in dam[1]:
+            load = f" ({r['load']:.1f})" if "load" in r else ""
+            cpu = f"{r['cpu_per_simulated_s']:.1f}" if "cpu_per_simulated_s" in r else "-"
             md.append(f"| {label} | {r['substeps']} | {r['iterations']:.1f} | "
                       f"{100 * r['error']:.1f} % ({100 * r['bias']:+.1f} %) | "
-                      f"{r['wall_per_simulated_s']:.1f} |")
+                      f"{r['wall_per_simulated_s']:.1f}{load} | {cpu} |")
     return "\n".join(md)
 
 
