@@ -356,9 +356,7 @@ def _block_rows(runs: dict, sides: list[int], base: SimulateConfig, cand_label, 
             rss = median([r.get("rss_growth_per_particle_kb", r.get("rss_per_particle_kb",
                                                                    float("nan")))
                           for r in rs])
-            cpus = [_cpu_per_simulated(r) for r in rs]
-            cpu = ("-" if None in cpus else ", ".join(f"{c:.1f}" for c in cpus)
-                   + f" (median {median(cpus):.1f})")
+            cpu = _per_round([_cpu_per_simulated(r) for r in rs], "{:.1f}")
             md.append(f"| {rs[0]['particles']:,} | {label} | {steps} | {its} | {per} | "
                       f"**{median([r['wall_per_simulated_s'] for r in rs]):.1f}** | {cpu} | "
                       f"{rss:.2f} |")
@@ -369,12 +367,10 @@ def _block_rows(runs: dict, sides: list[int], base: SimulateConfig, cand_label, 
                 # rounds are interleaved: the k-th of each solver ran beside the others' k-th
                 ratios = [a["wall_per_simulated_s"] / b["wall_per_simulated_s"]
                           for a, b in zip(sp, ours)]
-                cr = [_cpu_per_simulated(a) / _cpu_per_simulated(b)
-                      for a, b in zip(sp, ours)
-                      if _cpu_per_simulated(a) is not None
-                      and _cpu_per_simulated(b) is not None]
-                cpu = (", ".join(f"{x:.2f}" for x in cr) + f" (median {median(cr):.2f})"
-                       if cr else "-")
+                cr = [None if _cpu_per_simulated(a) is None or _cpu_per_simulated(b) is None
+                      else _cpu_per_simulated(a) / _cpu_per_simulated(b)
+                      for a, b in zip(sp, ours)]
+                cpu = _per_round(cr, "{:.2f}")
                 md.append(f"| | SPlisHSPlasH / vidfluid {who}, per round | | | "
                           + ", ".join(f"{x:.2f}" for x in ratios)
                           + f" | **{median(ratios):.2f}** | {cpu} | |")
@@ -387,6 +383,16 @@ def _cpu_per_simulated(r: dict) -> float | None:
     if r.get("cpu_seconds") is None or not r.get("seconds"):
         return None
     return r["wall_per_simulated_s"] * r["cpu_seconds"] / r["seconds"]
+
+
+def _per_round(xs: list, fmt: str) -> str:
+    """Per-round cell, ``-`` for a round that did not record it, and the median of those that
+    did (all ``-``: just ``-``)."""
+    got = [x for x in xs if x is not None]
+    if not got:
+        return "-"
+    cells = ", ".join("-" if x is None else fmt.format(x) for x in xs)
+    return cells + (f" (median {fmt.format(median(got))})" if len(got) > 1 else "")
 
 
 def _run_line(run: dict, what: str) -> str:
@@ -524,6 +530,8 @@ def main() -> None:
                + f"NUMBA_NUM_THREADS={threads} .venv/bin/python -m benchmarks.bench_solvers "
                f"--sides {args.sides} --rounds {args.rounds} --duration {args.duration}"
                + (" --skip-dam" if args.skip_dam else "")
+               + (" --skip-block" if args.skip_block else "")
+               + (" --append" if args.append else "")
                + (f" --who {args.who} --candidate \"{args.candidate}\"" if args.candidate
                   else ""))
     if args.import_log:
