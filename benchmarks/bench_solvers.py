@@ -63,8 +63,8 @@ def counters(solver) -> tuple[int, int]:
 
 
 def _commit() -> str:
-    """Short hash of the checked-out commit, ``+`` when the tree has uncommitted changes
-    outside the record itself."""
+    """Short hash of the checked-out commit, ``+`` when vidfluid_cli/ or this script has
+    uncommitted changes (what a figure depends on; the record and docs do not count)."""
     try:
         rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                              capture_output=True, text=True).stdout.strip()
@@ -101,6 +101,7 @@ def record(run: dict, kind: str, result: dict | None, path: Path | None = None,
 
 
 def load_record(path: Path | None = None) -> list[dict]:
+    """Every row of the record (``path``, default :data:`RECORD`), oldest first."""
     path = path or RECORD
     if not path.exists():
         return []
