@@ -34,6 +34,7 @@ from .sph.viscosity import VISCOSITY_MODELS
 from .store.scenefile import read_yaml
 from .surface.marching import MESHERS
 from .vision.methods import SFS_METHODS, VELOCITY_METHODS
+from .vision.sfs_fourier import SMOOTH_STENCILS
 
 #: the mesh stage's renderers (``mesh.renderer``): vidfluid's rasteriser, or Cycles in Blender
 RENDERERS = ("preview", "blender")
@@ -108,6 +109,10 @@ class ReconstructConfig:
                            help="fourier: mirrored, faded padding on each side of the frame")
     fourier_refine: int = opt(0, lo=0, hi=100,
                               help="fourier: fixed-point refinement steps on the non-linear R")
+    smooth_stencil: str = opt("forward", choices=SMOOTH_STENCILS,
+                              help="fourier and fourier-st: differences of the smoothness term: "
+                                   "forward (4 sin^2(k/2), damps the Nyquist frequency) or "
+                                   "central (sin^2 k, before issue 15: lets 2 px noise through)")
     st_window: int = opt(16, lo=1, hi=256, unit="frames",
                          help="fourier-st: frames per space-time solve (windows overlap by "
                               "half; memory grows with it)")

@@ -27,7 +27,7 @@ SfsSolver = Callable[[np.ndarray], np.ndarray]
 
 def _fourier(shape: tuple[int, int], ps: float, qs: float, cfg: Any, **_: Any) -> SfsSolver:
     return FourierSFS(shape, ps, qs, lam=cfg.fourier_lambda, pad=cfg.fourier_pad,
-                      refine=cfg.fourier_refine)
+                      refine=cfg.fourier_refine, stencil=cfg.smooth_stencil)
 
 
 def _fourier_st(shape: tuple[int, int], ps: float, qs: float, cfg: Any, *,
@@ -36,7 +36,8 @@ def _fourier_st(shape: tuple[int, int], ps: float, qs: float, cfg: Any, *,
     # the window is solved on one thread of the stage: its batched FFTs use the stage's workers
     return SpaceTimeSFS(shape, ps, qs, wave_speed=wave_speed, window=cfg.st_window,
                         lam=cfg.st_lambda, mu=cfg.st_mu, pad=cfg.st_pad,
-                        iterations=cfg.st_iterations, workers=cfg.workers or os.cpu_count() or 1,
+                        iterations=cfg.st_iterations, stencil=cfg.smooth_stencil,
+                        workers=cfg.workers or os.cpu_count() or 1,
                         water=water)
 
 

@@ -8,12 +8,22 @@ To first order in the slopes, R(p, q) ~ (1 + p ps + q qs) / sqrt(1 + ps^2 + qs^2
 (subtracting the frame mean instead of 1 absorbs the second-order darkening and any ambient
 error). The height minimises
 
-    sum (ps Dx z + qs Dy z - d)^2 + lam (|Dx z|^2 + |Dy z|^2)
+    sum (ps Dx z + qs Dy z - d)^2 + lam (|Gx z|^2 + |Gy z|^2)
 
-with central differences Dx, Dy. On a periodic grid that is diagonal in Fourier space:
+with central differences Dx, Dy in the data term and, in the smoothness term, forward
+differences Gx, Gy (``stencil="forward"``, the default) or the same central differences
+(``"central"``, the solver before issue 15). On a periodic grid that is diagonal in Fourier
+space:
 
     z^(k) = conj(A(k)) d^(k) / (|A(k)|^2 + lam |G(k)|^2),  A = i (ps sin kx + qs sin ky),
-    |G|^2 = sin^2 kx + sin^2 ky,  z^(0) = 0.
+    |G|^2 = 4 sin^2(kx / 2) + 4 sin^2(ky / 2)  (forward)  or  sin^2 kx + sin^2 ky  (central),
+    z^(0) = 0.
+
+Why forward differences in the regulariser: sin k vanishes at the Nyquist frequency k = pi as
+at k = 0, so with the central symbol in both terms the filter near Nyquist behaves as near
+k = 0, ~ 1 / (pi - k): noise at 2 px period (codec, sensor) is amplified like a long wave and
+appears as a checkerboard. 4 sin^2(k/2) is k^2 + O(k^4) at small k (the same long waves) but
+4 at Nyquist, so the filter there goes to 0, as it should: the data say nothing there.
 
 Boundary handling: the frame is not periodic, so the data are padded by ``pad`` px on each side
 with a mirror image faded to zero by a raised cosine; the wrap-around then never meets the frame.
@@ -39,6 +49,32 @@ def _fast_len(n: int) -> int:
     return sfft.next_fast_len(n, real=True)
 
 
+#: ``stencil`` choices of the smoothness term (``reconstruct.smooth_stencil``)
+SMOOTH_STENCILS = ("forward", "central")
+
+
+def smooth_symbol(kx: np.ndarray, ky: np.ndarray, stencil: str = "forward") -> np.ndarray:
+    """|G(k)|^2 of the smoothness term ||Gx z||^2 + ||Gy z||^2 (module docstring).
+
+    Parameters
+    ----------
+    kx, ky : arrays broadcasting to (PH, PWr)
+        Angular spatial frequencies, rad / px.
+    stencil : {"forward", "central"}
+        "forward": 4 sin^2(k/2) per axis (zero at k = 0 only); "central": sin^2 k per axis
+        (zero at k = 0 and at the Nyquist frequency, where it lets noise through).
+
+    Returns
+    -------
+    (PH, PWr) float64, 1 / px^2.
+    """
+    if stencil == "forward":
+        return 4.0 * np.sin(kx / 2) ** 2 + 4.0 * np.sin(ky / 2) ** 2
+    if stencil == "central":
+        return np.sin(kx) ** 2 + np.sin(ky) ** 2
+    raise ValueError(f"smooth stencil {stencil!r}: expected one of {SMOOTH_STENCILS}")
+
+
 class FourierSFS:
     """Precomputed filter for frames of one size and light (reused across a clip).
 
@@ -56,10 +92,13 @@ class FourierSFS:
         Non-linear refinement steps.
     workers : int
         Threads of scipy.fft (1: the stage runs frames in parallel instead).
+    stencil : {"forward", "central"}
+        Differences of the smoothness term (:func:`smooth_symbol`).
     """
 
     def __init__(self, shape: tuple[int, int], ps: float, qs: float, *, lam: float = 0.1,
-                 pad: int = 8, refine: int = 0, workers: int = 1) -> None:
+                 pad: int = 8, refine: int = 0, workers: int = 1,
+                 stencil: str = "forward") -> None:
         H, W = int(shape[0]), int(shape[1])
         self.shape = (H, W)
         self.ps, self.qs = float(ps), float(qs)
@@ -73,7 +112,7 @@ class FourierSFS:
         sx, sy = np.sin(kx), np.sin(ky)
         A = 1j * (ps * sx + qs * sy)
         l2 = ps * ps + qs * qs
-        denom = np.abs(A) ** 2 + lam * max(l2, 1e-12) * (sx * sx + sy * sy)
+        denom = np.abs(A) ** 2 + lam * max(l2, 1e-12) * smooth_symbol(kx, ky, stencil)
         with np.errstate(divide="ignore", invalid="ignore"):
             filt = np.where(denom > 0, np.conj(A) / denom, 0.0)
         filt[0, 0] = 0.0
@@ -142,9 +181,9 @@ def _pad_mirror_taper(d, PH, PW, pad, wy, wx):
 
 
 def fourier_sfs(E: np.ndarray, ps: float, qs: float, *, lam: float = 0.1, pad: int = 8,
-                refine: int = 0) -> np.ndarray:
+                refine: int = 0, stencil: str = "forward") -> np.ndarray:
     """One-shot :class:`FourierSFS` (for a single frame). See the class for the parameters."""
-    return FourierSFS(np.shape(E), ps, qs, lam=lam, pad=pad, refine=refine)(E)
+    return FourierSFS(np.shape(E), ps, qs, lam=lam, pad=pad, refine=refine, stencil=stencil)(E)
 
 
 class SpaceTimeSFS:
@@ -154,7 +193,7 @@ class SpaceTimeSFS:
     Over a window of n frames the heights z_t (t = 0 .. n-1) on a grid padded by ``pad`` px minimise
 
         sum_t || M (ps Dx z_t + qs Dy z_t - d_t) ||^2
-        + lam |L|^2 sum_t ||grad z_t||^2
+        + lam |L|^2 sum_t ||G z_t||^2
         + mu  |L|^2 sum_{t=1}^{n-2} || z_{t+1} + z_{t-1} - 2 cos(Omega(k) dt) z_t ||^2_k
 
     where M keeps the frame's water pixels only (the data outside the frame are unknown, not
@@ -189,6 +228,9 @@ class SpaceTimeSFS:
         Conjugate-gradient iterations per window (each window starts from zero).
     workers : int
         Threads of scipy.fft.
+    stencil : {"forward", "central"}
+        Differences G of the smoothness term (:func:`smooth_symbol`; forward: no noise
+        amplified at the Nyquist frequency, as in :class:`FourierSFS`).
     water : (H, W) bool, optional
         The frame's water pixels (default: all): only they carry data; the mean of each frame's
         E is taken over them.
@@ -196,7 +238,7 @@ class SpaceTimeSFS:
 
     def __init__(self, shape: tuple[int, int], ps: float, qs: float, *, wave_speed: float,
                  window: int = 16, lam: float = 0.01, mu: float = 0.1, pad: int = 24,
-                 iterations: int = 15, workers: int = 1,
+                 iterations: int = 15, workers: int = 1, stencil: str = "forward",
                  water: np.ndarray | None = None) -> None:
         H, W = int(shape[0]), int(shape[1])
         self.shape = (H, W)
@@ -215,7 +257,7 @@ class SpaceTimeSFS:
         A = 1j * (ps * sx + qs * sy)
         l2 = max(ps * ps + qs * qs, 1e-12)
         self.A = A.astype(np.complex64)
-        self.smooth = (self.lam * l2 * (sx * sx + sy * sy)).astype(np.float32)
+        self.smooth = (self.lam * l2 * smooth_symbol(kx, ky, stencil)).astype(np.float32)
         self.A2 = np.abs(A) ** 2
         self.wave_l2 = self.mu * l2
         # 2 cos(Omega dt): a wave exp(-i Omega t) satisfies z_{t+1} + z_{t-1} = 2 cos(Omega dt) z_t
