@@ -27,6 +27,7 @@ reconstruct:
   fourier_lambda: 0.1    # fourier: smoothness weight, relative to ps^2 + qs^2
   fourier_pad: 8    # [px] fourier: mirrored, faded padding on each side of the frame
   fourier_refine: 0    # fourier: fixed-point refinement steps on the non-linear R
+  smooth_stencil: forward    # fourier and fourier-st: differences of the smoothness term: forward (4 sin^2(k/2), damps the Nyquist frequency) or central (sin^2 k, before issue 15: lets 2 px noise through)
   st_window: 16    # [frames] fourier-st: frames per space-time solve (windows overlap by half; memory grows with it)
   st_lambda: 0.01    # fourier-st: smoothness weight, relative to ps^2 + qs^2
   st_mu: 0.1    # fourier-st: weight of the shallow-water wave-equation term, relative to ps^2 + qs^2 (0: frames solved alone)

@@ -251,3 +251,35 @@ def test_island_masked_out_at_the_defaults(tmp_path):
     c_ring = np.median([np.corrcoef(a[ring], b[ring])[0, 1] for a, b in zip(h, eta)])
     print(f"island: water {c_water:.3f}, within 10 px of the shore {c_ring:.3f}")
     assert c_water > 0.85 and c_ring > 0.8, (c_water, c_ring)
+
+
+def _high_k_power(h: np.ndarray) -> float:
+    """Power of heights (T, H, W), each frame's mean removed, at max(|kx|, |ky|) > 3 pi / 4."""
+    P = np.abs(np.fft.fft2(h - h.mean(axis=(1, 2), keepdims=True))) ** 2
+    ky = np.abs(2 * np.pi * np.fft.fftfreq(h.shape[1]))[:, None]
+    kx = np.abs(2 * np.pi * np.fft.fftfreq(h.shape[2]))[None, :]
+    return float(P[:, np.maximum(kx, ky) > 0.75 * np.pi].sum())
+
+
+def test_defaults_damp_the_nyquist_noise_of_a_noisy_clip(held_out, tmp_path):
+    """The smoothness term's forward differences (``smooth_stencil: forward``, the default;
+    issue 15): on the held-out clip with sensor noise the stage's height error has less power
+    at periods under 2.7 px (the truth has none there) than with the central differences the
+    solver had before, and the correlation is not lower."""
+    folder, _ = held_out
+    truth = read_truth(folder)
+    err, corr = {}, {}
+    for stencil in (None, "central"):
+        ov = {"scene.albedo": 0.7}
+        if stencil:
+            ov["reconstruct.smooth_stencil"] = stencil
+        run(folder / "clip.mkv", tmp_path / "r.h5", load_config(folder / "config.yaml", ov),
+            overwrite=True)
+        with h5py.File(tmp_path / "r.h5", "r") as f:
+            h = f["height"][()].astype(np.float64)
+        err[stencil] = _high_k_power(h - truth["height"])
+        corr[stencil] = _median_corr(tmp_path / "r.h5", truth)
+    print(f"high-k error power forward / central {err[None] / err['central']:.3f}, "
+          f"correlation {corr[None]:.4f} / {corr['central']:.4f}")
+    assert err[None] < 0.8 * err["central"], err
+    assert corr[None] >= corr["central"] - 0.002, corr

@@ -89,3 +89,30 @@ def test_fourier_output_is_mean_zero_and_finite_on_flat_and_black_frames():
     for E in (np.zeros((H, W)), np.full((H, W), 0.7)):
         z = sfs(E)
         assert np.all(np.isfinite(z)) and np.allclose(z, 0.0)
+
+
+def _nyquist_power(z: np.ndarray) -> float:
+    """Power of z (H, W) in the band max(|kx|, |ky|) > 3 pi / 4 (periods under 2.7 px)."""
+    P = np.abs(np.fft.fft2(z - z.mean())) ** 2
+    ky = np.abs(2 * np.pi * np.fft.fftfreq(z.shape[0]))[:, None]
+    kx = np.abs(2 * np.pi * np.fft.fftfreq(z.shape[1]))[None, :]
+    return float(P[np.maximum(kx, ky) > 0.75 * np.pi].sum())
+
+
+def test_fourier_smoothness_damps_the_nyquist_frequency():
+    """Why the smoothness term uses forward differences (issue 15): with central differences
+    in both terms the filter near the Nyquist frequency behaves as near k = 0 and turns white
+    sensor noise into a pixel-to-pixel alternating height; the forward stencil (the default)
+    damps it, and leaves the long waves as they were."""
+    ps, qs = light_gradient(0, 30)  # light along x
+    rng = np.random.default_rng(7)
+    noise = rng.normal(0.0, 0.02, (H, W))
+    new, old = FourierSFS((H, W), ps, qs), FourierSFS((H, W), ps, qs, stencil="central")
+    z_new, z_old = new(0.5 + noise), old(0.5 + noise)
+    # measured: the forward stencil leaves 0.061 of the central one's power in that band
+    assert _nyquist_power(z_new) < 0.2 * _nyquist_power(z_old)
+    for E, eta in _frames(0, 30):
+        c_new, c_old = _scores(new(E), eta)[0], _scores(old(E), eta)[0]
+        assert c_new >= 0.85 and abs(c_new - c_old) < 0.01, (c_new, c_old)
+    with pytest.raises(ValueError):
+        FourierSFS((H, W), ps, qs, stencil="upwind")
