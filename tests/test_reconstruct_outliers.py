@@ -174,21 +174,58 @@ def test_median_network_is_the_exact_median(window, holes):
 @pytest.fixture(scope="module")
 def noisy_sfs_heights(tmp_path_factory):
     """SFS heights of a noisy clip with glints (sensor noise 0.02, 2 % glints, tilt 0, slant 30,
-    352x288: the benchmark's hardest clip), through the stage at its defaults, light given."""
+    352x288: the benchmark's hardest clip), through the stage at its defaults, light given:
+    {smooth_stencil: heights}, at the default stencil (None) and with ``central``, the SFS before
+    issue 15's forward-difference smoothness, whose pixel-to-pixel alternating noise makes the
+    harder input."""
     from vidfluid_cli.stages.reconstruct import run
     from vidfluid_cli.synthetic import make_clip
     d = tmp_path_factory.mktemp("noisy_sfs")
     clip = make_clip(d / "clip", "waves", rows=288, cols=352, frames=3, tilt_deg=0, slant_deg=30,
                      noise=0.02, glint_fraction=0.02)
-    cfg = load_config(clip / "config.yaml", {"scene.albedo": 0.7})
-    run(clip / "clip.mkv", d / "r.h5", cfg, progress=False)
-    with h5py.File(d / "r.h5") as f:
-        return f["height_raw"][()].astype(np.float64)
+    out = {}
+    for stencil in (None, "central"):
+        ov = {"scene.albedo": 0.7}
+        if stencil:
+            ov["reconstruct.smooth_stencil"] = stencil
+        run(clip / "clip.mkv", d / "r.h5", load_config(clip / "config.yaml", ov), progress=False,
+            overwrite=True)
+        with h5py.File(d / "r.h5") as f:
+            out[stencil] = f["height_raw"][()].astype(np.float64)
+    return out
+
+
+def _planted_scores(heights):
+    """(spikes found, pit pixels found, clean pixels flagged) per frame, outlier test at the
+    defaults."""
+    rc = load_config(None).reconstruct
+    found, pits, flagged = [], [], []
+    for k, h in enumerate(heights):
+        dirty, spikes, holes = _plant(h, k, n_border=8)
+        mask, _ = clean_height(dirty, rc)
+        found.append(mask[spikes].mean())
+        pits.append(mask[holes].mean())
+        flagged.append(mask[~(spikes | holes)].mean())
+    return found, pits, flagged
+
+
+def test_planted_spikes_are_found_at_the_default_sfs(noisy_sfs_heights):
+    """At the shipped defaults (forward-difference smoothness in the SFS) the same planted
+    outliers are found more often than in the central-difference SFS's heights (its alternating
+    noise widens the residual; measured: 97.4 % against 91.9 % of the spikes, local noise scale
+    0.083 against 0.110 of std h), within issue 15's bound."""
+    found, pits, flagged = _planted_scores(noisy_sfs_heights[None])
+    found_c, _, _ = _planted_scores(noisy_sfs_heights["central"])
+    assert np.mean(found) >= 0.95 and np.mean(found) > np.mean(found_c) + 0.02, (found, found_c)
+    assert min(pits) >= 0.90, pits
+    assert max(flagged) <= 0.01, flagged
 
 
 def test_planted_spikes_are_found_in_noisy_sfs_heights(noisy_sfs_heights):
     """Issue 15's bound on SFS heights whose residual noise is ~1/3 of the smallest spike:
-    >= 90 % of the spikes, <= 1 % of the clean pixels. The spikes lie where a uniform draw puts
+    >= 90 % of the spikes, <= 1 % of the clean pixels, on the harder of the fixture's inputs
+    (``smooth_stencil: central``; at the defaults above fewer than 5 % of the spikes are within
+    4 local sigmas). The spikes lie where a uniform draw puts
     them (8 of 300 on the two-pixel border, its share of the frame; the border's own bound is
     tested on the quieter field above: here its SFS noise is 1.1-1.5x the interior's). The old
     test (5x5 neighbours 1 px apart, global 6 sigma; main at 033ce15) found 26-41 % of the
@@ -198,7 +235,7 @@ def test_planted_spikes_are_found_in_noisy_sfs_heights(noisy_sfs_heights):
     from vidfluid_cli.vision.outliers import local_scale, median_residual
     rc = load_config(None).reconstruct
     found, flagged, pits = [], [], []
-    for k, h in enumerate(noisy_sfs_heights):
+    for k, h in enumerate(noisy_sfs_heights["central"]):
         dirty, spikes, holes = _plant(h, k, n_border=8)
         mask, _ = clean_height(dirty, rc)
         found.append(mask[spikes].mean())
