@@ -565,13 +565,16 @@ def local_outliers(height: np.ndarray, *, window: int = 5, stride: int = 2,
     to 4 x 4 px at the defaults, stands out by its full height because fewer than half the
     neighbours share it.
 
-    Why stride 2: the Fourier SFS uses central differences, whose symbol sin k vanishes at the
-    Nyquist frequency in both the data term and the regulariser, so the SFS height carries
-    amplified noise that alternates sign from pixel to pixel along the light (the residual of a
-    noisy clip is correlated +0.5 to +0.7 at 2 px and negatively at 1 px; docs/reconstruct.md).
-    Neighbours at even offsets share that pattern and cancel it; on white noise the 24
-    neighbours of stride 2 are as good as those of stride 1, and only the curvature residual of
-    clean water grows (about 2x), which the local scale absorbs.
+    Why stride 2: the Fourier SFS with central differences in both the data term and the
+    regulariser (``smooth_stencil: central``, the solver before issue 15), whose symbol sin k
+    vanishes at the Nyquist frequency, leaves amplified noise that alternates sign from pixel to
+    pixel along the light (the residual of a noisy clip is correlated +0.5 to +0.7 at 2 px and
+    negatively at 1 px; docs/reconstruct.md). Neighbours at even offsets share that pattern and
+    cancel it; on white noise the 24 neighbours of stride 2 are as good as those of stride 1,
+    and only the curvature residual of clean water grows (about 2x), which the local scale
+    absorbs. The default forward-difference smoothness damps that noise at its source; stride 2
+    still flags fewer clean pixels of clean water (0.15-0.27 % against 0.6-0.75 % at stride 1,
+    docs/reconstruct.md), so it stays the default.
 
     The noise scale is local (:func:`local_scale`: a two-pass clipped RMS over a 15 x 15 px
     box), because it is not uniform: a clean wave's residual follows its curvature, glints and
