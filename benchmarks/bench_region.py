@@ -447,8 +447,12 @@ def report(res, sweep, frames, sf, n_particles, up, n_vol_frames, total, args) -
         c = res["cmp"]
         lines.append(f"auto against full: {f['particle_steps'] / max(a['particle_steps'], 1):.1f}x "
                      f"fewer particle-steps, {f['wall'] / a['wall']:.1f}x less wall time, "
-                     f"{f['cpu'] / a['cpu']:.1f}x less CPU time (the load of the shared machine "
-                     f"stretches the wall times of the two runs unevenly; CPU time much less).")
+                     f"{f['cpu'] / a['cpu']:.1f}x less CPU time"
+                     + (" (auto's CPU time exceeds its wall time: SIM.h5's rows are compressed on "
+                        "a second thread while the run goes on, and the 2-core machine's second "
+                        "core runs it)." if a["cpu"] > a["wall"] else
+                        " (the load of the shared machine stretches the wall times of the two "
+                        "runs unevenly; CPU time much less)."))
         lines.append("")
         floor = res.get("floor")
         lines += ["| difference from full | box R RMS | box deg | ball R RMS | ball deg | "
