@@ -162,12 +162,9 @@ def bounding_box(pts):
             elif v > hi[a]:
                 hi[a] = v
             elif v != v:
+                # NaN: it stays on the axis, since no comparison with it holds
                 lo[a] = v
                 hi[a] = v
-    for a in range(3):
-        if lo[a] != lo[a] or hi[a] != hi[a]:
-            lo[a] = np.nan
-            hi[a] = np.nan
     return lo, hi
 
 

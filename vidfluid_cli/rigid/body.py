@@ -28,23 +28,13 @@ from .mass_properties import polyhedron_mass_properties
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b of two (4,) quaternions (w, x, y, z)."""
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-                     w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                     w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    return _quat_multiply(np.asarray(a, dtype=np.float64).reshape(4),
+                          np.asarray(b, dtype=np.float64).reshape(4))
 
 
 def quat_from_rotation_vector(theta: np.ndarray) -> np.ndarray:
     """Unit quaternion of a rotation by |θ| rad about θ/|θ| (exact exponential map)."""
-    angle = float(np.linalg.norm(theta))
-    if angle < 1e-14:
-        return np.array([1.0, 0.5 * theta[0], 0.5 * theta[1], 0.5 * theta[2]]) / np.sqrt(
-            1.0 + 0.25 * angle * angle)
-    axis = theta / angle
-    s = np.sin(0.5 * angle)
-    return np.array([np.cos(0.5 * angle), axis[0] * s, axis[1] * s, axis[2] * s])
+    return _quat_from_rotation_vector(np.asarray(theta, dtype=np.float64).reshape(3))
 
 
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
@@ -52,8 +42,9 @@ def quat_to_matrix(q: np.ndarray) -> np.ndarray:
     return _quat_to_matrix(np.asarray(q, dtype=np.float64).reshape(4))
 
 
-# The same formulas compiled: a body's sub-step (hook.RigidHook.apply) evaluates them ~15 times,
-# and numpy's scalar arithmetic costs microseconds each time where numba costs a call.
+# The quaternion and 3 x 3 arithmetic, compiled: a body's sub-step (hook.RigidHook.apply)
+# evaluates it ~15 times, and numpy's scalar arithmetic costs microseconds each time where numba
+# costs a call. The public functions above take any array-like and call these.
 
 @njit(cache=True)
 def _quat_to_matrix(q):
